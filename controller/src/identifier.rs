@@ -1,0 +1,1 @@
+//! Recursive-least-squares identifier (in progress).

@@ -1,0 +1,8 @@
+//! Simulation of the electrohydraulic servo bench: plant, references, scenarios, runs, reports, plots.
+
+pub mod plant;
+pub mod plot;
+pub mod record;
+pub mod report;
+pub mod signals;
+pub mod scenario;
