@@ -1,1 +1,119 @@
+//! Build-time symbolic generator: from a model file to the backstepping law as flat,
+//! allocation-free Rust.
+//!
+//! The road: [`model`] parses and whitelists the file → [`expr`] holds the expressions in a
+//! hash-consed arena → [`backstep`] derives the law (α_i, e_i, D, u) → [`schedule`] turns the
+//! outputs into a straight-line program (CSE, shared reciprocals, dead code never emitted) →
+//! [`emit`] prints it with quote and prettyplease.
+//!
+//! `build.rs` scripts call [`generate`] and [`write_if_changed`].
 
+pub mod backstep;
+pub mod emit;
+pub mod expr;
+pub mod model;
+pub mod schedule;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+pub use backstep::Law;
+pub use expr::{Arena, Func, Id};
+pub use model::{Loc, Model, ModelError};
+pub use schedule::{Program, Stats};
+
+/// Why generation failed.
+#[derive(Debug)]
+pub enum Error {
+    /// The model file could not be read.
+    Io { path: PathBuf, source: std::io::Error },
+    /// The model file is malformed or not a strict-feedback chain.
+    Model(ModelError),
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Io { path, source } => write!(f, "{}: cannot read: {source}", path.display()),
+            Error::Model(e) => e.fmt(f),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+impl From<ModelError> for Error {
+    fn from(e: ModelError) -> Self {
+        Error::Model(e)
+    }
+}
+
+/// A derived model: the arena, the parsed model and its law, plus both scheduled programs.
+pub struct Derived {
+    pub arena: Arena,
+    pub model: Model,
+    pub law: Law,
+    /// Outputs `u, alpha1.., e1.., d`.
+    pub law_program: Program,
+    /// Outputs `f1..fn`.
+    pub plant_program: Program,
+}
+
+impl Derived {
+    /// Parses, derives and schedules the model in `src`; `label` names the file in errors.
+    pub fn from_source(label: &str, src: &str) -> Result<Derived, ModelError> {
+        let model = Model::parse(label, src)?;
+        let mut arena = Arena::new();
+        let law = backstep::derive(&model, &mut arena)?;
+        let law_program = schedule::schedule(&mut arena, &law_outputs(&law));
+        let plant_outputs: Vec<(String, Id)> =
+            law.lowered.rhs.iter().enumerate().map(|(i, &f)| (format!("f{}", i + 1), f)).collect();
+        let plant_program = schedule::schedule(&mut arena, &plant_outputs);
+        Ok(Derived { arena, model, law, law_program, plant_program })
+    }
+
+    /// The generated Rust source.
+    pub fn code(&self, label: &str) -> String {
+        emit::emit(&self.model, label, self.arena.symbols(), &self.law_program, &self.plant_program, &self.law)
+    }
+}
+
+/// The law's outputs in emission order: α first (they are what e and u are built from).
+pub fn law_outputs(law: &Law) -> Vec<(String, Id)> {
+    let mut out = Vec::new();
+    for (i, &a) in law.alpha.iter().enumerate() {
+        out.push((format!("alpha{}", i + 1), a));
+    }
+    for (i, &e) in law.e.iter().enumerate() {
+        out.push((format!("e{}", i + 1), e));
+    }
+    out.push(("d".to_string(), law.d));
+    out.push(("u".to_string(), law.u));
+    out
+}
+
+/// Generates the Rust source for the model file at `model_path`. Errors name the file as given.
+pub fn generate(model_path: &Path) -> Result<String, Error> {
+    let src = std::fs::read_to_string(model_path)
+        .map_err(|source| Error::Io { path: model_path.to_path_buf(), source })?;
+    let label = model_path.display().to_string().replace('\\', "/");
+    generate_source(&label, &src).map_err(Error::from)
+}
+
+/// Generates the Rust source for model text `src`, `label` naming it in the header and errors.
+pub fn generate_source(label: &str, src: &str) -> Result<String, ModelError> {
+    Ok(Derived::from_source(label, src)?.code(label))
+}
+
+/// Writes `contents` to `path` only if it differs, so unchanged output does not trigger
+/// recompilation. Returns whether the file was written.
+pub fn write_if_changed(path: &Path, contents: &str) -> std::io::Result<bool> {
+    if std::fs::read_to_string(path).is_ok_and(|old| old == contents) {
+        return Ok(false);
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(path, contents)?;
+    Ok(true)
+}

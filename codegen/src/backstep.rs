@@ -1,0 +1,161 @@
+//! The backstepping recipe of `shared/design/law.md` over a lowered [`Model`].
+//!
+//! For a strict-feedback chain x_i' = f_i (i = 1…n), write f_i = φ_i + x_{i+1}·b_i, where b_i
+//! collects the terms that carry x_{i+1} as a factor (b_i may itself depend on x_{i+1}). With
+//! e_1 = x_1 − r_0, e_{i+1} = x_{i+1} − α_i, the virtual controls α_i make
+//!
+//! ```text
+//! ė_i = −(ρ_i/ρ_{i−1})·b_{i−1}·e_{i−1} − ρ_i·e_i + b_i·e_{i+1}      (b_0·e_0 = 0)
+//! ```
+//!
+//! so that V = Σ e_i²/(2ρ_i) has V' = −Σ e_i². At the last step the same equation with no
+//! e_{n+1} term is affine in u: `D·u + c0 = 0`, and u = −c0/D. Estimates are constants in every
+//! time derivative; the time derivative of E(x, r) is Σ ∂E/∂x_i·f_i + Σ ∂E/∂r_k·r_{k+1}.
+//!
+//! This module knows nothing about Rust tokens.
+
+use crate::expr::{Arena, Id, Node};
+use crate::model::{Loc, Lowered, Model, ModelError};
+
+/// The derived law: every output is an arena expression.
+#[derive(Clone, Debug)]
+pub struct Law {
+    pub lowered: Lowered,
+    /// α_1 … α_{n−1}.
+    pub alpha: Vec<Id>,
+    /// e_1 … e_n.
+    pub e: Vec<Id>,
+    /// b_1 … b_{n−1} (the coefficients of x_{i+1} in f_i).
+    pub b: Vec<Id>,
+    /// The control u = −c0/D.
+    pub u: Id,
+    /// D = ∂(last equation)/∂u.
+    pub d: Id,
+}
+
+/// Time derivative along the model with the estimates held constant:
+/// Σ ∂E/∂x_i·f_i + Σ ∂E/∂r_k·r_{k+1}.
+pub fn time_derivative(ar: &mut Arena, low: &Lowered, e: Id) -> Id {
+    let mut seeds: Vec<(Id, Id)> = low.states.iter().copied().zip(low.rhs.iter().copied()).collect();
+    for k in 0..low.reference.len() - 1 {
+        seeds.push((low.reference[k], low.reference[k + 1]));
+    }
+    ar.directional(e, &seeds)
+}
+
+/// Splits f into (φ, b) with f = φ + x·b, where b collects the terms having `x` as a factor.
+/// Returns the term of φ that still depends on `x`, if any (then f is not in strict-feedback form).
+fn split_factor(ar: &mut Arena, f: Id, x: Id) -> (Id, Id, Option<Id>) {
+    let terms: Vec<Id> = match ar.node(f) {
+        Node::Sum(ts) => ts.to_vec(),
+        _ => vec![f],
+    };
+    let mut phi = Vec::new();
+    let mut b = Vec::new();
+    let mut bad = None;
+    for t in terms {
+        let has_factor = match ar.node(t) {
+            _ if t == x => true,
+            Node::Prod(fs) => fs.contains(&x),
+            _ => false,
+        };
+        if has_factor {
+            b.push(ar.div(t, x));
+        } else {
+            if ar.depends_on(t, x) && bad.is_none() {
+                bad = Some(t);
+            }
+            phi.push(t);
+        }
+    }
+    let phi = ar.add(&phi);
+    let b = ar.add(&b);
+    (phi, b, bad)
+}
+
+/// Derives the backstepping law of a model.
+pub fn derive(model: &Model, ar: &mut Arena) -> Result<Law, ModelError> {
+    let low = model.lower(ar)?;
+    let n = low.states.len();
+    let err = |loc: Loc, message: String| ModelError { file: model.file.clone(), loc, message };
+    let name = |i: usize| model.states[i].name.as_str();
+
+    // Strict feedback: f_i depends on x_1..x_{i+1} only, and on u only for i = n.
+    for i in 0..n {
+        for j in (i + 2)..n {
+            if ar.depends_on(low.rhs[i], low.states[j]) {
+                return Err(err(low.eq_locs[i], format!(
+                    "equation for `{}` depends on `{}`: not a strict-feedback chain (f{} may use only {}..{})",
+                    name(i), name(j), i + 1, name(0), name((i + 1).min(n - 1)))));
+            }
+        }
+        if i + 1 < n && ar.depends_on(low.rhs[i], low.input) {
+            return Err(err(low.eq_locs[i], format!(
+                "equation for `{}` depends on the input `{}`: only the last equation may", name(i), model.input.name)));
+        }
+    }
+    if !ar.depends_on(low.rhs[n - 1], low.input) {
+        return Err(err(low.eq_locs[n - 1], format!(
+            "the last equation (for `{}`) does not depend on the input `{}`", name(n - 1), model.input.name)));
+    }
+
+    let mut b = Vec::new();
+    let mut phi = Vec::new();
+    for i in 0..n - 1 {
+        let (p, bi, bad) = split_factor(ar, low.rhs[i], low.states[i + 1]);
+        if let Some(_t) = bad {
+            return Err(err(low.eq_locs[i], format!(
+                "equation for `{}`: a term depends on `{}` without having it as a factor; write f = φ + {}·b",
+                name(i), name(i + 1), name(i + 1))));
+        }
+        if ar.is_zero(bi) {
+            return Err(err(low.eq_locs[i], format!(
+                "equation for `{}` has no term with the factor `{}`", name(i), name(i + 1))));
+        }
+        b.push(bi);
+        phi.push(p);
+    }
+
+    let rho = &low.gains;
+    let mut alpha: Vec<Id> = Vec::new();
+    let mut e: Vec<Id> = vec![ar.sub(low.states[0], low.reference[0])];
+    // α̇_{i−1}; α_0 = r0 so α̇_0 = r1.
+    let mut alpha_dot_prev = low.reference[1];
+    for i in 0..n - 1 {
+        // α_i = (α̇_{i−1} − φ_i − (ρ_i/ρ_{i−1})·b_{i−1}·e_{i−1} − ρ_i·e_i) / b_i
+        let mut num = vec![alpha_dot_prev, ar.neg(phi[i])];
+        if i > 0 {
+            let inv = ar.pow(rho[i - 1], -1);
+            let m = ar.num(-1.0);
+            num.push(ar.mul(&[m, rho[i], inv, b[i - 1], e[i - 1]]));
+        }
+        let m = ar.num(-1.0);
+        num.push(ar.mul(&[m, rho[i], e[i]]));
+        let num = ar.add(&num);
+        let a = ar.div(num, b[i]);
+        alpha.push(a);
+        e.push(ar.sub(low.states[i + 1], a));
+        alpha_dot_prev = time_derivative(ar, &low, a);
+    }
+    // Last step: f_n − α̇_{n−1} + (ρ_n/ρ_{n−1})·b_{n−1}·e_{n−1} + ρ_n·e_n = 0, affine in u.
+    let last = n - 1;
+    let inv = ar.pow(rho[last - 1], -1);
+    let coupling = ar.mul(&[rho[last], inv, b[last - 1], e[last - 1]]);
+    let damping = ar.mul(&[rho[last], e[last]]);
+    let minus_ad = ar.neg(alpha_dot_prev);
+    let eq = ar.add(&[low.rhs[last], minus_ad, coupling, damping]);
+    let d = ar.diff(eq, low.input);
+    if ar.depends_on(d, low.input) {
+        return Err(err(low.eq_locs[last], format!(
+            "the last equation (for `{}`) is not affine in the input `{}`: the law cannot solve for it",
+            name(last), model.input.name)));
+    }
+    let zero = ar.num(0.0);
+    let c0 = ar.substitute(eq, &[(low.input, zero)]);
+    let neg_c0 = ar.neg(c0);
+    let u = ar.div(neg_c0, d);
+    if let Some(x) = ar.take_error() {
+        return Err(err(Loc::default(), x.to_string()));
+    }
+    Ok(Law { lowered: low, alpha, e, b, u, d })
+}

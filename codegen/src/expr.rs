@@ -1,0 +1,650 @@
+//! The expression arena: hash-consed nodes, simplifying smart constructors, exact
+//! differentiation and a numeric interpreter.
+//!
+//! Nodes live in one `Vec<Node>`; children always have smaller [`Id`]s than their parents, so a
+//! forward pass over the arena evaluates everything in dependency order. Constants are stored as
+//! canonical `f64` bits so that `Node: Eq + Hash` and equal expressions share one id.
+//!
+//! Canonical forms, enforced by the constructors (never build a `Node` by hand):
+//! - `Sum` has ≥ 2 terms, flattened, sorted by id, like terms collected (`2·t + 3·t → 5·t`), at most
+//!   one constant term;
+//! - `Prod` has ≥ 2 factors, flattened, sorted by id, like bases collected into integer powers
+//!   (`t·t⁻¹ → 1`, `t·t → t²`), at most one constant factor, which comes first;
+//! - `Pow` has an integer exponent ∉ {0, 1} and a base that is neither a constant nor a product;
+//! - `Call` applies one [`Func`]; constant arguments are folded.
+//!
+//! This module knows nothing about models, backstepping or Rust tokens.
+
+use indexmap::IndexMap;
+use std::fmt;
+
+/// Index of a node in the [`Arena`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Id(pub u32);
+
+impl Id {
+    pub fn index(self) -> usize {
+        self.0 as usize
+    }
+}
+
+/// Unary functions of the model language. [`Func::table`] is the one place that knows how each is
+/// written in a model file, evaluated, differentiated and printed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Func {
+    Sqrt,
+    Exp,
+    Ln,
+    Sin,
+    Cos,
+    Tanh,
+    /// sech²(z) = 1/cosh²(z), the derivative of tanh. A node of its own because 1 − tanh²(z)
+    /// cancels catastrophically once tanh has rounded to ±1 (|z| ≳ 19).
+    Sech2,
+}
+
+/// How a function is evaluated and printed, and whether it counts as transcendental.
+pub struct FuncInfo {
+    /// Name in model files and in emitted code (as a method: `z.sqrt()`).
+    pub name: &'static str,
+    pub eval: fn(f64) -> f64,
+    pub transcendental: bool,
+}
+
+fn sech2(z: f64) -> f64 {
+    let c = z.cosh();
+    1.0 / (c * c)
+}
+
+impl Func {
+    pub const ALL: [Func; 7] =
+        [Func::Sqrt, Func::Exp, Func::Ln, Func::Sin, Func::Cos, Func::Tanh, Func::Sech2];
+
+    pub fn table(self) -> FuncInfo {
+        match self {
+            Func::Sqrt => FuncInfo { name: "sqrt", eval: f64::sqrt, transcendental: false },
+            Func::Exp => FuncInfo { name: "exp", eval: f64::exp, transcendental: true },
+            Func::Ln => FuncInfo { name: "ln", eval: f64::ln, transcendental: true },
+            Func::Sin => FuncInfo { name: "sin", eval: f64::sin, transcendental: true },
+            Func::Cos => FuncInfo { name: "cos", eval: f64::cos, transcendental: true },
+            Func::Tanh => FuncInfo { name: "tanh", eval: f64::tanh, transcendental: true },
+            Func::Sech2 => FuncInfo { name: "sech2", eval: sech2, transcendental: true },
+        }
+    }
+
+    /// Functions a model file may call by name (`sech2` is internal but harmless to expose).
+    pub fn from_name(name: &str) -> Option<Func> {
+        Func::ALL.into_iter().find(|f| f.table().name == name)
+    }
+
+    /// d f(z)/dz expressed in the arena, given the node `call = f(z)` and its argument `z`.
+    fn derivative(self, ar: &mut Arena, call: Id, z: Id) -> Id {
+        match self {
+            // d sqrt(z) = 1/(2 sqrt(z)): reuses the sqrt node.
+            Func::Sqrt => {
+                let inv = ar.pow(call, -1);
+                let half = ar.num(0.5);
+                ar.mul(&[half, inv])
+            }
+            Func::Exp => call,
+            Func::Ln => ar.pow(z, -1),
+            Func::Sin => ar.call(Func::Cos, z),
+            Func::Cos => {
+                let s = ar.call(Func::Sin, z);
+                ar.neg(s)
+            }
+            Func::Tanh => ar.call(Func::Sech2, z),
+            // d sech²(z) = −2 sech²(z) tanh(z): closed over {tanh, sech2}.
+            Func::Sech2 => {
+                let t = ar.call(Func::Tanh, z);
+                let m2 = ar.num(-2.0);
+                ar.mul(&[m2, call, t])
+            }
+        }
+    }
+}
+
+/// One node of the arena.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub enum Node {
+    /// A constant, as canonical `f64` bits (never NaN, never −0).
+    Const(u64),
+    /// A symbol: index into [`Arena::symbols`].
+    Sym(u32),
+    Sum(Box<[Id]>),
+    Prod(Box<[Id]>),
+    Pow(Id, i32),
+    Call(Func, Id),
+}
+
+/// Why an expression could not be built.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ExprError {
+    /// Constant folding produced NaN or ±∞ (e.g. `1/0`, `sqrt(-1)`).
+    NonFiniteConstant(String),
+}
+
+impl fmt::Display for ExprError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ExprError::NonFiniteConstant(what) => {
+                write!(f, "constant expression {what} is not a finite number")
+            }
+        }
+    }
+}
+
+/// The hash-consed arena. Symbols are registered by name; nodes are created only through the
+/// smart constructors, which keep the canonical forms described in the module docs.
+#[derive(Clone, Debug, Default)]
+pub struct Arena {
+    nodes: Vec<Node>,
+    index: IndexMap<Node, Id>,
+    symbols: Vec<String>,
+    /// First constant-folding failure, reported by the caller (constructors cannot fail).
+    error: Option<ExprError>,
+}
+
+fn canon_bits(v: f64) -> u64 {
+    if v == 0.0 { 0 } else { v.to_bits() }
+}
+
+impl Arena {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+
+    pub fn node(&self, id: Id) -> &Node {
+        &self.nodes[id.index()]
+    }
+
+    pub fn symbols(&self) -> &[String] {
+        &self.symbols
+    }
+
+    /// Takes the first constant-folding error, if any happened since the last call.
+    pub fn take_error(&mut self) -> Option<ExprError> {
+        self.error.take()
+    }
+
+    fn intern(&mut self, node: Node) -> Id {
+        if let Some(&id) = self.index.get(&node) {
+            return id;
+        }
+        let id = Id(self.nodes.len() as u32);
+        self.nodes.push(node.clone());
+        self.index.insert(node, id);
+        id
+    }
+
+    /// The symbol named `name`, registered on first use.
+    pub fn sym(&mut self, name: &str) -> Id {
+        let k = match self.symbols.iter().position(|s| s == name) {
+            Some(k) => k,
+            None => {
+                self.symbols.push(name.to_string());
+                self.symbols.len() - 1
+            }
+        };
+        self.intern(Node::Sym(k as u32))
+    }
+
+    /// Index of a registered symbol.
+    pub fn symbol_index(&self, name: &str) -> Option<usize> {
+        self.symbols.iter().position(|s| s == name)
+    }
+
+    pub fn num(&mut self, v: f64) -> Id {
+        let v = if v.is_finite() {
+            v
+        } else {
+            if self.error.is_none() {
+                self.error = Some(ExprError::NonFiniteConstant(format!("{v}")));
+            }
+            0.0
+        };
+        self.intern(Node::Const(canon_bits(v)))
+    }
+
+    pub fn as_const(&self, id: Id) -> Option<f64> {
+        match self.node(id) {
+            Node::Const(b) => Some(f64::from_bits(*b)),
+            _ => None,
+        }
+    }
+
+    pub fn is_zero(&self, id: Id) -> bool {
+        self.as_const(id) == Some(0.0)
+    }
+
+    /// Splits a term into (constant coefficient, rest); rest is `None` for a pure constant.
+    pub fn split_coef(&mut self, id: Id) -> (f64, Option<Id>) {
+        match self.node(id).clone() {
+            Node::Const(b) => (f64::from_bits(b), None),
+            Node::Prod(fs) => match self.as_const(fs[0]) {
+                Some(c) => (c, Some(self.prod_of(fs[1..].to_vec()))),
+                None => (1.0, Some(id)),
+            },
+            _ => (1.0, Some(id)),
+        }
+    }
+
+    /// Splits a factor into (base, integer exponent).
+    fn split_pow(&self, id: Id) -> (Id, i32) {
+        match self.node(id) {
+            Node::Pow(b, k) => (*b, *k),
+            _ => (id, 1),
+        }
+    }
+
+    /// Canonical product of already-canonical non-constant factors (no collection needed).
+    fn prod_of(&mut self, mut fs: Vec<Id>) -> Id {
+        match fs.len() {
+            0 => self.num(1.0),
+            1 => fs[0],
+            _ => {
+                fs.sort();
+                self.intern(Node::Prod(fs.into_boxed_slice()))
+            }
+        }
+    }
+
+    /// Σ terms, with flattening and collection of like terms.
+    pub fn add(&mut self, terms: &[Id]) -> Id {
+        let mut constant = 0.0;
+        let mut coefs: IndexMap<Id, f64> = IndexMap::new();
+        let mut stack: Vec<Id> = terms.iter().rev().copied().collect();
+        while let Some(t) = stack.pop() {
+            if let Node::Sum(ts) = self.node(t) {
+                stack.extend(ts.iter().rev().copied());
+                continue;
+            }
+            match self.split_coef(t) {
+                (c, None) => constant += c,
+                (c, Some(rest)) => *coefs.entry(rest).or_insert(0.0) += c,
+            }
+        }
+        let mut out: Vec<Id> = Vec::new();
+        if constant != 0.0 {
+            out.push(self.num(constant));
+        }
+        for (rest, c) in coefs {
+            if c == 0.0 {
+                continue;
+            }
+            out.push(self.scale(c, rest));
+        }
+        match out.len() {
+            0 => self.num(0.0),
+            1 => out[0],
+            _ => {
+                out.sort();
+                self.intern(Node::Sum(out.into_boxed_slice()))
+            }
+        }
+    }
+
+    /// c · t for a constant c and a non-constant, coefficient-free t.
+    fn scale(&mut self, c: f64, t: Id) -> Id {
+        if c == 1.0 {
+            return t;
+        }
+        let k = self.num(c);
+        let mut fs = vec![k];
+        match self.node(t) {
+            Node::Prod(ts) => fs.extend(ts.iter().copied()),
+            _ => fs.push(t),
+        }
+        fs[1..].sort();
+        self.intern(Node::Prod(fs.into_boxed_slice()))
+    }
+
+    pub fn sub(&mut self, a: Id, b: Id) -> Id {
+        let nb = self.neg(b);
+        self.add(&[a, nb])
+    }
+
+    pub fn neg(&mut self, a: Id) -> Id {
+        let m = self.num(-1.0);
+        self.mul(&[m, a])
+    }
+
+    /// Π factors, with flattening, constant folding and collection of powers.
+    pub fn mul(&mut self, factors: &[Id]) -> Id {
+        let mut constant = 1.0;
+        let mut exps: IndexMap<Id, i32> = IndexMap::new();
+        let mut stack: Vec<Id> = factors.iter().rev().copied().collect();
+        while let Some(f) = stack.pop() {
+            match self.node(f) {
+                Node::Prod(fs) => {
+                    stack.extend(fs.iter().rev().copied());
+                    continue;
+                }
+                Node::Const(b) => {
+                    constant *= f64::from_bits(*b);
+                    continue;
+                }
+                _ => {}
+            }
+            let (base, k) = self.split_pow(f);
+            *exps.entry(base).or_insert(0) += k;
+        }
+        if constant == 0.0 {
+            return self.num(0.0);
+        }
+        let mut fs: Vec<Id> = Vec::new();
+        for (base, k) in exps {
+            if k == 0 {
+                continue;
+            }
+            let p = self.pow(base, k);
+            // pow may fold (sqrt(z)² → z) into something that is itself a product or constant.
+            match self.node(p).clone() {
+                Node::Const(b) => constant *= f64::from_bits(b),
+                Node::Prod(inner) => {
+                    let again = self.mul(&inner);
+                    match self.node(again).clone() {
+                        Node::Prod(x) => fs.extend(x.iter().copied()),
+                        Node::Const(b) => constant *= f64::from_bits(b),
+                        _ => fs.push(again),
+                    }
+                }
+                _ => fs.push(p),
+            }
+        }
+        if fs.iter().any(|&f| matches!(self.node(f), Node::Const(_))) || has_dup_bases(self, &fs) {
+            // Rare re-collection after folding; recurse once on the flat list.
+            let k = self.num(constant);
+            let mut all = vec![k];
+            all.extend(fs);
+            return self.mul(&all);
+        }
+        if !constant.is_finite() {
+            return self.num(constant);
+        }
+        if fs.is_empty() {
+            return self.num(constant);
+        }
+        if constant == 1.0 {
+            return self.prod_of(fs);
+        }
+        fs.sort();
+        if fs.len() == 1 && constant == 1.0 {
+            return fs[0];
+        }
+        let k = self.num(constant);
+        let mut all = vec![k];
+        all.extend(fs);
+        self.intern(Node::Prod(all.into_boxed_slice()))
+    }
+
+    pub fn div(&mut self, a: Id, b: Id) -> Id {
+        let inv = self.pow(b, -1);
+        self.mul(&[a, inv])
+    }
+
+    /// base^k for an integer k.
+    pub fn pow(&mut self, base: Id, k: i32) -> Id {
+        if k == 0 {
+            return self.num(1.0);
+        }
+        if k == 1 {
+            return base;
+        }
+        match self.node(base).clone() {
+            Node::Const(b) => self.num(f64::from_bits(b).powi(k)),
+            Node::Pow(b, j) => self.pow(b, j * k),
+            Node::Prod(fs) => {
+                let ps: Vec<Id> = fs.iter().map(|&f| self.pow(f, k)).collect();
+                self.mul(&ps)
+            }
+            // sqrt(z)^(2m) = z^m (z ≥ 0 wherever sqrt(z) is real).
+            Node::Call(Func::Sqrt, z) if k % 2 == 0 => self.pow(z, k / 2),
+            _ => self.intern(Node::Pow(base, k)),
+        }
+    }
+
+    pub fn call(&mut self, f: Func, z: Id) -> Id {
+        if let Some(c) = self.as_const(z) {
+            return self.num((f.table().eval)(c));
+        }
+        self.intern(Node::Call(f, z))
+    }
+
+    /// True when `id` mentions symbol `s` anywhere below it.
+    pub fn depends_on(&self, id: Id, s: Id) -> bool {
+        let mut seen = vec![false; self.len()];
+        self.depends_rec(id, s, &mut seen)
+    }
+
+    fn depends_rec(&self, id: Id, s: Id, seen: &mut [bool]) -> bool {
+        if id == s {
+            return true;
+        }
+        if id < s || seen[id.index()] {
+            return false;
+        }
+        seen[id.index()] = true;
+        match self.node(id) {
+            Node::Const(_) | Node::Sym(_) => false,
+            Node::Sum(xs) | Node::Prod(xs) => xs.iter().any(|&x| self.depends_rec(x, s, seen)),
+            Node::Pow(b, _) => self.depends_rec(*b, s, seen),
+            Node::Call(_, z) => self.depends_rec(*z, s, seen),
+        }
+    }
+
+    /// ∂e/∂s for a symbol node `s`.
+    pub fn diff(&mut self, e: Id, s: Id) -> Id {
+        let one = self.num(1.0);
+        self.directional(e, &[(s, one)])
+    }
+
+    /// Directional derivative Σ_s ∂e/∂s · seed(s), by forward-mode chain rule on the tree (so
+    /// the result keeps the structure of `e`: d(a·b) = da·b + a·db, not a sum of partials).
+    /// Symbols without a seed have derivative 0.
+    pub fn directional(&mut self, e: Id, seeds: &[(Id, Id)]) -> Id {
+        let mut memo: IndexMap<Id, Id> = IndexMap::new();
+        let min = seeds.iter().map(|s| s.0).min();
+        for &(s, d) in seeds {
+            memo.insert(s, d);
+        }
+        match min {
+            Some(min) => self.dir_rec(e, min, &mut memo),
+            None => self.num(0.0),
+        }
+    }
+
+    fn dir_rec(&mut self, e: Id, min: Id, memo: &mut IndexMap<Id, Id>) -> Id {
+        if let Some(&d) = memo.get(&e) {
+            return d;
+        }
+        // Children come before parents: a node older than every seed cannot contain one.
+        let d = if e < min {
+            self.num(0.0)
+        } else {
+            match self.node(e).clone() {
+                Node::Const(_) | Node::Sym(_) => self.num(0.0),
+                Node::Sum(ts) => {
+                    let ds: Vec<Id> = ts.iter().map(|&t| self.dir_rec(t, min, memo)).collect();
+                    self.add(&ds)
+                }
+                Node::Prod(fs) => {
+                    let mut terms = Vec::new();
+                    for i in 0..fs.len() {
+                        let di = self.dir_rec(fs[i], min, memo);
+                        if self.is_zero(di) {
+                            continue;
+                        }
+                        let mut others: Vec<Id> =
+                            fs.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, &f)| f).collect();
+                        others.push(di);
+                        terms.push(self.mul(&others));
+                    }
+                    self.add(&terms)
+                }
+                Node::Pow(b, k) => {
+                    let db = self.dir_rec(b, min, memo);
+                    if self.is_zero(db) {
+                        self.num(0.0)
+                    } else {
+                        let kk = self.num(k as f64);
+                        let p = self.pow(b, k - 1);
+                        self.mul(&[kk, p, db])
+                    }
+                }
+                Node::Call(f, z) => {
+                    let dz = self.dir_rec(z, min, memo);
+                    if self.is_zero(dz) {
+                        self.num(0.0)
+                    } else {
+                        let df = f.derivative(self, e, z);
+                        self.mul(&[df, dz])
+                    }
+                }
+            }
+        };
+        memo.insert(e, d);
+        d
+    }
+
+    /// Replaces symbols by expressions (`map[i]` for symbol i, `None` keeps it) and re-simplifies.
+    pub fn substitute(&mut self, e: Id, map: &[(Id, Id)]) -> Id {
+        let mut memo: IndexMap<Id, Id> = map.iter().copied().collect();
+        self.subst_rec(e, &mut memo)
+    }
+
+    fn subst_rec(&mut self, e: Id, memo: &mut IndexMap<Id, Id>) -> Id {
+        if let Some(&d) = memo.get(&e) {
+            return d;
+        }
+        let out = match self.node(e).clone() {
+            Node::Const(_) | Node::Sym(_) => e,
+            Node::Sum(ts) => {
+                let xs: Vec<Id> = ts.iter().map(|&t| self.subst_rec(t, memo)).collect();
+                self.add(&xs)
+            }
+            Node::Prod(fs) => {
+                let xs: Vec<Id> = fs.iter().map(|&t| self.subst_rec(t, memo)).collect();
+                self.mul(&xs)
+            }
+            Node::Pow(b, k) => {
+                let x = self.subst_rec(b, memo);
+                self.pow(x, k)
+            }
+            Node::Call(f, z) => {
+                let x = self.subst_rec(z, memo);
+                self.call(f, x)
+            }
+        };
+        memo.insert(e, out);
+        out
+    }
+
+    /// Evaluates every node up to and including `max` given symbol values (by symbol index).
+    /// Returns the value of each node, indexed by id.
+    pub fn eval_all(&self, max: Id, symbols: &[f64]) -> Vec<f64> {
+        let mut v = vec![0.0; max.index() + 1];
+        for i in 0..=max.index() {
+            v[i] = match &self.nodes[i] {
+                Node::Const(b) => f64::from_bits(*b),
+                Node::Sym(k) => symbols.get(*k as usize).copied().unwrap_or(f64::NAN),
+                Node::Sum(ts) => ts.iter().map(|t| v[t.index()]).sum(),
+                Node::Prod(fs) => fs.iter().map(|f| v[f.index()]).product(),
+                Node::Pow(b, k) => v[b.index()].powi(*k),
+                Node::Call(f, z) => (f.table().eval)(v[z.index()]),
+            };
+        }
+        v
+    }
+
+    /// Value of one expression.
+    pub fn eval(&self, e: Id, symbols: &[f64]) -> f64 {
+        self.eval_all(e, symbols)[e.index()]
+    }
+}
+
+fn has_dup_bases(ar: &Arena, fs: &[Id]) -> bool {
+    let mut bases: Vec<Id> = fs.iter().map(|&f| ar.split_pow(f).0).collect();
+    bases.sort();
+    bases.windows(2).any(|w| w[0] == w[1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hash_consing_shares_equal_expressions() {
+        let mut ar = Arena::new();
+        let x = ar.sym("x");
+        let y = ar.sym("y");
+        let a = ar.add(&[x, y]);
+        let b = ar.add(&[y, x]);
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn like_terms_and_powers_collect() {
+        let mut ar = Arena::new();
+        let x = ar.sym("x");
+        let y = ar.sym("y");
+        let two = ar.num(2.0);
+        let tx = ar.mul(&[two, x]);
+        let s = ar.add(&[tx, x, y]);
+        let three = ar.num(3.0);
+        let t3 = ar.mul(&[three, x]);
+        assert_eq!(s, ar.add(&[t3, y]));
+        let xx = ar.mul(&[x, x, y]);
+        let x2 = ar.pow(x, 2);
+        assert_eq!(xx, ar.mul(&[x2, y]));
+        let q = ar.div(xx, x2);
+        assert_eq!(q, y);
+        let z = ar.sub(s, s);
+        assert!(ar.is_zero(z));
+    }
+
+    #[test]
+    fn neutral_elements_and_folding() {
+        let mut ar = Arena::new();
+        let x = ar.sym("x");
+        let zero = ar.num(0.0);
+        let one = ar.num(1.0);
+        assert_eq!(ar.add(&[x, zero]), x);
+        assert_eq!(ar.mul(&[x, one]), x);
+        assert!(ar.is_zero(ar.clone().mul(&[x, zero])));
+        let four = ar.num(4.0);
+        let two = ar.call(Func::Sqrt, four);
+        assert_eq!(ar.as_const(two), Some(2.0));
+        let s = ar.call(Func::Sqrt, x);
+        let s2 = ar.mul(&[s, s]);
+        assert_eq!(s2, x);
+    }
+
+    #[test]
+    fn children_precede_parents() {
+        let mut ar = Arena::new();
+        let x = ar.sym("x");
+        let t = ar.call(Func::Tanh, x);
+        let d = ar.diff(t, x);
+        let dd = ar.diff(d, x);
+        for i in 0..ar.len() {
+            let id = Id(i as u32);
+            let kids: Vec<Id> = match ar.node(id) {
+                Node::Sum(v) | Node::Prod(v) => v.to_vec(),
+                Node::Pow(b, _) => vec![*b],
+                Node::Call(_, z) => vec![*z],
+                _ => vec![],
+            };
+            assert!(kids.iter().all(|&k| k < id), "node {i} {:?}", ar.node(id));
+        }
+        assert!(dd > d);
+    }
+}

@@ -1,0 +1,598 @@
+//! The model file: its grammar, its parser (syn `Parse` impls) and the whitelist that turns the
+//! Rust expressions it contains into arena expressions.
+//!
+//! A model file is a sequence of items, each ending in `;`, in this order:
+//!
+//! ```text
+//! states x1, x2, x3, x4;          // the strict-feedback chain, in order (n ≥ 2)
+//! input u;                        // the control input
+//! estimated wa, wb, wc, pa, pb, pc;   // parameters the identifier estimates
+//! known ra, rb, Ps, a;            // constants the controller knows
+//! gains rho1, rho2, rho3, rho4;   // one backstepping gain per state
+//! fn sigm(z) = tanh(a * z / 2.0); // helpers: functions and definitions, any number, any order,
+//! let g = sqrt(Ps - x3 * sigm(x4));   // each using only what is declared above it
+//! dot x1 = x2;                    // one equation per state: dx1/dt = …
+//! ```
+//!
+//! `estimated` and `known` may be empty lists (`known;`). Comments are Rust comments. The
+//! expressions are Rust syntax, but only this subset is accepted: `+ - * /`, unary minus,
+//! parentheses, numeric literals, declared names, and calls of `sqrt exp ln sin cos tanh`
+//! (one argument), `powi(x, n)` with an integer literal `n`, and the model's own `fn` helpers.
+//! The reference x1d and its derivatives are the implicit symbols `r0 … rn`; no declared name
+//! may take those names. Every error carries `file:line:column` and a one-line reason.
+
+use crate::expr::{Arena, Func, Id};
+use indexmap::IndexMap;
+use proc_macro2::{Span, TokenStream};
+use std::fmt;
+use std::str::FromStr;
+use syn::parse::{Parse, ParseStream};
+use syn::punctuated::Punctuated;
+use syn::spanned::Spanned;
+use syn::{BinOp, Expr, Ident, Lit, Token, UnOp};
+
+mod kw {
+    syn::custom_keyword!(states);
+    syn::custom_keyword!(input);
+    syn::custom_keyword!(estimated);
+    syn::custom_keyword!(known);
+    syn::custom_keyword!(gains);
+    syn::custom_keyword!(dot);
+}
+
+/// A position in a model file: line (1-based) and column (1-based).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Loc {
+    pub line: usize,
+    pub column: usize,
+}
+
+impl Loc {
+    fn of(span: Span) -> Loc {
+        let lc = span.start();
+        Loc { line: lc.line, column: lc.column + 1 }
+    }
+}
+
+/// A model-file error: where, and a one-line reason.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ModelError {
+    pub file: String,
+    pub loc: Loc,
+    pub message: String,
+}
+
+impl fmt::Display for ModelError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}:{}: {}", self.file, self.loc.line, self.loc.column, self.message)
+    }
+}
+
+impl std::error::Error for ModelError {}
+
+/// A declared name and where it was declared.
+#[derive(Clone, Debug)]
+pub struct Decl {
+    pub name: String,
+    pub loc: Loc,
+}
+
+/// One `dot x = expr;` equation.
+#[derive(Clone, Debug)]
+pub struct Equation {
+    pub state: Decl,
+    pub rhs: Expr,
+}
+
+/// A helper: `fn name(params) = body;` or `let name = body;` (no parameters).
+#[derive(Clone, Debug)]
+pub struct Helper {
+    pub decl: Decl,
+    pub params: Option<Vec<Decl>>,
+    pub body: Expr,
+}
+
+/// The parsed model, before any symbolic work.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub file: String,
+    pub states: Vec<Decl>,
+    pub input: Decl,
+    pub estimated: Vec<Decl>,
+    pub known: Vec<Decl>,
+    pub gains: Vec<Decl>,
+    pub helpers: Vec<Helper>,
+    pub equations: Vec<Equation>,
+}
+
+/// The model lowered into an arena: symbols and one right-hand side per state.
+#[derive(Clone, Debug)]
+pub struct Lowered {
+    pub states: Vec<Id>,
+    pub input: Id,
+    pub estimated: Vec<Id>,
+    pub known: Vec<Id>,
+    pub gains: Vec<Id>,
+    /// r0 … rn: the reference and its n derivatives.
+    pub reference: Vec<Id>,
+    /// f_i(x, θ, u), in state order.
+    pub rhs: Vec<Id>,
+    /// Where each equation is, for errors found later.
+    pub eq_locs: Vec<Loc>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Syntax
+
+enum Item {
+    States(Span, Vec<Ident>),
+    Input(Span, Vec<Ident>),
+    Estimated(Span, Vec<Ident>),
+    Known(Span, Vec<Ident>),
+    Gains(Span, Vec<Ident>),
+    Helper(Ident, Option<Vec<Ident>>, Expr),
+    Dot(Ident, Expr),
+}
+
+struct File {
+    items: Vec<Item>,
+}
+
+fn ident_list(input: ParseStream) -> syn::Result<Vec<Ident>> {
+    let mut names = Vec::new();
+    while !input.peek(Token![;]) {
+        names.push(input.parse::<Ident>()?);
+        if input.peek(Token![;]) {
+            break;
+        }
+        input.parse::<Token![,]>()?;
+    }
+    Ok(names)
+}
+
+impl Parse for Item {
+    fn parse(input: ParseStream) -> syn::Result<Self> {
+        let la = input.lookahead1();
+        let item = if la.peek(kw::states) {
+            let k: kw::states = input.parse()?;
+            Item::States(k.span, ident_list(input)?)
+        } else if la.peek(kw::input) {
+            let k: kw::input = input.parse()?;
+            Item::Input(k.span, ident_list(input)?)
+        } else if la.peek(kw::estimated) {
+            let k: kw::estimated = input.parse()?;
+            Item::Estimated(k.span, ident_list(input)?)
+        } else if la.peek(kw::known) {
+            let k: kw::known = input.parse()?;
+            Item::Known(k.span, ident_list(input)?)
+        } else if la.peek(kw::gains) {
+            let k: kw::gains = input.parse()?;
+            Item::Gains(k.span, ident_list(input)?)
+        } else if la.peek(Token![fn]) {
+            input.parse::<Token![fn]>()?;
+            let name: Ident = input.parse()?;
+            let content;
+            syn::parenthesized!(content in input);
+            let params: Punctuated<Ident, Token![,]> = Punctuated::parse_terminated(&content)?;
+            input.parse::<Token![=]>()?;
+            let body: Expr = input.parse()?;
+            Item::Helper(name, Some(params.into_iter().collect()), body)
+        } else if la.peek(Token![let]) {
+            input.parse::<Token![let]>()?;
+            let name: Ident = input.parse()?;
+            input.parse::<Token![=]>()?;
+            let body: Expr = input.parse()?;
+            Item::Helper(name, None, body)
+        } else if la.peek(kw::dot) {
+            input.parse::<kw::dot>()?;
+            let name: Ident = input.parse()?;
+            input.parse::<Token![=]>()?;
+            let rhs: Expr = input.parse()?;
+            Item::Dot(name, rhs)
+        } else {
+            return Err(syn::Error::new(
+                input.span(),
+                "expected an item: `states`, `input`, `estimated`, `known`, `gains`, `fn`, `let` or `dot`",
+            ));
+        };
+        input.parse::<Token![;]>()?;
+        Ok(item)
+    }
+}
+
+impl Parse for File {
+    fn parse(input: ParseStream) -> syn::Result<Self> {
+        let mut items = Vec::new();
+        while !input.is_empty() {
+            items.push(input.parse()?);
+        }
+        Ok(File { items })
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Declarations
+
+/// Builtin functions and their arity.
+fn builtin(name: &str) -> Option<(Option<Func>, usize)> {
+    if name == "powi" {
+        return Some((None, 2));
+    }
+    Func::from_name(name).filter(|f| *f != Func::Sech2).map(|f| (Some(f), 1))
+}
+
+const RESERVED_HINT: &str = "is reserved: r0 … rn name the reference x1d and its derivatives";
+
+fn is_reference_name(name: &str) -> bool {
+    name.strip_prefix('r').is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
+}
+
+impl Model {
+    /// Parses a model file's text. `file` is used in error messages only.
+    pub fn parse(file: &str, src: &str) -> Result<Model, ModelError> {
+        let err = |span: Span, message: String| ModelError {
+            file: file.to_string(),
+            loc: Loc::of(span),
+            message,
+        };
+        let tokens = TokenStream::from_str(src).map_err(|e| {
+            err(e.span(), format!("not valid Rust tokens: {e}"))
+        })?;
+        let parsed: File = syn::parse2(tokens).map_err(|e| err(e.span(), e.to_string()))?;
+
+        // Sections come in a fixed order; helpers and equations after them.
+        const SECTIONS: [&str; 5] = ["states", "input", "estimated", "known", "gains"];
+        let mut seen: Vec<Option<Vec<Decl>>> = vec![None; 5];
+        let mut helpers = Vec::new();
+        let mut equations: Vec<Equation> = Vec::new();
+        let mut names: IndexMap<String, Loc> = IndexMap::new();
+        let mut declare = |id: &Ident, what: &str| -> Result<Decl, ModelError> {
+            let name = id.to_string();
+            let loc = Loc::of(id.span());
+            if is_reference_name(&name) {
+                return Err(err(id.span(), format!("name `{name}` {RESERVED_HINT}")));
+            }
+            if builtin(&name).is_some() {
+                return Err(err(id.span(), format!("{what} `{name}` shadows the builtin function `{name}`")));
+            }
+            if let Some(prev) = names.get(&name) {
+                return Err(err(
+                    id.span(),
+                    format!("`{name}` is declared twice (first at line {}, column {})", prev.line, prev.column),
+                ));
+            }
+            names.insert(name.clone(), loc);
+            Ok(Decl { name, loc })
+        };
+        let mut last_section: Option<usize> = None;
+        let mut in_body = false;
+        for item in parsed.items {
+            let (k, span, list) = match item {
+                Item::States(s, l) => (0, s, l),
+                Item::Input(s, l) => (1, s, l),
+                Item::Estimated(s, l) => (2, s, l),
+                Item::Known(s, l) => (3, s, l),
+                Item::Gains(s, l) => (4, s, l),
+                Item::Helper(name, params, body) => {
+                    if seen[4].is_none() {
+                        return Err(err(name.span(), "helpers come after the `gains` declaration".into()));
+                    }
+                    if !equations.is_empty() {
+                        return Err(err(name.span(), "helpers must come before the `dot` equations".into()));
+                    }
+                    in_body = true;
+                    let decl = declare(&name, if params.is_some() { "function" } else { "definition" })?;
+                    let params = match params {
+                        None => None,
+                        Some(ps) => {
+                            let mut out: Vec<Decl> = Vec::new();
+                            for p in ps {
+                                let pname = p.to_string();
+                                if out.iter().any(|d| d.name == pname) {
+                                    return Err(err(p.span(), format!("parameter `{pname}` appears twice")));
+                                }
+                                out.push(Decl { name: pname, loc: Loc::of(p.span()) });
+                            }
+                            Some(out)
+                        }
+                    };
+                    helpers.push(Helper { decl, params, body });
+                    continue;
+                }
+                Item::Dot(name, rhs) => {
+                    if seen[4].is_none() {
+                        return Err(err(name.span(), "equations come after the `gains` declaration".into()));
+                    }
+                    in_body = true;
+                    let sname = name.to_string();
+                    let states = seen[0].as_ref().map(|v| v.as_slice()).unwrap_or(&[]);
+                    if !states.iter().any(|d| d.name == sname) {
+                        return Err(err(name.span(), format!("`dot {sname}`: `{sname}` is not a declared state")));
+                    }
+                    if let Some(prev) = equations.iter().find(|e| e.state.name == sname) {
+                        return Err(err(
+                            name.span(),
+                            format!("second equation for `{sname}` (first at line {})", prev.state.loc.line),
+                        ));
+                    }
+                    equations.push(Equation { state: Decl { name: sname, loc: Loc::of(name.span()) }, rhs });
+                    continue;
+                }
+            };
+            if in_body || last_section.is_some_and(|l| l >= k) || (k > 0 && seen[k - 1].is_none()) {
+                let expected = seen.iter().position(|s| s.is_none()).map(|i| SECTIONS[i]).unwrap_or("helpers or equations");
+                return Err(err(span, format!("`{}` is out of order here: expected `{expected}` (order: states, input, estimated, known, gains, helpers, equations)", SECTIONS[k])));
+            }
+            last_section = Some(k);
+            let what = ["state", "input", "estimated parameter", "known constant", "gain"][k];
+            let mut decls = Vec::new();
+            for id in &list {
+                decls.push(declare(id, what)?);
+            }
+            match k {
+                0 if decls.len() < 2 => {
+                    return Err(err(span, format!("a strict-feedback chain needs at least 2 states, found {}", decls.len())));
+                }
+                1 if decls.len() != 1 => {
+                    return Err(err(span, format!("exactly one input is supported, found {}", decls.len())));
+                }
+                _ => {}
+            }
+            seen[k] = Some(decls);
+        }
+        let end = Loc { line: src.lines().count().max(1), column: 1 };
+        let missing = |what: &str| ModelError { file: file.to_string(), loc: end, message: format!("missing `{what}` declaration") };
+        let [states, input, estimated, known, gains] = seen.try_into().map_err(|_| missing("states"))?;
+        let states = states.ok_or_else(|| missing("states"))?;
+        let input = input.ok_or_else(|| missing("input"))?.remove(0);
+        let estimated = estimated.ok_or_else(|| missing("estimated"))?;
+        let known = known.ok_or_else(|| missing("known"))?;
+        let gains = gains.ok_or_else(|| missing("gains"))?;
+        if gains.len() != states.len() {
+            let g0 = gains.first().map(|g| g.loc).unwrap_or(end);
+            return Err(ModelError {
+                file: file.to_string(),
+                loc: g0,
+                message: format!("{} gains declared for {} states: one gain per state", gains.len(), states.len()),
+            });
+        }
+        for s in &states {
+            if !equations.iter().any(|e| e.state.name == s.name) {
+                return Err(ModelError {
+                    file: file.to_string(),
+                    loc: s.loc,
+                    message: format!("state `{}` has no equation `dot {} = …;`", s.name, s.name),
+                });
+            }
+        }
+        // Equations in state order.
+        let mut ordered = Vec::new();
+        for s in &states {
+            if let Some(e) = equations.iter().find(|e| e.state.name == s.name) {
+                ordered.push(e.clone());
+            }
+        }
+        Ok(Model { file: file.to_string(), states, input, estimated, known, gains, helpers, equations: ordered })
+    }
+
+    /// Order of the chain.
+    pub fn order(&self) -> usize {
+        self.states.len()
+    }
+
+    /// Registers the symbols (states, input, estimated, known, gains, r0…rn — in that order, so
+    /// symbol indices are stable) and lowers each equation into the arena.
+    pub fn lower(&self, ar: &mut Arena) -> Result<Lowered, ModelError> {
+        let syms = |ar: &mut Arena, ds: &[Decl]| ds.iter().map(|d| ar.sym(&d.name)).collect::<Vec<_>>();
+        let states = syms(ar, &self.states);
+        let input = ar.sym(&self.input.name);
+        let estimated = syms(ar, &self.estimated);
+        let known = syms(ar, &self.known);
+        let gains = syms(ar, &self.gains);
+        let reference = (0..=self.order()).map(|k| ar.sym(&format!("r{k}"))).collect();
+
+        let mut scope = Scope { file: &self.file, globals: IndexMap::new(), fns: IndexMap::new() };
+        for d in self.states.iter().chain([&self.input]).chain(&self.estimated).chain(&self.known).chain(&self.gains) {
+            let id = ar.sym(&d.name);
+            scope.globals.insert(d.name.clone(), id);
+        }
+        for h in &self.helpers {
+            match &h.params {
+                Some(ps) => {
+                    // Check the body once now (names, arity) with dummy parameters.
+                    let mut locals = IndexMap::new();
+                    for p in ps {
+                        locals.insert(p.name.clone(), ar.num(0.0));
+                    }
+                    scope.check(&h.body, &locals)?;
+                    scope.fns.insert(h.decl.name.clone(), (ps.iter().map(|p| p.name.clone()).collect(), h.body.clone()));
+                }
+                None => {
+                    let id = scope.lower(ar, &h.body, &IndexMap::new(), 0)?;
+                    scope.globals.insert(h.decl.name.clone(), id);
+                }
+            }
+        }
+        let mut rhs = Vec::new();
+        let mut eq_locs = Vec::new();
+        for e in &self.equations {
+            rhs.push(scope.lower(ar, &e.rhs, &IndexMap::new(), 0)?);
+            eq_locs.push(e.state.loc);
+        }
+        if let Some(e) = ar.take_error() {
+            return Err(ModelError { file: self.file.clone(), loc: Loc::default(), message: e.to_string() });
+        }
+        Ok(Lowered { states, input, estimated, known, gains, reference, rhs, eq_locs })
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The whitelist: syn expression → arena
+
+struct Scope<'a> {
+    file: &'a str,
+    globals: IndexMap<String, Id>,
+    fns: IndexMap<String, (Vec<String>, Expr)>,
+}
+
+const MAX_INLINE_DEPTH: usize = 32;
+
+impl Scope<'_> {
+    fn err(&self, span: Span, message: impl Into<String>) -> ModelError {
+        ModelError { file: self.file.to_string(), loc: Loc::of(span), message: message.into() }
+    }
+
+    /// Checks a function body without building it (uses a scratch arena).
+    fn check(&self, e: &Expr, locals: &IndexMap<String, Id>) -> Result<(), ModelError> {
+        let mut scratch = Arena::new();
+        let locals: IndexMap<String, Id> = locals.keys().map(|k| (k.clone(), scratch.num(0.5))).collect();
+        let globals: IndexMap<String, Id> = self.globals.keys().map(|k| (k.clone(), scratch.sym(k))).collect();
+        let s = Scope { file: self.file, globals, fns: self.fns.clone() };
+        s.lower(&mut scratch, e, &locals, 0).map(|_| ())
+    }
+
+    fn lower(&self, ar: &mut Arena, e: &Expr, locals: &IndexMap<String, Id>, depth: usize) -> Result<Id, ModelError> {
+        match e {
+            Expr::Paren(p) => self.lower(ar, &p.expr, locals, depth),
+            Expr::Group(g) => self.lower(ar, &g.expr, locals, depth),
+            Expr::Lit(l) => match &l.lit {
+                Lit::Float(f) => f.base10_parse::<f64>().map(|v| ar.num(v)).map_err(|_| self.err(f.span(), "invalid number")),
+                Lit::Int(i) => {
+                    if !i.suffix().is_empty() {
+                        return Err(self.err(i.span(), format!("number `{i}` has a type suffix: write a plain number")));
+                    }
+                    i.base10_parse::<f64>().map(|v| ar.num(v)).map_err(|_| self.err(i.span(), "invalid number"))
+                }
+                other => Err(self.err(other.span(), "only numeric literals are allowed")),
+            },
+            Expr::Path(p) => {
+                let Some(id) = p.path.get_ident() else {
+                    return Err(self.err(p.span(), "paths are not allowed: use a declared name"));
+                };
+                let name = id.to_string();
+                if let Some(&v) = locals.get(&name) {
+                    return Ok(v);
+                }
+                if let Some(&v) = self.globals.get(&name) {
+                    return Ok(v);
+                }
+                if self.fns.contains_key(&name) || builtin(&name).is_some() {
+                    return Err(self.err(id.span(), format!("`{name}` is a function: call it as `{name}(…)`")));
+                }
+                if is_reference_name(&name) {
+                    return Err(self.err(id.span(), format!("`{name}` {RESERVED_HINT}; the model cannot use it")));
+                }
+                Err(self.err(id.span(), format!("unknown name `{name}` (not declared above this point)")))
+            }
+            Expr::Unary(u) => match u.op {
+                UnOp::Neg(_) => {
+                    let x = self.lower(ar, &u.expr, locals, depth)?;
+                    Ok(ar.neg(x))
+                }
+                UnOp::Deref(t) => Err(self.err(t.span, "`*` with no left operand is a dereference in Rust (a doubled `* *`?)")),
+                UnOp::Not(t) => Err(self.err(t.span, "`!` is not allowed")),
+                _ => Err(self.err(u.span(), "unsupported unary operator")),
+            },
+            Expr::Binary(b) => {
+                let op_span = b.op.span();
+                let f: fn(&mut Arena, Id, Id) -> Id = match b.op {
+                    BinOp::Add(_) => |ar, x, y| ar.add(&[x, y]),
+                    BinOp::Sub(_) => |ar, x, y| ar.sub(x, y),
+                    BinOp::Mul(_) => |ar, x, y| ar.mul(&[x, y]),
+                    BinOp::Div(_) => |ar, x, y| ar.div(x, y),
+                    BinOp::BitXor(_) => {
+                        return Err(self.err(op_span, "`^` is XOR in Rust, not a power: write powi(x, n)"));
+                    }
+                    _ => return Err(self.err(op_span, "operator not allowed: only + - * / and unary -")),
+                };
+                let x = self.lower(ar, &b.left, locals, depth)?;
+                let y = self.lower(ar, &b.right, locals, depth)?;
+                if matches!(b.op, BinOp::Div(_)) && ar.is_zero(y) {
+                    return Err(self.err(op_span, "division by the constant zero"));
+                }
+                Ok(f(ar, x, y))
+            }
+            Expr::Call(c) => {
+                let Expr::Path(p) = &*c.func else {
+                    return Err(self.err(c.func.span(), "only calls of named functions are allowed"));
+                };
+                let Some(fid) = p.path.get_ident() else {
+                    return Err(self.err(p.span(), "paths are not allowed: call a builtin or a model `fn`"));
+                };
+                let name = fid.to_string();
+                let nargs = c.args.len();
+                if let Some((params, body)) = self.fns.get(&name) {
+                    if nargs != params.len() {
+                        return Err(self.err(fid.span(), format!("`{name}` takes {} argument(s), {nargs} given", params.len())));
+                    }
+                    if depth >= MAX_INLINE_DEPTH {
+                        return Err(self.err(fid.span(), format!("`{name}`: helper calls nest too deeply")));
+                    }
+                    let mut inner = IndexMap::new();
+                    for (pn, a) in params.iter().zip(&c.args) {
+                        inner.insert(pn.clone(), self.lower(ar, a, locals, depth)?);
+                    }
+                    return self.lower(ar, body, &inner, depth + 1);
+                }
+                let Some((func, arity)) = builtin(&name) else {
+                    let known: Vec<&str> = Func::ALL.iter().filter(|f| **f != Func::Sech2).map(|f| f.table().name).collect();
+                    return Err(self.err(fid.span(), format!("unknown function `{name}` (builtins: {}, powi; or a model `fn`)", known.join(", "))));
+                };
+                if nargs != arity {
+                    return Err(self.err(fid.span(), format!("`{name}` takes {arity} argument(s), {nargs} given")));
+                }
+                let x = self.lower(ar, &c.args[0], locals, depth)?;
+                match func {
+                    Some(f) => {
+                        if let Some(v) = ar.as_const(x) {
+                            let r = (f.table().eval)(v);
+                            if !r.is_finite() {
+                                return Err(self.err(c.args[0].span(), format!("`{name}({v})` is not a finite number")));
+                            }
+                        }
+                        Ok(ar.call(f, x))
+                    }
+                    None => {
+                        let n = int_literal(&c.args[1]).ok_or_else(|| {
+                            self.err(c.args[1].span(), "the exponent of powi must be an integer literal (e.g. powi(x, 3) or powi(x, -2))")
+                        })?;
+                        Ok(ar.pow(x, n))
+                    }
+                }
+            }
+            Expr::MethodCall(m) => Err(self.err(m.method.span(), format!("method calls are not allowed: write `{}(x)`", m.method))),
+            Expr::Assign(a) => Err(self.err(a.eq_token.span, "`=` inside an expression is an assignment: not allowed")),
+            other => Err(self.err(other.span(), format!("this syntax is not allowed in a model expression ({})", expr_kind(other)))),
+        }
+    }
+}
+
+fn int_literal(e: &Expr) -> Option<i32> {
+    match e {
+        Expr::Lit(l) => match &l.lit {
+            Lit::Int(i) if i.suffix().is_empty() => i.base10_parse::<i32>().ok(),
+            _ => None,
+        },
+        Expr::Unary(u) if matches!(u.op, UnOp::Neg(_)) => int_literal(&u.expr).map(|n| -n),
+        Expr::Paren(p) => int_literal(&p.expr),
+        _ => None,
+    }
+}
+
+fn expr_kind(e: &Expr) -> &'static str {
+    match e {
+        Expr::Array(_) => "array",
+        Expr::Block(_) => "block",
+        Expr::Cast(_) => "cast",
+        Expr::Closure(_) => "closure",
+        Expr::Field(_) => "field access",
+        Expr::If(_) => "if",
+        Expr::Index(_) => "indexing",
+        Expr::Macro(_) => "macro",
+        Expr::Match(_) => "match",
+        Expr::Range(_) => "range",
+        Expr::Reference(_) => "reference",
+        Expr::Tuple(_) => "tuple",
+        _ => "unsupported expression",
+    }
+}

@@ -1,0 +1,451 @@
+//! From output expressions to an ordered straight-line program of single operations.
+//!
+//! Only nodes reachable from the outputs are scheduled (a depth-first walk from the outputs, in
+//! output order, so the program is deterministic and dead nodes never appear). Each node is
+//! computed once (hash-consing already merged equal subexpressions); on top of that:
+//! - a product reuses the largest already-computed product whose factors it contains, and a sum
+//!   the largest already-computed sum whose terms it contains;
+//! - a divisor used by two or more products is inverted once and multiplied (shared
+//!   reciprocals); a divisor used once is divided by directly;
+//! - signs fold into subtraction, and `−(a − b)` is emitted as `b − a`.
+//!
+//! The op counts of `codegen stats` are counted here, on exactly what is emitted.
+
+use crate::expr::{Arena, Func, Id, Node};
+use indexmap::IndexMap;
+
+/// An operand: a temporary, a model symbol (by symbol index), or a literal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Operand {
+    Temp(u32),
+    Sym(u32),
+    Const(f64),
+}
+
+/// One operation; each arithmetic variant is one operation in the counts.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Op {
+    Add(Operand, Operand),
+    Sub(Operand, Operand),
+    Mul(Operand, Operand),
+    Div(Operand, Operand),
+    Neg(Operand),
+    /// `f(z)` for sqrt and the transcendental functions (sech² is lowered to cosh, ·, /).
+    Call(Func, Operand),
+    /// `cosh(z)`, emitted only for sech².
+    Cosh(Operand),
+    /// `z >= 0` (strict: `z > 0`), for domain checks.
+    NonNeg(Operand, bool),
+    /// `a && b` on two booleans.
+    And(Operand, Operand),
+}
+
+/// `let t{dst} = op;`
+#[derive(Clone, Debug, PartialEq)]
+pub struct Instr {
+    pub dst: u32,
+    pub op: Op,
+}
+
+/// A scheduled program.
+#[derive(Clone, Debug, Default)]
+pub struct Program {
+    pub instrs: Vec<Instr>,
+    /// Output name → its operand.
+    pub outputs: Vec<(String, Operand)>,
+    /// The boolean domain flag (all sqrt arguments ≥ 0, ln arguments > 0), if the program has any.
+    pub domain: Option<Operand>,
+    /// Temp numbers that are outputs get the output's name when emitted.
+    pub names: IndexMap<u32, String>,
+}
+
+/// Operation counts of a program.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stats {
+    /// Arithmetic operations, negations and comparisons (function calls not included).
+    pub ops: usize,
+    pub divisions: usize,
+    pub sqrt: usize,
+    pub transcendental: usize,
+}
+
+impl Program {
+    pub fn stats(&self) -> Stats {
+        let mut s = Stats::default();
+        for i in &self.instrs {
+            match &i.op {
+                Op::Add(..) | Op::Sub(..) | Op::Mul(..) | Op::Neg(..) | Op::NonNeg(..) | Op::And(..) => s.ops += 1,
+                Op::Div(..) => {
+                    s.ops += 1;
+                    s.divisions += 1;
+                }
+                Op::Call(Func::Sqrt, _) => s.sqrt += 1,
+                Op::Call(..) | Op::Cosh(_) => s.transcendental += 1,
+            }
+        }
+        s
+    }
+
+    /// Runs the program (for tests: the schedule must compute what the arena says).
+    pub fn run(&self, symbols: &[f64]) -> Vec<(String, f64)> {
+        let mut t: IndexMap<u32, f64> = IndexMap::new();
+        let val = |t: &IndexMap<u32, f64>, o: &Operand| match *o {
+            Operand::Temp(k) => t.get(&k).copied().unwrap_or(f64::NAN),
+            Operand::Sym(k) => symbols.get(k as usize).copied().unwrap_or(f64::NAN),
+            Operand::Const(c) => c,
+        };
+        for i in &self.instrs {
+            let v = match &i.op {
+                Op::Add(a, b) => val(&t, a) + val(&t, b),
+                Op::Sub(a, b) => val(&t, a) - val(&t, b),
+                Op::Mul(a, b) => val(&t, a) * val(&t, b),
+                Op::Div(a, b) => val(&t, a) / val(&t, b),
+                Op::Neg(a) => -val(&t, a),
+                Op::Call(f, a) => (f.table().eval)(val(&t, a)),
+                Op::Cosh(a) => val(&t, a).cosh(),
+                Op::NonNeg(a, strict) => {
+                    let x = val(&t, a);
+                    f64::from(u8::from(if *strict { x > 0.0 } else { x >= 0.0 }))
+                }
+                Op::And(a, b) => f64::from(u8::from(val(&t, a) != 0.0 && val(&t, b) != 0.0)),
+            };
+            t.insert(i.dst, v);
+        }
+        self.outputs.iter().map(|(n, o)| (n.clone(), val(&t, o))).collect()
+    }
+}
+
+struct Scheduler<'a> {
+    ar: &'a mut Arena,
+    prog: Program,
+    memo: IndexMap<Id, Operand>,
+    /// Negated sums already emitted (−S as its own temp).
+    neg_memo: IndexMap<Id, Operand>,
+    next: u32,
+    /// Computed products and sums, by their factor/term lists, for subset reuse.
+    products: Vec<(Vec<Id>, Operand)>,
+    sums: Vec<(Vec<Id>, Operand)>,
+    /// How many live products divide by each base.
+    den_uses: IndexMap<Id, usize>,
+    /// How many live parents each node has.
+    uses: IndexMap<Id, usize>,
+    domain: Vec<Operand>,
+    /// z → sqrt(z) for every live sqrt: z⁻ᵐ is then computed as (1/sqrt z)²ᵐ, a multiply
+    /// instead of a second division.
+    sqrt_of: IndexMap<Id, Id>,
+}
+
+/// Schedules `outputs` (name, expression) into a straight-line program.
+pub fn schedule(ar: &mut Arena, outputs: &[(String, Id)]) -> Program {
+    let mut s = Scheduler {
+        ar,
+        prog: Program::default(),
+        memo: IndexMap::new(),
+        neg_memo: IndexMap::new(),
+        next: 0,
+        products: Vec::new(),
+        sums: Vec::new(),
+        den_uses: IndexMap::new(),
+        uses: IndexMap::new(),
+        domain: Vec::new(),
+        sqrt_of: IndexMap::new(),
+    };
+    s.count_uses(outputs);
+    for (name, id) in outputs {
+        let o = s.emit(*id);
+        let o = match o {
+            // Outputs that are plain symbols or constants still get a named binding.
+            Operand::Temp(k) if !s.prog.names.contains_key(&k) => {
+                s.prog.names.insert(k, name.clone());
+                o
+            }
+            _ => o,
+        };
+        s.prog.outputs.push((name.clone(), o));
+    }
+    let mut dom = s.domain.clone().into_iter();
+    if let Some(first) = dom.next() {
+        let mut acc = first;
+        for d in dom {
+            acc = s.push(Op::And(acc, d));
+        }
+        s.prog.domain = Some(acc);
+    }
+    s.prog
+}
+
+impl Scheduler<'_> {
+    fn count_uses(&mut self, outputs: &[(String, Id)]) {
+        let mut seen: IndexMap<Id, ()> = IndexMap::new();
+        let mut stack: Vec<Id> = outputs.iter().map(|o| o.1).collect();
+        while let Some(id) = stack.pop() {
+            if seen.insert(id, ()).is_some() {
+                continue;
+            }
+            let kids: Vec<Id> = match self.ar.node(id) {
+                Node::Sum(v) | Node::Prod(v) => v.to_vec(),
+                Node::Pow(b, _) => vec![*b],
+                Node::Call(_, z) => vec![*z],
+                _ => vec![],
+            };
+            if let Node::Call(Func::Sqrt, z) = self.ar.node(id) {
+                self.sqrt_of.insert(*z, id);
+            }
+            if let Node::Prod(fs) = self.ar.node(id) {
+                for &f in fs.iter() {
+                    if let Node::Pow(b, k) = self.ar.node(f) {
+                        if *k < 0 {
+                            *self.den_uses.entry(*b).or_insert(0) += 1;
+                        }
+                    }
+                }
+            }
+            for k in kids {
+                *self.uses.entry(k).or_insert(0) += 1;
+                stack.push(k);
+            }
+        }
+    }
+
+    fn push(&mut self, op: Op) -> Operand {
+        let dst = self.next;
+        self.next += 1;
+        self.prog.instrs.push(Instr { dst, op });
+        Operand::Temp(dst)
+    }
+
+    fn emit(&mut self, id: Id) -> Operand {
+        if let Some(&o) = self.memo.get(&id) {
+            return o;
+        }
+        let o = match self.ar.node(id).clone() {
+            Node::Const(b) => Operand::Const(f64::from_bits(b)),
+            Node::Sym(k) => Operand::Sym(k),
+            Node::Call(Func::Sech2, z) => {
+                let zo = self.emit(z);
+                let c = self.push(Op::Cosh(zo));
+                let c2 = self.push(Op::Mul(c, c));
+                self.push(Op::Div(Operand::Const(1.0), c2))
+            }
+            Node::Call(f, z) => {
+                let zo = self.emit(z);
+                if matches!(f, Func::Sqrt | Func::Ln) {
+                    let chk = self.push(Op::NonNeg(zo, f == Func::Ln));
+                    self.domain.push(chk);
+                }
+                self.push(Op::Call(f, zo))
+            }
+            Node::Pow(b, k) => {
+                if k > 0 {
+                    self.power(b, k)
+                } else if let Some(r) = self.via_sqrt(b, k) {
+                    r
+                } else {
+                    let p = self.power(b, -k);
+                    self.push(Op::Div(Operand::Const(1.0), p))
+                }
+            }
+            Node::Sum(ts) => self.sum(&ts, false),
+            Node::Prod(fs) => self.product(id, &fs),
+        };
+        self.memo.insert(id, o);
+        o
+    }
+
+    /// b^k for k ≥ 1 by repeated multiplication, reusing b^(k−1)… when it exists.
+    fn power(&mut self, b: Id, k: i32) -> Operand {
+        let bo = self.emit(b);
+        if k == 1 {
+            return bo;
+        }
+        let p = self.ar.pow(b, k);
+        if let Some(&o) = self.memo.get(&p) {
+            return o;
+        }
+        let o = if k % 2 == 0 {
+            let h = self.power(b, k / 2);
+            self.push(Op::Mul(h, h))
+        } else {
+            let h = self.power(b, k - 1);
+            self.push(Op::Mul(h, bo))
+        };
+        self.memo.insert(p, o);
+        o
+    }
+
+    /// Σ terms (negated when `negate`): positive terms first so that signs become subtractions.
+    fn sum(&mut self, ts: &[Id], negate: bool) -> Operand {
+        // Reuse the largest computed sum contained in this one (only when not negating).
+        let mut rest: Vec<Id> = ts.to_vec();
+        let mut acc: Option<Operand> = None;
+        if !negate {
+            if let Some((sub, o)) = self
+                .sums
+                .iter()
+                .filter(|(s, _)| s.len() >= 2 && s.len() < ts.len() && s.iter().all(|x| ts.contains(x)))
+                .max_by_key(|(s, _)| s.len())
+                .cloned()
+            {
+                rest.retain(|x| !sub.contains(x));
+                acc = Some(o);
+            }
+        }
+        let mut pos: Vec<Operand> = Vec::new();
+        let mut neg: Vec<Operand> = Vec::new();
+        for &t in &rest {
+            let (c, r) = self.ar.split_coef(t);
+            let (sign, mag) = match r {
+                None => (c < 0.0, Operand::Const(c.abs())),
+                Some(r) => {
+                    let mag = if c.abs() == 1.0 {
+                        self.emit(r)
+                    } else {
+                        let k = self.ar.num(c.abs());
+                        let p = self.ar.mul(&[k, r]);
+                        self.emit(p)
+                    };
+                    (c < 0.0, mag)
+                }
+            };
+            if sign != negate { neg.push(mag) } else { pos.push(mag) }
+        }
+        let mut acc = match acc {
+            Some(a) => Some(a),
+            None if !pos.is_empty() => Some(pos.remove(0)),
+            None => None,
+        };
+        for p in pos {
+            acc = Some(match acc {
+                Some(a) => self.push(Op::Add(a, p)),
+                None => p,
+            });
+        }
+        for n in neg {
+            acc = Some(match acc {
+                Some(a) => self.push(Op::Sub(a, n)),
+                None => self.push(Op::Neg(n)),
+            });
+        }
+        let o = acc.unwrap_or(Operand::Const(0.0));
+        if !negate {
+            self.sums.push((ts.to_vec(), o));
+        }
+        o
+    }
+
+    fn product(&mut self, id: Id, fs: &[Id]) -> Operand {
+        let (c, factors): (f64, Vec<Id>) = match self.ar.as_const(fs[0]) {
+            Some(c) => (c, fs[1..].to_vec()),
+            None => (1.0, fs.to_vec()),
+        };
+        // A constant −1 times a sum used only here: emit the sum with flipped signs.
+        if c == -1.0 && factors.len() == 1 {
+            if let Node::Sum(ts) = self.ar.node(factors[0]).clone() {
+                if let Some(&o) = self.neg_memo.get(&factors[0]) {
+                    return o;
+                }
+                if !self.memo.contains_key(&factors[0]) {
+                    let o = self.sum(&ts, true);
+                    self.neg_memo.insert(factors[0], o);
+                    return o;
+                }
+            }
+        }
+        // The non-constant core, reusing the largest computed product it contains.
+        let mut rest = factors.clone();
+        let mut acc: Option<Operand> = None;
+        if let Some((sub, o)) = self
+            .products
+            .iter()
+            .filter(|(s, _)| s.len() >= 2 && s.len() < factors.len() && s.iter().all(|x| factors.contains(x)))
+            .max_by_key(|(s, _)| s.len())
+            .cloned()
+        {
+            rest.retain(|x| !sub.contains(x));
+            acc = Some(o);
+        }
+        let mut num: Vec<Operand> = Vec::new();
+        let mut den: Vec<Operand> = Vec::new();
+        for &f in &rest {
+            match self.ar.node(f).clone() {
+                Node::Pow(b, k) if k < 0 => {
+                    if let Some(r) = self.via_sqrt(b, k) {
+                        num.push(r);
+                    } else if self.den_uses.get(&b).copied().unwrap_or(0) >= 2 {
+                        // Shared reciprocal 1/b, then its power.
+                        let inv = self.ar.pow(b, -1);
+                        let r = self.emit(inv);
+                        num.push(if k == -1 {
+                            r
+                        } else {
+                            let p = self.ar.pow(inv, 1);
+                            let _ = p;
+                            self.power_of_operand(inv, r, -k)
+                        });
+                    } else {
+                        den.push(self.power(b, -k));
+                    }
+                }
+                _ => num.push(self.emit(f)),
+            }
+        }
+        if c.abs() != 1.0 {
+            num.insert(0, Operand::Const(c.abs()));
+        }
+        let mut acc = acc;
+        for n in num {
+            acc = Some(match acc {
+                Some(a) => self.push(Op::Mul(a, n)),
+                None => n,
+            });
+        }
+        let mut dacc: Option<Operand> = None;
+        for d in den {
+            dacc = Some(match dacc {
+                Some(a) => self.push(Op::Mul(a, d)),
+                None => d,
+            });
+        }
+        let mut o = match (acc, dacc) {
+            (Some(a), Some(d)) => self.push(Op::Div(a, d)),
+            (None, Some(d)) => self.push(Op::Div(Operand::Const(1.0), d)),
+            (Some(a), None) => a,
+            (None, None) => Operand::Const(1.0),
+        };
+        if c.abs() == 1.0 && factors.len() >= 2 {
+            self.products.push((factors.clone(), o));
+        }
+        if c < 0.0 {
+            o = self.push(Op::Neg(o));
+        }
+        let _ = id;
+        o
+    }
+
+    /// b^k (k < 0) as (1/sqrt(b))^(−2k) when sqrt(b) is live.
+    fn via_sqrt(&mut self, b: Id, k: i32) -> Option<Operand> {
+        let &s = self.sqrt_of.get(&b)?;
+        let inv = self.ar.pow(s, -1);
+        let r = self.emit(inv);
+        Some(self.power_of_operand(inv, r, -2 * k))
+    }
+
+    /// (1/b)^k given the operand of 1/b.
+    fn power_of_operand(&mut self, inv: Id, r: Operand, k: i32) -> Operand {
+        let p = self.ar.pow(inv, k);
+        if let Some(&o) = self.memo.get(&p) {
+            return o;
+        }
+        let o = if k == 1 {
+            r
+        } else if k % 2 == 0 {
+            let h = self.power_of_operand(inv, r, k / 2);
+            self.push(Op::Mul(h, h))
+        } else {
+            let h = self.power_of_operand(inv, r, k - 1);
+            self.push(Op::Mul(h, r))
+        };
+        self.memo.insert(p, o);
+        o
+    }
+}
