@@ -1,5 +1,7 @@
 //! Simulation of the electrohydraulic servo bench: plant, references, scenarios, runs, reports, plots.
 
+pub mod cli;
+pub mod lawcsv;
 pub mod plant;
 pub mod plot;
 pub mod record;
