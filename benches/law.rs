@@ -1,1 +1,91 @@
-fn main(){}
+//! Law timing: the compiled generated law vs the hand-written reference vs the generator's
+//! interpreter, on the same points; and derivation + emission of the paper model.
+//! Run: `cargo bench --bench law`.
+
+use controller::{Gains, Known, Params, Reference, State};
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+
+fn points() -> Vec<(State, Params, Known, Gains, Reference)> {
+    (0..64)
+        .map(|i| {
+            let t = i as f64 * 0.013;
+            let w = 4.0 * std::f64::consts::PI;
+            let a = 2.0 * std::f64::consts::PI;
+            let (s, c) = (w * t).sin_cos();
+            (
+                State { x1: a * s + 0.01, x2: a * w * c - 0.2, x3: 20.0 * s, x4: 0.05 * c },
+                Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 },
+                Known { ra: 50.0, rb: 1.325, ps: 70.0, a: 1e4 },
+                Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 },
+                Reference { r0: a * s, r1: a * w * c, r2: -a * w * w * s, r3: -a * w.powi(3) * c, r4: a * w.powi(4) * s },
+            )
+        })
+        .collect()
+}
+
+const MODEL: &str = include_str!("../controller/models/ehs.model");
+
+fn bench(c: &mut Criterion) {
+    let pts = points();
+    let mut g = c.benchmark_group("law per evaluation");
+    g.throughput(criterion::Throughput::Elements(pts.len() as u64));
+    g.bench_function("generated (raw)", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (x, th, k, gn, r) in &pts {
+                acc += controller::law::generated::law(&black_box(*x).to_array(), &th.to_array(), &k.to_array(), &gn.to_array(), &r.to_array()).u;
+            }
+            acc
+        })
+    });
+    g.bench_function("generated (checked API)", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (x, th, k, gn, r) in &pts {
+                acc += controller::evaluate(black_box(x), th, k, gn, r).out.u;
+            }
+            acc
+        })
+    });
+    g.bench_function("hand-written reference", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (x, th, k, gn, r) in &pts {
+                acc += controller::reference::law(black_box(x), th, k, gn, r).u;
+            }
+            acc
+        })
+    });
+    let d = codegen::Derived::from_source("ehs.model", MODEL).expect("paper model derives");
+    let outs = codegen::law_outputs(&d.law);
+    let last = outs.iter().map(|o| o.1).max().expect("outputs");
+    let syms: Vec<Vec<f64>> = pts
+        .iter()
+        .map(|(x, th, k, gn, r)| {
+            let mut v: Vec<f64> = x.to_array().to_vec();
+            v.push(0.0); // u
+            v.extend(th.to_array());
+            v.extend(k.to_array());
+            v.extend(gn.to_array());
+            v.extend(r.to_array());
+            v
+        })
+        .collect();
+    g.bench_function("interpreter (arena)", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for s in &syms {
+                acc += d.arena.eval_all(last, black_box(s))[d.law.u.index()];
+            }
+            acc
+        })
+    });
+    g.finish();
+    c.bench_function("derive + emit paper model", |b| {
+        b.iter(|| codegen::generate_source("ehs.model", black_box(MODEL)).expect("generates"))
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -54,10 +54,11 @@ fn split_factor(ar: &mut Arena, f: Id, x: Id) -> (Id, Id, Option<Id>) {
     let mut b = Vec::new();
     let mut bad = None;
     for t in terms {
+        // x or x^k (k ≥ 1), alone or as a factor of a product, carries x.
+        let carries = |f: Id| f == x || matches!(ar.node(f), Node::Pow(b, k) if *b == x && *k >= 1);
         let has_factor = match ar.node(t) {
-            _ if t == x => true,
-            Node::Prod(fs) => fs.contains(&x),
-            _ => false,
+            Node::Prod(fs) => fs.iter().any(|&f| carries(f)),
+            _ => carries(t),
         };
         if has_factor {
             b.push(ar.div(t, x));
@@ -155,7 +156,7 @@ pub fn derive(model: &Model, ar: &mut Arena) -> Result<Law, ModelError> {
     let neg_c0 = ar.neg(c0);
     let u = ar.div(neg_c0, d);
     if let Some(x) = ar.take_error() {
-        return Err(err(Loc::default(), x.to_string()));
+        return Err(err(low.eq_locs[last], format!("deriving the law: {x}")));
     }
     Ok(Law { lowered: low, alpha, e, b, u, d })
 }

@@ -269,6 +269,16 @@ impl Arena {
             }
             match self.split_coef(t) {
                 (c, None) => constant += c,
+                // c·(a + b) → c·a + c·b: constants distribute over sums, so that s − s = 0
+                // and like terms meet across nesting.
+                (c, Some(rest)) if matches!(self.node(rest), Node::Sum(_)) => {
+                    let Node::Sum(inner) = self.node(rest).clone() else { continue };
+                    let k = self.num(c);
+                    for &it in inner.iter().rev() {
+                        let scaled = self.mul(&[k, it]);
+                        stack.push(scaled);
+                    }
+                }
                 (c, Some(rest)) => *coefs.entry(rest).or_insert(0.0) += c,
             }
         }

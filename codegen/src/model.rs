@@ -252,6 +252,9 @@ impl Model {
             if is_reference_name(&name) {
                 return Err(err(id.span(), format!("name `{name}` {RESERVED_HINT}")));
             }
+            if name.starts_with("in_") {
+                return Err(err(id.span(), format!("name `{name}`: the prefix `in_` is reserved for the generated functions' parameters")));
+            }
             if builtin(&name).is_some() {
                 return Err(err(id.span(), format!("{what} `{name}` shadows the builtin function `{name}`")));
             }
@@ -445,18 +448,38 @@ impl Scope<'_> {
     /// Checks a function body without building it (uses a scratch arena).
     fn check(&self, e: &Expr, locals: &IndexMap<String, Id>) -> Result<(), ModelError> {
         let mut scratch = Arena::new();
-        let locals: IndexMap<String, Id> = locals.keys().map(|k| (k.clone(), scratch.num(0.5))).collect();
+        // Parameters become fresh symbols (names no model symbol can have), so the body is
+        // checked for names and arity without being evaluated at a dummy value.
+        let locals: IndexMap<String, Id> = locals.keys().map(|k| (k.clone(), scratch.sym(&format!("{k}#param")))).collect();
         let globals: IndexMap<String, Id> = self.globals.keys().map(|k| (k.clone(), scratch.sym(k))).collect();
         let s = Scope { file: self.file, globals, fns: self.fns.clone() };
         s.lower(&mut scratch, e, &locals, 0).map(|_| ())
     }
 
     fn lower(&self, ar: &mut Arena, e: &Expr, locals: &IndexMap<String, Id>, depth: usize) -> Result<Id, ModelError> {
+        let id = self.lower_inner(ar, e, locals, depth)?;
+        // Constant folding that overflowed is reported at the innermost expression that did it.
+        match ar.take_error() {
+            Some(err) => Err(self.err(e.span(), err.to_string())),
+            None => Ok(id),
+        }
+    }
+
+    fn lower_inner(&self, ar: &mut Arena, e: &Expr, locals: &IndexMap<String, Id>, depth: usize) -> Result<Id, ModelError> {
         match e {
             Expr::Paren(p) => self.lower(ar, &p.expr, locals, depth),
             Expr::Group(g) => self.lower(ar, &g.expr, locals, depth),
             Expr::Lit(l) => match &l.lit {
-                Lit::Float(f) => f.base10_parse::<f64>().map(|v| ar.num(v)).map_err(|_| self.err(f.span(), "invalid number")),
+                Lit::Float(f) => {
+                    if !f.suffix().is_empty() {
+                        return Err(self.err(f.span(), format!("number `{f}` has a type suffix: write a plain number")));
+                    }
+                    let v = f.base10_parse::<f64>().map_err(|_| self.err(f.span(), "invalid number"))?;
+                    if !v.is_finite() {
+                        return Err(self.err(f.span(), format!("number `{f}` is not a finite number (beyond f64 range)")));
+                    }
+                    Ok(ar.num(v))
+                }
                 Lit::Int(i) => {
                     if !i.suffix().is_empty() {
                         return Err(self.err(i.span(), format!("number `{i}` has a type suffix: write a plain number")));
