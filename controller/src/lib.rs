@@ -3,6 +3,7 @@
 pub mod identifier;
 pub mod law;
 pub mod reference;
+pub mod step;
 pub mod types;
 
 pub use law::{evaluate, plant_rhs, Evaluation, LawStatus};

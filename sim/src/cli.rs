@@ -13,6 +13,16 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Run a scenario (bundled name or TOML path): writes timeseries.csv, report.json and figures.
+    Run {
+        /// Bundled scenario name (see `ehs scenarios`) or a path to a scenario file.
+        scenario: String,
+        /// Output directory (default: out/SCENARIO).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// List the bundled scenarios.
+    Scenarios,
     /// Evaluate the compiled generated law row by row (columns: x1..x4, wa..pc, ra, rb, Ps, a, rho1..rho4, r0..r4).
     Law {
         #[arg(long)]
@@ -35,12 +45,81 @@ fn law(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
     res.map(|_| ()).map_err(|e| format!("{}: {e}", input.display()))
 }
 
+/// Runs one scenario into `dir` and returns its report.
+fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::Report), String> {
+    use crate::scenario::{ControllerMode, Scenario};
+    let sc = Scenario::load(name).map_err(|e| e.to_string())?;
+    let check = sc.sampling_check();
+    if let Some(w) = &check.warning {
+        eprintln!("warning: {}: {w}", sc.name);
+    }
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let label = sc.name.clone();
+    let started = std::time::Instant::now();
+    let res = crate::run::run(&sc, |f| {
+        eprint!("\r{label}: {:3.0}% ", 100.0 * f);
+    })
+    .map_err(|e| format!("{}: {e}", sc.name))?;
+    eprintln!("\r{label}: done in {:.1} s ({} steps)", started.elapsed().as_secs_f64(), res.stats.steps);
+    let csv = dir.join("timeseries.csv");
+    crate::record::write_csv(&csv, &res.samples).map_err(|e| e.to_string())?;
+    let report = crate::report::Report::compute(&res.samples, res.step_time, &crate::report::ReportConfig::default())
+        .map_err(|e| e.to_string())?;
+    let json = serde_json::json!({
+        "scenario": sc.name,
+        "description": sc.description,
+        "origin": sc.origin,
+        "sampling_check": { "margin": check.margin, "omega_n": check.omega_n, "damping": check.damping, "warning": check.warning },
+        "stats": res.stats,
+        "report": report,
+    });
+    let json_path = dir.join("report.json");
+    let text = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
+    std::fs::write(&json_path, text).map_err(|e| format!("{}: {e}", json_path.display()))?;
+    let figs = match sc.controller.mode {
+        ControllerMode::Adaptive => crate::plot::write_figures(dir, &sc.name, &res.samples, res.step_time),
+        ControllerMode::Fixed => crate::plot::write_non_adaptive_figures(dir, &sc.name, &res.samples, res.step_time),
+    }
+    .map_err(|e| e.to_string())?;
+    println!("{}: {} samples -> {}", sc.name, res.samples.len(), dir.display());
+    println!("  {}\n  {}", csv.display(), json_path.display());
+    for f in figs {
+        println!("  {}", f.display());
+    }
+    Ok((sc.name, report))
+}
+
+/// The paper's experiment: the adaptive run (Figs. 4–7) and the non-adaptive one (Figs. 8–9).
+fn paper() -> Result<(), String> {
+    let mut reports = Vec::new();
+    for name in ["paper-adaptive", "paper-nonadaptive"] {
+        reports.push(run_one(name, &PathBuf::from("out").join(name))?);
+    }
+    let rows: Vec<(&str, &crate::report::Report)> = reports.iter().map(|(n, r)| (n.as_str(), r)).collect();
+    let table = crate::report::table(&rows);
+    println!("\n{table}");
+    std::fs::write("out/summary.md", &table).map_err(|e| format!("out/summary.md: {e}"))?;
+    println!("table written to out/summary.md");
+    Ok(())
+}
+
 /// Entry point of `ehs` (and of the root package's binary).
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let res = match &cli.cmd {
         Some(Cmd::Law { input, output }) => law(input, output.as_ref()),
-        None => Err("no subcommand yet".to_string()),
+        Some(Cmd::Run { scenario, out }) => {
+            let stem = std::path::Path::new(scenario).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| scenario.clone());
+            let dir = out.clone().unwrap_or_else(|| PathBuf::from("out").join(stem));
+            run_one(scenario, &dir).map(|(_, r)| println!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
+        }
+        Some(Cmd::Scenarios) => {
+            for n in crate::scenario::bundled_names() {
+                println!("{n}");
+            }
+            Ok(())
+        }
+        None => paper(),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,

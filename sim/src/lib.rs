@@ -6,5 +6,6 @@ pub mod plant;
 pub mod plot;
 pub mod record;
 pub mod report;
+pub mod run;
 pub mod signals;
 pub mod scenario;

@@ -1,1 +1,605 @@
-//! (in progress)
+//! The simulated bench: the plant of law.md eq. (10) with its TRUE parameters, integrated by RK4
+//! with the valve command held constant over each step (zero-order hold), and its sensors.
+//!
+//! This module owns: the true parameters as functions of time (load steps, bulk modulus drifting
+//! with oil temperature, friction rising with load, supply pressure), the RK4 integrator, and the
+//! measurement model (seeded Gaussian noise and quantisation per channel).
+//! It does not own: the right-hand side itself (a generic `F`, in the real run the generated plant
+//! function), the controller, the valve limits, or where the numbers come from (see `scenario`).
+//!
+//! Units are those of law.md: cm, daN, bar, s, rad, V.
+//!
+//! # Time-varying truth
+//! With θ0 = (wa0, wb0, wc0, pa0, pb0, pc0) the nominal true parameters, L(t) the load factor,
+//! b(t) the bulk-modulus ratio β(t)/β0 and s(t) the supply factor:
+//!
+//! ```text
+//! wa = wa0                          (Dm/J: does not change)
+//! wb = wb0 · (1 + k · (L(t) − 1))   (friction rises with load; k = friction_load_coupling)
+//! wc = wc0 · L(t)                   (T_L/J)
+//! pa = pa0 · b(t),  pb = pb0 · b(t),  pc = pc0 · b(t)     (all ∝ β)
+//! Ps = Ps0 · s(t)                   (the plant's own Ps; the controller keeps its nominal one)
+//! ```
+//!
+//! The friction law is an assumption: the paper reports that ŵb "converges toward a higher value
+//! since the friction coefficient increases with load" and gives no number; with k = 0 the truth
+//! is the pure eq. (10) model with a load step on wc only.
+//!
+//! # Discontinuities
+//! Parameters are evaluated at every RK4 stage time. Piecewise-constant schedules (a load step)
+//! must switch exactly at a sample boundary even though the accumulated time carries rounding, so
+//! the first stage of a step [t, t+h] reads the parameters just after t (at t + [`TIME_EPS`]) and
+//! the last stage reads them just before t + h (at t + h − [`TIME_EPS`]). A step at 12.24 s with
+//! h = 1e-4 s therefore acts from the step that starts at 12.24 s on, and the step that ends there
+//! is integrated with the old load throughout. For continuous schedules the shift is negligible.
+//!
+//! # Stiffness near |P_L| = Ps
+//! ∂ẋ3/∂x3 contains −pa·x4·sigm(x4)/(2g), which goes to −∞ as g = sqrt(Ps − x3·sigm(x4)) → 0:
+//! with the valve wide open the load pressure settles a fraction of a millibar below Ps and
+//! explicit RK4 at 0.1 ms is unstable there; its first overshoot leaves the sqrt domain and the
+//! state turns NaN. Such a step is split in halves recursively ([`PlantConfig::max_halvings`]),
+//! which is ordinary step-size control triggered by the domain violation; `split_steps()` counts
+//! the control steps that needed it, so a report can say so.
+//!
+//! # Pressure limit (optional, `PlantConfig::pressure_limit`)
+//! Eq. (10) lets x3 leave [−Ps, Ps]: when the motor overruns a closing valve, −pc·x2 pumps x3
+//! past ∓Ps, where g is imaginary and no step size helps (the generated plant function returns
+//! NaN). A real bench cannot exceed its supply pressure (relief valve) nor go below tank
+//! (cavitation), so with the limit on, every RK4 stage evaluates the rhs at x3 clamped to
+//! [−Ps, Ps] and the state after each step is clamped likewise (a projection: an ideal relief /
+//! anti-cavitation model, not part of the paper's model). Inside the range the plant is the bare
+//! eq. (10); `limited_steps()` counts the steps where the clamp acted.
+
+use controller::{Known, Params, State};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use std::fmt;
+
+/// Time tolerance \[s\] used to take left/right limits of piecewise-constant schedules at sample
+/// boundaries despite rounding in the accumulated time. Much smaller than any sample time used.
+pub const TIME_EPS: f64 = 1e-9;
+
+/// Default RK4 step = control period \[s\] (the paper's 0.1 ms).
+pub const DEFAULT_STEP: f64 = 1e-4;
+
+/// Default [`PlantConfig::max_halvings`]: down to h/65536.
+pub const DEFAULT_MAX_HALVINGS: u32 = 16;
+
+/// A dimensionless factor as a function of time, f(t).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Schedule {
+    /// Piecewise constant: 1.0 before the first point; from time tᵢ on, the factor fᵢ of the
+    /// last point with tᵢ ≤ t. Points `(time [s], factor)`, times non-decreasing. Factors are
+    /// absolute (relative to nominal), not cumulative. Empty: constant 1.
+    Steps(Vec<(f64, f64)>),
+    /// Piecewise linear through the points `(time [s], factor)`, held constant before the first
+    /// and after the last point. Times non-decreasing (two equal times make a jump). Empty:
+    /// constant 1.
+    Linear(Vec<(f64, f64)>),
+}
+
+impl Default for Schedule {
+    fn default() -> Self {
+        Schedule::Steps(Vec::new())
+    }
+}
+
+impl Schedule {
+    /// The constant schedule f(t) = 1.
+    pub fn constant() -> Self {
+        Schedule::default()
+    }
+
+    /// The points of the schedule.
+    pub fn points(&self) -> &[(f64, f64)] {
+        match self {
+            Schedule::Steps(p) | Schedule::Linear(p) => p,
+        }
+    }
+
+    /// f(t).
+    pub fn value(&self, t: f64) -> f64 {
+        match self {
+            Schedule::Steps(p) => {
+                let mut f = 1.0;
+                for &(ti, fi) in p {
+                    if ti <= t {
+                        f = fi;
+                    } else {
+                        break;
+                    }
+                }
+                f
+            }
+            Schedule::Linear(p) => {
+                let (Some(first), Some(last)) = (p.first(), p.last()) else {
+                    return 1.0;
+                };
+                if t < first.0 {
+                    return first.1;
+                }
+                if t >= last.0 {
+                    return last.1;
+                }
+                // first index with time > t; exists since t < last.0
+                let i = p.partition_point(|&(ti, _)| ti <= t);
+                let (t0, f0) = p[i - 1];
+                let (t1, f1) = p[i];
+                if t1 > t0 {
+                    f0 + (f1 - f0) * (t - t0) / (t1 - t0)
+                } else {
+                    f1
+                }
+            }
+        }
+    }
+
+    /// Largest value the schedule takes over all time (1.0 counts for `Steps` before the first
+    /// point).
+    pub fn max(&self) -> f64 {
+        let init = match self {
+            Schedule::Steps(_) => 1.0,
+            Schedule::Linear(p) => p.first().map_or(1.0, |x| x.1),
+        };
+        self.points().iter().fold(init, |m, &(_, f)| m.max(f))
+    }
+
+    /// Smallest value the schedule takes over all time.
+    pub fn min(&self) -> f64 {
+        let init = match self {
+            Schedule::Steps(_) => 1.0,
+            Schedule::Linear(p) => p.first().map_or(1.0, |x| x.1),
+        };
+        self.points().iter().fold(init, |m, &(_, f)| m.min(f))
+    }
+
+    /// Checks finite values, non-decreasing times and factors > 0. The error says which point.
+    pub fn validate(&self) -> Result<(), String> {
+        let p = self.points();
+        for (i, &(t, f)) in p.iter().enumerate() {
+            if !t.is_finite() || !f.is_finite() {
+                return Err(format!("point {i} ({t}, {f}) is not finite"));
+            }
+            if f <= 0.0 {
+                return Err(format!("point {i}: factor {f} must be > 0"));
+            }
+            if i > 0 && t < p[i - 1].0 {
+                return Err(format!(
+                    "point {i}: time {t} s is before the previous point's {} s",
+                    p[i - 1].0
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Sensor model: y_i = q_i · round((x_i + σ_i·n_i) / q_i), n_i ~ N(0, 1) independent, drawn
+/// from a `StdRng` seeded with `seed`. Four normal numbers are drawn at every measurement
+/// whatever σ is, so the noise sequence of one channel does not depend on the others' settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NoiseConfig {
+    /// Standard deviation per channel: x1 \[rad\], x2 [rad/s], x3 \[bar\], x4 \[cm²\]. 0 = noise-free.
+    pub sigma: [f64; 4],
+    /// Quantisation step per channel, same units. 0 = no quantisation.
+    pub quantum: [f64; 4],
+    /// Seed of the measurement noise generator.
+    pub seed: u64,
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        NoiseConfig {
+            sigma: [0.0; 4],
+            quantum: [0.0; 4],
+            seed: 0,
+        }
+    }
+}
+
+/// Everything the plant needs besides its initial state and right-hand side.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlantConfig {
+    /// Nominal true parameters θ0 (before any schedule acts).
+    pub params: Params,
+    /// The plant's own constants ra, rb, Ps0, a (Ps is scaled by `supply`).
+    pub known: Known,
+    /// Load factor L(t) on wc (the paper: `Steps([(12.24, 10.0)])`).
+    pub load: Schedule,
+    /// Bulk-modulus ratio β(t)/β0 on pa, pb, pc (oil temperature).
+    pub beta: Schedule,
+    /// Supply-pressure factor on Ps.
+    pub supply: Schedule,
+    /// k in wb = wb0·(1 + k·(L − 1)) \[dimensionless\]; 0 = friction independent of load.
+    pub friction_load_coupling: f64,
+    /// Sensor noise and quantisation.
+    pub noise: NoiseConfig,
+    /// Where an RK4 step yields a non-finite state (a stage beyond the rhs's domain, e.g.
+    /// x3·sigm(x4) > Ps where g is imaginary), the step is split in halves, recursively, at most
+    /// this many times (h/2^n), before `step` reports `NonFinite`. 0 = never split.
+    pub max_halvings: u32,
+    /// Hold the load pressure within the physical range |x3| ≤ Ps (the plant's actual Ps):
+    /// ideal relief and anti-cavitation valves. Eq. (10) has no such limit; see the module doc.
+    /// `false` = the bare eq. (10).
+    pub pressure_limit: bool,
+}
+
+impl PlantConfig {
+    /// A plant with constant parameters and perfect sensors.
+    pub fn constant(params: Params, known: Known) -> Self {
+        PlantConfig {
+            params,
+            known,
+            load: Schedule::constant(),
+            beta: Schedule::constant(),
+            supply: Schedule::constant(),
+            friction_load_coupling: 0.0,
+            noise: NoiseConfig::default(),
+            max_halvings: DEFAULT_MAX_HALVINGS,
+            pressure_limit: false,
+        }
+    }
+
+    /// True parameters θ(t) (exact evaluation of the schedules at t).
+    pub fn truth_at(&self, t: f64) -> Params {
+        let p = &self.params;
+        let load = self.load.value(t);
+        let b = self.beta.value(t);
+        Params {
+            wa: p.wa,
+            wb: p.wb * (1.0 + self.friction_load_coupling * (load - 1.0)),
+            wc: p.wc * load,
+            pa: p.pa * b,
+            pb: p.pb * b,
+            pc: p.pc * b,
+        }
+    }
+
+    /// The plant's constants at t (Ps scaled by the supply schedule).
+    pub fn known_at(&self, t: f64) -> Known {
+        Known {
+            ps: self.known.ps * self.supply.value(t),
+            ..self.known
+        }
+    }
+
+    /// Checks the configuration; the message names the offending field.
+    pub fn validate(&self) -> Result<(), PlantError> {
+        let bad = |what: String| Err(PlantError::Config(what));
+        for (name, v) in ["wa", "wb", "wc", "pa", "pb", "pc"]
+            .iter()
+            .zip(self.params.to_array())
+        {
+            if !v.is_finite() {
+                return bad(format!("params.{name} = {v} is not finite"));
+            }
+        }
+        for (name, v) in ["ra", "rb", "ps", "a"].iter().zip(self.known.to_array()) {
+            if !v.is_finite() {
+                return bad(format!("known.{name} = {v} is not finite"));
+            }
+        }
+        for (name, s) in [
+            ("load", &self.load),
+            ("beta", &self.beta),
+            ("supply", &self.supply),
+        ] {
+            if let Err(e) = s.validate() {
+                return bad(format!("{name} schedule: {e}"));
+            }
+        }
+        if !self.friction_load_coupling.is_finite() {
+            return bad("friction_load_coupling is not finite".into());
+        }
+        for i in 0..4 {
+            let (s, q) = (self.noise.sigma[i], self.noise.quantum[i]);
+            if !(s.is_finite() && s >= 0.0) {
+                return bad(format!("noise.sigma[{i}] = {s} must be finite and ≥ 0"));
+            }
+            if !(q.is_finite() && q >= 0.0) {
+                return bad(format!("noise.quantum[{i}] = {q} must be finite and ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What can go wrong in the plant.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PlantError {
+    /// The configuration is unusable; the text names the field and the rule.
+    Config(String),
+    /// `step` was given a step h \[s\] that is not finite and > 0.
+    BadStep { h: f64 },
+    /// `step` was given a command u \[V\] that is not finite.
+    BadInput { t: f64, u: f64 },
+    /// The state became NaN or infinite during the step starting at t \[s\] (e.g. x3 beyond Ps
+    /// makes g imaginary); the state is left at its last finite value.
+    NonFinite { t: f64, state: State },
+}
+
+impl fmt::Display for PlantError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PlantError::Config(m) => write!(f, "plant configuration: {m}"),
+            PlantError::BadStep { h } => write!(f, "plant step h = {h} s must be finite and > 0"),
+            PlantError::BadInput { t, u } => {
+                write!(f, "plant command u = {u} V at t = {t} s is not finite")
+            }
+            PlantError::NonFinite { t, state } => write!(
+                f,
+                "plant state became non-finite in the step from t = {t} s (last state x1={}, x2={}, x3={}, x4={})",
+                state.x1, state.x2, state.x3, state.x4
+            ),
+        }
+    }
+}
+
+impl std::error::Error for PlantError {}
+
+/// The bench. `F(x, θ, known, u) -> dx/dt` is the right-hand side of eq. (10) (the generated
+/// plant function in real runs).
+pub struct Plant<F> {
+    config: PlantConfig,
+    rhs: F,
+    x: State,
+    t: f64,
+    /// Kahan compensation of the accumulated time.
+    t_comp: f64,
+    steps: u64,
+    split_steps: u64,
+    substeps: u64,
+    limited_steps: u64,
+    rng: StdRng,
+}
+
+fn axpy(x: &State, a: f64, k: &State) -> State {
+    State {
+        x1: x.x1 + a * k.x1,
+        x2: x.x2 + a * k.x2,
+        x3: x.x3 + a * k.x3,
+        x4: x.x4 + a * k.x4,
+    }
+}
+
+fn all_finite(x: &State) -> bool {
+    x.to_array().iter().all(|v| v.is_finite())
+}
+
+impl<F> Plant<F>
+where
+    F: Fn(&State, &Params, &Known, f64) -> State,
+{
+    /// A plant at t = 0 in state `x0`. Fails if the configuration does not validate or x0 is
+    /// not finite.
+    pub fn new(config: &PlantConfig, x0: State, rhs: F) -> Result<Self, PlantError> {
+        config.validate()?;
+        if !all_finite(&x0) {
+            return Err(PlantError::Config(format!(
+                "initial state {x0:?} is not finite"
+            )));
+        }
+        Ok(Plant {
+            rng: StdRng::seed_from_u64(config.noise.seed),
+            config: config.clone(),
+            rhs,
+            x: x0,
+            t: 0.0,
+            t_comp: 0.0,
+            steps: 0,
+            split_steps: 0,
+            substeps: 0,
+            limited_steps: 0,
+        })
+    }
+
+    /// One RK4 step of length h \[s\] with u \[V\] held over it (zero-order hold). Parameters and
+    /// constants are evaluated at each stage time (see the module doc for the limits taken at
+    /// the ends of the step).
+    pub fn step(&mut self, u: f64, h: f64) -> Result<(), PlantError> {
+        if !(h.is_finite() && h > 0.0) {
+            return Err(PlantError::BadStep { h });
+        }
+        if !u.is_finite() {
+            return Err(PlantError::BadInput { t: self.t, u });
+        }
+        let x = self.x;
+        let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings)
+        else {
+            return Err(PlantError::NonFinite {
+                t: self.t,
+                state: x,
+            });
+        };
+        if pieces > 1 {
+            self.split_steps += 1;
+            self.substeps += u64::from(pieces);
+        }
+        let k_end = self.config.known_at(self.t + h - TIME_EPS.min(h / 4.0));
+        self.x = match self.limited(&next, &k_end) {
+            Some(xl) => {
+                self.limited_steps += 1;
+                xl
+            }
+            None => next,
+        };
+        // Kahan summation keeps t = n·h to the last bit over millions of steps.
+        let y = h - self.t_comp;
+        let s = self.t + y;
+        self.t_comp = (s - self.t) - y;
+        self.t = s;
+        self.steps += 1;
+        Ok(())
+    }
+
+    /// x with x3 clamped to ±Ps when the pressure limit is on (`None` if nothing changed).
+    fn limited(&self, x: &State, k: &Known) -> Option<State> {
+        if self.config.pressure_limit && x.x3.abs() > k.ps {
+            Some(State {
+                x3: x.x3.clamp(-k.ps, k.ps),
+                ..*x
+            })
+        } else {
+            None
+        }
+    }
+
+    fn eval(&self, x: &State, p: &Params, k: &Known, u: f64) -> State {
+        match self.limited(x, k) {
+            Some(xl) => (self.rhs)(&xl, p, k, u),
+            None => (self.rhs)(x, p, k, u),
+        }
+    }
+
+    /// One classical RK4 step from (x, t) of length h with u held.
+    fn rk4(&self, x: &State, t: f64, h: f64, u: f64) -> State {
+        let c = &self.config;
+        let eps = TIME_EPS.min(h / 4.0);
+        // stage times: right limit at t, midpoint, left limit at t + h
+        let (t1, t2, t4) = (t + eps, t + 0.5 * h, t + h - eps);
+        let (p1, k1c) = (c.truth_at(t1), c.known_at(t1));
+        let (p2, k2c) = (c.truth_at(t2), c.known_at(t2));
+        let (p4, k4c) = (c.truth_at(t4), c.known_at(t4));
+        let k1 = self.eval(x, &p1, &k1c, u);
+        let k2 = self.eval(&axpy(x, 0.5 * h, &k1), &p2, &k2c, u);
+        let k3 = self.eval(&axpy(x, 0.5 * h, &k2), &p2, &k2c, u);
+        let k4 = self.eval(&axpy(x, h, &k3), &p4, &k4c, u);
+        let w = h / 6.0;
+        State {
+            x1: x.x1 + w * (k1.x1 + 2.0 * k2.x1 + 2.0 * k3.x1 + k4.x1),
+            x2: x.x2 + w * (k1.x2 + 2.0 * k2.x2 + 2.0 * k3.x2 + k4.x2),
+            x3: x.x3 + w * (k1.x3 + 2.0 * k2.x3 + 2.0 * k3.x3 + k4.x3),
+            x4: x.x4 + w * (k1.x4 + 2.0 * k2.x4 + 2.0 * k3.x4 + k4.x4),
+        }
+    }
+
+    /// RK4 over [t, t+h], halving the step (at most `depth` times) where a stage leaves the
+    /// rhs's domain. Returns the end state and the number of RK4 pieces used.
+    fn integrate(&self, x: &State, t: f64, h: f64, u: f64, depth: u32) -> Option<(State, u32)> {
+        let next = self.rk4(x, t, h, u);
+        if all_finite(&next) {
+            return Some((next, 1));
+        }
+        if depth == 0 {
+            return None;
+        }
+        let (mid, n1) = self.integrate(x, t, 0.5 * h, u, depth - 1)?;
+        let (end, n2) = self.integrate(&mid, t + 0.5 * h, 0.5 * h, u, depth - 1)?;
+        Some((end, n1 + n2))
+    }
+
+    /// Control steps whose RK4 step had to be split (see [`PlantConfig::max_halvings`]).
+    pub fn split_steps(&self) -> u64 {
+        self.split_steps
+    }
+
+    /// Steps after which the pressure limit clamped x3 (see [`PlantConfig::pressure_limit`]).
+    pub fn limited_steps(&self) -> u64 {
+        self.limited_steps
+    }
+
+    /// Total RK4 pieces used by the split steps.
+    pub fn substeps(&self) -> u64 {
+        self.substeps
+    }
+
+    /// True state at `time()`.
+    pub fn state(&self) -> State {
+        self.x
+    }
+
+    /// Current time \[s\].
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// Number of steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// True parameters in force from t on (schedules read at t + [`TIME_EPS`], so
+    /// `truth(time())` at the sample where a load step happens already shows the new load).
+    pub fn truth(&self, t: f64) -> Params {
+        self.config.truth_at(t + TIME_EPS)
+    }
+
+    /// The plant's constants (ra, rb, its actual Ps, a) in force from `time()` on.
+    pub fn known(&self) -> Known {
+        self.config.known_at(self.t + TIME_EPS)
+    }
+
+    /// The configuration the plant was built with.
+    pub fn config(&self) -> &PlantConfig {
+        &self.config
+    }
+
+    /// Sensor readings of the current state: noise then quantisation per channel (see
+    /// [`NoiseConfig`]). Advances the noise generator.
+    pub fn measure(&mut self) -> State {
+        let x = self.x.to_array();
+        let n = &self.config.noise;
+        let mut y = [0.0; 4];
+        for i in 0..4 {
+            let z: f64 = self.rng.sample(StandardNormal);
+            let v = x[i] + n.sigma[i] * z;
+            y[i] = if n.quantum[i] > 0.0 {
+                n.quantum[i] * (v / n.quantum[i]).round()
+            } else {
+                v
+            };
+        }
+        State::from_array(y)
+    }
+}
+
+/// The state on which eq. (10) with parameters θ and constants `k` follows the reference exactly
+/// at this instant (all backstepping errors zero with exact estimates):
+///
+/// ```text
+/// x1 = r0,  x2 = r1,  x3 = (r2 + wb·r1 + wc)/wa,
+/// x4 solves pa·x4·sqrt(Ps − x3·sigm(x4)) = ẋ3 + pb·x3 + pc·x2,  ẋ3 = (r3 + wb·r2)/wa
+/// ```
+///
+/// (x4 by bisection). Starting a run here avoids the start-up transient of a reference whose
+/// derivatives are not zero at t = 0 (the paper's 2 Hz sine starts at 8π² ≈ 79 rad/s). Fails if
+/// the required pressure is not below Ps or the flow is out of the valve's reach (|x4| > 10 cm²).
+pub fn state_on_reference(
+    r: &controller::Reference,
+    th: &Params,
+    k: &Known,
+) -> Result<State, String> {
+    let x1 = r.r0;
+    let x2 = r.r1;
+    let x3 = (r.r2 + th.wb * r.r1 + th.wc) / th.wa;
+    if !(x3.is_finite() && x3.abs() < k.ps) {
+        return Err(format!(
+            "the reference needs P_L(0) = {x3} bar, not below Ps = {} bar",
+            k.ps
+        ));
+    }
+    let x3dot = (r.r3 + th.wb * r.r2) / th.wa;
+    let need = x3dot + th.pb * x3 + th.pc * x2;
+    let flow = |x4: f64| th.pa * x4 * (k.ps - x3 * (k.a * x4 / 2.0).tanh()).sqrt() - need;
+    let (mut lo, mut hi) = (-10.0, 10.0);
+    if !(flow(lo) <= 0.0 && flow(hi) >= 0.0) {
+        return Err(format!(
+            "the reference needs a flow {need} bar/s beyond the valve's reach"
+        ));
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if flow(mid) < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(State {
+        x1,
+        x2,
+        x3,
+        x4: 0.5 * (lo + hi),
+    })
+}

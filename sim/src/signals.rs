@@ -1,1 +1,705 @@
-//! (in progress)
+//! Reference signals: desired position x1d = r0 with its derivatives r1..r4 (x1d must be C⁴).
+//!
+//! This module owns: the paper's sine with analytic derivatives; the C⁴ prefilter
+//! (ω/(s+ω))⁵ that turns steps, ramps or a recorded table into r0..r4; the excitation dither
+//! of law.md (seeded white noise through five first-order lags, exact derivatives from the lag
+//! states, scaled to an RMS); CSV reading of recorded references.
+//! It does not own: which reference a run uses (see `scenario`) or the control law.
+//!
+//! Units: t \[s\], r0 \[rad\], rk [rad/sᵏ], ω [rad/s], frequency \[Hz\].
+//!
+//! # The five-lag chain
+//! States y1..y5 with y1' = ω(v − y1), y_k' = ω(y_{k−1} − y_k); r0 = y5 and, since every
+//! derivative of y5 up to the fourth is a combination of states only,
+//!
+//! ```text
+//! r1 = ω (y4 − y5)
+//! r2 = ω² (y3 − 2y4 + y5)
+//! r3 = ω³ (y2 − 3y3 + 3y4 − y5)
+//! r4 = ω⁴ (y1 − 4y2 + 6y3 − 4y4 + y5)
+//! ```
+//!
+//! r4 is continuous whatever the input v does (only r5 contains v), so a step input gives a C⁴
+//! reference. The chain is integrated exactly for an input that is linear over each step (first
+//! order hold): the particular solution for v = v0 + s·τ is y_k = v − k·s/ω, and the homogeneous
+//! part is propagated by e^{Aτ} = e^{−ωτ}·Σ_j (ωτ)ʲ/j!·Nʲ (N the shift). Steps, ramps and a
+//! linearly interpolated table whose breakpoints fall on sample times are therefore integrated
+//! without error; a breakpoint inside a step is smeared over that step.
+
+use crate::plant::TIME_EPS;
+use controller::Reference;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use std::fmt;
+use std::path::Path;
+
+/// What can go wrong while building or reading a signal.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SignalError {
+    /// A parameter is out of range; the text names it and the rule.
+    Invalid(String),
+    /// A CSV file could not be read.
+    Io { path: String, message: String },
+    /// A CSV record is malformed (line is 1-based, as an editor shows it).
+    Csv {
+        source: String,
+        line: u64,
+        message: String,
+    },
+}
+
+impl fmt::Display for SignalError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SignalError::Invalid(m) => write!(f, "{m}"),
+            SignalError::Io { path, message } => write!(f, "{path}: {message}"),
+            SignalError::Csv {
+                source,
+                line,
+                message,
+            } => write!(f, "{source}:{line}: {message}"),
+        }
+    }
+}
+
+impl std::error::Error for SignalError {}
+
+fn add(a: Reference, b: Reference) -> Reference {
+    Reference {
+        r0: a.r0 + b.r0,
+        r1: a.r1 + b.r1,
+        r2: a.r2 + b.r2,
+        r3: a.r3 + b.r3,
+        r4: a.r4 + b.r4,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sine
+
+/// r0 = offset + A·sin(2πf·t + φ), derivatives analytic.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sine {
+    /// Amplitude A \[rad\].
+    pub amplitude: f64,
+    /// Frequency f \[Hz\].
+    pub frequency: f64,
+    /// Phase φ \[rad\].
+    pub phase: f64,
+    /// Offset \[rad\].
+    pub offset: f64,
+}
+
+impl Sine {
+    /// The paper's reference of Figs. 4–7: 2π·sin(2π·2·t) rad.
+    pub fn paper() -> Self {
+        Sine {
+            amplitude: 2.0 * std::f64::consts::PI,
+            frequency: 2.0,
+            phase: 0.0,
+            offset: 0.0,
+        }
+    }
+
+    /// The non-adaptive figures' reference (Figs. 8–9): 2π·sin(2π·1·t) rad.
+    pub fn paper_nonadaptive() -> Self {
+        Sine {
+            frequency: 1.0,
+            ..Self::paper()
+        }
+    }
+
+    /// r0..r4 at t \[s\].
+    pub fn at(&self, t: f64) -> Reference {
+        let w = 2.0 * std::f64::consts::PI * self.frequency;
+        let (s, c) = (w * t + self.phase).sin_cos();
+        let a = self.amplitude;
+        Reference {
+            r0: self.offset + a * s,
+            r1: a * w * c,
+            r2: -a * w * w * s,
+            r3: -a * w * w * w * c,
+            r4: a * w * w * w * w * s,
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Prefilter
+
+/// The C⁴ prefilter (ω/(s+ω))⁵: five equal first-order lags, r0..r4 exact from its states.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Prefilter {
+    omega: f64,
+    y: [f64; 5],
+}
+
+impl Prefilter {
+    /// A prefilter of corner ω [rad/s] at rest at `initial` (all states equal, r1..r4 = 0).
+    pub fn new(omega: f64, initial: f64) -> Result<Self, SignalError> {
+        if !(omega.is_finite() && omega > 0.0) {
+            return Err(SignalError::Invalid(format!(
+                "prefilter ω = {omega} rad/s must be finite and > 0"
+            )));
+        }
+        if !initial.is_finite() {
+            return Err(SignalError::Invalid(format!(
+                "prefilter initial value {initial} is not finite"
+            )));
+        }
+        Ok(Prefilter {
+            omega,
+            y: [initial; 5],
+        })
+    }
+
+    /// Corner frequency ω [rad/s].
+    pub fn omega(&self) -> f64 {
+        self.omega
+    }
+
+    /// The lag states y1..y5 (y5 = r0).
+    pub fn states(&self) -> [f64; 5] {
+        self.y
+    }
+
+    /// r0..r4 from the states (module doc).
+    pub fn reference(&self) -> Reference {
+        let [y1, y2, y3, y4, y5] = self.y;
+        let w = self.omega;
+        Reference {
+            r0: y5,
+            r1: w * (y4 - y5),
+            r2: w * w * (y3 - 2.0 * y4 + y5),
+            r3: w * w * w * (y2 - 3.0 * y3 + 3.0 * y4 - y5),
+            r4: w * w * w * w * (y1 - 4.0 * y2 + 6.0 * y3 - 4.0 * y4 + y5),
+        }
+    }
+
+    /// Advances dt \[s\] with the input going linearly from v0 to v1 over the step (exact).
+    pub fn advance(&mut self, v0: f64, v1: f64, dt: f64) {
+        if dt <= 0.0 {
+            return;
+        }
+        let w = self.omega;
+        let s = (v1 - v0) / dt;
+        // particular solution y_k(τ) = v(τ) − k·s/ω, k = 1..5
+        let part = |v: f64| -> [f64; 5] { std::array::from_fn(|i| v - (i as f64 + 1.0) * s / w) };
+        let p0 = part(v0);
+        let d: [f64; 5] = std::array::from_fn(|i| self.y[i] - p0[i]);
+        let p1 = part(v1);
+        let phi = phi_coeffs(w * dt);
+        for k in 0..5 {
+            let mut acc = 0.0;
+            for j in 0..=k {
+                acc += phi[k - j] * d[j];
+            }
+            self.y[k] = p1[k] + acc;
+        }
+    }
+
+    /// Advances dt \[s\] with the input held at v (zero-order hold, exact).
+    pub fn advance_hold(&mut self, v: f64, dt: f64) {
+        self.advance(v, v, dt);
+    }
+}
+
+/// c_m = e^{−x}·x^m/m!, m = 0..4: the entries of e^{A·dt} (lower-triangular Toeplitz), x = ω·dt.
+fn phi_coeffs(x: f64) -> [f64; 5] {
+    let e = (-x).exp();
+    let mut c = [0.0; 5];
+    let mut term = e;
+    for (m, cm) in c.iter_mut().enumerate() {
+        if m > 0 {
+            term *= x / m as f64;
+        }
+        *cm = term;
+    }
+    c
+}
+
+// ---------------------------------------------------------------------------------------------
+// Waveforms and tables
+
+/// A piecewise-linear table v(t), linearly interpolated, held before the first and after the
+/// last point. Times strictly increasing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    points: Vec<(f64, f64)>,
+}
+
+impl Table {
+    /// A table from `(t [s], value)` points: at least one, finite, times strictly increasing.
+    pub fn new(points: Vec<(f64, f64)>) -> Result<Self, SignalError> {
+        if points.is_empty() {
+            return Err(SignalError::Invalid(
+                "a table needs at least one point".into(),
+            ));
+        }
+        for (i, &(t, v)) in points.iter().enumerate() {
+            if !(t.is_finite() && v.is_finite()) {
+                return Err(SignalError::Invalid(format!(
+                    "table point {i} ({t}, {v}) is not finite"
+                )));
+            }
+            if i > 0 && t <= points[i - 1].0 {
+                return Err(SignalError::Invalid(format!(
+                    "table point {i}: time {t} s is not after the previous {} s",
+                    points[i - 1].0
+                )));
+            }
+        }
+        Ok(Table { points })
+    }
+
+    /// Parses CSV text with columns `t, value` (t in s). A first line that does not parse as
+    /// numbers is taken as a header; lines starting with `#` are comments; blank lines are
+    /// skipped. Errors name `source` and the 1-based line.
+    pub fn from_csv_str(text: &str, source: &str) -> Result<Self, SignalError> {
+        let mut rdr = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .comment(Some(b'#'))
+            .trim(csv::Trim::All)
+            .flexible(true)
+            .from_reader(text.as_bytes());
+        let mut points: Vec<(f64, f64)> = Vec::new();
+        let mut first = true;
+        for rec in rdr.records() {
+            let rec = rec.map_err(|e| SignalError::Csv {
+                source: source.to_string(),
+                line: e.position().map_or(0, |p| p.line()),
+                message: e.to_string(),
+            })?;
+            let line = rec.position().map_or(0, |p| p.line());
+            let err = |message: String| SignalError::Csv {
+                source: source.to_string(),
+                line,
+                message,
+            };
+            if rec.iter().all(|f| f.is_empty()) {
+                continue;
+            }
+            let was_first = first;
+            first = false;
+            if rec.len() != 2 {
+                if was_first && rec.iter().any(|f| f.parse::<f64>().is_err()) {
+                    continue; // header
+                }
+                return Err(err(format!(
+                    "expected 2 columns (t, value), found {}",
+                    rec.len()
+                )));
+            }
+            let (ft, fv) = (&rec[0], &rec[1]);
+            let (t, v) = match (ft.parse::<f64>(), fv.parse::<f64>()) {
+                (Ok(t), Ok(v)) => (t, v),
+                _ if was_first => continue, // header
+                (Err(_), _) => return Err(err(format!("time `{ft}` is not a number"))),
+                (_, Err(_)) => return Err(err(format!("value `{fv}` is not a number"))),
+            };
+            if !(t.is_finite() && v.is_finite()) {
+                return Err(err(format!("({t}, {v}) is not finite")));
+            }
+            if let Some(&(tp, _)) = points.last()
+                && t <= tp
+            {
+                return Err(err(format!(
+                    "time {t} s is not after the previous time {tp} s"
+                )));
+            }
+            points.push((t, v));
+        }
+        if points.is_empty() {
+            return Err(SignalError::Csv {
+                source: source.to_string(),
+                line: 1,
+                message: "no data rows".into(),
+            });
+        }
+        Table::new(points)
+    }
+
+    /// Reads and parses a CSV file (see [`Table::from_csv_str`]).
+    pub fn from_csv_path(path: &Path) -> Result<Self, SignalError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SignalError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Table::from_csv_str(&text, &path.display().to_string())
+    }
+
+    /// The points.
+    pub fn points(&self) -> &[(f64, f64)] {
+        &self.points
+    }
+
+    /// v(t).
+    pub fn value(&self, t: f64) -> f64 {
+        let p = &self.points;
+        let (first, last) = (p[0], p[p.len() - 1]);
+        if t <= first.0 {
+            return first.1;
+        }
+        if t >= last.0 {
+            return last.1;
+        }
+        let i = p.partition_point(|&(ti, _)| ti <= t);
+        let (t0, v0) = p[i - 1];
+        let (t1, v1) = p[i];
+        v0 + (v1 - v0) * (t - t0) / (t1 - t0)
+    }
+}
+
+/// An unfiltered waveform v(t) to be smoothed by the prefilter.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Waveform {
+    /// `initial` \[rad\], then the value jumps to vᵢ at tᵢ: points `(tᵢ [s], vᵢ [rad])`, times
+    /// non-decreasing.
+    Steps {
+        initial: f64,
+        steps: Vec<(f64, f64)>,
+    },
+    /// `initial` \[rad\] until `start` \[s\], then rising at `slope` [rad/s]; held from `stop` \[s\]
+    /// on if given.
+    Ramp {
+        initial: f64,
+        start: f64,
+        slope: f64,
+        stop: Option<f64>,
+    },
+    /// A recorded table, linearly interpolated.
+    Table(Table),
+}
+
+impl Waveform {
+    /// v(t) (steps are right-continuous: the new value from tᵢ on).
+    pub fn value(&self, t: f64) -> f64 {
+        match self {
+            Waveform::Steps { initial, steps } => {
+                let mut v = *initial;
+                for &(ti, vi) in steps {
+                    if ti <= t {
+                        v = vi;
+                    } else {
+                        break;
+                    }
+                }
+                v
+            }
+            Waveform::Ramp {
+                initial,
+                start,
+                slope,
+                stop,
+            } => {
+                let te = stop.map_or(t, |s| t.min(s));
+                if te <= *start {
+                    *initial
+                } else {
+                    initial + slope * (te - start)
+                }
+            }
+            Waveform::Table(tab) => tab.value(t),
+        }
+    }
+
+    /// Input values at the start and end of the step [t0, t1]: for steps the right limit at t0
+    /// and the left limit at t1 (so a jump on a sample time is a clean jump), otherwise v(t0),
+    /// v(t1).
+    fn segment(&self, t0: f64, t1: f64) -> (f64, f64) {
+        match self {
+            Waveform::Steps { .. } => {
+                let eps = TIME_EPS.min((t1 - t0) / 4.0);
+                (self.value(t0 + eps), self.value(t1 - eps))
+            }
+            _ => (self.value(t0), self.value(t1)),
+        }
+    }
+
+    /// Checks finiteness and ordering.
+    pub fn validate(&self) -> Result<(), SignalError> {
+        let bad = |m: String| Err(SignalError::Invalid(m));
+        match self {
+            Waveform::Steps { initial, steps } => {
+                if !initial.is_finite() {
+                    return bad(format!("steps: initial value {initial} is not finite"));
+                }
+                for (i, &(t, v)) in steps.iter().enumerate() {
+                    if !(t.is_finite() && v.is_finite()) {
+                        return bad(format!("steps: point {i} ({t}, {v}) is not finite"));
+                    }
+                    if i > 0 && t < steps[i - 1].0 {
+                        return bad(format!(
+                            "steps: point {i} time {t} s is before the previous {} s",
+                            steps[i - 1].0
+                        ));
+                    }
+                }
+                Ok(())
+            }
+            Waveform::Ramp {
+                initial,
+                start,
+                slope,
+                stop,
+            } => {
+                if !(initial.is_finite() && start.is_finite() && slope.is_finite()) {
+                    return bad("ramp: initial, start and slope must be finite".into());
+                }
+                if let Some(s) = stop
+                    && !(s.is_finite() && *s >= *start)
+                {
+                    return bad(format!(
+                        "ramp: stop {s} s must be finite and ≥ start {start} s"
+                    ));
+                }
+                Ok(())
+            }
+            Waveform::Table(_) => Ok(()),
+        }
+    }
+}
+
+/// A waveform through the prefilter: a stateful C⁴ reference.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Filtered {
+    waveform: Waveform,
+    filter: Prefilter,
+    t: f64,
+}
+
+impl Filtered {
+    /// At t = 0, the filter at rest at v(0).
+    pub fn new(waveform: Waveform, omega: f64) -> Result<Self, SignalError> {
+        waveform.validate()?;
+        let v0 = waveform.segment(0.0, 1.0).0;
+        Ok(Filtered {
+            filter: Prefilter::new(omega, v0)?,
+            waveform,
+            t: 0.0,
+        })
+    }
+
+    /// r0..r4 at `time()`.
+    pub fn reference(&self) -> Reference {
+        self.filter.reference()
+    }
+
+    /// Advances h \[s\] (exact for inputs linear over the step).
+    pub fn advance(&mut self, h: f64) {
+        if h <= 0.0 {
+            return;
+        }
+        let (v0, v1) = self.waveform.segment(self.t, self.t + h);
+        self.filter.advance(v0, v1, h);
+        self.t += h;
+    }
+
+    /// Current time \[s\].
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// The unfiltered input.
+    pub fn waveform(&self) -> &Waveform {
+        &self.waveform
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Dither
+
+/// Smooth excitation (law.md): white noise, held over each `hold` period, through five
+/// first-order lags of corner ω; scaled so that r0 has the requested RMS in steady state.
+/// Starts at rest (r0..r4 = 0 at t = 0); it reaches its steady RMS after ≈ 10/ω (33 ms at
+/// 300 rad/s).
+#[derive(Clone, Debug)]
+pub struct Dither {
+    filter: Prefilter,
+    hold: f64,
+    sigma_in: f64,
+    w: f64,
+    until_next: f64,
+    rng: StdRng,
+    t: f64,
+}
+
+impl Dither {
+    /// `rms` \[rad\] of r0 in steady state (law.md: 2e-3), `omega` [rad/s] of each lag (law.md:
+    /// 300), `hold` \[s\] the period at which a new white-noise sample is drawn (the sample time),
+    /// `seed` of its generator.
+    pub fn new(rms: f64, omega: f64, hold: f64, seed: u64) -> Result<Self, SignalError> {
+        if !(rms.is_finite() && rms >= 0.0) {
+            return Err(SignalError::Invalid(format!(
+                "dither RMS {rms} rad must be finite and ≥ 0"
+            )));
+        }
+        if !(hold.is_finite() && hold > 0.0) {
+            return Err(SignalError::Invalid(format!(
+                "dither hold period {hold} s must be finite and > 0"
+            )));
+        }
+        let filter = Prefilter::new(omega, 0.0)?;
+        let sigma_in = rms / stationary_gain(omega, hold).sqrt();
+        let mut rng = StdRng::seed_from_u64(seed);
+        let z: f64 = rng.sample(StandardNormal);
+        Ok(Dither {
+            filter,
+            hold,
+            sigma_in,
+            w: sigma_in * z,
+            until_next: hold,
+            rng,
+            t: 0.0,
+        })
+    }
+
+    /// Standard deviation of the white-noise input (held samples) that gives the RMS.
+    pub fn input_sigma(&self) -> f64 {
+        self.sigma_in
+    }
+
+    /// r0..r4 at `time()`.
+    pub fn reference(&self) -> Reference {
+        self.filter.reference()
+    }
+
+    /// Current time \[s\].
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// Advances h \[s\]; the noise sample changes every `hold` seconds whatever h is.
+    pub fn advance(&mut self, h: f64) {
+        if h <= 0.0 {
+            return;
+        }
+        let mut rem = h;
+        loop {
+            let dt = rem.min(self.until_next);
+            self.filter.advance_hold(self.w, dt);
+            rem -= dt;
+            self.until_next -= dt;
+            if self.until_next <= TIME_EPS * 1e-3 {
+                let z: f64 = self.rng.sample(StandardNormal);
+                self.w = self.sigma_in * z;
+                self.until_next += self.hold;
+            }
+            if rem <= TIME_EPS * 1e-3 {
+                break;
+            }
+        }
+        self.t += h;
+    }
+}
+
+/// Steady-state variance of r0 at the sample instants for unit-variance input samples held
+/// over `hold`: P = Φ P Φᵀ + Γ Γᵀ, Γ = (I − Φ)·1, solved by doubling; returns P\[4\]\[4\].
+fn stationary_gain(omega: f64, hold: f64) -> f64 {
+    type M = [[f64; 5]; 5];
+    let c = phi_coeffs(omega * hold);
+    let mut a: M = [[0.0; 5]; 5];
+    for (k, row) in a.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate().take(k + 1) {
+            *v = c[k - j];
+        }
+    }
+    let g: [f64; 5] = std::array::from_fn(|k| 1.0 - (0..=k).map(|j| a[k][j]).sum::<f64>());
+    let mul = |x: &M, y: &M| -> M {
+        std::array::from_fn(|i| std::array::from_fn(|j| (0..5).map(|k| x[i][k] * y[k][j]).sum()))
+    };
+    let tr = |x: &M| -> M { std::array::from_fn(|i| std::array::from_fn(|j| x[j][i])) };
+    let mut p: M = std::array::from_fn(|i| std::array::from_fn(|j| g[i] * g[j]));
+    // doubling: P_{k+1} = P_k + A_k P_k A_kᵀ, A_{k+1} = A_k²
+    for _ in 0..64 {
+        let apa = mul(&mul(&a, &p), &tr(&a));
+        let mut done = true;
+        for i in 0..5 {
+            for j in 0..5 {
+                if apa[i][j].abs() > 1e-17 * p[i][j].abs() {
+                    done = false;
+                }
+                p[i][j] += apa[i][j];
+            }
+        }
+        a = mul(&a, &a);
+        if done {
+            break;
+        }
+    }
+    p[4][4]
+}
+
+// ---------------------------------------------------------------------------------------------
+// The reference a run uses
+
+/// The smooth part of a reference.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Base {
+    /// Analytic sine.
+    Sine(Sine),
+    /// A waveform through the prefilter.
+    Filtered(Filtered),
+}
+
+/// Base reference plus optional dither: what the controller reads at each sample.
+/// Use: `reference()` at the current sample, then `advance(h)`.
+#[derive(Clone, Debug)]
+pub struct ReferenceGenerator {
+    base: Base,
+    dither: Option<Dither>,
+    t: f64,
+    t_comp: f64,
+}
+
+impl ReferenceGenerator {
+    /// Starts at t = 0.
+    pub fn new(base: Base, dither: Option<Dither>) -> Self {
+        ReferenceGenerator {
+            base,
+            dither,
+            t: 0.0,
+            t_comp: 0.0,
+        }
+    }
+
+    /// r0..r4 at `time()` (base + dither).
+    pub fn reference(&self) -> Reference {
+        let b = match &self.base {
+            Base::Sine(s) => s.at(self.t),
+            Base::Filtered(f) => f.reference(),
+        };
+        match &self.dither {
+            Some(d) => add(b, d.reference()),
+            None => b,
+        }
+    }
+
+    /// The dither part alone at `time()` (zero without dither).
+    pub fn dither(&self) -> Reference {
+        self.dither
+            .as_ref()
+            .map(|d| d.reference())
+            .unwrap_or_default()
+    }
+
+    /// Advances h \[s\].
+    pub fn advance(&mut self, h: f64) {
+        if let Base::Filtered(f) = &mut self.base {
+            f.advance(h);
+        }
+        if let Some(d) = &mut self.dither {
+            d.advance(h);
+        }
+        let y = h - self.t_comp;
+        let s = self.t + y;
+        self.t_comp = (s - self.t) - y;
+        self.t = s;
+    }
+
+    /// Current time \[s\].
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+}
