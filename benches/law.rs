@@ -27,6 +27,8 @@ fn points() -> Vec<(State, Params, Known, Gains, Reference)> {
 const MODEL: &str = include_str!("../controller/models/ehs.model");
 
 fn bench(c: &mut Criterion) {
+    // criterion's charts use plotters' sans-serif family: register the embedded font.
+    sim::plot::ensure_font().expect("embedded font registers");
     let pts = points();
     let mut g = c.benchmark_group("law per evaluation");
     g.throughput(criterion::Throughput::Elements(pts.len() as u64));

@@ -1,1 +1,52 @@
-fn main(){}
+//! Simulation timing: one control step (identifier + law + limits), one plant RK4 step, one
+//! simulated second of the paper's adaptive run. Compare against the 0.1 ms sample period:
+//! a control step must cost ≤ 1 µs (1 %), a simulated second ≤ 5 ms (≥ 200× real time).
+//! Run: `cargo bench --bench sim`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use sim::scenario::Scenario;
+use std::hint::black_box;
+
+fn bench(c: &mut Criterion) {
+    // criterion's charts use plotters' sans-serif family: register the embedded font.
+    sim::plot::ensure_font().expect("embedded font registers");
+    let sc = Scenario::load("paper-adaptive").expect("bundled scenario");
+    let h = sc.sample_time;
+
+    // Warm a controller up on a real trajectory, then time steps on the recorded measurements.
+    let mut short = sc.clone();
+    short.duration = 0.5;
+    let run = sim::run::run(&short, |_| {}).expect("warm-up run");
+    let ys: Vec<controller::State> = run.samples.iter().map(|s| s.x).collect();
+    let sine = sim::signals::Sine::paper();
+    let refs: Vec<controller::Reference> = run.samples.iter().map(|s| sine.at(s.t)).collect();
+    let base = sim::run::build_controller(&sc).expect("controller");
+    c.bench_function("control step (identifier + law + limits)", |b| {
+        let mut ctrl = base.clone();
+        let mut i = 0usize;
+        b.iter(|| {
+            i = (i + 1) % ys.len();
+            ctrl.step(black_box(&ys[i]), &refs[i]).u
+        })
+    });
+
+    let mut plant = sim::plant::Plant::new(&sc.plant, sc.x0, controller::plant_rhs).expect("plant");
+    c.bench_function("plant RK4 step", |b| {
+        b.iter(|| {
+            plant.step(black_box(0.1), h).expect("step");
+            plant.state().x1
+        })
+    });
+
+    let mut one = sc.clone();
+    one.duration = 1.0;
+    let mut g = c.benchmark_group("simulated second");
+    g.sample_size(20);
+    g.bench_function("paper-adaptive, 1 s (10,000 steps, 1 ms logging)", |b| {
+        b.iter(|| sim::run::run(black_box(&one), |_| {}).expect("run").samples.len())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

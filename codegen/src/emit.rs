@@ -1,6 +1,6 @@
 //! The scheduled programs as Rust source: quote → `syn::File` → prettyplease, with a
 //! `// @generated` header. Only core `f64` arithmetic and the `f64` methods `sqrt`, `exp`, `ln`,
-//! `sin`, `cos`, `tanh`, `cosh` appear; no allocation, no panics, no loops.
+//! `sin`, `cos`, `tanh`, `abs`, `copysign` appear (tanh and sech² are emitted through one `exp`); no allocation, no panics, no loops.
 
 use crate::backstep::Law;
 use crate::expr::Func;
@@ -87,9 +87,13 @@ fn body(n: &Names, prog: &Program) -> TokenStream {
                 let m = format_ident!("{}", f.table().name);
                 quote!(#a.#m())
             }
-            Op::Cosh(a) => {
+            Op::Abs(a) => {
                 let a = o(a);
-                quote!(#a.cosh())
+                quote!(#a.abs())
+            }
+            Op::CopySign(a, b) => {
+                let (a, b) = (o(a), o(b));
+                quote!(#a.copysign(#b))
             }
             Op::NonNeg(a, strict) => {
                 let a = o(a);

@@ -32,8 +32,10 @@ pub enum Op {
     Neg(Operand),
     /// `f(z)` for sqrt and the transcendental functions (sech² is lowered to cosh, ·, /).
     Call(Func, Operand),
-    /// `cosh(z)`, emitted only for sech².
-    Cosh(Operand),
+    /// `|z|`.
+    Abs(Operand),
+    /// `|a|` with the sign of `b`.
+    CopySign(Operand, Operand),
     /// `z >= 0` (strict: `z > 0`), for domain checks.
     NonNeg(Operand, bool),
     /// `a && b` on two booleans.
@@ -74,13 +76,20 @@ impl Program {
         let mut s = Stats::default();
         for i in &self.instrs {
             match &i.op {
-                Op::Add(..) | Op::Sub(..) | Op::Mul(..) | Op::Neg(..) | Op::NonNeg(..) | Op::And(..) => s.ops += 1,
+                Op::Add(..)
+                | Op::Sub(..)
+                | Op::Mul(..)
+                | Op::Neg(..)
+                | Op::NonNeg(..)
+                | Op::And(..)
+                | Op::Abs(..)
+                | Op::CopySign(..) => s.ops += 1,
                 Op::Div(..) => {
                     s.ops += 1;
                     s.divisions += 1;
                 }
                 Op::Call(Func::Sqrt, _) => s.sqrt += 1,
-                Op::Call(..) | Op::Cosh(_) => s.transcendental += 1,
+                Op::Call(..) => s.transcendental += 1,
             }
         }
         s
@@ -102,7 +111,8 @@ impl Program {
                 Op::Div(a, b) => val(&t, a) / val(&t, b),
                 Op::Neg(a) => -val(&t, a),
                 Op::Call(f, a) => (f.table().eval)(val(&t, a)),
-                Op::Cosh(a) => val(&t, a).cosh(),
+                Op::Abs(a) => val(&t, a).abs(),
+                Op::CopySign(a, b) => val(&t, a).copysign(val(&t, b)),
                 Op::NonNeg(a, strict) => {
                     let x = val(&t, a);
                     f64::from(u8::from(if *strict { x > 0.0 } else { x >= 0.0 }))
@@ -133,6 +143,8 @@ struct Scheduler<'a> {
     /// z → sqrt(z) for every live sqrt: z⁻ᵐ is then computed as (1/sqrt z)²ᵐ, a multiply
     /// instead of a second division.
     sqrt_of: IndexMap<Id, Id>,
+    /// z → (E, q) with E = exp(−2|z|), q = 1/(1 + E): tanh and sech² of z share one exp.
+    tanh_parts: IndexMap<Id, (Operand, Operand)>,
 }
 
 /// Schedules `outputs` (name, expression) into a straight-line program.
@@ -149,6 +161,7 @@ pub fn schedule(ar: &mut Arena, outputs: &[(String, Id)]) -> Program {
         uses: IndexMap::new(),
         domain: Vec::new(),
         sqrt_of: IndexMap::new(),
+        tanh_parts: IndexMap::new(),
     };
     s.count_uses(outputs);
     for (name, id) in outputs {
@@ -221,11 +234,20 @@ impl Scheduler<'_> {
         let o = match self.ar.node(id).clone() {
             Node::Const(b) => Operand::Const(f64::from_bits(b)),
             Node::Sym(k) => Operand::Sym(k),
-            Node::Call(Func::Sech2, z) => {
+            // tanh(z) = sign(z)·(1 − E)/(1 + E) and sech²(z) = 4E/(1 + E)², E = exp(−2|z|):
+            // one exp for both, sech² accurate to a few ulps where tanh has rounded to ±1.
+            Node::Call(Func::Tanh, z) => {
+                let (e, q) = self.tanh_parts(z);
                 let zo = self.emit(z);
-                let c = self.push(Op::Cosh(zo));
-                let c2 = self.push(Op::Mul(c, c));
-                self.push(Op::Div(Operand::Const(1.0), c2))
+                let om = self.push(Op::Sub(Operand::Const(1.0), e));
+                let m = self.push(Op::Mul(om, q));
+                self.push(Op::CopySign(m, zo))
+            }
+            Node::Call(Func::Sech2, z) => {
+                let (e, q) = self.tanh_parts(z);
+                let q2 = self.push(Op::Mul(q, q));
+                let eq2 = self.push(Op::Mul(e, q2));
+                self.push(Op::Mul(Operand::Const(4.0), eq2))
             }
             Node::Call(f, z) => {
                 let zo = self.emit(z);
@@ -420,6 +442,21 @@ impl Scheduler<'_> {
         }
         let _ = id;
         o
+    }
+
+    /// E = exp(−2|z|) and q = 1/(1 + E), computed once per argument z.
+    fn tanh_parts(&mut self, z: Id) -> (Operand, Operand) {
+        if let Some(&p) = self.tanh_parts.get(&z) {
+            return p;
+        }
+        let zo = self.emit(z);
+        let az = self.push(Op::Abs(zo));
+        let m2 = self.push(Op::Mul(Operand::Const(-2.0), az));
+        let e = self.push(Op::Call(Func::Exp, m2));
+        let d = self.push(Op::Add(Operand::Const(1.0), e));
+        let q = self.push(Op::Div(Operand::Const(1.0), d));
+        self.tanh_parts.insert(z, (e, q));
+        (e, q)
     }
 
     /// b^k (k < 0) as (1/sqrt(b))^(−2k) when sqrt(b) is live.

@@ -118,8 +118,9 @@ impl std::error::Error for PlotError {}
 
 const FONT: &str = "sans-serif";
 
-/// Registers DejaVu Sans as plotters' "sans-serif" family (once per process).
-fn ensure_font() -> Result<(), PlotError> {
+/// Registers DejaVu Sans as plotters' "sans-serif" family (once per process). Public so that
+/// other plotters users in the process (criterion's report charts) find a font too.
+pub fn ensure_font() -> Result<(), PlotError> {
     static DONE: OnceLock<bool> = OnceLock::new();
     let ok = *DONE.get_or_init(|| {
         plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()

@@ -55,9 +55,9 @@ pub struct RunResult {
     pub step_time: Option<f64>,
 }
 
-/// The first time the load factor changes, if any.
+/// The first time the load factor changes, if it falls inside the run.
 pub fn load_step_time(sc: &Scenario) -> Option<f64> {
-    sc.plant.load.points().iter().find(|p| p.1 != 1.0).map(|p| p.0)
+    sc.plant.load.points().iter().find(|p| p.1 != 1.0).map(|p| p.0).filter(|&t| t <= sc.duration)
 }
 
 /// The identifier settings of a scenario: the defaults of `controller::identifier` with the
