@@ -331,23 +331,18 @@ impl Scheduler<'_> {
             };
             if sign != negate { neg.push(mag) } else { pos.push(mag) }
         }
-        let mut acc = match acc {
-            Some(a) => Some(a),
-            None if !pos.is_empty() => Some(pos.remove(0)),
-            None => None,
+        // Balanced trees, not chains: the same op count, a shorter dependency path.
+        if let Some(a) = acc {
+            pos.insert(0, a);
+        }
+        let p = self.tree(pos, Op::Add);
+        let n = self.tree(neg, Op::Add);
+        let acc = match (p, n) {
+            (Some(p), Some(n)) => Some(self.push(Op::Sub(p, n))),
+            (Some(p), None) => Some(p),
+            (None, Some(n)) => Some(self.push(Op::Neg(n))),
+            (None, None) => None,
         };
-        for p in pos {
-            acc = Some(match acc {
-                Some(a) => self.push(Op::Add(a, p)),
-                None => p,
-            });
-        }
-        for n in neg {
-            acc = Some(match acc {
-                Some(a) => self.push(Op::Sub(a, n)),
-                None => self.push(Op::Neg(n)),
-            });
-        }
         let o = acc.unwrap_or(Operand::Const(0.0));
         if !negate {
             self.sums.push((ts.to_vec(), o));
@@ -376,6 +371,7 @@ impl Scheduler<'_> {
         // The non-constant core, reusing the largest computed product it contains.
         let mut rest = factors.clone();
         let mut acc: Option<Operand> = None;
+        let mut used_sub: Vec<Id> = Vec::new();
         if let Some((sub, o)) = self
             .products
             .iter()
@@ -385,49 +381,39 @@ impl Scheduler<'_> {
         {
             rest.retain(|x| !sub.contains(x));
             acc = Some(o);
+            used_sub = sub;
         }
-        let mut num: Vec<Operand> = Vec::new();
+        let mut num: Vec<(Operand, Vec<Id>)> = Vec::new();
         let mut den: Vec<Operand> = Vec::new();
         for &f in &rest {
             match self.ar.node(f).clone() {
                 Node::Pow(b, k) if k < 0 => {
                     if let Some(r) = self.via_sqrt(b, k) {
-                        num.push(r);
+                        num.push((r, vec![f]));
                     } else if self.den_uses.get(&b).copied().unwrap_or(0) >= 2 {
                         // Shared reciprocal 1/b, then its power.
                         let inv = self.ar.pow(b, -1);
                         let r = self.emit(inv);
-                        num.push(if k == -1 {
-                            r
-                        } else {
-                            let p = self.ar.pow(inv, 1);
-                            let _ = p;
-                            self.power_of_operand(inv, r, -k)
-                        });
+                        let o = if k == -1 { r } else { self.power_of_operand(inv, r, -k) };
+                        num.push((o, vec![f]));
                     } else {
                         den.push(self.power(b, -k));
                     }
                 }
-                _ => num.push(self.emit(f)),
+                _ => {
+                    let o = self.emit(f);
+                    num.push((o, vec![f]));
+                }
             }
         }
         if c.abs() != 1.0 {
-            num.insert(0, Operand::Const(c.abs()));
+            num.insert(0, (Operand::Const(c.abs()), Vec::new()));
         }
-        let mut acc = acc;
-        for n in num {
-            acc = Some(match acc {
-                Some(a) => self.push(Op::Mul(a, n)),
-                None => n,
-            });
+        if let Some(a) = acc {
+            num.insert(0, (a, used_sub.clone()));
         }
-        let mut dacc: Option<Operand> = None;
-        for d in den {
-            dacc = Some(match dacc {
-                Some(a) => self.push(Op::Mul(a, d)),
-                None => d,
-            });
-        }
+        let acc = self.product_tree(num);
+        let dacc = self.tree(den, Op::Mul);
         let mut o = match (acc, dacc) {
             (Some(a), Some(d)) => self.push(Op::Div(a, d)),
             (None, Some(d)) => self.push(Op::Div(Operand::Const(1.0), d)),
@@ -442,6 +428,52 @@ impl Scheduler<'_> {
         }
         let _ = id;
         o
+    }
+
+    /// Multiplies operands pairwise in a balanced tree; each partial product of known factors is
+    /// looked up (and registered) by its factor set, so `wa·ρ3` is computed once however many
+    /// products contain it. Constant factors carry an empty set and are never shared.
+    fn product_tree(&mut self, mut xs: Vec<(Operand, Vec<Id>)>) -> Option<Operand> {
+        while xs.len() > 1 {
+            let mut next = Vec::with_capacity(xs.len().div_ceil(2));
+            let mut it = xs.into_iter();
+            while let Some(a) = it.next() {
+                let Some(b) = it.next() else {
+                    next.push(a);
+                    break;
+                };
+                let shareable = !a.1.is_empty() && !b.1.is_empty();
+                let mut set: Vec<Id> = a.1.iter().chain(&b.1).copied().collect();
+                set.sort();
+                if shareable {
+                    if let Some((_, o)) = self.products.iter().find(|(s, _)| *s == set) {
+                        next.push((*o, set));
+                        continue;
+                    }
+                }
+                let o = self.push(Op::Mul(a.0, b.0));
+                if shareable {
+                    self.products.push((set.clone(), o));
+                    next.push((o, set));
+                } else {
+                    next.push((o, Vec::new()));
+                }
+            }
+            xs = next;
+        }
+        xs.pop().map(|x| x.0)
+    }
+
+    /// Combines operands pairwise into a balanced tree of `op`.
+    fn tree(&mut self, mut xs: Vec<Operand>, op: fn(Operand, Operand) -> Op) -> Option<Operand> {
+        while xs.len() > 1 {
+            let mut next = Vec::with_capacity(xs.len().div_ceil(2));
+            for pair in xs.chunks(2) {
+                next.push(if pair.len() == 2 { self.push(op(pair[0], pair[1])) } else { pair[0] });
+            }
+            xs = next;
+        }
+        xs.pop()
     }
 
     /// E = exp(−2|z|) and q = 1/(1 + E), computed once per argument z.

@@ -140,7 +140,7 @@
 
 use core::fmt;
 
-use nalgebra::{Cholesky, Matrix2, Matrix3, SMatrix, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, SMatrix, Vector2, Vector3};
 
 use crate::types::{Known, Params, State};
 
@@ -527,12 +527,38 @@ impl Block {
 
         // Information-form RLS step.
         let previous_trace = if reset.is_some() { b.last_reset_p.sum() } else { self.trace_p };
-        let mut q = b.q * mu + (phi * phi.transpose()) * k.h;
-        q = (q + q.transpose()) * 0.5;
-        let chol = Cholesky::new(q)?;
-        let p = chol.inverse();
-        let trace = p.trace();
-        let mut gain = chol.solve(phi) * k.h;
+        // Q⁺ = μ·Q + h·φφᵀ. Q is exactly symmetric (it starts diagonal, and μ·Q_ij + h·φ_iφ_j,
+        // a common scale factor and a diagonal reset all preserve exact symmetry), so only the
+        // lower triangle is computed and mirrored.
+        let (hh, f) = (k.h, [phi[0], phi[1], phi[2]]);
+        let q00 = b.q[(0, 0)] * mu + f[0] * f[0] * hh;
+        let q10 = b.q[(1, 0)] * mu + f[1] * f[0] * hh;
+        let q20 = b.q[(2, 0)] * mu + f[2] * f[0] * hh;
+        let q11 = b.q[(1, 1)] * mu + f[1] * f[1] * hh;
+        let q21 = b.q[(2, 1)] * mu + f[2] * f[1] * hh;
+        let q22 = b.q[(2, 2)] * mu + f[2] * f[2] * hh;
+        let mut q = Matrix3::new(q00, q10, q20, q10, q11, q21, q20, q21, q22);
+        // 3×3 Cholesky Q⁺ = L·Lᵀ on the stack, then L⁻¹ explicitly: trace(P) = ‖L⁻¹‖²_F and
+        // (Q⁺)⁻¹φ = L⁻ᵀ(L⁻¹φ). None if Q⁺ is not (numerically) positive definite.
+        let l00 = sqrt_positive(q00)?;
+        let l10 = q10 / l00;
+        let l20 = q20 / l00;
+        let l11 = sqrt_positive(q11 - l10 * l10)?;
+        let l21 = (q21 - l20 * l10) / l11;
+        let l22 = sqrt_positive(q22 - l20 * l20 - l21 * l21)?;
+        let (i00, i11, i22) = (1.0 / l00, 1.0 / l11, 1.0 / l22);
+        let i10 = -l10 * i00 * i11;
+        let i21 = -l21 * i11 * i22;
+        let i20 = -(l20 * i00 + l21 * i10) * i22;
+        let trace = i00 * i00 + i10 * i10 + i20 * i20 + i11 * i11 + i21 * i21 + i22 * i22;
+        let z0 = i00 * f[0];
+        let z1 = i10 * f[0] + i11 * f[1];
+        let z2 = i20 * f[0] + i21 * f[1] + i22 * f[2];
+        let mut gain = Vector3::new(
+            (i00 * z0 + i10 * z1 + i20 * z2) * hh,
+            (i11 * z1 + i21 * z2) * hh,
+            (i22 * z2) * hh,
+        );
         b.trace_p = trace;
         // Forgetting may not grow trace(P) beyond the cap (nor beyond its value after a reset).
         let cap = k.trace_cap.max(previous_trace);
@@ -918,6 +944,12 @@ impl Identifier {
             Params::from_array(core::array::from_fn(|i| hi[i] * n[i])),
         )
     }
+}
+
+/// sqrt(v) for v > 0 (a Cholesky pivot), None otherwise (also for NaN).
+#[inline]
+fn sqrt_positive(v: f64) -> Option<f64> {
+    if v > 0.0 { Some(v.sqrt()) } else { None }
 }
 
 /// Whole samples in a duration (rounded up).

@@ -67,7 +67,13 @@ pub struct Evaluation {
 pub fn evaluate(x: &State, th: &Params, k: &Known, g: &Gains, r: &Reference) -> Evaluation {
     let v = generated::law(&x.to_array(), &th.to_array(), &k.to_array(), &g.to_array(), &r.to_array());
     let out = LawOutput { u: v.u, alpha: v.alpha, e: v.e, d: v.d };
-    let finite_in = x.to_array().iter().chain(&th.to_array()).chain(&k.to_array()).chain(&g.to_array()).chain(&r.to_array()).all(|v| v.is_finite());
+    // v·0 is 0 for finite v and NaN for ±∞ or NaN: one branch-free pass over the 23 inputs.
+    let zero: f64 = [x.to_array().as_slice(), &th.to_array(), &k.to_array(), &g.to_array(), &r.to_array()]
+        .iter()
+        .flat_map(|s| s.iter())
+        .map(|v| v * 0.0)
+        .sum();
+    let finite_in = zero == 0.0;
     let status = if !finite_in {
         LawStatus::NonFiniteInput
     } else if !v.domain_ok {
