@@ -89,6 +89,40 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
     Ok((sc.name, report))
 }
 
+/// One sentence per paper figure where our numbers differ, with the reason (law.md's bench).
+pub fn paper_notes(adaptive: &crate::report::Report, nonadaptive: &crate::report::Report) -> String {
+    use crate::report::paper;
+    let mut n = Vec::new();
+    let f = |v: Option<f64>| crate::report::fmt_num(v);
+    match adaptive.convergence_time.all() {
+        Some(t) if t < paper::CONVERGENCE_TIME => n.push(format!(
+            "Convergence: all six estimates within ±5 % after {} s, {:.0}× faster than the paper's ≈ 1 s: the plant here is exactly the controller's model and noise-free (law.md's reference simulation: 1–25 ms); sensor noise is what slows it (scenario paper-adaptive-noisy).",
+            f(Some(t)), paper::CONVERGENCE_TIME / t.max(1e-9))),
+        Some(t) => n.push(format!("Convergence: all six within ±5 % after {} s (paper ≈ 1 s).", f(Some(t)))),
+        None => n.push("Convergence: not all six estimates entered the ±5 % band before the step.".into()),
+    }
+    if let Some(e) = adaptive.max_abs_e1_after_step {
+        n.push(format!(
+            "Tracking after the ×10 load step: max |e1| = {} rad, {:.0}× below the paper's π/40: on this bench (law.md) the step adds only ≈ 0.6 bar of load pressure.",
+            f(Some(e)), paper::MAX_E1_AFTER_STEP / e.max(1e-12)));
+    }
+    match adaptive.recovery_time {
+        Some(r) => n.push(format!(
+            "Recovery: {} s (paper 0.07 s). The paper's forgetting alone would need ≈ 2.5 s; the identifier's covariance reset on a jump of the prediction error is what makes it fast.",
+            f(Some(r)))),
+        None => n.push("Recovery: |e1| did not settle under the threshold for 0.5 s after the step.".into()),
+    }
+    if let Some(u) = adaptive.u_peak_after_step {
+        n.push(format!(
+            "Control peak after the step: {} V (paper −0.34 V). Our gains ρ = (50, 150, 2000, 1.5e-4) differ from the paper's, whose e3/e4 mode violates the sampling criterion at 0.1 ms in these units (scenario paper-gains); most of the peak is the 2 Hz sine itself (peak before the step: {} V).",
+            f(Some(u)), f(adaptive.u_peak_before_step)));
+    }
+    n.push(format!(
+        "Non-adaptive (fixed estimates, flow gain p̂a = 0.5·pa): max |e1| = {} rad, u at the ±10 V limit {:.1} % of the time: tracking is lost and the valve saturates, as in the paper's Figs. 8–9; with our gains a wrong ŵa alone keeps tracking, so the figure is reproduced by a flow-gain mismatch.",
+        f(nonadaptive.max_abs_e1), 100.0 * nonadaptive.saturation_fraction));
+    n.iter().map(|s| format!("- {s}")).collect::<Vec<_>>().join("\n")
+}
+
 /// The paper's experiment: the adaptive run (Figs. 4–7) and the non-adaptive one (Figs. 8–9).
 fn paper() -> Result<(), String> {
     let mut reports = Vec::new();
@@ -96,7 +130,10 @@ fn paper() -> Result<(), String> {
         reports.push(run_one(name, &PathBuf::from("out").join(name))?);
     }
     let rows: Vec<(&str, &crate::report::Report)> = reports.iter().map(|(n, r)| (n.as_str(), r)).collect();
-    let table = crate::report::table(&rows);
+    let mut table = crate::report::table(&rows);
+    table.push_str("\n\nWhere our numbers differ from the paper's, and why:\n\n");
+    table.push_str(&paper_notes(&reports[0].1, &reports[1].1));
+    table.push('\n');
     println!("\n{table}");
     std::fs::write("out/summary.md", &table).map_err(|e| format!("out/summary.md: {e}"))?;
     println!("table written to out/summary.md");
