@@ -65,10 +65,12 @@ impl Derived {
         let model = Model::parse(label, src)?;
         let mut arena = Arena::new();
         let law = backstep::derive(&model, &mut arena)?;
-        let law_program = schedule::schedule(&mut arena, &law_outputs(&law));
+        let low = &law.lowered;
+        let varying: Vec<Id> = low.states.iter().chain([&low.input]).chain(&low.reference).copied().collect();
+        let law_program = schedule::schedule_with(&mut arena, &law_outputs(&law), &varying);
         let plant_outputs: Vec<(String, Id)> =
             law.lowered.rhs.iter().enumerate().map(|(i, &f)| (format!("f{}", i + 1), f)).collect();
-        let plant_program = schedule::schedule(&mut arena, &plant_outputs);
+        let plant_program = schedule::schedule_with(&mut arena, &plant_outputs, &varying);
         Ok(Derived { arena, model, law, law_program, plant_program })
     }
 

@@ -145,10 +145,19 @@ struct Scheduler<'a> {
     sqrt_of: IndexMap<Id, Id>,
     /// z → (E, q) with E = exp(−2|z|), q = 1/(1 + E): tanh and sech² of z share one exp.
     tanh_parts: IndexMap<Id, (Operand, Operand)>,
+    /// Symbols that change every sample (states, input, reference); the rest are parameters.
+    varying: Vec<Id>,
+    invariant_memo: IndexMap<Id, bool>,
 }
 
 /// Schedules `outputs` (name, expression) into a straight-line program.
 pub fn schedule(ar: &mut Arena, outputs: &[(String, Id)]) -> Program {
+    schedule_with(ar, outputs, &[])
+}
+
+/// As [`schedule`], told which symbols vary every sample (states, input, reference) so that
+/// products pair their parameter-only factors first.
+pub fn schedule_with(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id]) -> Program {
     let mut s = Scheduler {
         ar,
         prog: Program::default(),
@@ -162,6 +171,8 @@ pub fn schedule(ar: &mut Arena, outputs: &[(String, Id)]) -> Program {
         domain: Vec::new(),
         sqrt_of: IndexMap::new(),
         tanh_parts: IndexMap::new(),
+        varying: varying.to_vec(),
+        invariant_memo: IndexMap::new(),
     };
     s.count_uses(outputs);
     for (name, id) in outputs {
@@ -312,31 +323,32 @@ impl Scheduler<'_> {
                 acc = Some(o);
             }
         }
-        let mut pos: Vec<Operand> = Vec::new();
-        let mut neg: Vec<Operand> = Vec::new();
+        // Each term as (magnitude operand, the id of its positive version) in the group of its
+        // effective sign; partial sums of positive terms are shared by their term sets.
+        let mut pos: Vec<(Operand, Vec<Id>)> = Vec::new();
+        let mut neg: Vec<(Operand, Vec<Id>)> = Vec::new();
         for &t in &rest {
             let (c, r) = self.ar.split_coef(t);
-            let (sign, mag) = match r {
-                None => (c < 0.0, Operand::Const(c.abs())),
+            let (sign, mag, key) = match r {
+                None => (c < 0.0, Operand::Const(c.abs()), Vec::new()),
                 Some(r) => {
-                    let mag = if c.abs() == 1.0 {
-                        self.emit(r)
+                    let pos_id = if c.abs() == 1.0 {
+                        r
                     } else {
                         let k = self.ar.num(c.abs());
-                        let p = self.ar.mul(&[k, r]);
-                        self.emit(p)
+                        self.ar.mul(&[k, r])
                     };
-                    (c < 0.0, mag)
+                    (c < 0.0, self.emit(pos_id), vec![pos_id])
                 }
             };
-            if sign != negate { neg.push(mag) } else { pos.push(mag) }
+            if sign != negate { neg.push((mag, key)) } else { pos.push((mag, key)) }
         }
         // Balanced trees, not chains: the same op count, a shorter dependency path.
         if let Some(a) = acc {
-            pos.insert(0, a);
+            pos.insert(0, (a, Vec::new()));
         }
-        let p = self.tree(pos, Op::Add);
-        let n = self.tree(neg, Op::Add);
+        let p = self.shared_tree(pos, false);
+        let n = self.shared_tree(neg, false);
         let acc = match (p, n) {
             (Some(p), Some(n)) => Some(self.push(Op::Sub(p, n))),
             (Some(p), None) => Some(p),
@@ -412,7 +424,7 @@ impl Scheduler<'_> {
         if let Some(a) = acc {
             num.insert(0, (a, used_sub.clone()));
         }
-        let acc = self.product_tree(num);
+        let acc = self.shared_tree(num, true);
         let dacc = self.tree(den, Op::Mul);
         let mut o = match (acc, dacc) {
             (Some(a), Some(d)) => self.push(Op::Div(a, d)),
@@ -430,10 +442,19 @@ impl Scheduler<'_> {
         o
     }
 
-    /// Multiplies operands pairwise in a balanced tree; each partial product of known factors is
-    /// looked up (and registered) by its factor set, so `wa·ρ3` is computed once however many
-    /// products contain it. Constant factors carry an empty set and are never shared.
-    fn product_tree(&mut self, mut xs: Vec<(Operand, Vec<Id>)>) -> Option<Operand> {
+    /// Combines operands pairwise in a balanced tree (products when `is_product`, else sums of
+    /// positive terms); each partial result of known operands is looked up (and registered) by
+    /// its factor or term set, so `wa·ρ3` or `pb·x3 + pc·x2` is computed once however many
+    /// expressions contain it. Constants carry an empty set and are never shared.
+    fn shared_tree(&mut self, mut xs: Vec<(Operand, Vec<Id>)>, is_product: bool) -> Option<Operand> {
+        if is_product {
+            // Parameter-only factors pair first: their partial products (ρ2/ρ1, wa·ρ3, …) are the
+            // ones that recur.
+            let inv: Vec<bool> = xs.iter().map(|x| x.1.iter().all(|&f| self.invariant(f))).collect();
+            let mut order: Vec<usize> = (0..xs.len()).collect();
+            order.sort_by_key(|&i| !inv[i]);
+            xs = order.into_iter().map(|i| xs[i].clone()).collect();
+        }
         while xs.len() > 1 {
             let mut next = Vec::with_capacity(xs.len().div_ceil(2));
             let mut it = xs.into_iter();
@@ -445,15 +466,20 @@ impl Scheduler<'_> {
                 let shareable = !a.1.is_empty() && !b.1.is_empty();
                 let mut set: Vec<Id> = a.1.iter().chain(&b.1).copied().collect();
                 set.sort();
+                let table = if is_product { &self.products } else { &self.sums };
                 if shareable {
-                    if let Some((_, o)) = self.products.iter().find(|(s, _)| *s == set) {
+                    if let Some((_, o)) = table.iter().find(|(s, _)| *s == set) {
                         next.push((*o, set));
                         continue;
                     }
                 }
-                let o = self.push(Op::Mul(a.0, b.0));
+                let o = self.push(if is_product { Op::Mul(a.0, b.0) } else { Op::Add(a.0, b.0) });
                 if shareable {
-                    self.products.push((set.clone(), o));
+                    if is_product {
+                        self.products.push((set.clone(), o));
+                    } else {
+                        self.sums.push((set.clone(), o));
+                    }
                     next.push((o, set));
                 } else {
                     next.push((o, Vec::new()));
@@ -462,6 +488,16 @@ impl Scheduler<'_> {
             xs = next;
         }
         xs.pop().map(|x| x.0)
+    }
+
+    /// True when `id` depends on no state, input or reference symbol (cached).
+    fn invariant(&mut self, id: Id) -> bool {
+        if let Some(&v) = self.invariant_memo.get(&id) {
+            return v;
+        }
+        let v = !self.varying.iter().any(|&s| self.ar.depends_on(id, s));
+        self.invariant_memo.insert(id, v);
+        v
     }
 
     /// Combines operands pairwise into a balanced tree of `op`.

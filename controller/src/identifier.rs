@@ -373,6 +373,7 @@ impl Channel {
     fn start(v: f64) -> Self {
         Self { w: Vector2::new(v, 0.0), last: v }
     }
+    #[inline(always)]
     fn step(&self, c: &SvfCoeffs, v: f64) -> Self {
         Self { w: c.phi * self.w + c.gamma0 * self.last + c.gamma1 * (v - self.last), last: v }
     }
@@ -420,12 +421,6 @@ struct Block {
     trace_p: f64,
 }
 
-/// Result of a block update, committed only if everything is finite.
-struct BlockStep {
-    next: Block,
-    reset: bool,
-}
-
 /// Per-sample constants of the block recursion.
 #[derive(Clone, Copy, Debug)]
 struct RlsConsts {
@@ -471,9 +466,13 @@ impl Block {
         }
     }
 
-    fn step(&self, k: &RlsConsts, mu: f64, phi: &Vector3<f64>, y: f64) -> Option<BlockStep> {
-        let mut b = *self;
-        let e = y - phi.dot(&self.theta);
+    /// A-priori error, reset detector and (possibly) the reset; the RLS step itself follows in
+    /// [`rls_pair`].
+    #[inline(always)]
+    fn detect(&mut self, k: &RlsConsts, phi: &Vector3<f64>, y: f64) -> Detected {
+        let old_trace = self.trace_p;
+        let b = self;
+        let e = y - phi.dot(&b.theta);
         b.last_error = e;
 
         // Reset detector (on the a-priori error, before this sample's information is added).
@@ -525,60 +524,111 @@ impl Block {
             b.since_reset = b.since_reset.saturating_add(1);
         }
 
-        // Information-form RLS step.
-        let previous_trace = if reset.is_some() { b.last_reset_p.sum() } else { self.trace_p };
-        // Q⁺ = μ·Q + h·φφᵀ. Q is exactly symmetric (it starts diagonal, and μ·Q_ij + h·φ_iφ_j,
-        // a common scale factor and a diagonal reset all preserve exact symmetry), so only the
-        // lower triangle is computed and mirrored.
-        let (hh, f) = (k.h, [phi[0], phi[1], phi[2]]);
-        let q00 = b.q[(0, 0)] * mu + f[0] * f[0] * hh;
-        let q10 = b.q[(1, 0)] * mu + f[1] * f[0] * hh;
-        let q20 = b.q[(2, 0)] * mu + f[2] * f[0] * hh;
-        let q11 = b.q[(1, 1)] * mu + f[1] * f[1] * hh;
-        let q21 = b.q[(2, 1)] * mu + f[2] * f[1] * hh;
-        let q22 = b.q[(2, 2)] * mu + f[2] * f[2] * hh;
-        let mut q = Matrix3::new(q00, q10, q20, q10, q11, q21, q20, q21, q22);
-        // 3×3 Cholesky Q⁺ = L·Lᵀ on the stack, then L⁻¹ explicitly: trace(P) = ‖L⁻¹‖²_F and
-        // (Q⁺)⁻¹φ = L⁻ᵀ(L⁻¹φ). None if Q⁺ is not (numerically) positive definite.
-        let l00 = sqrt_positive(q00)?;
-        let l10 = q10 / l00;
-        let l20 = q20 / l00;
-        let l11 = sqrt_positive(q11 - l10 * l10)?;
-        let l21 = (q21 - l20 * l10) / l11;
-        let l22 = sqrt_positive(q22 - l20 * l20 - l21 * l21)?;
-        let (i00, i11, i22) = (1.0 / l00, 1.0 / l11, 1.0 / l22);
-        let i10 = -l10 * i00 * i11;
-        let i21 = -l21 * i11 * i22;
-        let i20 = -(l20 * i00 + l21 * i10) * i22;
+        let previous_trace = if reset.is_some() { b.last_reset_p.sum() } else { old_trace };
+        Detected { e, reset: reset.is_some(), previous_trace }
+    }
+}
+
+/// A block after its reset detector ran: what the information-form RLS step needs.
+struct Detected {
+    /// A-priori prediction error.
+    e: f64,
+    reset: bool,
+    /// trace(P) before this step (after the reset, if any): the cap may not go below it.
+    previous_trace: f64,
+}
+
+/// Information-form RLS step of the two blocks at once (W in lane 0, P in lane 1):
+/// Q⁺ = μ·Q + h·φφᵀ, ϑ⁺ = ϑ + h·(Q⁺)⁻¹φ·e with the trace cap, then the finiteness check. Both
+/// blocks are independent; they are interleaved lane by lane only so that the two chains of
+/// square roots and divisions of the 3×3 Cholesky factorisations overlap.
+#[inline(always)]
+fn rls_pair(
+    k: &RlsConsts,
+    mu: f64,
+    phi: [&Vector3<f64>; 2],
+    blocks: [&mut Block; 2],
+    d: [Detected; 2],
+) -> Option<[bool; 2]> {
+    let hh = k.h;
+    // [expr at lane 0, expr at lane 1]
+    macro_rules! lanes {
+        (|$l:ident| $e:expr) => {
+            [
+                {
+                    let $l = 0usize;
+                    $e
+                },
+                {
+                    let $l = 1usize;
+                    $e
+                },
+            ]
+        };
+    }
+    let f = |l: usize, i: usize| phi[l][i];
+    let qs = [blocks[0].q, blocks[1].q];
+    let q = |l: usize, r: usize, c: usize| qs[l][(r, c)];
+    // Q is exactly symmetric (it starts diagonal, and μ·Q_ij + h·φ_iφ_j, a common scale factor
+    // and a diagonal reset all preserve exact symmetry), so only the lower triangle is computed
+    // and mirrored.
+    let q00 = lanes!(|l| q(l, 0, 0) * mu + f(l, 0) * f(l, 0) * hh);
+    let q10 = lanes!(|l| q(l, 1, 0) * mu + f(l, 1) * f(l, 0) * hh);
+    let q20 = lanes!(|l| q(l, 2, 0) * mu + f(l, 2) * f(l, 0) * hh);
+    let q11 = lanes!(|l| q(l, 1, 1) * mu + f(l, 1) * f(l, 1) * hh);
+    let q21 = lanes!(|l| q(l, 2, 1) * mu + f(l, 2) * f(l, 1) * hh);
+    let q22 = lanes!(|l| q(l, 2, 2) * mu + f(l, 2) * f(l, 2) * hh);
+    // 3×3 Cholesky Q⁺ = L·Lᵀ on the stack, then L⁻¹ explicitly: trace(P) = ‖L⁻¹‖²_F and
+    // (Q⁺)⁻¹φ = L⁻ᵀ(L⁻¹φ). None if Q⁺ is not (numerically) positive definite.
+    let l00 = sqrt_positive2(q00)?;
+    let l10 = lanes!(|l| q10[l] / l00[l]);
+    let l20 = lanes!(|l| q20[l] / l00[l]);
+    let l11 = sqrt_positive2(lanes!(|l| q11[l] - l10[l] * l10[l]))?;
+    let l21 = lanes!(|l| (q21[l] - l20[l] * l10[l]) / l11[l]);
+    let l22 = sqrt_positive2(lanes!(|l| q22[l] - l20[l] * l20[l] - l21[l] * l21[l]))?;
+    let i00 = lanes!(|l| 1.0 / l00[l]);
+    let i11 = lanes!(|l| 1.0 / l11[l]);
+    let i22 = lanes!(|l| 1.0 / l22[l]);
+    let i10 = lanes!(|l| -l10[l] * i00[l] * i11[l]);
+    let i21 = lanes!(|l| -l21[l] * i11[l] * i22[l]);
+    let i20 = lanes!(|l| -(l20[l] * i00[l] + l21[l] * i10[l]) * i22[l]);
+    let [dw, dp] = d;
+    let [bw, bp] = blocks;
+    let finish = |l: usize, d: Detected, b: &mut Block| -> bool {
+        let Detected { e, previous_trace, .. } = d;
+        let (i00, i10, i20, i11, i21, i22) = (i00[l], i10[l], i20[l], i11[l], i21[l], i22[l]);
         let trace = i00 * i00 + i10 * i10 + i20 * i20 + i11 * i11 + i21 * i21 + i22 * i22;
-        let z0 = i00 * f[0];
-        let z1 = i10 * f[0] + i11 * f[1];
-        let z2 = i20 * f[0] + i21 * f[1] + i22 * f[2];
+        let z0 = i00 * f(l, 0);
+        let z1 = i10 * f(l, 0) + i11 * f(l, 1);
+        let z2 = i20 * f(l, 0) + i21 * f(l, 1) + i22 * f(l, 2);
         let mut gain = Vector3::new(
             (i00 * z0 + i10 * z1 + i20 * z2) * hh,
             (i11 * z1 + i21 * z2) * hh,
             (i22 * z2) * hh,
         );
+        let (a0, a1, a2) = (q10[l], q20[l], q21[l]);
+        let mut qn = Matrix3::new(q00[l], a0, a1, a0, q11[l], a2, a1, a2, q22[l]);
         b.trace_p = trace;
         // Forgetting may not grow trace(P) beyond the cap (nor beyond its value after a reset).
         let cap = k.trace_cap.max(previous_trace);
         if trace > cap {
             let c = trace / cap;
-            q *= c;
+            qn *= c;
             gain /= c;
             b.trace_p = cap;
         }
-        b.q = q;
-        b.theta = self.theta + gain * e;
+        b.q = qn;
+        b.theta += gain * e;
         b.output = b.theta.zip_zip_map(&b.lower, &b.upper, |t, lo, hi| t.max(lo).min(hi));
 
-        let finite = b.theta.iter().all(|v| v.is_finite())
+        b.theta.iter().all(|v| v.is_finite())
             && b.q.iter().all(|v| v.is_finite())
             && b.m.is_finite()
             && b.level.is_finite()
-            && b.y_ms.is_finite();
-        finite.then_some(BlockStep { next: b, reset: reset.is_some() })
-    }
+            && b.y_ms.is_finite()
+    };
+    let (rw, rp) = (dw.reset, dp.reset);
+    (finish(0, dw, bw) && finish(1, dp, bp)).then_some([rw, rp])
 }
 
 /// Continuous-time RLS identifier of eq. (16) with SVF regressors, forgetting schedule, trace cap,
@@ -843,17 +893,20 @@ impl Identifier {
         let s = &self.settings;
         let alpha = s.alpha_max - s.lambda * (s.alpha_max - self.alpha);
         let mu = 1.0 - alpha * self.h;
-        let (Some(w), Some(p)) =
-            (self.w.step(&self.consts, mu, &pw, y[0]), self.p.step(&self.consts, mu, &pp, y[1]))
+        let k = &self.consts;
+        // Stepped on copies, committed only if everything stayed finite.
+        let (mut w, mut p) = (self.w, self.p);
+        let detected = [w.detect(k, &pw, y[0]), p.detect(k, &pp, y[1])];
+        let Some([w_reset, p_reset]) = rls_pair(k, mu, [&pw, &pp], [&mut w, &mut p], detected)
         else {
             self.skipped = self.skipped.saturating_add(1);
             return IdentifierStatus::Skipped(SkipReason::NumericalFault);
         };
-        self.w = w.next;
-        self.p = p.next;
+        self.w = w;
+        self.p = p;
         self.alpha = alpha;
         self.updates = self.updates.saturating_add(1);
-        if w.reset || p.reset { IdentifierStatus::Reset } else { IdentifierStatus::Updated }
+        if w_reset || p_reset { IdentifierStatus::Reset } else { IdentifierStatus::Updated }
     }
 
     fn skip(&mut self, reason: SkipReason) -> IdentifierStatus {
@@ -946,10 +999,11 @@ impl Identifier {
     }
 }
 
-/// sqrt(v) for v > 0 (a Cholesky pivot), None otherwise (also for NaN).
-#[inline]
-fn sqrt_positive(v: f64) -> Option<f64> {
-    if v > 0.0 { Some(v.sqrt()) } else { None }
+/// Lane-wise sqrt(v) for v > 0 (Cholesky pivots of both blocks), None if either is not > 0
+/// (also for NaN).
+#[inline(always)]
+fn sqrt_positive2(v: [f64; 2]) -> Option<[f64; 2]> {
+    if v[0] > 0.0 && v[1] > 0.0 { Some([v[0].sqrt(), v[1].sqrt()]) } else { None }
 }
 
 /// Whole samples in a duration (rounded up).

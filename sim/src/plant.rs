@@ -135,6 +135,35 @@ impl Schedule {
         }
     }
 
+    /// An interval [lo, hi) containing t on which f is constant (exactly: `value(τ)` returns the
+    /// same number for every τ in it), or None if f is not constant around t (inside a ramp).
+    fn constant_around(&self, t: f64) -> Option<(f64, f64)> {
+        match self {
+            Schedule::Steps(p) => {
+                let i = p.partition_point(|&(ti, _)| ti <= t);
+                let lo = if i > 0 { p[i - 1].0 } else { f64::NEG_INFINITY };
+                let hi = p.get(i).map_or(f64::INFINITY, |x| x.0);
+                Some((lo, hi))
+            }
+            Schedule::Linear(p) => {
+                let (Some(first), Some(last)) = (p.first(), p.last()) else {
+                    return Some((f64::NEG_INFINITY, f64::INFINITY));
+                };
+                if t < first.0 {
+                    return Some((f64::NEG_INFINITY, first.0));
+                }
+                if t >= last.0 {
+                    return Some((last.0, f64::INFINITY));
+                }
+                let i = p.partition_point(|&(ti, _)| ti <= t);
+                let (t0, f0) = p[i - 1];
+                let (t1, f1) = p[i];
+                // f0 + (f1 − f0)·(τ − t0)/(t1 − t0) = f0 + 0 exactly when f1 = f0
+                (f0 == f1).then_some((t0, t1))
+            }
+        }
+    }
+
     /// Largest value the schedule takes over all time (1.0 counts for `Steps` before the first
     /// point).
     pub fn max(&self) -> f64 {
@@ -352,6 +381,18 @@ pub struct Plant<F> {
     substeps: u64,
     limited_steps: u64,
     rng: StdRng,
+    /// Interval [lo, hi) on which all schedules are constant, with θ and the constants there
+    /// (None: not known to be constant around the current time).
+    frozen: Option<Frozen>,
+}
+
+/// Parameters that hold unchanged over a time interval (all schedules constant on it).
+#[derive(Clone, Copy, Debug)]
+struct Frozen {
+    lo: f64,
+    hi: f64,
+    params: Params,
+    known: Known,
 }
 
 fn axpy(x: &State, a: f64, k: &State) -> State {
@@ -391,7 +432,35 @@ where
             split_steps: 0,
             substeps: 0,
             limited_steps: 0,
+            frozen: None,
         })
+    }
+
+    /// θ and the constants if every schedule is constant over [t, t + h] (then every stage time
+    /// of the step, and of any split of it, reads exactly these values), else None.
+    fn frozen_over(&mut self, t: f64, h: f64) -> Option<(Params, Known)> {
+        let covers = |f: &Frozen| f.lo <= t && t + h <= f.hi;
+        if let Some(f) = &self.frozen
+            && covers(f)
+        {
+            return Some((f.params, f.known));
+        }
+        let c = &self.config;
+        let mut lo = f64::NEG_INFINITY;
+        let mut hi = f64::INFINITY;
+        for s in [&c.load, &c.beta, &c.supply] {
+            let (a, b) = s.constant_around(t)?;
+            lo = lo.max(a);
+            hi = hi.min(b);
+        }
+        let f = Frozen {
+            lo,
+            hi,
+            params: c.truth_at(t),
+            known: c.known_at(t),
+        };
+        self.frozen = Some(f);
+        covers(&f).then_some((f.params, f.known))
     }
 
     /// One RK4 step of length h \[s\] with u \[V\] held over it (zero-order hold). Parameters and
@@ -405,7 +474,9 @@ where
             return Err(PlantError::BadInput { t: self.t, u });
         }
         let x = self.x;
-        let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings)
+        let frozen = self.frozen_over(self.t, h);
+        let Some((next, pieces)) =
+            self.integrate(&x, self.t, h, u, self.config.max_halvings, frozen.as_ref())
         else {
             return Err(PlantError::NonFinite {
                 t: self.t,
@@ -416,7 +487,10 @@ where
             self.split_steps += 1;
             self.substeps += u64::from(pieces);
         }
-        let k_end = self.config.known_at(self.t + h - TIME_EPS.min(h / 4.0));
+        let k_end = match &frozen {
+            Some((_, k)) => *k,
+            None => self.config.known_at(self.t + h - TIME_EPS.min(h / 4.0)),
+        };
         self.x = match self.limited(&next, &k_end) {
             Some(xl) => {
                 self.limited_steps += 1;
@@ -452,15 +526,23 @@ where
         }
     }
 
-    /// One classical RK4 step from (x, t) of length h with u held.
-    fn rk4(&self, x: &State, t: f64, h: f64, u: f64) -> State {
+    /// One classical RK4 step from (x, t) of length h with u held; `frozen`: the parameters if
+    /// they are constant over the step (saves evaluating the schedules at each stage).
+    fn rk4(&self, x: &State, t: f64, h: f64, u: f64, frozen: Option<&(Params, Known)>) -> State {
         let c = &self.config;
-        let eps = TIME_EPS.min(h / 4.0);
-        // stage times: right limit at t, midpoint, left limit at t + h
-        let (t1, t2, t4) = (t + eps, t + 0.5 * h, t + h - eps);
-        let (p1, k1c) = (c.truth_at(t1), c.known_at(t1));
-        let (p2, k2c) = (c.truth_at(t2), c.known_at(t2));
-        let (p4, k4c) = (c.truth_at(t4), c.known_at(t4));
+        let ((p1, k1c), (p2, k2c), (p4, k4c)) = match frozen {
+            Some(&pk) => (pk, pk, pk),
+            None => {
+                let eps = TIME_EPS.min(h / 4.0);
+                // stage times: right limit at t, midpoint, left limit at t + h
+                let (t1, t2, t4) = (t + eps, t + 0.5 * h, t + h - eps);
+                (
+                    (c.truth_at(t1), c.known_at(t1)),
+                    (c.truth_at(t2), c.known_at(t2)),
+                    (c.truth_at(t4), c.known_at(t4)),
+                )
+            }
+        };
         let k1 = self.eval(x, &p1, &k1c, u);
         let k2 = self.eval(&axpy(x, 0.5 * h, &k1), &p2, &k2c, u);
         let k3 = self.eval(&axpy(x, 0.5 * h, &k2), &p2, &k2c, u);
@@ -476,16 +558,24 @@ where
 
     /// RK4 over [t, t+h], halving the step (at most `depth` times) where a stage leaves the
     /// rhs's domain. Returns the end state and the number of RK4 pieces used.
-    fn integrate(&self, x: &State, t: f64, h: f64, u: f64, depth: u32) -> Option<(State, u32)> {
-        let next = self.rk4(x, t, h, u);
+    fn integrate(
+        &self,
+        x: &State,
+        t: f64,
+        h: f64,
+        u: f64,
+        depth: u32,
+        frozen: Option<&(Params, Known)>,
+    ) -> Option<(State, u32)> {
+        let next = self.rk4(x, t, h, u, frozen);
         if all_finite(&next) {
             return Some((next, 1));
         }
         if depth == 0 {
             return None;
         }
-        let (mid, n1) = self.integrate(x, t, 0.5 * h, u, depth - 1)?;
-        let (end, n2) = self.integrate(&mid, t + 0.5 * h, 0.5 * h, u, depth - 1)?;
+        let (mid, n1) = self.integrate(x, t, 0.5 * h, u, depth - 1, frozen)?;
+        let (end, n2) = self.integrate(&mid, t + 0.5 * h, 0.5 * h, u, depth - 1, frozen)?;
         Some((end, n1 + n2))
     }
 

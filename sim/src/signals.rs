@@ -203,6 +203,19 @@ impl Prefilter {
     pub fn advance_hold(&mut self, v: f64, dt: f64) {
         self.advance(v, v, dt);
     }
+
+    /// `advance_hold` with the coefficients `phi_coeffs(ω·dt)` given (dt > 0). Bitwise the same
+    /// result: with v0 = v1 the slope is 0, so the particular solution is v in every lag.
+    fn advance_hold_with(&mut self, v: f64, phi: &[f64; 5]) {
+        let d: [f64; 5] = std::array::from_fn(|i| self.y[i] - v);
+        for k in 0..5 {
+            let mut acc = 0.0;
+            for j in 0..=k {
+                acc += phi[k - j] * d[j];
+            }
+            self.y[k] = v + acc;
+        }
+    }
 }
 
 /// c_m = e^{−x}·x^m/m!, m = 0..4: the entries of e^{A·dt} (lower-triangular Toeplitz), x = ω·dt.
@@ -523,6 +536,9 @@ pub struct Dither {
     until_next: f64,
     rng: StdRng,
     t: f64,
+    /// phi_coeffs(ω·dt) for the last sub-step length dt (dt, coefficients): the sub-steps are
+    /// normally all equal to the hold period.
+    phi_cache: (f64, [f64; 5]),
 }
 
 impl Dither {
@@ -552,6 +568,7 @@ impl Dither {
             until_next: hold,
             rng,
             t: 0.0,
+            phi_cache: (hold, phi_coeffs(omega * hold)),
         })
     }
 
@@ -578,7 +595,12 @@ impl Dither {
         let mut rem = h;
         loop {
             let dt = rem.min(self.until_next);
-            self.filter.advance_hold(self.w, dt);
+            if dt > 0.0 {
+                if self.phi_cache.0 != dt {
+                    self.phi_cache = (dt, phi_coeffs(self.filter.omega * dt));
+                }
+                self.filter.advance_hold_with(self.w, &self.phi_cache.1);
+            }
             rem -= dt;
             self.until_next -= dt;
             if self.until_next <= TIME_EPS * 1e-3 {
