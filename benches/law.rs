@@ -36,7 +36,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let mut acc = 0.0;
             for (x, th, k, gn, r) in &pts {
-                acc += controller::law::generated::law(&black_box(*x).to_array(), &th.to_array(), &k.to_array(), &gn.to_array(), &r.to_array()).u;
+                acc += controller::law::generated::law(black_box(*x).to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u;
             }
             acc
         })

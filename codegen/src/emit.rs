@@ -111,7 +111,7 @@ fn body(n: &Names, prog: &Program) -> TokenStream {
 
 fn destructure(names: &[String], param: &Ident) -> TokenStream {
     let ids = names.iter().map(|s| Ident::new(s, Span::call_site()));
-    quote!(let [#(#ids),*] = *#param;)
+    quote!(let [#(#ids),*] = #param;)
 }
 
 fn decl_names(ds: &[crate::model::Decl]) -> Vec<String> {
@@ -213,7 +213,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], law: &Program
         #[doc = #doc_law]
         #[inline]
         #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn law(#p_x: &[f64; #ns], #p_th: &[f64; #ne], #p_k: &[f64; #nk], #p_g: &[f64; #ng], #p_r: &[f64; #nr]) -> LawValues {
+        pub fn law(#p_x: [f64; #ns], #p_th: [f64; #ne], #p_k: [f64; #nk], #p_g: [f64; #ng], #p_r: [f64; #nr]) -> LawValues {
             #d_x
             #d_th
             #d_k
@@ -226,7 +226,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], law: &Program
         #[doc = #doc_plant]
         #[inline]
         #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn plant(#p_x: &[f64; #ns], #p_th: &[f64; #ne], #p_k: &[f64; #nk], in_u: f64) -> [f64; #ns] {
+        pub fn plant(#p_x: [f64; #ns], #p_th: [f64; #ne], #p_k: [f64; #nk], in_u: f64) -> [f64; #ns] {
             #d_x
             #d_th
             #d_k

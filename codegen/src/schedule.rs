@@ -380,6 +380,23 @@ impl Scheduler<'_> {
                 }
             }
         }
+        // −(S·…) with a sum S not computed elsewhere: flip S's signs instead of negating.
+        let mut c = c;
+        let mut flipped: Option<(Id, Operand)> = None;
+        if c == -1.0 && factors.len() > 1 {
+            let cand = factors.iter().copied().find(|f| {
+                matches!(self.ar.node(*f), Node::Sum(_))
+                    && !self.memo.contains_key(f)
+                    && self.uses.get(f).copied().unwrap_or(0) <= 1
+            });
+            if let Some(f) = cand {
+                if let Node::Sum(ts) = self.ar.node(f).clone() {
+                    let o = self.sum(&ts, true);
+                    flipped = Some((f, o));
+                    c = 1.0;
+                }
+            }
+        }
         // The non-constant core, reusing the largest computed product it contains.
         let mut rest = factors.clone();
         let mut acc: Option<Operand> = None;
@@ -388,6 +405,7 @@ impl Scheduler<'_> {
             .products
             .iter()
             .filter(|(s, _)| s.len() >= 2 && s.len() < factors.len() && s.iter().all(|x| factors.contains(x)))
+            .filter(|(s, _)| flipped.is_none_or(|(g, _)| !s.contains(&g)))
             .max_by_key(|(s, _)| s.len())
             .cloned()
         {
@@ -412,6 +430,11 @@ impl Scheduler<'_> {
                         den.push(self.power(b, -k));
                     }
                 }
+                _ if flipped.is_some_and(|(g, _)| g == f) => {
+                    if let Some((_, o)) = flipped {
+                        num.push((o, Vec::new()));
+                    }
+                }
                 _ => {
                     let o = self.emit(f);
                     num.push((o, vec![f]));
@@ -419,7 +442,8 @@ impl Scheduler<'_> {
             }
         }
         if c.abs() != 1.0 {
-            num.insert(0, (Operand::Const(c.abs()), Vec::new()));
+            let k = self.ar.num(c.abs());
+            num.insert(0, (Operand::Const(c.abs()), vec![k]));
         }
         if let Some(a) = acc {
             num.insert(0, (a, used_sub.clone()));
@@ -432,7 +456,7 @@ impl Scheduler<'_> {
             (Some(a), None) => a,
             (None, None) => Operand::Const(1.0),
         };
-        if c.abs() == 1.0 && factors.len() >= 2 {
+        if c.abs() == 1.0 && factors.len() >= 2 && flipped.is_none() {
             self.products.push((factors.clone(), o));
         }
         if c < 0.0 {
@@ -445,16 +469,26 @@ impl Scheduler<'_> {
     /// Combines operands pairwise in a balanced tree (products when `is_product`, else sums of
     /// positive terms); each partial result of known operands is looked up (and registered) by
     /// its factor or term set, so `wa·ρ3` or `pb·x3 + pc·x2` is computed once however many
-    /// expressions contain it. Constants carry an empty set and are never shared.
-    fn shared_tree(&mut self, mut xs: Vec<(Operand, Vec<Id>)>, is_product: bool) -> Option<Operand> {
-        if is_product {
-            // Parameter-only factors pair first: their partial products (ρ2/ρ1, wa·ρ3, …) are the
-            // ones that recur.
-            let inv: Vec<bool> = xs.iter().map(|x| x.1.iter().all(|&f| self.invariant(f))).collect();
-            let mut order: Vec<usize> = (0..xs.len()).collect();
-            order.sort_by_key(|&i| !inv[i]);
-            xs = order.into_iter().map(|i| xs[i].clone()).collect();
+    /// expressions contain it. Constants are keyed by their node; operands with an empty set
+    /// (reused sub-results, negated sums) are never shared.
+    fn shared_tree(&mut self, xs: Vec<(Operand, Vec<Id>)>, is_product: bool) -> Option<Operand> {
+        if !is_product {
+            return self.pair_reduce(xs, false).map(|x| x.0);
         }
+        // Parameter-only factors (ρ2/ρ1, wa·ρ3/ρ2, 0.5·a, …) are multiplied together first, as
+        // one shared sub-product: those are the ones that recur across products.
+        let (inv, var): (Vec<_>, Vec<_>) =
+            xs.into_iter().partition(|x| !x.1.is_empty() && x.1.iter().all(|&f| self.invariant(f)));
+        let a = self.pair_reduce(inv, true);
+        let b = self.pair_reduce(var, true);
+        match (a, b) {
+            (Some(a), Some(b)) => self.pair_reduce(vec![a, b], true).map(|x| x.0),
+            (Some(x), None) | (None, Some(x)) => Some(x.0),
+            (None, None) => None,
+        }
+    }
+
+    fn pair_reduce(&mut self, mut xs: Vec<(Operand, Vec<Id>)>, is_product: bool) -> Option<(Operand, Vec<Id>)> {
         while xs.len() > 1 {
             let mut next = Vec::with_capacity(xs.len().div_ceil(2));
             let mut it = xs.into_iter();
@@ -487,7 +521,7 @@ impl Scheduler<'_> {
             }
             xs = next;
         }
-        xs.pop().map(|x| x.0)
+        xs.pop()
     }
 
     /// True when `id` depends on no state, input or reference symbol (cached).

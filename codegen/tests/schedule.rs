@@ -215,8 +215,8 @@ fn programs_compute_what_the_arena_computes() {
 
 fn operands(op: &Op) -> Vec<Operand> {
     match op {
-        Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::And(a, b) => vec![*a, *b],
-        Op::Neg(a) | Op::Call(_, a) | Op::Cosh(a) | Op::NonNeg(a, _) => vec![*a],
+        Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::And(a, b) | Op::CopySign(a, b) => vec![*a, *b],
+        Op::Neg(a) | Op::Call(_, a) | Op::Abs(a) | Op::NonNeg(a, _) => vec![*a],
     }
 }
 

@@ -65,7 +65,7 @@ pub struct Evaluation {
 /// Evaluates the generated law and classifies the result.
 #[inline]
 pub fn evaluate(x: &State, th: &Params, k: &Known, g: &Gains, r: &Reference) -> Evaluation {
-    let v = generated::law(&x.to_array(), &th.to_array(), &k.to_array(), &g.to_array(), &r.to_array());
+    let v = generated::law(x.to_array(), th.to_array(), k.to_array(), g.to_array(), r.to_array());
     let out = LawOutput { u: v.u, alpha: v.alpha, e: v.e, d: v.d };
     // v·0 is 0 for finite v and NaN for ±∞ or NaN: one branch-free pass over the 23 inputs.
     let zero: f64 = [x.to_array().as_slice(), &th.to_array(), &k.to_array(), &g.to_array(), &r.to_array()]
@@ -91,5 +91,5 @@ pub fn evaluate(x: &State, th: &Params, k: &Known, g: &Gains, r: &Reference) -> 
 /// The plant's right-hand side dx/dt = f(x, θ, u), generated from the same model file.
 #[inline]
 pub fn plant_rhs(x: &State, th: &Params, k: &Known, u: f64) -> State {
-    State::from_array(generated::plant(&x.to_array(), &th.to_array(), &k.to_array(), u))
+    State::from_array(generated::plant(x.to_array(), th.to_array(), k.to_array(), u))
 }
