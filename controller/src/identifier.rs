@@ -894,16 +894,15 @@ impl Identifier {
         let alpha = s.alpha_max - s.lambda * (s.alpha_max - self.alpha);
         let mu = 1.0 - alpha * self.h;
         let k = &self.consts;
-        // Stepped on copies, committed only if everything stayed finite.
-        let (mut w, mut p) = (self.w, self.p);
-        let detected = [w.detect(k, &pw, y[0]), p.detect(k, &pp, y[1])];
-        let Some([w_reset, p_reset]) = rls_pair(k, mu, [&pw, &pp], [&mut w, &mut p], detected)
+        // Stepped in place; restored from the backup if anything became non-finite (rare).
+        let backup = (self.w, self.p);
+        let detected = [self.w.detect(k, &pw, y[0]), self.p.detect(k, &pp, y[1])];
+        let Some([w_reset, p_reset]) = rls_pair(k, mu, [&pw, &pp], [&mut self.w, &mut self.p], detected)
         else {
+            (self.w, self.p) = backup;
             self.skipped = self.skipped.saturating_add(1);
             return IdentifierStatus::Skipped(SkipReason::NumericalFault);
         };
-        self.w = w;
-        self.p = p;
         self.alpha = alpha;
         self.updates = self.updates.saturating_add(1);
         if w_reset || p_reset { IdentifierStatus::Reset } else { IdentifierStatus::Updated }

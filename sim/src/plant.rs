@@ -205,8 +205,9 @@ impl Schedule {
 }
 
 /// Sensor model: y_i = q_i · round((x_i + σ_i·n_i) / q_i), n_i ~ N(0, 1) independent, drawn
-/// from a `StdRng` seeded with `seed`. Four normal numbers are drawn at every measurement
-/// whatever σ is, so the noise sequence of one channel does not depend on the others' settings.
+/// from one `StdRng` per channel seeded with `seed` and the channel index, so the noise
+/// sequence of one channel does not depend on the others' settings; a channel with σ = 0 draws
+/// nothing.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NoiseConfig {
     /// Standard deviation per channel: x1 \[rad\], x2 [rad/s], x3 \[bar\], x4 \[cm²\]. 0 = noise-free.
@@ -380,7 +381,9 @@ pub struct Plant<F> {
     split_steps: u64,
     substeps: u64,
     limited_steps: u64,
-    rng: StdRng,
+    /// One generator per channel (seeded from `noise.seed` and the channel), so a channel's noise
+    /// sequence does not depend on the others' settings and a noise-free channel draws nothing.
+    rngs: [StdRng; 4],
     /// Interval [lo, hi) on which all schedules are constant, with θ and the constants there
     /// (None: not known to be constant around the current time).
     frozen: Option<Frozen>,
@@ -422,7 +425,9 @@ where
             )));
         }
         Ok(Plant {
-            rng: StdRng::seed_from_u64(config.noise.seed),
+            rngs: core::array::from_fn(|i| {
+                StdRng::seed_from_u64(config.noise.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)))
+            }),
             config: config.clone(),
             rhs,
             x: x0,
@@ -632,8 +637,12 @@ where
         let n = &self.config.noise;
         let mut y = [0.0; 4];
         for i in 0..4 {
-            let z: f64 = self.rng.sample(StandardNormal);
-            let v = x[i] + n.sigma[i] * z;
+            let v = if n.sigma[i] > 0.0 {
+                let z: f64 = self.rngs[i].sample(StandardNormal);
+                x[i] + n.sigma[i] * z
+            } else {
+                x[i]
+            };
             y[i] = if n.quantum[i] > 0.0 {
                 n.quantum[i] * (v / n.quantum[i]).round()
             } else {
