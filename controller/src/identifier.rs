@@ -840,7 +840,11 @@ impl Identifier {
         if x2.abs() > lim.x2 || x3.abs() > lim.x3 || x4.abs() > lim.x4 {
             return self.skip(SkipReason::OutOfRange);
         }
-        let arg = self.known.ps - x3 * (0.5 * self.known.a * x4).tanh();
+        // tanh(y) = sign(y)·(1 − E)/(1 + E), E = e^{−2|y|}: one exp, absolute error of a few ulps
+        // (all g needs), cheaper than libm's tanh on the per-sample path.
+        let y = 0.5 * self.known.a * x4;
+        let e = (-2.0 * y.abs()).exp();
+        let arg = self.known.ps - x3 * ((1.0 - e) / (1.0 + e)).copysign(y);
         if arg.is_nan() || arg < 0.0 {
             return self.skip(SkipReason::OutOfDomain);
         }

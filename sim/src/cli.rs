@@ -60,7 +60,8 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
         eprint!("\r{label}: {:3.0}% ", 100.0 * f);
     })
     .map_err(|e| format!("{}: {e}", sc.name))?;
-    eprintln!("\r{label}: done in {:.1} s ({} steps)", started.elapsed().as_secs_f64(), res.stats.steps);
+    let secs = started.elapsed().as_secs_f64();
+    eprintln!("\r{label}: done in {secs:.3} s ({} steps, {:.0}× real time)", res.stats.steps, sc.duration / secs);
     let csv = dir.join("timeseries.csv");
     crate::record::write_csv(&csv, &res.samples).map_err(|e| e.to_string())?;
     let report = crate::report::Report::compute(&res.samples, res.step_time, &crate::report::ReportConfig::default())
