@@ -148,6 +148,8 @@ struct Scheduler<'a> {
     /// Symbols that change every sample (states, input, reference); the rest are parameters.
     varying: Vec<Id>,
     invariant_memo: IndexMap<Id, bool>,
+    /// Estimated cycle at which each temp is ready (see `push`).
+    ready_at: IndexMap<u32, u32>,
 }
 
 /// Schedules `outputs` (name, expression) into a straight-line program.
@@ -173,6 +175,7 @@ pub fn schedule_with(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id]) -
         tanh_parts: IndexMap::new(),
         varying: varying.to_vec(),
         invariant_memo: IndexMap::new(),
+        ready_at: IndexMap::new(),
     };
     s.count_uses(outputs);
     for (name, id) in outputs {
@@ -234,8 +237,27 @@ impl Scheduler<'_> {
     fn push(&mut self, op: Op) -> Operand {
         let dst = self.next;
         self.next += 1;
+        // Estimated completion time (typical x86 latencies in cycles), used to combine the
+        // earliest-ready operands first so that late ones join the tree near its root.
+        let (cost, args): (u32, Vec<Operand>) = match &op {
+            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) => (4, vec![*a, *b]),
+            Op::Div(a, b) => (14, vec![*a, *b]),
+            Op::And(a, b) | Op::CopySign(a, b) => (1, vec![*a, *b]),
+            Op::Neg(a) | Op::Abs(a) | Op::NonNeg(a, _) => (1, vec![*a]),
+            Op::Call(Func::Sqrt, a) => (18, vec![*a]),
+            Op::Call(_, a) => (40, vec![*a]),
+        };
+        let start = args.iter().map(|o| self.ready(o)).max().unwrap_or(0);
+        self.ready_at.insert(dst, start + cost);
         self.prog.instrs.push(Instr { dst, op });
         Operand::Temp(dst)
+    }
+
+    fn ready(&self, o: &Operand) -> u32 {
+        match o {
+            Operand::Temp(k) => self.ready_at.get(k).copied().unwrap_or(0),
+            _ => 0,
+        }
     }
 
     fn emit(&mut self, id: Id) -> Operand {
@@ -488,38 +510,39 @@ impl Scheduler<'_> {
         }
     }
 
+    /// Reduces operands Huffman-style: repeatedly combines the two that are ready earliest (ties
+    /// in input order), so operands that arrive late join near the root. Partial results are
+    /// shared by their factor/term sets.
     fn pair_reduce(&mut self, mut xs: Vec<(Operand, Vec<Id>)>, is_product: bool) -> Option<(Operand, Vec<Id>)> {
         while xs.len() > 1 {
-            let mut next = Vec::with_capacity(xs.len().div_ceil(2));
-            let mut it = xs.into_iter();
-            while let Some(a) = it.next() {
-                let Some(b) = it.next() else {
-                    next.push(a);
-                    break;
-                };
-                let shareable = !a.1.is_empty() && !b.1.is_empty();
-                let mut set: Vec<Id> = a.1.iter().chain(&b.1).copied().collect();
-                set.sort();
-                let table = if is_product { &self.products } else { &self.sums };
-                if shareable {
-                    if let Some((_, o)) = table.iter().find(|(s, _)| *s == set) {
-                        next.push((*o, set));
-                        continue;
-                    }
-                }
-                let o = self.push(if is_product { Op::Mul(a.0, b.0) } else { Op::Add(a.0, b.0) });
-                if shareable {
-                    if is_product {
-                        self.products.push((set.clone(), o));
+            // The two earliest-ready operands (stable: first occurrence wins ties).
+            let mut idx: Vec<usize> = (0..xs.len()).collect();
+            idx.sort_by_key(|&i| (self.ready(&xs[i].0), i));
+            let (i, j) = (idx[0].min(idx[1]), idx[0].max(idx[1]));
+            let b = xs.remove(j);
+            let a = xs.remove(i);
+            let shareable = !a.1.is_empty() && !b.1.is_empty();
+            let mut set: Vec<Id> = a.1.iter().chain(&b.1).copied().collect();
+            set.sort();
+            let table = if is_product { &self.products } else { &self.sums };
+            let found = if shareable { table.iter().find(|(s, _)| *s == set).map(|x| x.1) } else { None };
+            let combined = match found {
+                Some(o) => (o, set),
+                None => {
+                    let o = self.push(if is_product { Op::Mul(a.0, b.0) } else { Op::Add(a.0, b.0) });
+                    if shareable {
+                        if is_product {
+                            self.products.push((set.clone(), o));
+                        } else {
+                            self.sums.push((set.clone(), o));
+                        }
+                        (o, set)
                     } else {
-                        self.sums.push((set.clone(), o));
+                        (o, Vec::new())
                     }
-                    next.push((o, set));
-                } else {
-                    next.push((o, Vec::new()));
                 }
-            }
-            xs = next;
+            };
+            xs.insert(i, combined);
         }
         xs.pop()
     }

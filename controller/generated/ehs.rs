@@ -55,8 +55,8 @@ pub fn law(
     let t10 = rho2 * e2;
     let t11 = wc + r2;
     let t12 = t11 + t3;
-    let t13 = t5 + t8;
-    let t14 = t13 + t10;
+    let t13 = t5 + t10;
+    let t14 = t13 + t8;
     let t15 = t12 - t14;
     let t16 = 1.0 / wa;
     let alpha2 = t16 * t15;
@@ -111,9 +111,9 @@ pub fn law(
     let t66 = t59 * t59;
     let t67 = 0.25 * rb;
     let t68 = t67 * a;
-    let t69 = alpha3 * x3;
-    let t70 = t65 * t66;
-    let t71 = t69 * t70;
+    let t69 = x3 * t65;
+    let t70 = t69 * t66;
+    let t71 = alpha3 * t70;
     let t72 = t68 * t71;
     let d = rb - t72;
     let t74 = ra * x4;
@@ -154,8 +154,8 @@ pub fn law(
     let t109 = t108 * t65;
     let t110 = t45 * t109;
     let t111 = t110 - t107;
-    let t112 = alpha3 * t66;
-    let t113 = t112 * t111;
+    let t112 = t66 * t111;
+    let t113 = alpha3 * t112;
     let t114 = 0.5 * t113;
     let t115 = t74 + t106;
     let t116 = t78 + t79;
