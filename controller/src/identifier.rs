@@ -593,9 +593,10 @@ fn rls_pair(
     let i21 = lanes!(|l| -l21[l] * i11[l] * i22[l]);
     let i20 = lanes!(|l| -(l20[l] * i00[l] + l21[l] * i10[l]) * i22[l]);
     let [dw, dp] = d;
-    let [bw, bp] = blocks;
-    let finish = |l: usize, d: Detected, b: &mut Block| -> bool {
-        let Detected { e, previous_trace, .. } = d;
+    // New (θ, Q, trace P) of one block, or None if anything is non-finite: computed for both
+    // blocks before either is written, so a numerical fault leaves both as they were.
+    let propose = |l: usize, d: &Detected, b: &Block| -> Option<(Vector3<f64>, Matrix3<f64>, f64)> {
+        let (e, previous_trace) = (d.e, d.previous_trace);
         let (i00, i10, i20, i11, i21, i22) = (i00[l], i10[l], i20[l], i11[l], i21[l], i22[l]);
         let trace = i00 * i00 + i10 * i10 + i20 * i20 + i11 * i11 + i21 * i21 + i22 * i22;
         let z0 = i00 * f(l, 0);
@@ -608,27 +609,33 @@ fn rls_pair(
         );
         let (a0, a1, a2) = (q10[l], q20[l], q21[l]);
         let mut qn = Matrix3::new(q00[l], a0, a1, a0, q11[l], a2, a1, a2, q22[l]);
-        b.trace_p = trace;
+        let mut trace_p = trace;
         // Forgetting may not grow trace(P) beyond the cap (nor beyond its value after a reset).
         let cap = k.trace_cap.max(previous_trace);
         if trace > cap {
             let c = trace / cap;
             qn *= c;
             gain /= c;
-            b.trace_p = cap;
+            trace_p = cap;
         }
-        b.q = qn;
-        b.theta += gain * e;
-        b.output = b.theta.zip_zip_map(&b.lower, &b.upper, |t, lo, hi| t.max(lo).min(hi));
-
-        b.theta.iter().all(|v| v.is_finite())
-            && b.q.iter().all(|v| v.is_finite())
+        let theta = b.theta + gain * e;
+        let finite = theta.iter().all(|v| v.is_finite())
+            && qn.iter().all(|v| v.is_finite())
             && b.m.is_finite()
             && b.level.is_finite()
-            && b.y_ms.is_finite()
+            && b.y_ms.is_finite();
+        finite.then_some((theta, qn, trace_p))
     };
-    let (rw, rp) = (dw.reset, dp.reset);
-    (finish(0, dw, bw) && finish(1, dp, bp)).then_some([rw, rp])
+    let [bw, bp] = blocks;
+    let new_w = propose(0, &dw, bw)?;
+    let new_p = propose(1, &dp, bp)?;
+    for (b, (theta, q, trace_p)) in [(bw, new_w), (bp, new_p)] {
+        b.theta = theta;
+        b.q = q;
+        b.trace_p = trace_p;
+        b.output = b.theta.zip_zip_map(&b.lower, &b.upper, |t, lo, hi| t.max(lo).min(hi));
+    }
+    Some([dw.reset, dp.reset])
 }
 
 /// Continuous-time RLS identifier of eq. (16) with SVF regressors, forgetting schedule, trace cap,
@@ -898,12 +905,12 @@ impl Identifier {
         let alpha = s.alpha_max - s.lambda * (s.alpha_max - self.alpha);
         let mu = 1.0 - alpha * self.h;
         let k = &self.consts;
-        // Stepped in place; restored from the backup if anything became non-finite (rare).
-        let backup = (self.w, self.p);
+        // Stepped in place: rls_pair writes θ and Q only when both blocks' results are finite. On
+        // a numerical fault (non-finite arithmetic from finite inputs) the sample is skipped; the
+        // reset detector has then seen it, which is harmless.
         let detected = [self.w.detect(k, &pw, y[0]), self.p.detect(k, &pp, y[1])];
         let Some([w_reset, p_reset]) = rls_pair(k, mu, [&pw, &pp], [&mut self.w, &mut self.p], detected)
         else {
-            (self.w, self.p) = backup;
             self.skipped = self.skipped.saturating_add(1);
             return IdentifierStatus::Skipped(SkipReason::NumericalFault);
         };
