@@ -3,7 +3,6 @@
 
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use controller::{Params, State};
 use sim::plot::{self, FigureOptions, FigureSet, PlotError};
@@ -138,9 +137,7 @@ fn check_png(path: &Path, width: u32, height: u32) {
 fn adaptive_figures_are_written_as_png() {
     let dir = out_dir("adaptive");
     let s = adaptive_run();
-    let t0 = Instant::now();
     let files = plot::write_figures(&dir, "paper bench, adaptive", &s, Some(12.24)).unwrap();
-    eprintln!("5 adaptive figures in {:?}", t0.elapsed());
     let names: Vec<String> = files
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
