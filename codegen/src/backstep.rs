@@ -35,12 +35,40 @@ pub struct Law {
 
 /// Time derivative along the model with the estimates held constant:
 /// Σ ∂E/∂x_i·f_i + Σ ∂E/∂r_k·r_{k+1}.
+///
+/// Most seeds go through one forward-mode sweep, which keeps the structure of E. A state whose
+/// f_i calls a function (sqrt, exp, tanh…) has a late value: pushed through the sweep it would
+/// enter at the leaves and every operation above it would wait for it. Such seeds are applied
+/// as ∂E/∂x_i·f_i instead, a single product at the end, and the partial itself is early.
 pub fn time_derivative(ar: &mut Arena, low: &Lowered, e: Id) -> Id {
-    let mut seeds: Vec<(Id, Id)> = low.states.iter().copied().zip(low.rhs.iter().copied()).collect();
+    let mut seeds: Vec<(Id, Id)> = Vec::new();
+    let mut late: Vec<(Id, Id)> = Vec::new();
+    for (&x, &f) in low.states.iter().zip(&low.rhs) {
+        if has_call(ar, f) {
+            late.push((x, f));
+        } else {
+            seeds.push((x, f));
+        }
+    }
     for k in 0..low.reference.len() - 1 {
         seeds.push((low.reference[k], low.reference[k + 1]));
     }
-    ar.directional(e, &seeds)
+    let mut terms = vec![ar.directional(e, &seeds)];
+    for (x, f) in late {
+        let p = ar.diff(e, x);
+        terms.push(ar.mul(&[p, f]));
+    }
+    ar.add(&terms)
+}
+
+/// True when `id` calls a function anywhere below it.
+fn has_call(ar: &Arena, id: Id) -> bool {
+    match ar.node(id) {
+        Node::Const(_) | Node::Sym(_) => false,
+        Node::Sum(xs) | Node::Prod(xs) => xs.iter().any(|&x| has_call(ar, x)),
+        Node::Pow(b, _) => has_call(ar, *b),
+        Node::Call(..) => true,
+    }
 }
 
 /// Splits f into (φ, b) with f = φ + x·b, where b collects the terms having `x` as a factor.

@@ -237,6 +237,15 @@ impl Arena {
         }
     }
 
+    /// The numeric coefficient of a term (the constant itself for a constant).
+    fn coef_of(&self, id: Id) -> f64 {
+        match self.node(id) {
+            Node::Const(b) => f64::from_bits(*b),
+            Node::Prod(fs) => self.as_const(fs[0]).unwrap_or(1.0),
+            _ => 1.0,
+        }
+    }
+
     /// Splits a factor into (base, integer exponent).
     fn split_pow(&self, id: Id) -> (Id, i32) {
         match self.node(id) {
@@ -302,6 +311,30 @@ impl Arena {
         }
     }
 
+    /// The factors (base, power) that every term of a sum carries, with the least power common
+    /// to all (numeric coefficients aside); `None` when there is none.
+    fn common_factors(&self, terms: &[Id]) -> Option<Vec<(Id, i32)>> {
+        let factors = |ar: &Arena, t: Id| -> Vec<(Id, i32)> {
+            match ar.node(t) {
+                Node::Prod(fs) => fs.iter().filter(|&&f| ar.as_const(f).is_none()).map(|&f| ar.split_pow(f)).collect(),
+                Node::Const(_) => Vec::new(),
+                _ => vec![ar.split_pow(t)],
+            }
+        };
+        let mut common: Vec<(Id, i32)> = factors(self, terms[0]);
+        for &t in &terms[1..] {
+            let fs = factors(self, t);
+            common.retain_mut(|(b, k)| match fs.iter().find(|(c, _)| c == b) {
+                Some(&(_, j)) if j.signum() == k.signum() => {
+                    *k = if *k > 0 { (*k).min(j) } else { (*k).max(j) };
+                    true
+                }
+                _ => false,
+            });
+        }
+        (!common.is_empty()).then_some(common)
+    }
+
     /// c · t for a constant c and a non-constant, coefficient-free t.
     fn scale(&mut self, c: f64, t: Id) -> Id {
         if c == 1.0 {
@@ -344,11 +377,52 @@ impl Arena {
                 }
                 _ => {}
             }
+            // A factor whose terms are all negative, −(a + b), contributes its sign to the
+            // coefficient: the product then holds (a + b), which a sum subtracts.
+            if let Node::Sum(ts) = self.node(f).clone() {
+                if ts.iter().all(|&t| self.coef_of(t) < 0.0) {
+                    constant = -constant;
+                    let m = self.num(-1.0);
+                    let flipped: Vec<Id> = ts.iter().map(|&t| self.mul(&[m, t])).collect();
+                    let pos = self.add(&flipped);
+                    *exps.entry(pos).or_insert(0) += 1;
+                    continue;
+                }
+            }
             let (base, k) = self.split_pow(f);
             *exps.entry(base).or_insert(0) += k;
         }
         if constant == 0.0 {
             return self.num(0.0);
+        }
+        // b⁻ᵏ·(b·x + b·y) → x + y: a sum factor whose every term carries a base that this
+        // product divides by is divided through, so the reciprocal cancels instead of being
+        // computed and multiplied (e.g. ŵa⁻¹·(ŵa·ŵb − ŵa·ρ1) = ŵb − ρ1).
+        let sums: Vec<Id> = exps.iter().filter(|&(&b, &k)| k == 1 && matches!(self.node(b), Node::Sum(_))).map(|(&b, _)| b).collect();
+        for s in sums {
+            let Node::Sum(ts) = self.node(s).clone() else { continue };
+            let Some(common) = self.common_factors(&ts) else { continue };
+            let cancels = common.iter().any(|&(b, k)| exps.get(&b).is_some_and(|&j| j.signum() == -k.signum()));
+            if cancels {
+                let parts: Vec<Id> = common.iter().map(|&(b, k)| self.pow(b, -k)).collect();
+                let inner: Vec<Id> = ts
+                    .iter()
+                    .map(|&t| {
+                        let mut fs = parts.clone();
+                        fs.push(t);
+                        self.mul(&fs)
+                    })
+                    .collect();
+                let mut all: Vec<Id> = vec![self.num(constant)];
+                for (&b, &k) in &exps {
+                    if b != s {
+                        all.push(self.pow(b, k));
+                    }
+                }
+                all.extend(common.iter().map(|&(b, k)| self.pow(b, k)));
+                all.push(self.add(&inner));
+                return self.mul(&all);
+            }
         }
         let mut fs: Vec<Id> = Vec::new();
         for (base, k) in exps {

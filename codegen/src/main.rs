@@ -87,6 +87,7 @@ fn main() -> ExitCode {
         Cmd::Stats { model } => load(model).map(|d| {
             let s = d.law_program.stats();
             println!("ops: {}\ndivisions: {}\nsqrt: {}\ntranscendental: {}", s.ops, s.divisions, s.sqrt, s.transcendental);
+            println!("critical-path: {} (estimated cycles, codegen::schedule::latency)", s.critical_path);
         }),
         Cmd::Eval { model, input, output } => load(model).and_then(|d| eval(&d, input, output.as_ref())),
     };

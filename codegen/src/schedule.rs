@@ -7,7 +7,15 @@
 //!   the largest already-computed sum whose terms it contains;
 //! - a divisor used by two or more products is inverted once and multiplied (shared
 //!   reciprocals); a divisor used once is divided by directly;
-//! - signs fold into subtraction, and `−(a − b)` is emitted as `b − a`.
+//! - signs fold into subtraction, and `−(a − b)` is emitted as `b − a`;
+//! - a set of ≥ 3 factors shared by two products is computed once, first;
+//! - operand trees combine the earliest-ready operands first ([`latency`] estimates when each
+//!   value is ready), parameter-only factors joining the earliest varying one, so late values
+//!   (after exp, sqrt, divisions) enter near the root;
+//! - around a live sqrt(z), one division 1/z runs beside the sqrt: z⁻ᵐ = (1/z)ᵐ and
+//!   sqrt(z)⁻¹ = sqrt(z)·(1/z);
+//! - tanh(z) and sech²(z) share E = exp(−|2z|) and 1/(1 + E); sech²'s factor 4 joins the
+//!   constant of the product it is in.
 //!
 //! The op counts of `codegen stats` are counted here, on exactly what is emitted.
 
@@ -69,6 +77,31 @@ pub struct Stats {
     pub divisions: usize,
     pub sqrt: usize,
     pub transcendental: usize,
+    /// Estimated latency of the longest dependency chain from the inputs to an output, in
+    /// cycles of [`latency`]'s model. Not a timing (criterion measures those): a way to compare
+    /// two schedules of the same law, since an evaluation that cannot overlap with the next one
+    /// takes about this long however few its operations are.
+    pub critical_path: u32,
+}
+
+/// Latency model in cycles (typical of current x86-64 cores; a libm `exp`/`ln`/`sin` call
+/// counted as 40), used to order operand trees and to report [`Stats::critical_path`].
+pub fn latency(op: &Op) -> u32 {
+    match op {
+        Op::Add(..) | Op::Sub(..) | Op::Mul(..) => 4,
+        Op::Div(..) => 14,
+        Op::And(..) | Op::CopySign(..) | Op::Neg(..) | Op::Abs(..) | Op::NonNeg(..) => 1,
+        Op::Call(Func::Sqrt, _) => 18,
+        Op::Call(..) => 40,
+    }
+}
+
+/// The operands an operation reads.
+pub fn operands(op: &Op) -> Vec<Operand> {
+    match op {
+        Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::CopySign(a, b) | Op::And(a, b) => vec![*a, *b],
+        Op::Neg(a) | Op::Call(_, a) | Op::Abs(a) | Op::NonNeg(a, _) => vec![*a],
+    }
 }
 
 impl Program {
@@ -91,6 +124,20 @@ impl Program {
                 Op::Call(Func::Sqrt, _) => s.sqrt += 1,
                 Op::Call(..) => s.transcendental += 1,
             }
+        }
+        let mut done: IndexMap<u32, u32> = IndexMap::new();
+        for i in &self.instrs {
+            let start = operands(&i.op)
+                .iter()
+                .map(|o| match o {
+                    Operand::Temp(k) => done.get(k).copied().unwrap_or(0),
+                    _ => 0,
+                })
+                .max()
+                .unwrap_or(0);
+            let t = start + latency(&i.op);
+            done.insert(i.dst, t);
+            s.critical_path = s.critical_path.max(t);
         }
         s
     }
@@ -140,11 +187,15 @@ struct Scheduler<'a> {
     /// How many live parents each node has.
     uses: IndexMap<Id, usize>,
     domain: Vec<Operand>,
-    /// z → sqrt(z) for every live sqrt: z⁻ᵐ is then computed as (1/sqrt z)²ᵐ, a multiply
-    /// instead of a second division.
+    /// z → sqrt(z) for every live sqrt: negative powers of z and sqrt(z) then share one
+    /// division 1/z (see `via_sqrt`).
     sqrt_of: IndexMap<Id, Id>,
-    /// z → (E, q) with E = exp(−2|z|), q = 1/(1 + E): tanh and sech² of z share one exp.
-    tanh_parts: IndexMap<Id, (Operand, Operand)>,
+    /// z → (E, q, 2z) with E = exp(−2|z|), q = 1/(1 + E): tanh and sech² of z share one exp.
+    tanh_parts: IndexMap<Id, (Operand, Operand, Operand)>,
+    /// The non-constant factor lists of every live product (for common sub-products).
+    live_products: Vec<Vec<Id>>,
+    /// z → E·q² = sech²(z)/4.
+    sech2_quarter: IndexMap<Id, Operand>,
     /// Symbols that change every sample (states, input, reference); the rest are parameters.
     varying: Vec<Id>,
     invariant_memo: IndexMap<Id, bool>,
@@ -173,6 +224,8 @@ pub fn schedule_with(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id]) -
         domain: Vec::new(),
         sqrt_of: IndexMap::new(),
         tanh_parts: IndexMap::new(),
+        sech2_quarter: IndexMap::new(),
+        live_products: Vec::new(),
         varying: varying.to_vec(),
         invariant_memo: IndexMap::new(),
         ready_at: IndexMap::new(),
@@ -219,6 +272,8 @@ impl Scheduler<'_> {
                 self.sqrt_of.insert(*z, id);
             }
             if let Node::Prod(fs) = self.ar.node(id) {
+                let core: Vec<Id> = fs.iter().copied().filter(|&f| self.ar.as_const(f).is_none()).collect();
+                self.live_products.push(core);
                 for &f in fs.iter() {
                     if let Node::Pow(b, k) = self.ar.node(f) {
                         if *k < 0 {
@@ -237,16 +292,9 @@ impl Scheduler<'_> {
     fn push(&mut self, op: Op) -> Operand {
         let dst = self.next;
         self.next += 1;
-        // Estimated completion time (typical x86 latencies in cycles), used to combine the
-        // earliest-ready operands first so that late ones join the tree near its root.
-        let (cost, args): (u32, Vec<Operand>) = match &op {
-            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) => (4, vec![*a, *b]),
-            Op::Div(a, b) => (14, vec![*a, *b]),
-            Op::And(a, b) | Op::CopySign(a, b) => (1, vec![*a, *b]),
-            Op::Neg(a) | Op::Abs(a) | Op::NonNeg(a, _) => (1, vec![*a]),
-            Op::Call(Func::Sqrt, a) => (18, vec![*a]),
-            Op::Call(_, a) => (40, vec![*a]),
-        };
+        // Estimated completion time, used to combine the earliest-ready operands first so that
+        // late ones join the tree near its root.
+        let (cost, args) = (latency(&op), operands(&op));
         let start = args.iter().map(|o| self.ready(o)).max().unwrap_or(0);
         self.ready_at.insert(dst, start + cost);
         self.prog.instrs.push(Instr { dst, op });
@@ -270,16 +318,13 @@ impl Scheduler<'_> {
             // tanh(z) = sign(z)·(1 − E)/(1 + E) and sech²(z) = 4E/(1 + E)², E = exp(−2|z|):
             // one exp for both, sech² accurate to a few ulps where tanh has rounded to ±1.
             Node::Call(Func::Tanh, z) => {
-                let (e, q) = self.tanh_parts(z);
-                let zo = self.emit(z);
+                let (e, q, zo) = self.tanh_parts(z);
                 let om = self.push(Op::Sub(Operand::Const(1.0), e));
                 let m = self.push(Op::Mul(om, q));
                 self.push(Op::CopySign(m, zo))
             }
             Node::Call(Func::Sech2, z) => {
-                let (e, q) = self.tanh_parts(z);
-                let q2 = self.push(Op::Mul(q, q));
-                let eq2 = self.push(Op::Mul(e, q2));
+                let eq2 = self.sech2_quarter(z);
                 self.push(Op::Mul(Operand::Const(4.0), eq2))
             }
             Node::Call(f, z) => {
@@ -371,6 +416,7 @@ impl Scheduler<'_> {
         }
         let p = self.shared_tree(pos, false);
         let n = self.shared_tree(neg, false);
+        let all_negative = p.is_none() && n.is_some();
         let acc = match (p, n) {
             (Some(p), Some(n)) => Some(self.push(Op::Sub(p, n))),
             (Some(p), None) => Some(p),
@@ -378,7 +424,9 @@ impl Scheduler<'_> {
             (None, None) => None,
         };
         let o = acc.unwrap_or(Operand::Const(0.0));
-        if !negate {
+        // An all-negative sum is a negation: sums containing its terms use the positive partial
+        // sum and subtract it, rather than add this negated copy.
+        if !negate && !all_negative {
             self.sums.push((ts.to_vec(), o));
         }
         o
@@ -419,6 +467,12 @@ impl Scheduler<'_> {
                 }
             }
         }
+        // The largest factor set this product shares with another live product is computed
+        // first, as a product of its own, so that both use it.
+        if let Some(common) = self.common_subproduct(&factors) {
+            let sub = self.ar.mul(&common);
+            self.emit(sub);
+        }
         // The non-constant core, reusing the largest computed product it contains.
         let mut rest = factors.clone();
         let mut acc: Option<Operand> = None;
@@ -437,6 +491,7 @@ impl Scheduler<'_> {
         }
         let mut num: Vec<(Operand, Vec<Id>)> = Vec::new();
         let mut den: Vec<Operand> = Vec::new();
+        let mut scale = 1.0;
         for &f in &rest {
             match self.ar.node(f).clone() {
                 Node::Pow(b, k) if k < 0 => {
@@ -452,6 +507,14 @@ impl Scheduler<'_> {
                         den.push(self.power(b, -k));
                     }
                 }
+                // sech² = 4·E·q²: the 4 joins the product's constant.
+                Node::Call(Func::Sech2, z) => {
+                    let o = self.sech2_quarter(z);
+                    let quarter = self.ar.num(0.25);
+                    let key = self.ar.mul(&[quarter, f]);
+                    scale *= 4.0;
+                    num.push((o, vec![key]));
+                }
                 _ if flipped.is_some_and(|(g, _)| g == f) => {
                     if let Some((_, o)) = flipped {
                         num.push((o, Vec::new()));
@@ -463,9 +526,10 @@ impl Scheduler<'_> {
                 }
             }
         }
-        if c.abs() != 1.0 {
-            let k = self.ar.num(c.abs());
-            num.insert(0, (Operand::Const(c.abs()), vec![k]));
+        let k = c.abs() * scale;
+        if k != 1.0 {
+            let kid = self.ar.num(k);
+            num.insert(0, (Operand::Const(k), vec![kid]));
         }
         if let Some(a) = acc {
             num.insert(0, (a, used_sub.clone()));
@@ -488,6 +552,31 @@ impl Scheduler<'_> {
         o
     }
 
+    /// The largest set of ≥ 3 factors (sech² aside) that `factors` shares with another live product, when
+    /// it is a proper subset of `factors` and not computed yet.
+    fn common_subproduct(&self, factors: &[Id]) -> Option<Vec<Id>> {
+        let mut best: Option<Vec<Id>> = None;
+        for other in &self.live_products {
+            if other.as_slice() == factors {
+                continue;
+            }
+            // sech² stays out: its 4 belongs in the outer product's constant.
+            let common: Vec<Id> = factors
+                .iter()
+                .copied()
+                .filter(|f| other.contains(f) && !matches!(self.ar.node(*f), Node::Call(Func::Sech2, _)))
+                .collect();
+            if common.len() >= 3
+                && common.len() < factors.len()
+                && best.as_ref().is_none_or(|b| common.len() > b.len())
+                && !self.products.iter().any(|(s, _)| *s == common)
+            {
+                best = Some(common);
+            }
+        }
+        best
+    }
+
     /// Combines operands pairwise in a balanced tree (products when `is_product`, else sums of
     /// positive terms); each partial result of known operands is looked up (and registered) by
     /// its factor or term set, so `wa·ρ3` or `pb·x3 + pc·x2` is computed once however many
@@ -501,13 +590,13 @@ impl Scheduler<'_> {
         // one shared sub-product: those are the ones that recur across products.
         let (inv, var): (Vec<_>, Vec<_>) =
             xs.into_iter().partition(|x| !x.1.is_empty() && x.1.iter().all(|&f| self.invariant(f)));
-        let a = self.pair_reduce(inv, true);
-        let b = self.pair_reduce(var, true);
-        match (a, b) {
-            (Some(a), Some(b)) => self.pair_reduce(vec![a, b], true).map(|x| x.0),
-            (Some(x), None) | (None, Some(x)) => Some(x.0),
-            (None, None) => None,
+        let mut var = var;
+        if let Some(a) = self.pair_reduce(inv, true) {
+            // The parameter-only sub-product is ready early: it joins the varying factors in
+            // readiness order (with the earliest of them), not after all of them.
+            var.insert(0, a);
         }
+        self.pair_reduce(var, true).map(|x| x.0)
     }
 
     /// Reduces operands Huffman-style: repeatedly combines the two that are ready earliest (ties
@@ -569,27 +658,79 @@ impl Scheduler<'_> {
         xs.pop()
     }
 
-    /// E = exp(−2|z|) and q = 1/(1 + E), computed once per argument z.
-    fn tanh_parts(&mut self, z: Id) -> (Operand, Operand) {
+    /// E = exp(−2|z|) and q = 1/(1 + E), computed once per argument z, with the operand of 2z
+    /// (which has z's sign). −|2z| is one copysign; 2z folds into z's constant when it has one
+    /// (z = a·x/2 gives 2z = a·x).
+    fn tanh_parts(&mut self, z: Id) -> (Operand, Operand, Operand) {
         if let Some(&p) = self.tanh_parts.get(&z) {
             return p;
         }
-        let zo = self.emit(z);
-        let az = self.push(Op::Abs(zo));
-        let m2 = self.push(Op::Mul(Operand::Const(-2.0), az));
-        let e = self.push(Op::Call(Func::Exp, m2));
+        let two = self.ar.num(2.0);
+        let z2 = self.ar.mul(&[two, z]);
+        let zo = self.emit(z2);
+        let m = self.push(Op::CopySign(zo, Operand::Const(-1.0)));
+        let e = self.push(Op::Call(Func::Exp, m));
         let d = self.push(Op::Add(Operand::Const(1.0), e));
         let q = self.push(Op::Div(Operand::Const(1.0), d));
-        self.tanh_parts.insert(z, (e, q));
-        (e, q)
+        self.tanh_parts.insert(z, (e, q, zo));
+        (e, q, zo)
     }
 
-    /// b^k (k < 0) as (1/sqrt(b))^(−2k) when sqrt(b) is live.
+    /// sech²(z)/4 = E·q²; products fold the 4 into their coefficient.
+    fn sech2_quarter(&mut self, z: Id) -> Operand {
+        if let Some(&o) = self.sech2_quarter.get(&z) {
+            return o;
+        }
+        let (e, q, _) = self.tanh_parts(z);
+        let q2 = self.push(Op::Mul(q, q));
+        let o = self.push(Op::Mul(e, q2));
+        self.sech2_quarter.insert(z, o);
+        o
+    }
+
+    /// Negative powers around a live sqrt(z), from one division 1/z that runs beside the sqrt
+    /// (not after it): z^−m = (1/z)^m and sqrt(z)^−(2m+1) = sqrt(z)·(1/z)^(m+1).
     fn via_sqrt(&mut self, b: Id, k: i32) -> Option<Operand> {
-        let &s = self.sqrt_of.get(&b)?;
-        let inv = self.ar.pow(s, -1);
-        let r = self.emit(inv);
-        Some(self.power_of_operand(inv, r, -2 * k))
+        if self.sqrt_of.contains_key(&b) {
+            let iz = self.recip_of(b);
+            let key = self.ar.pow(b, -1);
+            return Some(self.power_of_operand(key, iz, -k));
+        }
+        let Node::Call(Func::Sqrt, z) = self.ar.node(b).clone() else { return None };
+        if k % 2 == 0 {
+            return None;
+        }
+        let isq_key = self.ar.pow(b, -1);
+        let isq = match self.memo.get(&isq_key) {
+            Some(&o) => o,
+            None => {
+                let iz = self.recip_of(z);
+                let g = self.emit(b);
+                let o = self.push(Op::Mul(g, iz));
+                self.memo.insert(isq_key, o);
+                o
+            }
+        };
+        let m = (-k - 1) / 2;
+        if m == 0 {
+            return Some(isq);
+        }
+        let iz = self.recip_of(z);
+        let iz_key = self.ar.pow(z, -1);
+        let izm = self.power_of_operand(iz_key, iz, m);
+        Some(self.push(Op::Mul(isq, izm)))
+    }
+
+    /// 1/z by one division, memoized as z⁻¹.
+    fn recip_of(&mut self, z: Id) -> Operand {
+        let key = self.ar.pow(z, -1);
+        if let Some(&o) = self.memo.get(&key) {
+            return o;
+        }
+        let zo = self.emit(z);
+        let o = self.push(Op::Div(Operand::Const(1.0), zo));
+        self.memo.insert(key, o);
+        o
     }
 
     /// (1/b)^k given the operand of 1/b.

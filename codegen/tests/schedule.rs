@@ -3,7 +3,7 @@
 //!
 //! Tolerance: the program and the arena evaluate the same real function with differently
 //! ordered floating-point operations (shared sub-products and sub-sums, shared reciprocals,
-//! z⁻ᵐ as (1/√z)²ᵐ, signs folded into subtractions), so they may differ by rounding. Where a value
+//! z⁻ᵐ as (1/z)ᵐ beside √z, signs folded into subtractions), so they may differ by rounding. Where a value
 //! is well-conditioned they must agree to 1e-12 relative. Where it is not — a sum whose terms
 //! cancel, or a steep function amplifying the rounding of its argument — no fixed relative
 //! tolerance is meaningful; there we bound the difference by a running first-order error bound
@@ -13,7 +13,7 @@
 //! ill-conditioned when its bound exceeds 1e-13·|value|, i.e. its condition estimate is ≳ 450 ε.
 mod common;
 use codegen::expr::Node;
-use codegen::schedule::{Op, Operand, Program};
+use codegen::schedule::{Op, Operand, Program, operands};
 use codegen::{Arena, Derived, Func, Id};
 use common::*;
 use rand::{Rng, SeedableRng, rngs::StdRng};
@@ -213,13 +213,6 @@ fn programs_compute_what_the_arena_computes() {
     }
 }
 
-fn operands(op: &Op) -> Vec<Operand> {
-    match op {
-        Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::And(a, b) | Op::CopySign(a, b) => vec![*a, *b],
-        Op::Neg(a) | Op::Call(_, a) | Op::Abs(a) | Op::NonNeg(a, _) => vec![*a],
-    }
-}
-
 /// Every temp is written exactly once, and read only after it was written (by instructions, by
 /// the outputs and by the domain flag).
 fn check_well_formed(p: &Program) -> Result<(), String> {
@@ -277,7 +270,10 @@ fn paper_model_op_counts() {
     assert!(s.transcendental <= 2, "transcendental {} > 2", s.transcendental);
     // The counts are the emitted code's: the header of the generated file says the same.
     let code = d.code("ehs.model");
-    let header = format!("// law: ops {}, divisions {}, sqrt {}, transcendental {}", s.ops, s.divisions, s.sqrt, s.transcendental);
+    let header = format!(
+        "// law: ops {}, divisions {}, sqrt {}, transcendental {}; critical path ≈ {} cycles",
+        s.ops, s.divisions, s.sqrt, s.transcendental, s.critical_path
+    );
     assert!(code.lines().nth(1) == Some(header.as_str()), "header {:?} vs {header:?}", code.lines().nth(1));
 }
 
