@@ -56,12 +56,17 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let label = sc.name.clone();
     let started = std::time::Instant::now();
+    // A live percentage only on a terminal; logs (CI, redirects) get the final line alone.
+    let live = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let res = crate::run::run(&sc, |f| {
-        eprint!("\r{label}: {:3.0}% ", 100.0 * f);
+        if live {
+            eprint!("\r{label}: {:3.0}% ", 100.0 * f);
+        }
     })
     .map_err(|e| format!("{}: {e}", sc.name))?;
     let secs = started.elapsed().as_secs_f64();
-    eprintln!("\r{label}: done in {secs:.3} s ({} steps, {:.0}× real time)", res.stats.steps, sc.duration / secs);
+    let cr = if live { "\r" } else { "" };
+    eprintln!("{cr}{label}: done in {secs:.3} s ({} steps, {:.0}× real time)", res.stats.steps, sc.duration / secs);
     let csv = dir.join("timeseries.csv");
     crate::record::write_csv(&csv, &res.samples).map_err(|e| e.to_string())?;
     let report = crate::report::Report::compute(&res.samples, res.step_time, &crate::report::ReportConfig::default())
