@@ -31,6 +31,19 @@ pub struct Law {
     pub u: Id,
     /// D = ∂(last equation)/∂u.
     pub d: Id,
+    /// How the time derivatives were formed.
+    pub sweep: Sweep,
+}
+
+/// How [`time_derivative`] applies the model's right-hand sides.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sweep {
+    /// Every seed through one forward-mode sweep: fewest operations.
+    Forward,
+    /// Seeds whose f_i calls a function through ∂E/∂x_i·f_i: a shorter dependency path for
+    /// laws where such a late value would otherwise feed a long chain (the paper's ẋ3), at the
+    /// price of extra partials (many, when every f_i is nonlinear).
+    LateByPartials,
 }
 
 /// Time derivative along the model with the estimates held constant:
@@ -40,11 +53,11 @@ pub struct Law {
 /// f_i calls a function (sqrt, exp, tanh…) has a late value: pushed through the sweep it would
 /// enter at the leaves and every operation above it would wait for it. Such seeds are applied
 /// as ∂E/∂x_i·f_i instead, a single product at the end, and the partial itself is early.
-pub fn time_derivative(ar: &mut Arena, low: &Lowered, e: Id) -> Id {
+pub fn time_derivative(ar: &mut Arena, low: &Lowered, e: Id, sweep: Sweep) -> Id {
     let mut seeds: Vec<(Id, Id)> = Vec::new();
     let mut late: Vec<(Id, Id)> = Vec::new();
     for (&x, &f) in low.states.iter().zip(&low.rhs) {
-        if has_call(ar, f) {
+        if sweep == Sweep::LateByPartials && has_call(ar, f) {
             late.push((x, f));
         } else {
             seeds.push((x, f));
@@ -102,8 +115,8 @@ fn split_factor(ar: &mut Arena, f: Id, x: Id) -> (Id, Id, Option<Id>) {
     (phi, b, bad)
 }
 
-/// Derives the backstepping law of a model.
-pub fn derive(model: &Model, ar: &mut Arena) -> Result<Law, ModelError> {
+/// Derives the backstepping law of a model, its time derivatives formed as `sweep` says.
+pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelError> {
     let low = model.lower(ar)?;
     let n = low.states.len();
     let err = |loc: Loc, message: String| ModelError { file: model.file.clone(), loc, message };
@@ -164,7 +177,7 @@ pub fn derive(model: &Model, ar: &mut Arena) -> Result<Law, ModelError> {
         let a = ar.div(num, b[i]);
         alpha.push(a);
         e.push(ar.sub(low.states[i + 1], a));
-        alpha_dot_prev = time_derivative(ar, &low, a);
+        alpha_dot_prev = time_derivative(ar, &low, a, sweep);
     }
     // Last step: f_n − α̇_{n−1} + (ρ_n/ρ_{n−1})·b_{n−1}·e_{n−1} + ρ_n·e_n = 0, affine in u.
     let last = n - 1;
@@ -186,5 +199,5 @@ pub fn derive(model: &Model, ar: &mut Arena) -> Result<Law, ModelError> {
     if let Some(x) = ar.take_error() {
         return Err(err(low.eq_locs[last], format!("deriving the law: {x}")));
     }
-    Ok(Law { lowered: low, alpha, e, b, u, d })
+    Ok(Law { lowered: low, alpha, e, b, u, d, sweep })
 }

@@ -61,16 +61,28 @@ pub struct Derived {
 
 impl Derived {
     /// Parses, derives and schedules the model in `src`; `label` names the file in errors.
+    ///
+    /// The law is derived both ways of [`backstep::Sweep`] and the program with the lower
+    /// [`Stats::cost`] is kept (ties: fewer operations, then late seeds by partials). A model
+    /// thus gets the short dependency path where it is cheap (the paper's law: 140 estimated
+    /// cycles instead of 168, same op count) and the small operation count where it is not (the
+    /// fifth-order fixture, nonlinear in every equation: 518 ops instead of 718).
     pub fn from_source(label: &str, src: &str) -> Result<Derived, ModelError> {
         let model = Model::parse(label, src)?;
-        let mut arena = Arena::new();
-        let law = backstep::derive(&model, &mut arena)?;
-        let low = &law.lowered;
-        let varying: Vec<Id> = low.states.iter().chain([&low.input]).chain(&low.reference).copied().collect();
-        let law_program = schedule::schedule_with(&mut arena, &law_outputs(&law), &varying);
+        let opts = schedule::Options::default();
+        let derive = |sweep| -> Result<(Arena, Law, Program), ModelError> {
+            let mut arena = Arena::new();
+            let law = backstep::derive(&model, &mut arena, sweep)?;
+            let program = schedule::schedule_opts(&mut arena, &law_outputs(&law), &varying_of(&law), opts);
+            Ok((arena, law, program))
+        };
+        let late = derive(backstep::Sweep::LateByPartials)?;
+        let forward = derive(backstep::Sweep::Forward)?;
+        let (mut arena, law, law_program) = if cost_key(&forward.2) < cost_key(&late.2) { forward } else { late };
+        let varying = varying_of(&law);
         let plant_outputs: Vec<(String, Id)> =
             law.lowered.rhs.iter().enumerate().map(|(i, &f)| (format!("f{}", i + 1), f)).collect();
-        let plant_program = schedule::schedule_with(&mut arena, &plant_outputs, &varying);
+        let plant_program = schedule::schedule_opts(&mut arena, &plant_outputs, &varying, opts);
         Ok(Derived { arena, model, law, law_program, plant_program })
     }
 
@@ -78,6 +90,18 @@ impl Derived {
     pub fn code(&self, label: &str) -> String {
         emit::emit(&self.model, label, self.arena.symbols(), &self.law_program, &self.plant_program, &self.law)
     }
+}
+
+/// Programs compare by estimated cycles, then by operations.
+fn cost_key(p: &Program) -> (u32, usize) {
+    let s = p.stats();
+    (s.cost(), s.ops)
+}
+
+/// The symbols that change every sample (states, input, reference); the rest are parameters.
+fn varying_of(law: &Law) -> Vec<Id> {
+    let low = &law.lowered;
+    low.states.iter().chain([&low.input]).chain(&low.reference).copied().collect()
 }
 
 /// The law's outputs in emission order: α first (they are what e and u are built from).

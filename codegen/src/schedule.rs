@@ -104,6 +104,17 @@ pub fn operands(op: &Op) -> Vec<Operand> {
     }
 }
 
+/// Operations one core issues per cycle in [`Stats::cost`] (two floating-point pipes busy).
+pub const OPS_PER_CYCLE: u32 = 2;
+
+impl Stats {
+    /// Estimated cycles of one evaluation: its critical path, or its operations issued at
+    /// [`OPS_PER_CYCLE`] when those take longer. Used to choose between derivations.
+    pub fn cost(&self) -> u32 {
+        self.critical_path.max((self.ops as u32).div_ceil(OPS_PER_CYCLE))
+    }
+}
+
 impl Program {
     pub fn stats(&self) -> Stats {
         let mut s = Stats::default();
@@ -174,6 +185,7 @@ impl Program {
 
 struct Scheduler<'a> {
     ar: &'a mut Arena,
+    options: Options,
     prog: Program,
     memo: IndexMap<Id, Operand>,
     /// Negated sums already emitted (−S as its own temp).
@@ -208,10 +220,31 @@ pub fn schedule(ar: &mut Arena, outputs: &[(String, Id)]) -> Program {
     schedule_with(ar, outputs, &[])
 }
 
+/// Scheduling choices that trade operations against dependency depth.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Options {
+    /// The smallest set of factors shared by two products that is computed once, before
+    /// either (0: never). Sharing saves multiplications but fixes the order in which the
+    /// factors combine, which can lengthen the path or prevent other sharing.
+    pub shared_factors: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options { shared_factors: 3 }
+    }
+}
+
 /// As [`schedule`], told which symbols vary every sample (states, input, reference) so that
 /// products pair their parameter-only factors first.
 pub fn schedule_with(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id]) -> Program {
+    schedule_opts(ar, outputs, varying, Options::default())
+}
+
+/// As [`schedule_with`], with explicit [`Options`].
+pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], options: Options) -> Program {
     let mut s = Scheduler {
+        options,
         ar,
         prog: Program::default(),
         memo: IndexMap::new(),
@@ -552,7 +585,8 @@ impl Scheduler<'_> {
         o
     }
 
-    /// The largest set of ≥ 3 factors (sech² aside) that `factors` shares with another live product, when
+    /// The largest set of at least `options.shared_factors` factors (sech² aside) that `factors`
+    /// shares with another live product, when
     /// it is a proper subset of `factors` and not computed yet.
     fn common_subproduct(&self, factors: &[Id]) -> Option<Vec<Id>> {
         let mut best: Option<Vec<Id>> = None;
@@ -566,7 +600,8 @@ impl Scheduler<'_> {
                 .copied()
                 .filter(|f| other.contains(f) && !matches!(self.ar.node(*f), Node::Call(Func::Sech2, _)))
                 .collect();
-            if common.len() >= 3
+            if self.options.shared_factors > 0
+                && common.len() >= self.options.shared_factors
                 && common.len() < factors.len()
                 && best.as_ref().is_none_or(|b| common.len() > b.len())
                 && !self.products.iter().any(|(s, _)| *s == common)

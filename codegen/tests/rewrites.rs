@@ -1,7 +1,8 @@
 //! The simplifications and scheduling rules that make the generated law short and shallow, each
 //! on a small expression: what it must produce (node identity or op counts), and that the
 //! program still computes the arena's value.
-use codegen::schedule::{Op, Operand, Program, operands, schedule_with};
+use codegen::backstep::{Sweep, derive};
+use codegen::schedule::{Op, Operand, Options, Program, operands, schedule_opts, schedule_with};
 use codegen::{Arena, Func, Id};
 
 fn syms(ar: &mut Arena, names: &[&str]) -> Vec<Id> {
@@ -104,6 +105,10 @@ fn products_that_share_factors_compute_them_once() {
     // a·b·c·d once (3), then ·e and ·f: 5 multiplications, not 8.
     assert_eq!(p.stats().ops, 5, "{:?}", p.instrs);
     agrees(&ar, &p, &outs, &[1.1, -0.7, 2.3, 0.4, 1.9, -3.1]);
+    // Switched off, the products are built independently.
+    let off = schedule_opts(&mut ar, &outs, &[], Options { shared_factors: 0 });
+    assert!(off.stats().ops > 5, "{:?}", off.instrs);
+    agrees(&ar, &off, &outs, &[1.1, -0.7, 2.3, 0.4, 1.9, -3.1]);
 }
 
 #[test]
@@ -136,4 +141,34 @@ fn the_paper_law_is_shallow() {
     // the arithmetic around them must stay short. Forward-mode alone (ẋ3 pushed through the
     // tangent sweep) gave 176 here.
     assert!(s.critical_path <= 150, "critical path {} > 150", s.critical_path);
+}
+
+/// `Derived::from_source` keeps the sweep whose program costs less: the paper's law (one late
+/// seed, ẋ3) takes partials; the fifth-order fixture, where every f_i calls a function, would
+/// grow by hundreds of operations that way and stays forward-mode.
+#[test]
+fn the_cheaper_sweep_is_kept() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for (file, want) in [
+        (dir.join("../controller/models/ehs.model"), Sweep::LateByPartials),
+        (dir.join("tests/fixtures/fifth_order.model"), Sweep::Forward),
+    ] {
+        let src = std::fs::read_to_string(&file).unwrap();
+        let label = file.display().to_string();
+        let d = codegen::Derived::from_source(&label, &src).unwrap();
+        assert_eq!(d.law.sweep, want, "{label}");
+        let model = codegen::Model::parse(&label, &src).unwrap();
+        let cost = |sweep| {
+            let mut ar = Arena::new();
+            let law = derive(&model, &mut ar, sweep).unwrap();
+            let low = &law.lowered;
+            let varying: Vec<Id> = low.states.iter().chain([&low.input]).chain(&low.reference).copied().collect();
+            schedule_opts(&mut ar, &codegen::law_outputs(&law), &varying, Options::default()).stats()
+        };
+        let (late, forward) = (cost(Sweep::LateByPartials), cost(Sweep::Forward));
+        eprintln!("{label}: late-by-partials {late:?}, forward {forward:?}");
+        let kept = d.law_program.stats();
+        assert_eq!(kept.cost(), late.cost().min(forward.cost()), "{label}");
+        assert!(late.cost() != forward.cost(), "{label}: the two sweeps tie, the test shows nothing");
+    }
 }
