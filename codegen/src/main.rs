@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use codegen::Derived;
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -36,6 +37,14 @@ fn load(path: &PathBuf) -> Result<Derived, String> {
     Derived::from_source(&path.display().to_string(), &src).map_err(|e| e.to_string())
 }
 
+/// Writes to stdout; a closed pipe (`codegen stats … | head -1`) is not an error.
+fn stdout(text: &str) -> Result<(), String> {
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(format!("stdout: {e}")),
+        _ => Ok(()),
+    }
+}
+
 fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
     let mut rd = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
@@ -60,7 +69,10 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), St
         None => Box::new(std::io::stdout().lock()),
     };
     let names: Vec<&str> = outputs.iter().map(|o| o.0.as_str()).collect();
-    writeln!(out, "{}", names.join(",")).map_err(|e| e.to_string())?;
+    let closed = |e: std::io::Error| if e.kind() == std::io::ErrorKind::BrokenPipe { None } else { Some(e.to_string()) };
+    if let Err(e) = writeln!(out, "{}", names.join(",")) {
+        return closed(e).map_or(Ok(()), Err);
+    }
     let last = outputs.iter().map(|o| o.1).max().unwrap_or(codegen::Id(0));
     for (row, rec) in rd.records().enumerate() {
         let rec = rec.map_err(|e| format!("{}: row {}: {e}", input.display(), row + 1))?;
@@ -75,7 +87,9 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), St
         }
         let v = d.arena.eval_all(last, &vals);
         let line: Vec<String> = outputs.iter().map(|o| format!("{:.16e}", v[o.1.index()])).collect();
-        writeln!(out, "{}", line.join(",")).map_err(|e| e.to_string())?;
+        if let Err(e) = writeln!(out, "{}", line.join(",")) {
+            return closed(e).map_or(Ok(()), Err);
+        }
     }
     Ok(())
 }
@@ -83,11 +97,17 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), St
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.cmd {
-        Cmd::Emit { model } => load(model).map(|d| print!("{}", d.code(&model.display().to_string()))),
-        Cmd::Stats { model } => load(model).map(|d| {
+        Cmd::Emit { model } => load(model).and_then(|d| stdout(&d.code(&model.display().to_string()))),
+        Cmd::Stats { model } => load(model).and_then(|d| {
             let s = d.law_program.stats();
-            println!("ops: {}\ndivisions: {}\nsqrt: {}\ntranscendental: {}", s.ops, s.divisions, s.sqrt, s.transcendental);
-            println!("critical-path: {} (estimated cycles, codegen::schedule::latency)", s.critical_path);
+            let sweep = match d.law.sweep {
+                codegen::backstep::Sweep::Forward => "forward",
+                codegen::backstep::Sweep::LateByPartials => "late-by-partials",
+            };
+            stdout(&format!(
+                "ops: {}\ndivisions: {}\nsqrt: {}\ntranscendental: {}\ncritical-path: {} (estimated cycles, codegen::schedule::latency)\nsweep: {sweep}\n",
+                s.ops, s.divisions, s.sqrt, s.transcendental, s.critical_path
+            ))
         }),
         Cmd::Eval { model, input, output } => load(model).and_then(|d| eval(&d, input, output.as_ref())),
     };

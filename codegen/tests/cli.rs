@@ -18,6 +18,9 @@ fn stats_of_the_paper_model_meet_the_budget() {
     assert!(get("divisions") <= 8, "{text}");
     assert_eq!(get("sqrt"), 1, "{text}");
     assert!(get("transcendental") <= 2, "{text}");
+    let path: u32 = text.lines().find_map(|l| l.strip_prefix("critical-path: ")).and_then(|l| l.split(' ').next()).unwrap().parse().unwrap();
+    assert!(path <= 150, "{text}");
+    assert!(text.lines().any(|l| l == "sweep: late-by-partials"), "{text}");
 }
 
 #[test]

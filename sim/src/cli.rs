@@ -40,9 +40,12 @@ fn law(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
             let out = std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?;
             crate::lawcsv::run(file, std::io::BufWriter::new(out))
         }
-        None => crate::lawcsv::run(file, std::io::stdout().lock()),
+        None => crate::lawcsv::run(file, std::io::BufWriter::new(std::io::stdout().lock())),
     };
-    res.map(|_| ()).map_err(|e| format!("{}: {e}", input.display()))
+    match res {
+        Ok(_) | Err(crate::lawcsv::LawCsvError::Closed) => Ok(()),
+        Err(e) => Err(format!("{}: {e}", input.display())),
+    }
 }
 
 /// Runs one scenario into `dir` and returns its report.

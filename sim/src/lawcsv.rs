@@ -27,6 +27,8 @@ pub enum LawCsvError {
     /// The CSV itself is malformed (e.g. a row with too few fields).
     Csv(String),
     Io(String),
+    /// The reader closed the output (`ehs law … | head`): not a failure of the input.
+    Closed,
 }
 
 impl fmt::Display for LawCsvError {
@@ -38,6 +40,7 @@ impl fmt::Display for LawCsvError {
             }
             LawCsvError::Csv(e) => write!(f, "malformed CSV: {e}"),
             LawCsvError::Io(e) => write!(f, "{e}"),
+            LawCsvError::Closed => write!(f, "output closed by its reader"),
         }
     }
 }
@@ -52,7 +55,9 @@ pub fn run(input: impl Read, mut output: impl Write) -> Result<usize, LawCsvErro
     for (k, name) in INPUT_COLUMNS.iter().enumerate() {
         idx[k] = headers.iter().position(|h| h == *name).ok_or(LawCsvError::MissingColumn(name))?;
     }
-    let io = |e: std::io::Error| LawCsvError::Io(e.to_string());
+    let io = |e: std::io::Error| {
+        if e.kind() == std::io::ErrorKind::BrokenPipe { LawCsvError::Closed } else { LawCsvError::Io(e.to_string()) }
+    };
     writeln!(output, "{}", OUTPUT_COLUMNS.join(",")).map_err(io)?;
     let mut rows = 0;
     for (r, rec) in rd.records().enumerate() {
@@ -78,5 +83,6 @@ pub fn run(input: impl Read, mut output: impl Write) -> Result<usize, LawCsvErro
         writeln!(output, "{},{}", cells.join(","), ev.status.as_str()).map_err(io)?;
         rows += 1;
     }
+    output.flush().map_err(io)?;
     Ok(rows)
 }

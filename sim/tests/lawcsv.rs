@@ -64,3 +64,20 @@ fn nan_input_is_a_status_not_a_parse_error() {
     run(csv(&INPUT_COLUMNS, &[row]).as_bytes(), &mut out).unwrap();
     assert!(String::from_utf8(out).unwrap().lines().nth(1).unwrap().ends_with(",non-finite-input"));
 }
+
+/// A writer whose reader has gone (`ehs law … | head`).
+struct ClosedPipe;
+impl std::io::Write for ClosedPipe {
+    fn write(&mut self, _: &[u8]) -> std::io::Result<usize> {
+        Err(std::io::ErrorKind::BrokenPipe.into())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+#[test]
+fn a_closed_output_is_reported_as_closed_not_as_an_input_error() {
+    let text = csv(&INPUT_COLUMNS, &[ROW.iter().map(|v| v.to_string()).collect()]);
+    assert!(matches!(run(text.as_bytes(), ClosedPipe), Err(LawCsvError::Closed)));
+}
