@@ -43,7 +43,7 @@ impl std::error::Error for ControllerError {}
 /// What one period produced.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepOutput {
-    /// Command sent to the valve [V].
+    /// Command sent to the valve \[V\].
     pub u: f64,
     /// The law's raw evaluation (u before limits, α, e, D) and its status.
     pub law: Evaluation,

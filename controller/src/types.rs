@@ -6,13 +6,13 @@
 /// Plant state x of law.md eq. (10).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct State {
-    /// θp, motor shaft angle [rad].
+    /// θp, motor shaft angle \[rad\].
     pub x1: f64,
     /// ω, shaft speed [rad/s].
     pub x2: f64,
-    /// P_L, load pressure [bar].
+    /// P_L, load pressure \[bar\].
     pub x3: f64,
-    /// A_v, valve opening (spool area) [cm²].
+    /// A_v, valve opening (spool area) \[cm²\].
     pub x4: f64,
 }
 
@@ -59,7 +59,7 @@ pub struct Known {
     pub ra: f64,
     /// rb = K/τv, valve gain over time constant [cm²/(V·s)].
     pub rb: f64,
-    /// Ps, supply pressure [bar].
+    /// Ps, supply pressure \[bar\].
     pub ps: f64,
     /// a, steepness of the sign approximation sigm(z) = tanh(a·z/2) [cm⁻²].
     pub a: f64,
@@ -105,7 +105,7 @@ impl Reference {
 /// What one evaluation of the backstepping law yields.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LawOutput {
-    /// Valve command u [V] solving eq. (27).
+    /// Valve command u \[V\] solving eq. (27).
     pub u: f64,
     /// Virtual controls α1 = x2d, α2 = x3d, α3 = x4d.
     pub alpha: [f64; 3],

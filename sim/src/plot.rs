@@ -6,12 +6,12 @@
 //!
 //! # Figures
 //! [`FigureSet::Adaptive`] (what [`write_figures`] writes):
-//! * `fig4_position.png` — desired x1d and actual x1 [rad] (paper Fig. 4, top): the whole run,
+//! * `fig4_position.png` — desired x1d and actual x1 \[rad\] (paper Fig. 4, top): the whole run,
 //!   and below it a zoom on [ts − 0.25, ts + 0.75] s around the load step (on the first second
 //!   when there is no step).
-//! * `fig5_error.png` — tracking error e1 = x1 − x1d [rad] (paper Fig. 4, bottom): whole run +
+//! * `fig5_error.png` — tracking error e1 = x1 − x1d \[rad\] (paper Fig. 4, bottom): whole run +
 //!   the same zoom.
-//! * `fig6_control.png` — valve command u sent to the plant and the law's u before limits [V]
+//! * `fig6_control.png` — valve command u sent to the plant and the law's u before limits \[V\]
 //!   (paper Fig. 5): whole run + zoom. When |u| comes within half of the limit, the ±u_limit lines
 //!   are drawn and the axis is held to ±1.5·u_limit (the law's excursions beyond are clipped).
 //! * `fig7_estimates.png` — one panel per parameter (3 × 2): estimate θ̂ and truth θ (paper
@@ -61,13 +61,13 @@ pub enum FigureSet {
 /// Size and decimation of the figures.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FigureOptions {
-    /// Width [px].
+    /// Width \[px\].
     pub width: u32,
-    /// Height [px].
+    /// Height \[px\].
     pub height: u32,
     /// Most points drawn per line (after min/max decimation).
     pub max_points: usize,
-    /// Valve command limit drawn on the control figure [V].
+    /// Valve command limit drawn on the control figure \[V\].
     pub u_limit: f64,
     /// Convergence band drawn on the ratio figure (0.05 = ±5 %).
     pub band: f64,

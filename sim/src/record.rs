@@ -29,17 +29,17 @@ use controller::{Params, State};
 /// One row of a run's time series.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Sample {
-    /// Time [s].
+    /// Time \[s\].
     pub t: f64,
     /// Plant state (true, not measured).
     pub x: State,
-    /// Desired position x1d = r0 [rad].
+    /// Desired position x1d = r0 \[rad\].
     pub x1d: f64,
-    /// Tracking error e1 = x1 − x1d [rad].
+    /// Tracking error e1 = x1 − x1d \[rad\].
     pub e1: f64,
-    /// Valve command sent to the plant [V] (after limits).
+    /// Valve command sent to the plant \[V\] (after limits).
     pub u: f64,
-    /// Command the law asked for before limits [V].
+    /// Command the law asked for before limits \[V\].
     pub u_law: f64,
     /// Coefficient D of u in eq. (27).
     pub d: f64,

@@ -49,18 +49,18 @@ use serde::Serialize;
 
 use crate::record::Sample;
 
-/// Tolerance used when comparing a sample time with a window edge [s].
+/// Tolerance used when comparing a sample time with a window edge \[s\].
 pub const TIME_EPS: f64 = 1e-9;
 
 /// The paper's reported figures (Kaddissi et al. 2011, §V, Figs. 4–9).
 pub mod paper {
-    /// "convergence is reached in roughly 1 s" [s].
+    /// "convergence is reached in roughly 1 s" \[s\].
     pub const CONVERGENCE_TIME: f64 = 1.0;
-    /// "maximum error around 1/40 π rad" after the step [rad].
+    /// "maximum error around 1/40 π rad" after the step \[rad\].
     pub const MAX_E1_AFTER_STEP: f64 = std::f64::consts::PI / 40.0;
-    /// "the desired position is once more attained quite in only 0.07 s" [s].
+    /// "the desired position is once more attained quite in only 0.07 s" \[s\].
     pub const RECOVERY_TIME: f64 = 0.07;
-    /// "the peak of voltage (−0.34 V) in the control signal, due to the load increase" [V].
+    /// "the peak of voltage (−0.34 V) in the control signal, due to the load increase" \[V\].
     pub const U_PEAK_AFTER_STEP: f64 = -0.34;
 }
 
@@ -69,15 +69,15 @@ pub mod paper {
 pub struct ReportConfig {
     /// Relative convergence band (0.05 = ±5 % of the truth).
     pub band: f64,
-    /// Window W before and after the step for the pre-step maximum, max |e1| and u peaks [s].
+    /// Window W before and after the step for the pre-step maximum, max |e1| and u peaks \[s\].
     pub window: f64,
-    /// Initial transient excluded from the pre-step RMS [s].
+    /// Initial transient excluded from the pre-step RMS \[s\].
     pub transient: f64,
-    /// How long |e1| must stay under the threshold to count as recovered [s].
+    /// How long |e1| must stay under the threshold to count as recovered \[s\].
     pub hold: f64,
     /// Fraction of the post-step peak used in the recovery threshold.
     pub recovery_fraction: f64,
-    /// Valve command limit [V].
+    /// Valve command limit \[V\].
     pub u_limit: f64,
 }
 
@@ -94,7 +94,7 @@ impl Default for ReportConfig {
     }
 }
 
-/// One optional duration per identified parameter [s].
+/// One optional duration per identified parameter \[s\].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct ParamTimes {
     pub wa: Option<f64>,
@@ -136,47 +136,47 @@ impl ParamTimes {
 pub struct Report {
     /// Number of samples.
     pub n_samples: usize,
-    /// First logged time [s].
+    /// First logged time \[s\].
     pub t_start: f64,
-    /// Last logged time [s].
+    /// Last logged time \[s\].
     pub t_end: f64,
-    /// Load-step time the metrics were computed for [s].
+    /// Load-step time the metrics were computed for \[s\].
     pub step_time: Option<f64>,
     /// The definitions' knobs used.
     pub config: ReportConfig,
     /// Samples with any non-finite field.
     pub nonfinite_samples: usize,
-    /// Time of the first sample with a non-finite field [s].
+    /// Time of the first sample with a non-finite field \[s\].
     pub first_nonfinite_t: Option<f64>,
     /// Convergence time into ±band of the truth, before the step [s since t_start].
     pub convergence_time: ParamTimes,
     /// Convergence time into ±band of the new truth, after the step [s since step].
     pub reconvergence_after_step: Option<ParamTimes>,
-    /// max |e1| over the whole run [rad].
+    /// max |e1| over the whole run \[rad\].
     pub max_abs_e1: Option<f64>,
-    /// When max |e1| happens [s].
+    /// When max |e1| happens \[s\].
     pub t_max_abs_e1: Option<f64>,
-    /// max |e1| in [ts, ts + W] [rad].
+    /// max |e1| in [ts, ts + W] \[rad\].
     pub max_abs_e1_after_step: Option<f64>,
-    /// When it happens [s].
+    /// When it happens \[s\].
     pub t_max_abs_e1_after_step: Option<f64>,
-    /// max |e1| in [ts − W, ts) [rad].
+    /// max |e1| in [ts − W, ts) \[rad\].
     pub pre_step_max_abs_e1: Option<f64>,
-    /// max |e1| over [ts, t_end] [rad].
+    /// max |e1| over [ts, t_end] \[rad\].
     pub post_step_peak_abs_e1: Option<f64>,
-    /// max(pre-step maximum, recovery_fraction · post-step peak) [rad].
+    /// max(pre-step maximum, recovery_fraction · post-step peak) \[rad\].
     pub recovery_threshold: Option<f64>,
     /// Recovery time [s since step].
     pub recovery_time: Option<f64>,
-    /// Signed u at the largest |u| in [ts, ts + W] [V].
+    /// Signed u at the largest |u| in [ts, ts + W] \[V\].
     pub u_peak_after_step: Option<f64>,
-    /// Signed u at the largest |u| in [ts − W, ts) [V].
+    /// Signed u at the largest |u| in [ts − W, ts) \[V\].
     pub u_peak_before_step: Option<f64>,
-    /// RMS e1 over [t0 + transient, ts) (or to t_end without a step) [rad].
+    /// RMS e1 over [t0 + transient, ts) (or to t_end without a step) \[rad\].
     pub rms_e1_before_step: Option<f64>,
-    /// RMS e1 over [ts, t_end] [rad].
+    /// RMS e1 over [ts, t_end] \[rad\].
     pub rms_e1_after_step: Option<f64>,
-    /// max |u| over the run [V].
+    /// max |u| over the run \[V\].
     pub max_abs_u: Option<f64>,
     /// Fraction of samples with |u| at the limit.
     pub saturation_fraction: f64,
