@@ -9,7 +9,9 @@
 //! - `Sum` has ≥ 2 terms, flattened, sorted by id, like terms collected (`2·t + 3·t → 5·t`), at most
 //!   one constant term;
 //! - `Prod` has ≥ 2 factors, flattened, sorted by id, like bases collected into integer powers
-//!   (`t·t⁻¹ → 1`, `t·t → t²`), at most one constant factor, which comes first;
+//!   (`t·t⁻¹ → 1`, `t·t → t²`), at most one constant factor, which comes first; no factor is a
+//!   sum whose terms are all negative (its sign goes to the constant), and a reciprocal b⁻ᵏ never
+//!   meets a sum whose every term carries bᵏ (the sum is divided through);
 //! - `Pow` has an integer exponent ∉ {0, 1} and a base that is neither a constant nor a product;
 //! - `Call` applies one [`Func`]; constant arguments are folded.
 //!
