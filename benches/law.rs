@@ -18,7 +18,13 @@ fn points() -> Vec<(State, Params, Known, Gains, Reference)> {
                 Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 },
                 Known { ra: 50.0, rb: 1.325, ps: 70.0, a: 1e4 },
                 Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 },
-                Reference { r0: a * s, r1: a * w * c, r2: -a * w * w * s, r3: -a * w.powi(3) * c, r4: a * w.powi(4) * s },
+                Reference {
+                    r0: a * s,
+                    r1: a * w * c,
+                    r2: -a * w * w * s,
+                    r3: -a * w.powi(3) * c,
+                    r4: a * w.powi(4) * s,
+                },
             )
         })
         .collect()
@@ -36,7 +42,14 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let mut acc = 0.0;
             for (x, th, k, gn, r) in &pts {
-                acc += controller::law::generated::law(black_box(*x).to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u;
+                acc += controller::law::generated::law(
+                    black_box(*x).to_array(),
+                    th.to_array(),
+                    k.to_array(),
+                    gn.to_array(),
+                    r.to_array(),
+                )
+                .u;
             }
             acc
         })

@@ -1,2 +1,4 @@
 //! Runs the paper's experiment end to end (`cargo run --release`); same CLI as `ehs`.
-fn main() -> std::process::ExitCode { sim::cli::main() }
+fn main() -> std::process::ExitCode {
+    sim::cli::main()
+}

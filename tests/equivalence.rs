@@ -33,14 +33,27 @@ fn random_point(rng: &mut StdRng) -> Point {
             x3: rng.random_range(-40.0..40.0),
             x4: rng.random_range(-0.25..0.25),
         },
-        th: Params { wa: 30.0 * f(rng), wb: 2.0 * f(rng), wc: 20.0 * rng.random_range(0.0..1.0), pa: 4.63e5 * f(rng), pb: 14.0 * f(rng), pc: 420.0 * f(rng) },
+        th: Params {
+            wa: 30.0 * f(rng),
+            wb: 2.0 * f(rng),
+            wc: 20.0 * rng.random_range(0.0..1.0),
+            pa: 4.63e5 * f(rng),
+            pb: 14.0 * f(rng),
+            pc: 420.0 * f(rng),
+        },
         k: Known { ra: 50.0, rb: 1.325, ps: 70.0 * f(rng), a: 10f64.powf(rng.random_range(2.0..4.5)) },
         g: if rng.random_bool(0.5) {
             Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 }
         } else {
             Gains { rho1: 50.0 * f(rng), rho2: 150.0 * f(rng), rho3: 40.0 * f(rng), rho4: 1e-3 * f(rng) }
         },
-        r: Reference { r0: amp * s, r1: amp * w * c, r2: -amp * w * w * s, r3: -amp * w.powi(3) * c, r4: amp * w.powi(4) * s },
+        r: Reference {
+            r0: amp * s,
+            r1: amp * w * c,
+            r2: -amp * w * w * s,
+            r3: -amp * w.powi(3) * c,
+            r4: amp * w.powi(4) * s,
+        },
     }
 }
 
@@ -90,20 +103,34 @@ fn generated_law_equals_hand_written_reference() {
             if spread[i] <= 1e-12 * b.abs() {
                 well += 1;
                 worst_well = worst_well.max(err / b.abs().max(f64::MIN_POSITIVE));
-                assert!(err <= 1e-10 * b.abs(), "{}: generated {a} vs reference {b} (rel {:e})", NAMES[i], err / b.abs());
+                assert!(
+                    err <= 1e-10 * b.abs(),
+                    "{}: generated {a} vs reference {b} (rel {:e})",
+                    NAMES[i],
+                    err / b.abs()
+                );
             } else {
-                assert!(err <= 100.0 * spread[i] + 1e-10 * b.abs(), "{}: generated {a} vs reference {b}, spread {:e}", NAMES[i], spread[i]);
+                assert!(
+                    err <= 100.0 * spread[i] + 1e-10 * b.abs(),
+                    "{}: generated {a} vs reference {b}, spread {:e}",
+                    NAMES[i],
+                    spread[i]
+                );
             }
         }
     }
-    eprintln!("compared {compared} points ({skipped} outside the sqrt domain); {well} of {} values well conditioned; worst relative error there {worst_well:e}", compared * 9);
+    eprintln!(
+        "compared {compared} points ({skipped} outside the sqrt domain); {well} of {} values well conditioned; worst relative error there {worst_well:e}",
+        compared * 9
+    );
     assert!(compared >= 9_000, "too few points compared: {compared}");
     assert!(well >= compared * 9 * 8 / 10, "fewer than 80% of values well conditioned: {well}");
 }
 
 #[test]
 fn generated_law_equals_interpreter() {
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/controller/models/ehs.model")).expect("model");
+    let src =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/controller/models/ehs.model")).expect("model");
     let d = codegen::Derived::from_source("ehs.model", &src).expect("derive");
     let outs = codegen::law_outputs(&d.law);
     let last = outs.iter().map(|o| o.1).max().expect("outputs");
@@ -114,17 +141,46 @@ fn generated_law_equals_interpreter() {
         let gen_v = values(&controller::evaluate(&p.x, &p.th, &p.k, &p.g, &p.r).out);
         let mut sym = vec![0.0; d.arena.symbols().len()];
         let named = [
-            ("x1", p.x.x1), ("x2", p.x.x2), ("x3", p.x.x3), ("x4", p.x.x4), ("wa", p.th.wa), ("wb", p.th.wb), ("wc", p.th.wc),
-            ("pa", p.th.pa), ("pb", p.th.pb), ("pc", p.th.pc), ("ra", p.k.ra), ("rb", p.k.rb), ("Ps", p.k.ps), ("a", p.k.a),
-            ("rho1", p.g.rho1), ("rho2", p.g.rho2), ("rho3", p.g.rho3), ("rho4", p.g.rho4),
-            ("r0", p.r.r0), ("r1", p.r.r1), ("r2", p.r.r2), ("r3", p.r.r3), ("r4", p.r.r4),
+            ("x1", p.x.x1),
+            ("x2", p.x.x2),
+            ("x3", p.x.x3),
+            ("x4", p.x.x4),
+            ("wa", p.th.wa),
+            ("wb", p.th.wb),
+            ("wc", p.th.wc),
+            ("pa", p.th.pa),
+            ("pb", p.th.pb),
+            ("pc", p.th.pc),
+            ("ra", p.k.ra),
+            ("rb", p.k.rb),
+            ("Ps", p.k.ps),
+            ("a", p.k.a),
+            ("rho1", p.g.rho1),
+            ("rho2", p.g.rho2),
+            ("rho3", p.g.rho3),
+            ("rho4", p.g.rho4),
+            ("r0", p.r.r0),
+            ("r1", p.r.r1),
+            ("r2", p.r.r2),
+            ("r3", p.r.r3),
+            ("r4", p.r.r4),
         ];
         for (name, v) in named {
             sym[d.arena.symbol_index(name).expect("symbol")] = v;
         }
         let all = d.arena.eval_all(last, &sym);
         let get = |name: &str| all[outs.iter().find(|o| o.0 == name).expect("output").1.index()];
-        let interp = [get("u"), get("alpha1"), get("alpha2"), get("alpha3"), get("e1"), get("e2"), get("e3"), get("e4"), get("d")];
+        let interp = [
+            get("u"),
+            get("alpha1"),
+            get("alpha2"),
+            get("alpha3"),
+            get("e1"),
+            get("e2"),
+            get("e3"),
+            get("e4"),
+            get("d"),
+        ];
         for i in 0..9 {
             let (a, b) = (gen_v[i], interp[i]);
             if !b.is_finite() {

@@ -126,19 +126,35 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
     for i in 0..n {
         for j in (i + 2)..n {
             if ar.depends_on(low.rhs[i], low.states[j]) {
-                return Err(err(low.eq_locs[i], format!(
-                    "equation for `{}` depends on `{}`: not a strict-feedback chain (f{} may use only {}..{})",
-                    name(i), name(j), i + 1, name(0), name((i + 1).min(n - 1)))));
+                return Err(err(
+                    low.eq_locs[i],
+                    format!(
+                        "equation for `{}` depends on `{}`: not a strict-feedback chain (f{} may use only {}..{})",
+                        name(i),
+                        name(j),
+                        i + 1,
+                        name(0),
+                        name((i + 1).min(n - 1))
+                    ),
+                ));
             }
         }
         if i + 1 < n && ar.depends_on(low.rhs[i], low.input) {
-            return Err(err(low.eq_locs[i], format!(
-                "equation for `{}` depends on the input `{}`: only the last equation may", name(i), model.input.name)));
+            return Err(err(
+                low.eq_locs[i],
+                format!(
+                    "equation for `{}` depends on the input `{}`: only the last equation may",
+                    name(i),
+                    model.input.name
+                ),
+            ));
         }
     }
     if !ar.depends_on(low.rhs[n - 1], low.input) {
-        return Err(err(low.eq_locs[n - 1], format!(
-            "the last equation (for `{}`) does not depend on the input `{}`", name(n - 1), model.input.name)));
+        return Err(err(
+            low.eq_locs[n - 1],
+            format!("the last equation (for `{}`) does not depend on the input `{}`", name(n - 1), model.input.name),
+        ));
     }
 
     let mut b = Vec::new();
@@ -146,13 +162,21 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
     for i in 0..n - 1 {
         let (p, bi, bad) = split_factor(ar, low.rhs[i], low.states[i + 1]);
         if let Some(_t) = bad {
-            return Err(err(low.eq_locs[i], format!(
-                "equation for `{}`: a term depends on `{}` without having it as a factor; write f = φ + {}·b",
-                name(i), name(i + 1), name(i + 1))));
+            return Err(err(
+                low.eq_locs[i],
+                format!(
+                    "equation for `{}`: a term depends on `{}` without having it as a factor; write f = φ + {}·b",
+                    name(i),
+                    name(i + 1),
+                    name(i + 1)
+                ),
+            ));
         }
         if ar.is_zero(bi) {
-            return Err(err(low.eq_locs[i], format!(
-                "equation for `{}` has no term with the factor `{}`", name(i), name(i + 1))));
+            return Err(err(
+                low.eq_locs[i],
+                format!("equation for `{}` has no term with the factor `{}`", name(i), name(i + 1)),
+            ));
         }
         b.push(bi);
         phi.push(p);
@@ -188,9 +212,14 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
     let eq = ar.add(&[low.rhs[last], minus_ad, coupling, damping]);
     let d = ar.diff(eq, low.input);
     if ar.depends_on(d, low.input) {
-        return Err(err(low.eq_locs[last], format!(
-            "the last equation (for `{}`) is not affine in the input `{}`: the law cannot solve for it",
-            name(last), model.input.name)));
+        return Err(err(
+            low.eq_locs[last],
+            format!(
+                "the last equation (for `{}`) is not affine in the input `{}`: the law cannot solve for it",
+                name(last),
+                model.input.name
+            ),
+        ));
     }
     let zero = ar.num(0.0);
     let c0 = ar.substitute(eq, &[(low.input, zero)]);

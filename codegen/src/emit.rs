@@ -20,7 +20,9 @@ impl Names {
         let prefix = ["t", "tmp", "v_", "w_"]
             .into_iter()
             .find(|p| {
-                !symbols.iter().any(|s| s.strip_prefix(p).is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit())))
+                !symbols
+                    .iter()
+                    .any(|s| s.strip_prefix(p).is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit())))
             })
             .unwrap_or("t__");
         Names { symbols: symbols.to_vec(), temp_prefix: prefix.to_string() }
@@ -128,7 +130,14 @@ fn decl_names(ds: &[crate::model::Decl]) -> Vec<String> {
 
 /// The whole generated file for a model: constants naming the inputs, `LawValues`, `law` and
 /// `plant`.
-pub fn emit(model: &Model, source_label: &str, symbols: &[String], law: &Program, plant: &Program, law_derived: &Law) -> String {
+pub fn emit(
+    model: &Model,
+    source_label: &str,
+    symbols: &[String],
+    law: &Program,
+    plant: &Program,
+    law_derived: &Law,
+) -> String {
     let n = Names::new(symbols);
     let order = model.order();
     let states = decl_names(&model.states);
@@ -184,7 +193,11 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], law: &Program
 
     let doc_law = format!(
         " The backstepping law of `{source_label}`: u, α1..α{na}, e1..e{ns} and D = ∂(eq. 27)/∂u.\n\n Inputs: state ({}), estimates ({}), known constants ({}), gains ({}), reference r0..r{order}.",
-        states.join(", "), est.join(", "), known.join(", "), gains.join(", "));
+        states.join(", "),
+        est.join(", "),
+        known.join(", "),
+        gains.join(", ")
+    );
     let doc_plant = format!(" Right-hand side dx/dt = f(x, θ, {input_name}) of `{source_label}`.");
     let c_states = states.iter().map(|s| quote!(#s));
     let c_est = est.iter().map(|s| quote!(#s));

@@ -59,8 +59,7 @@ fn sech2(z: f64) -> f64 {
 }
 
 impl Func {
-    pub const ALL: [Func; 7] =
-        [Func::Sqrt, Func::Exp, Func::Ln, Func::Sin, Func::Cos, Func::Tanh, Func::Sech2];
+    pub const ALL: [Func; 7] = [Func::Sqrt, Func::Exp, Func::Ln, Func::Sin, Func::Cos, Func::Tanh, Func::Sech2];
 
     pub fn table(self) -> FuncInfo {
         match self {
@@ -400,7 +399,8 @@ impl Arena {
         // b⁻ᵏ·(b·x + b·y) → x + y: a sum factor whose every term carries a base that this
         // product divides by is divided through, so the reciprocal cancels instead of being
         // computed and multiplied (e.g. ŵa⁻¹·(ŵa·ŵb − ŵa·ρ1) = ŵb − ρ1).
-        let sums: Vec<Id> = exps.iter().filter(|&(&b, &k)| k == 1 && matches!(self.node(b), Node::Sum(_))).map(|(&b, _)| b).collect();
+        let sums: Vec<Id> =
+            exps.iter().filter(|&(&b, &k)| k == 1 && matches!(self.node(b), Node::Sum(_))).map(|(&b, _)| b).collect();
         for s in sums {
             let Node::Sum(ts) = self.node(s).clone() else { continue };
             let Some(common) = self.common_factors(&ts) else { continue };

@@ -120,8 +120,8 @@ pub fn law_outputs(law: &Law) -> Vec<(String, Id)> {
 
 /// Generates the Rust source for the model file at `model_path`. Errors name the file as given.
 pub fn generate(model_path: &Path) -> Result<String, Error> {
-    let src = std::fs::read_to_string(model_path)
-        .map_err(|source| Error::Io { path: model_path.to_path_buf(), source })?;
+    let src =
+        std::fs::read_to_string(model_path).map_err(|source| Error::Io { path: model_path.to_path_buf(), source })?;
     let label = model_path.display().to_string().replace('\\', "/");
     generate_source(&label, &src).map_err(Error::from)
 }

@@ -60,7 +60,8 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), St
             cols.push(None);
             continue;
         }
-        let i = headers.iter().position(|h| h == s).ok_or_else(|| format!("{}: missing column `{s}`", input.display()))?;
+        let i =
+            headers.iter().position(|h| h == s).ok_or_else(|| format!("{}: missing column `{s}`", input.display()))?;
         cols.push(Some(i));
     }
     let outputs = codegen::law_outputs(&d.law);
@@ -69,7 +70,8 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), St
         None => Box::new(std::io::stdout().lock()),
     };
     let names: Vec<&str> = outputs.iter().map(|o| o.0.as_str()).collect();
-    let closed = |e: std::io::Error| if e.kind() == std::io::ErrorKind::BrokenPipe { None } else { Some(e.to_string()) };
+    let closed =
+        |e: std::io::Error| if e.kind() == std::io::ErrorKind::BrokenPipe { None } else { Some(e.to_string()) };
     if let Err(e) = writeln!(out, "{}", names.join(",")) {
         return closed(e).map_or(Ok(()), Err);
     }

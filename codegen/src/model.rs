@@ -230,14 +230,8 @@ fn is_reference_name(name: &str) -> bool {
 impl Model {
     /// Parses a model file's text. `file` is used in error messages only.
     pub fn parse(file: &str, src: &str) -> Result<Model, ModelError> {
-        let err = |span: Span, message: String| ModelError {
-            file: file.to_string(),
-            loc: Loc::of(span),
-            message,
-        };
-        let tokens = TokenStream::from_str(src).map_err(|e| {
-            err(e.span(), format!("not valid Rust tokens: {e}"))
-        })?;
+        let err = |span: Span, message: String| ModelError { file: file.to_string(), loc: Loc::of(span), message };
+        let tokens = TokenStream::from_str(src).map_err(|e| err(e.span(), format!("not valid Rust tokens: {e}")))?;
         let parsed: File = syn::parse2(tokens).map_err(|e| err(e.span(), e.to_string()))?;
 
         // Sections come in a fixed order; helpers and equations after them.
@@ -253,7 +247,10 @@ impl Model {
                 return Err(err(id.span(), format!("name `{name}` {RESERVED_HINT}")));
             }
             if name.starts_with("in_") {
-                return Err(err(id.span(), format!("name `{name}`: the prefix `in_` is reserved for the generated functions' parameters")));
+                return Err(err(
+                    id.span(),
+                    format!("name `{name}`: the prefix `in_` is reserved for the generated functions' parameters"),
+                ));
             }
             if builtin(&name).is_some() {
                 return Err(err(id.span(), format!("{what} `{name}` shadows the builtin function `{name}`")));
@@ -323,8 +320,15 @@ impl Model {
                 }
             };
             if in_body || last_section.is_some_and(|l| l >= k) || (k > 0 && seen[k - 1].is_none()) {
-                let expected = seen.iter().position(|s| s.is_none()).map(|i| SECTIONS[i]).unwrap_or("helpers or equations");
-                return Err(err(span, format!("`{}` is out of order here: expected `{expected}` (order: states, input, estimated, known, gains, helpers, equations)", SECTIONS[k])));
+                let expected =
+                    seen.iter().position(|s| s.is_none()).map(|i| SECTIONS[i]).unwrap_or("helpers or equations");
+                return Err(err(
+                    span,
+                    format!(
+                        "`{}` is out of order here: expected `{expected}` (order: states, input, estimated, known, gains, helpers, equations)",
+                        SECTIONS[k]
+                    ),
+                ));
             }
             last_section = Some(k);
             let what = ["state", "input", "estimated parameter", "known constant", "gain"][k];
@@ -334,7 +338,10 @@ impl Model {
             }
             match k {
                 0 if decls.len() < 2 => {
-                    return Err(err(span, format!("a strict-feedback chain needs at least 2 states, found {}", decls.len())));
+                    return Err(err(
+                        span,
+                        format!("a strict-feedback chain needs at least 2 states, found {}", decls.len()),
+                    ));
                 }
                 1 if decls.len() != 1 => {
                     return Err(err(span, format!("exactly one input is supported, found {}", decls.len())));
@@ -344,7 +351,11 @@ impl Model {
             seen[k] = Some(decls);
         }
         let end = Loc { line: src.lines().count().max(1), column: 1 };
-        let missing = |what: &str| ModelError { file: file.to_string(), loc: end, message: format!("missing `{what}` declaration") };
+        let missing = |what: &str| ModelError {
+            file: file.to_string(),
+            loc: end,
+            message: format!("missing `{what}` declaration"),
+        };
         let [states, input, estimated, known, gains] = seen.try_into().map_err(|_| missing("states"))?;
         let states = states.ok_or_else(|| missing("states"))?;
         let input = input.ok_or_else(|| missing("input"))?.remove(0);
@@ -408,7 +419,9 @@ impl Model {
                         locals.insert(p.name.clone(), ar.num(0.0));
                     }
                     scope.check(&h.body, &locals)?;
-                    scope.fns.insert(h.decl.name.clone(), (ps.iter().map(|p| p.name.clone()).collect(), h.body.clone()));
+                    scope
+                        .fns
+                        .insert(h.decl.name.clone(), (ps.iter().map(|p| p.name.clone()).collect(), h.body.clone()));
                 }
                 None => {
                     let id = scope.lower(ar, &h.body, &IndexMap::new(), 0)?;
@@ -450,7 +463,8 @@ impl Scope<'_> {
         let mut scratch = Arena::new();
         // Parameters become fresh symbols (names no model symbol can have), so the body is
         // checked for names and arity without being evaluated at a dummy value.
-        let locals: IndexMap<String, Id> = locals.keys().map(|k| (k.clone(), scratch.sym(&format!("{k}#param")))).collect();
+        let locals: IndexMap<String, Id> =
+            locals.keys().map(|k| (k.clone(), scratch.sym(&format!("{k}#param")))).collect();
         let globals: IndexMap<String, Id> = self.globals.keys().map(|k| (k.clone(), scratch.sym(k))).collect();
         let s = Scope { file: self.file, globals, fns: self.fns.clone() };
         s.lower(&mut scratch, e, &locals, 0).map(|_| ())
@@ -465,7 +479,13 @@ impl Scope<'_> {
         }
     }
 
-    fn lower_inner(&self, ar: &mut Arena, e: &Expr, locals: &IndexMap<String, Id>, depth: usize) -> Result<Id, ModelError> {
+    fn lower_inner(
+        &self,
+        ar: &mut Arena,
+        e: &Expr,
+        locals: &IndexMap<String, Id>,
+        depth: usize,
+    ) -> Result<Id, ModelError> {
         match e {
             Expr::Paren(p) => self.lower(ar, &p.expr, locals, depth),
             Expr::Group(g) => self.lower(ar, &g.expr, locals, depth),
@@ -476,7 +496,9 @@ impl Scope<'_> {
                     }
                     let v = f.base10_parse::<f64>().map_err(|_| self.err(f.span(), "invalid number"))?;
                     if !v.is_finite() {
-                        return Err(self.err(f.span(), format!("number `{f}` is not a finite number (beyond f64 range)")));
+                        return Err(
+                            self.err(f.span(), format!("number `{f}` is not a finite number (beyond f64 range)"))
+                        );
                     }
                     Ok(ar.num(v))
                 }
@@ -512,7 +534,9 @@ impl Scope<'_> {
                     let x = self.lower(ar, &u.expr, locals, depth)?;
                     Ok(ar.neg(x))
                 }
-                UnOp::Deref(t) => Err(self.err(t.span, "`*` with no left operand is a dereference in Rust (a doubled `* *`?)")),
+                UnOp::Deref(t) => {
+                    Err(self.err(t.span, "`*` with no left operand is a dereference in Rust (a doubled `* *`?)"))
+                }
                 UnOp::Not(t) => Err(self.err(t.span, "`!` is not allowed")),
                 _ => Err(self.err(u.span(), "unsupported unary operator")),
             },
@@ -546,7 +570,9 @@ impl Scope<'_> {
                 let nargs = c.args.len();
                 if let Some((params, body)) = self.fns.get(&name) {
                     if nargs != params.len() {
-                        return Err(self.err(fid.span(), format!("`{name}` takes {} argument(s), {nargs} given", params.len())));
+                        return Err(
+                            self.err(fid.span(), format!("`{name}` takes {} argument(s), {nargs} given", params.len()))
+                        );
                     }
                     if depth >= MAX_INLINE_DEPTH {
                         return Err(self.err(fid.span(), format!("`{name}`: helper calls nest too deeply")));
@@ -558,8 +584,12 @@ impl Scope<'_> {
                     return self.lower(ar, body, &inner, depth + 1);
                 }
                 let Some((func, arity)) = builtin(&name) else {
-                    let known: Vec<&str> = Func::ALL.iter().filter(|f| **f != Func::Sech2).map(|f| f.table().name).collect();
-                    return Err(self.err(fid.span(), format!("unknown function `{name}` (builtins: {}, powi; or a model `fn`)", known.join(", "))));
+                    let known: Vec<&str> =
+                        Func::ALL.iter().filter(|f| **f != Func::Sech2).map(|f| f.table().name).collect();
+                    return Err(self.err(
+                        fid.span(),
+                        format!("unknown function `{name}` (builtins: {}, powi; or a model `fn`)", known.join(", ")),
+                    ));
                 };
                 if nargs != arity {
                     return Err(self.err(fid.span(), format!("`{name}` takes {arity} argument(s), {nargs} given")));
@@ -577,15 +607,21 @@ impl Scope<'_> {
                     }
                     None => {
                         let n = int_literal(&c.args[1]).ok_or_else(|| {
-                            self.err(c.args[1].span(), "the exponent of powi must be an integer literal (e.g. powi(x, 3) or powi(x, -2))")
+                            self.err(
+                                c.args[1].span(),
+                                "the exponent of powi must be an integer literal (e.g. powi(x, 3) or powi(x, -2))",
+                            )
                         })?;
                         Ok(ar.pow(x, n))
                     }
                 }
             }
-            Expr::MethodCall(m) => Err(self.err(m.method.span(), format!("method calls are not allowed: write `{}(x)`", m.method))),
+            Expr::MethodCall(m) => {
+                Err(self.err(m.method.span(), format!("method calls are not allowed: write `{}(x)`", m.method)))
+            }
             Expr::Assign(a) => Err(self.err(a.eq_token.span, "`=` inside an expression is an assignment: not allowed")),
-            other => Err(self.err(other.span(), format!("this syntax is not allowed in a model expression ({})", expr_kind(other)))),
+            other => Err(self
+                .err(other.span(), format!("this syntax is not allowed in a model expression ({})", expr_kind(other)))),
         }
     }
 }

@@ -99,7 +99,9 @@ pub fn latency(op: &Op) -> u32 {
 /// The operands an operation reads.
 pub fn operands(op: &Op) -> Vec<Operand> {
     match op {
-        Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::CopySign(a, b) | Op::And(a, b) => vec![*a, *b],
+        Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::CopySign(a, b) | Op::And(a, b) => {
+            vec![*a, *b]
+        }
         Op::Neg(a) | Op::Call(_, a) | Op::Abs(a) | Op::NonNeg(a, _) => vec![*a],
     }
 }

@@ -3,7 +3,11 @@
 use std::process::Command;
 
 fn codegen(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_codegen")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().expect("runs")
+    Command::new(env!("CARGO_BIN_EXE_codegen"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("runs")
 }
 
 #[test]
@@ -12,13 +16,23 @@ fn stats_of_the_paper_model_meet_the_budget() {
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     let get = |k: &str| -> usize {
-        text.lines().find_map(|l| l.strip_prefix(&format!("{k}: "))).unwrap_or_else(|| panic!("{k} in {text}")).parse().unwrap()
+        text.lines()
+            .find_map(|l| l.strip_prefix(&format!("{k}: ")))
+            .unwrap_or_else(|| panic!("{k} in {text}"))
+            .parse()
+            .unwrap()
     };
     assert!(get("ops") <= 130, "{text}");
     assert!(get("divisions") <= 8, "{text}");
     assert_eq!(get("sqrt"), 1, "{text}");
     assert!(get("transcendental") <= 2, "{text}");
-    let path: u32 = text.lines().find_map(|l| l.strip_prefix("critical-path: ")).and_then(|l| l.split(' ').next()).unwrap().parse().unwrap();
+    let path: u32 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("critical-path: "))
+        .and_then(|l| l.split(' ').next())
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(path <= 150, "{text}");
     assert!(text.lines().any(|l| l == "sweep: late-by-partials"), "{text}");
 }

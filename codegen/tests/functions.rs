@@ -30,23 +30,68 @@ fn c(ar: &mut Arena, v: f64) -> Id {
 }
 
 const CASES: &[Case] = &[
-    Case { name: "sqrt(x)", build: |ar, x| ar.call(Func::Sqrt, x), reference: f64::sqrt, points: &[0.05, 0.3, 1.0, 2.5, 10.0, 400.0] },
-    Case { name: "exp(x)", build: |ar, x| ar.call(Func::Exp, x), reference: f64::exp, points: &[-3.0, -0.4, 0.0, 0.7, 3.0] },
-    Case { name: "ln(x)", build: |ar, x| ar.call(Func::Ln, x), reference: f64::ln, points: &[0.02, 0.2, 1.0, 3.3, 50.0] },
-    Case { name: "sin(x)", build: |ar, x| ar.call(Func::Sin, x), reference: f64::sin, points: &[-2.0, 0.0, 0.5, 1.25, 3.0] },
-    Case { name: "cos(x)", build: |ar, x| ar.call(Func::Cos, x), reference: f64::cos, points: &[-2.0, 0.0, 0.5, 1.25, 3.0] },
-    Case { name: "tanh(x)", build: |ar, x| ar.call(Func::Tanh, x), reference: f64::tanh, points: &[-3.0, -0.3, 0.0, 0.8, 2.0, 5.0] },
+    Case {
+        name: "sqrt(x)",
+        build: |ar, x| ar.call(Func::Sqrt, x),
+        reference: f64::sqrt,
+        points: &[0.05, 0.3, 1.0, 2.5, 10.0, 400.0],
+    },
+    Case {
+        name: "exp(x)",
+        build: |ar, x| ar.call(Func::Exp, x),
+        reference: f64::exp,
+        points: &[-3.0, -0.4, 0.0, 0.7, 3.0],
+    },
+    Case {
+        name: "ln(x)",
+        build: |ar, x| ar.call(Func::Ln, x),
+        reference: f64::ln,
+        points: &[0.02, 0.2, 1.0, 3.3, 50.0],
+    },
+    Case {
+        name: "sin(x)",
+        build: |ar, x| ar.call(Func::Sin, x),
+        reference: f64::sin,
+        points: &[-2.0, 0.0, 0.5, 1.25, 3.0],
+    },
+    Case {
+        name: "cos(x)",
+        build: |ar, x| ar.call(Func::Cos, x),
+        reference: f64::cos,
+        points: &[-2.0, 0.0, 0.5, 1.25, 3.0],
+    },
+    Case {
+        name: "tanh(x)",
+        build: |ar, x| ar.call(Func::Tanh, x),
+        reference: f64::tanh,
+        points: &[-3.0, -0.3, 0.0, 0.8, 2.0, 5.0],
+    },
     Case {
         name: "sech2(x)",
         build: |ar, x| ar.call(Func::Sech2, x),
         reference: |x| 1.0 / (x.cosh() * x.cosh()),
         points: &[-3.0, -0.3, 0.0, 0.8, 2.0],
     },
-    Case { name: "powi(x, 2)", build: |ar, x| ar.pow(x, 2), reference: |x| x * x, points: &[-2.0, -0.5, 0.0, 0.3, 4.0] },
-    Case { name: "powi(x, 3)", build: |ar, x| ar.pow(x, 3), reference: |x| x * x * x, points: &[-2.0, -0.5, 0.0, 0.3, 4.0] },
+    Case {
+        name: "powi(x, 2)",
+        build: |ar, x| ar.pow(x, 2),
+        reference: |x| x * x,
+        points: &[-2.0, -0.5, 0.0, 0.3, 4.0],
+    },
+    Case {
+        name: "powi(x, 3)",
+        build: |ar, x| ar.pow(x, 3),
+        reference: |x| x * x * x,
+        points: &[-2.0, -0.5, 0.0, 0.3, 4.0],
+    },
     Case { name: "powi(x, 7)", build: |ar, x| ar.pow(x, 7), reference: |x| x.powi(7), points: &[-1.3, 0.5, 1.1] },
     Case { name: "powi(x, -1)", build: |ar, x| ar.pow(x, -1), reference: |x| 1.0 / x, points: &[-2.0, -0.5, 0.3, 4.0] },
-    Case { name: "powi(x, -2)", build: |ar, x| ar.pow(x, -2), reference: |x| 1.0 / (x * x), points: &[-2.0, -0.5, 0.3, 4.0] },
+    Case {
+        name: "powi(x, -2)",
+        build: |ar, x| ar.pow(x, -2),
+        reference: |x| 1.0 / (x * x),
+        points: &[-2.0, -0.5, 0.3, 4.0],
+    },
     Case { name: "powi(x, -5)", build: |ar, x| ar.pow(x, -5), reference: |x| x.powi(-5), points: &[-2.0, 0.7, 4.0] },
     Case {
         name: "sqrt(1 + x^2)",

@@ -16,20 +16,35 @@ fn paper_model_a_matrix_identity() {
     let mut worst = 0.0f64;
     for _ in 0..200 {
         let t: f64 = rng.random_range(0.0..1.0);
-        let x = [rng.random_range(-7.0..7.0), rng.random_range(-60.0..60.0), rng.random_range(-30.0..30.0), rng.random_range(-0.2..0.2)];
+        let x = [
+            rng.random_range(-7.0..7.0),
+            rng.random_range(-60.0..60.0),
+            rng.random_range(-30.0..30.0),
+            rng.random_range(-0.2..0.2),
+        ];
         let th = [30.0, 2.0, 2.0, 4.63e5, 14.0, 420.0];
         let k = [50.0, 1.325, 70.0, rng.random_range(50.0..2000.0)];
         let rho = [50.0, 150.0, 2000.0, 1.5e-4];
         let mk = |x: [f64; 4], r: [f64; 5]| {
             let mut v: Vec<(&str, f64)> = vec![("x1", x[0]), ("x2", x[1]), ("x3", x[2]), ("x4", x[3]), ("u", 0.0)];
-            for (n, val) in ["wa", "wb", "wc", "pa", "pb", "pc"].iter().zip(th) { v.push((n, val)); }
-            for (n, val) in ["ra", "rb", "Ps", "a"].iter().zip(k) { v.push((n, val)); }
-            for (n, val) in ["rho1", "rho2", "rho3", "rho4"].iter().zip(rho) { v.push((n, val)); }
-            for (i, val) in r.iter().enumerate() { v.push((["r0", "r1", "r2", "r3", "r4"][i], *val)); }
+            for (n, val) in ["wa", "wb", "wc", "pa", "pb", "pc"].iter().zip(th) {
+                v.push((n, val));
+            }
+            for (n, val) in ["ra", "rb", "Ps", "a"].iter().zip(k) {
+                v.push((n, val));
+            }
+            for (n, val) in ["rho1", "rho2", "rho3", "rho4"].iter().zip(rho) {
+                v.push((n, val));
+            }
+            for (i, val) in r.iter().enumerate() {
+                v.push((["r0", "r1", "r2", "r3", "r4"][i], *val));
+            }
             env(&d, &v)
         };
         let ev = eval(&d, &mk(x, rref(t)));
-        if !ev.u.is_finite() || ev.d.abs() < 0.1 { continue; }
+        if !ev.u.is_finite() || ev.d.abs() < 0.1 {
+            continue;
+        }
         // Step small enough that the steep sigmoid is locally smooth; 4th-order central stencil.
         let h = 1e-4 / (1.0 + ev.f[3].abs() * k[3] + ev.f[2].abs() / 10.0 + ev.f[1].abs());
         let at = |s: f64| {

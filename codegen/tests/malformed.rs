@@ -140,7 +140,13 @@ fn check_row(row: &Row, crlf: bool) -> Option<String> {
 
 fn check_table(rows: &[Row], crlf: bool) {
     let failures: Vec<String> = rows.iter().filter_map(|r| check_row(r, crlf)).collect();
-    assert!(failures.is_empty(), "{} of {} malformed models reported wrongly:\n{}", failures.len(), rows.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} of {} malformed models reported wrongly:\n{}",
+        failures.len(),
+        rows.len(),
+        failures.join("\n")
+    );
 }
 
 #[test]

@@ -95,7 +95,8 @@ struct Outcome {
 fn check(spec: &Spec, seed: u64, points: usize) -> Outcome {
     let d = derive_file(&spec.file);
     let n = d.model.order();
-    let param = |name: &str| spec.params.iter().find(|p| p.0 == name).unwrap_or_else(|| panic!("no parameter {name}")).1;
+    let param =
+        |name: &str| spec.params.iter().find(|p| p.0 == name).unwrap_or_else(|| panic!("no parameter {name}")).1;
     let param: P = &param;
     let mut rng = StdRng::seed_from_u64(seed);
     let mut out = Outcome { points: 0, worst_identity: 0.0, worst_d: 0.0 };
@@ -172,7 +173,12 @@ fn check(spec: &Spec, seed: u64, points: usize) -> Outcome {
         let err = (ev.d - d_fd).abs();
         let allowed = 1e-6 * ev.d.abs() + 30.0 * roundoff;
         out.worst_d = out.worst_d.max(err / allowed);
-        assert!(err <= allowed, "{}: D = {} but ∂f_n/∂u·(1 − ∂α/∂x_n) = {d_fd} at x = {x:?}", spec.file.display(), ev.d);
+        assert!(
+            err <= allowed,
+            "{}: D = {} but ∂f_n/∂u·(1 − ∂α/∂x_n) = {d_fd} at x = {x:?}",
+            spec.file.display(),
+            ev.d
+        );
         if let Some(cd) = spec.closed_d {
             let want = cd(&x, &ev.alpha, param);
             assert!(
@@ -235,12 +241,7 @@ fn fifth_order() -> Spec {
         gains: |rng| (0..5).map(|_| rng.random_range(0.5..8.0)).collect(),
         state: |rng| (0..5).map(|_| rng.random_range(-1.5..1.5)).collect(),
         hand_b: |x, p| {
-            vec![
-                1.0 + 0.5 * x[0].sin(),
-                p("p1"),
-                (0.2 * x[2]).exp(),
-                (p("c1") + x[3] * x[3]).sqrt() + 0.3 * x[4].cos(),
-            ]
+            vec![1.0 + 0.5 * x[0].sin(), p("p1"), (0.2 * x[2]).exp(), (p("c1") + x[3] * x[3]).sqrt() + 0.3 * x[4].cos()]
         },
         input_gain: |p| p("c2"),
         closed_d: None,
@@ -267,7 +268,12 @@ fn paper() -> Spec {
         ],
         gains: |rng| vec![50.0, 150.0, rng.random_range(100.0..2000.0), rng.random_range(1e-4..1e-2)],
         state: |rng| {
-            vec![rng.random_range(-7.0..7.0), rng.random_range(-60.0..60.0), rng.random_range(-30.0..30.0), rng.random_range(-0.2..0.2)]
+            vec![
+                rng.random_range(-7.0..7.0),
+                rng.random_range(-60.0..60.0),
+                rng.random_range(-30.0..30.0),
+                rng.random_range(-0.2..0.2),
+            ]
         },
         hand_b: |x, p| {
             let g = (p("Ps") - x[2] * (p("a") * x[3] / 2.0).tanh()).sqrt();
@@ -283,25 +289,37 @@ fn paper() -> Spec {
 #[test]
 fn second_order_identity_b_and_d() {
     let o = check(&second_order(), 11, 300);
-    eprintln!("second_order: {} points, worst identity {:.2e}, worst D {:.2e} (of allowed)", o.points, o.worst_identity, o.worst_d);
+    eprintln!(
+        "second_order: {} points, worst identity {:.2e}, worst D {:.2e} (of allowed)",
+        o.points, o.worst_identity, o.worst_d
+    );
 }
 
 #[test]
 fn third_order_identity_b_and_d() {
     let o = check(&third_order(), 12, 300);
-    eprintln!("third_order: {} points, worst identity {:.2e}, worst D {:.2e} (of allowed)", o.points, o.worst_identity, o.worst_d);
+    eprintln!(
+        "third_order: {} points, worst identity {:.2e}, worst D {:.2e} (of allowed)",
+        o.points, o.worst_identity, o.worst_d
+    );
 }
 
 #[test]
 fn fifth_order_identity_b_and_d() {
     let o = check(&fifth_order(), 13, 200);
-    eprintln!("fifth_order: {} points, worst identity {:.2e}, worst D {:.2e} (of allowed)", o.points, o.worst_identity, o.worst_d);
+    eprintln!(
+        "fifth_order: {} points, worst identity {:.2e}, worst D {:.2e} (of allowed)",
+        o.points, o.worst_identity, o.worst_d
+    );
 }
 
 #[test]
 fn paper_model_b_and_d() {
     let o = check(&paper(), 14, 200);
-    eprintln!("ehs: {} points, worst identity {:.2e}, worst D {:.2e} (of allowed)", o.points, o.worst_identity, o.worst_d);
+    eprintln!(
+        "ehs: {} points, worst identity {:.2e}, worst D {:.2e} (of allowed)",
+        o.points, o.worst_identity, o.worst_d
+    );
 }
 
 /// 1-based line of the first line containing `needle`.

@@ -125,7 +125,15 @@ fn tanh_of_a_half_product_needs_no_abs_and_no_rescaling() {
     // 2z = a·x (the 0.5 folds), −|a·x| is one copysign, one exp; sech²'s 4 joins k.
     assert_eq!(count(&p, |o| matches!(o, Op::Abs(_))), 0, "{:?}", p.instrs);
     assert_eq!(p.stats().transcendental, 1);
-    assert_eq!(count(&p, |o| matches!(o, Op::Mul(Operand::Const(c), _) | Op::Mul(_, Operand::Const(c)) if *c == 0.5 || *c == -2.0)), 0, "{:?}", p.instrs);
+    assert_eq!(
+        count(
+            &p,
+            |o| matches!(o, Op::Mul(Operand::Const(c), _) | Op::Mul(_, Operand::Const(c)) if *c == 0.5 || *c == -2.0)
+        ),
+        0,
+        "{:?}",
+        p.instrs
+    );
     for &(av, xv) in &[(1e4, 0.002), (1e4, -0.05), (50.0, 1e-3), (2e4, 0.0)] {
         agrees(&ar, &p, &outs, &[av, xv, 3.0]);
     }

@@ -36,14 +36,16 @@ fn error_bound(ar: &Arena, max: Id, symbols: &[f64]) -> (Vec<f64>, Vec<f64>) {
                 // Σ_f eb_f · Π_{g≠f} |v_g|, without dividing by a possibly-zero v_f.
                 let mut s = 0.0;
                 for (j, f) in fs.iter().enumerate() {
-                    let others: f64 = fs.iter().enumerate().filter(|(k, _)| *k != j).map(|(_, g)| v[g.index()].abs()).product();
+                    let others: f64 =
+                        fs.iter().enumerate().filter(|(k, _)| *k != j).map(|(_, g)| v[g.index()].abs()).product();
                     s += eb[f.index()] * others;
                 }
                 s + fs.len() as f64 * eps * v[i].abs()
             }
             Node::Pow(b, k) => {
                 let (bv, k) = (v[b.index()], *k);
-                (k.abs() as f64) * bv.abs().powi(k - 1) * eb[b.index()] + (k.unsigned_abs() as f64 + 1.0) * eps * v[i].abs()
+                (k.abs() as f64) * bv.abs().powi(k - 1) * eb[b.index()]
+                    + (k.unsigned_abs() as f64 + 1.0) * eps * v[i].abs()
             }
             Node::Call(f, z) => {
                 let zv = v[z.index()];
@@ -115,7 +117,13 @@ const SAMPLERS: &[Sampler] = &[
         sample: |rng| {
             let mut v = named(
                 &["x1", "x2", "x3", "x4", "u"],
-                [rng.random_range(-7.0..7.0), rng.random_range(-60.0..60.0), rng.random_range(-30.0..30.0), rng.random_range(-0.2..0.2), rng.random_range(-10.0..10.0)],
+                [
+                    rng.random_range(-7.0..7.0),
+                    rng.random_range(-60.0..60.0),
+                    rng.random_range(-30.0..30.0),
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(-10.0..10.0),
+                ],
             );
             v.extend(named(
                 &["wa", "wb", "wc", "pa", "pb", "pc"],
@@ -124,7 +132,12 @@ const SAMPLERS: &[Sampler] = &[
             v.extend(named(&["ra", "rb", "Ps", "a"], [50.0, 1.325, 70.0, rng.random_range(50.0..2e4)]));
             v.extend(named(
                 &["rho1", "rho2", "rho3", "rho4"],
-                [rng.random_range(5.0..100.0), rng.random_range(10.0..300.0), rng.random_range(10.0..3000.0), rng.random_range(1e-4..1e-2)],
+                [
+                    rng.random_range(5.0..100.0),
+                    rng.random_range(10.0..300.0),
+                    rng.random_range(10.0..3000.0),
+                    rng.random_range(1e-4..1e-2),
+                ],
             ));
             v.extend(r_values(rng, 4, 6.0));
             v
@@ -133,8 +146,14 @@ const SAMPLERS: &[Sampler] = &[
     Sampler {
         file: "second_order.model",
         sample: |rng| {
-            let mut v = named(&["q", "w", "u"], [rng.random_range(-3.0..3.0), rng.random_range(-10.0..10.0), rng.random_range(-5.0..5.0)]);
-            v.extend(named(&["k", "c", "m"], [rng.random_range(1.0..20.0), rng.random_range(0.0..2.0), rng.random_range(0.5..5.0)]));
+            let mut v = named(
+                &["q", "w", "u"],
+                [rng.random_range(-3.0..3.0), rng.random_range(-10.0..10.0), rng.random_range(-5.0..5.0)],
+            );
+            v.extend(named(
+                &["k", "c", "m"],
+                [rng.random_range(1.0..20.0), rng.random_range(0.0..2.0), rng.random_range(0.5..5.0)],
+            ));
             v.extend(named(&["rho1", "rho2"], [rng.random_range(0.5..20.0), rng.random_range(0.5..50.0)]));
             v.extend(r_values(rng, 2, 2.0));
             v
@@ -145,11 +164,22 @@ const SAMPLERS: &[Sampler] = &[
         sample: |rng| {
             let mut v = named(
                 &["th", "om", "cur", "v"],
-                [rng.random_range(-3.0..3.0), rng.random_range(-6.0..6.0), rng.random_range(-4.0..4.0), rng.random_range(-12.0..12.0)],
+                [
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-6.0..6.0),
+                    rng.random_range(-4.0..4.0),
+                    rng.random_range(-12.0..12.0),
+                ],
             );
-            v.extend(named(&["kt", "bf", "ke"], [rng.random_range(0.5..3.0), rng.random_range(0.0..1.0), rng.random_range(0.1..2.0)]));
+            v.extend(named(
+                &["kt", "bf", "ke"],
+                [rng.random_range(0.5..3.0), rng.random_range(0.0..1.0), rng.random_range(0.1..2.0)],
+            ));
             v.extend(named(&["s", "lind"], [rng.random_range(0.0..1.0), rng.random_range(0.01..0.5)]));
-            v.extend(named(&["rho1", "rho2", "rho3"], [rng.random_range(0.5..20.0), rng.random_range(0.5..30.0), rng.random_range(1.0..200.0)]));
+            v.extend(named(
+                &["rho1", "rho2", "rho3"],
+                [rng.random_range(0.5..20.0), rng.random_range(0.5..30.0), rng.random_range(1.0..200.0)],
+            ));
             v.extend(r_values(rng, 3, 2.0));
             v
         },
@@ -158,7 +188,10 @@ const SAMPLERS: &[Sampler] = &[
         file: "fixtures/fifth_order.model",
         sample: |rng| {
             let mut v = named(&["x1", "x2", "x3", "x4", "x5", "u"], (0..6).map(|_| rng.random_range(-1.5..1.5)));
-            v.extend(named(&["p1", "p2", "p3", "c1", "c2"], [2.0, 0.7, 1.3, 1.0, 4.0].map(|x| x * rng.random_range(0.5..1.5))));
+            v.extend(named(
+                &["p1", "p2", "p3", "c1", "c2"],
+                [2.0, 0.7, 1.3, 1.0, 4.0].map(|x| x * rng.random_range(0.5..1.5)),
+            ));
             v.extend(named(&["rho1", "rho2", "rho3", "rho4", "rho5"], (0..5).map(|_| rng.random_range(0.5..8.0))));
             v.extend(r_values(rng, 5, 0.5));
             v
@@ -203,13 +236,26 @@ fn programs_compute_what_the_arena_computes() {
             let plant = d.plant_program.run(&syms);
             for (i, (name, got)) in plant.iter().enumerate() {
                 assert_eq!(name, &format!("f{}", i + 1));
-                compare(&mut tally, &d.arena, d.law.lowered.rhs[i], *got, &syms, &format!("{} point {p} {name}", sm.file));
+                compare(
+                    &mut tally,
+                    &d.arena,
+                    d.law.lowered.rhs[i],
+                    *got,
+                    &syms,
+                    &format!("{} point {p} {name}", sm.file),
+                );
             }
         }
         eprintln!("{}: {tally:?}", sm.file);
         assert_eq!(tally.values, POINTS * (2 * n + 1 + n));
         // Ill-conditioned values are the exception, not the rule.
-        assert!(tally.ill_conditioned * 10 <= tally.values, "{}: {} of {} values ill-conditioned", sm.file, tally.ill_conditioned, tally.values);
+        assert!(
+            tally.ill_conditioned * 10 <= tally.values,
+            "{}: {} of {} values ill-conditioned",
+            sm.file,
+            tally.ill_conditioned,
+            tally.values
+        );
     }
 }
 

@@ -260,16 +260,10 @@ impl fmt::Display for IdentifierError {
                 write!(f, "known constant `{field}` = {value} must be > 0 and finite")
             }
             Self::NonPositiveNominal { field, value } => {
-                write!(
-                    f,
-                    "nominal `{field}` = {value} must be > 0 and finite (normalisation scale)"
-                )
+                write!(f, "nominal `{field}` = {value} must be > 0 and finite (normalisation scale)")
             }
             Self::InvalidBounds { field, lower, upper } => {
-                write!(
-                    f,
-                    "bounds of `{field}` [{lower}, {upper}] (× nominal) are empty or not finite"
-                )
+                write!(f, "bounds of `{field}` [{lower}, {upper}] (× nominal) are empty or not finite")
             }
             Self::InitialOutOfBounds { field, value, lower, upper } => {
                 write!(f, "initial `{field}` = {value} is not inside the bounds [{lower}, {upper}]")
@@ -439,13 +433,7 @@ struct RlsConsts {
 }
 
 impl Block {
-    fn new(
-        theta: Vector3<f64>,
-        lower: Vector3<f64>,
-        upper: Vector3<f64>,
-        prior_std: Vector3<f64>,
-        p0: f64,
-    ) -> Self {
+    fn new(theta: Vector3<f64>, lower: Vector3<f64>, upper: Vector3<f64>, prior_std: Vector3<f64>, p0: f64) -> Self {
         Self {
             theta,
             output: theta,
@@ -602,11 +590,7 @@ fn rls_pair(
         let z0 = i00 * f(l, 0);
         let z1 = i10 * f(l, 0) + i11 * f(l, 1);
         let z2 = i20 * f(l, 0) + i21 * f(l, 1) + i22 * f(l, 2);
-        let mut gain = Vector3::new(
-            (i00 * z0 + i10 * z1 + i20 * z2) * hh,
-            (i11 * z1 + i21 * z2) * hh,
-            (i22 * z2) * hh,
-        );
+        let mut gain = Vector3::new((i00 * z0 + i10 * z1 + i20 * z2) * hh, (i11 * z1 + i21 * z2) * hh, (i22 * z2) * hh);
         let (a0, a1, a2) = (q10[l], q20[l], q21[l]);
         let mut qn = Matrix3::new(q00[l], a0, a1, a0, q11[l], a2, a1, a2, q22[l]);
         let mut trace_p = trace;
@@ -692,24 +676,15 @@ impl Identifier {
         }
         let s = &settings;
         if !(s.lambda.is_finite() && s.lambda > 0.0 && s.lambda <= 1.0) {
-            return Err(IdentifierError::InvalidSetting {
-                field: "lambda",
-                reason: "must be in (0, 1]",
-            });
+            return Err(IdentifierError::InvalidSetting { field: "lambda", reason: "must be in (0, 1]" });
         }
         check_non_negative("alpha0", s.alpha0)?;
         check_non_negative("alpha_max", s.alpha_max)?;
         if s.alpha0 * h >= 0.5 {
-            return Err(IdentifierError::InvalidSetting {
-                field: "alpha0",
-                reason: "alpha0·h must be < 0.5",
-            });
+            return Err(IdentifierError::InvalidSetting { field: "alpha0", reason: "alpha0·h must be < 0.5" });
         }
         if s.alpha_max * h >= 0.5 {
-            return Err(IdentifierError::InvalidSetting {
-                field: "alpha_max",
-                reason: "alpha_max·h must be < 0.5",
-            });
+            return Err(IdentifierError::InvalidSetting { field: "alpha_max", reason: "alpha_max·h must be < 0.5" });
         }
         check_positive("p0", s.p0)?;
         if !(s.trace_cap.is_finite() && s.trace_cap >= 3.0 * s.p0) {
@@ -728,10 +703,7 @@ impl Identifier {
             });
         }
         if !(s.p_reset_max.is_finite() && s.p_reset_max >= s.p0) {
-            return Err(IdentifierError::InvalidSetting {
-                field: "p_reset_max",
-                reason: "must be finite and ≥ p0",
-            });
+            return Err(IdentifierError::InvalidSetting { field: "p_reset_max", reason: "must be finite and ≥ p0" });
         }
         check_positive("svf_bandwidth", s.svf_bandwidth)?;
         if s.svf_bandwidth * h > 0.5 {
@@ -743,10 +715,7 @@ impl Identifier {
         check_positive("svf_damping", s.svf_damping)?;
         check_non_negative("settle_time", s.settle_time)?;
         if !(s.reset_threshold.is_finite() && s.reset_threshold > 1.0) {
-            return Err(IdentifierError::InvalidSetting {
-                field: "reset_threshold",
-                reason: "must be > 1 and finite",
-            });
+            return Err(IdentifierError::InvalidSetting { field: "reset_threshold", reason: "must be > 1 and finite" });
         }
         check_positive("detect_time_constant", s.detect_time_constant)?;
         check_positive("level_time_constant", s.level_time_constant)?;
@@ -887,12 +856,7 @@ impl Identifier {
     /// y\[0\] = wa·φ_w\[0\] + wb·φ_w\[1\] + wc·φ_w\[2\], y\[1\] = pa·φ_p\[0\] + pb·φ_p\[1\] + pc·φ_p\[2\]
     /// (noise aside). [`update`](Self::update) calls it with the filtered signals
     /// y = (sF\[x2\], sF\[x3\]), φ_w = (F\[x3\], −F\[x2\], −1), φ_p = (F\[x4·g\], −F\[x3\], −F\[x2\]).
-    pub fn update_regression(
-        &mut self,
-        y: [f64; 2],
-        phi_w: [f64; 3],
-        phi_p: [f64; 3],
-    ) -> IdentifierStatus {
+    pub fn update_regression(&mut self, y: [f64; 2], phi_w: [f64; 3], phi_p: [f64; 3]) -> IdentifierStatus {
         let finite = y.iter().chain(phi_w.iter()).chain(phi_p.iter()).all(|v| v.is_finite());
         if !finite {
             self.skipped = self.skipped.saturating_add(1);
@@ -909,8 +873,7 @@ impl Identifier {
         // a numerical fault (non-finite arithmetic from finite inputs) the sample is skipped; the
         // reset detector has then seen it, which is harmless.
         let detected = [self.w.detect(k, &pw, y[0]), self.p.detect(k, &pp, y[1])];
-        let Some([w_reset, p_reset]) = rls_pair(k, mu, [&pw, &pp], [&mut self.w, &mut self.p], detected)
-        else {
+        let Some([w_reset, p_reset]) = rls_pair(k, mu, [&pw, &pp], [&mut self.w, &mut self.p], detected) else {
             self.skipped = self.skipped.saturating_add(1);
             return IdentifierStatus::Skipped(SkipReason::NumericalFault);
         };

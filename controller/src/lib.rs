@@ -6,5 +6,5 @@ pub mod reference;
 pub mod step;
 pub mod types;
 
-pub use law::{evaluate, plant_rhs, Evaluation, LawStatus};
+pub use law::{Evaluation, LawStatus, evaluate, plant_rhs};
 pub use types::{Gains, Known, LawOutput, Params, Reference, State};

@@ -67,7 +67,13 @@ pub struct Controller {
 }
 
 impl Controller {
-    pub fn new(estimator: Estimator, known: Known, gains: Gains, u_min: f64, u_max: f64) -> Result<Self, ControllerError> {
+    pub fn new(
+        estimator: Estimator,
+        known: Known,
+        gains: Gains,
+        u_min: f64,
+        u_max: f64,
+    ) -> Result<Self, ControllerError> {
         if !(u_min.is_finite() && u_max.is_finite() && u_min < u_max) {
             return Err(ControllerError::BadLimits { u_min, u_max });
         }

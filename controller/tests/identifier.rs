@@ -4,9 +4,7 @@
 //! default bench numbers of law.md; the identifier only sees the sampled state (optionally with
 //! sensor noise) and never the plant's derivatives.
 
-use controller::identifier::{
-    Identifier, IdentifierError, IdentifierSettings, IdentifierStatus, SkipReason,
-};
+use controller::identifier::{Identifier, IdentifierError, IdentifierSettings, IdentifierStatus, SkipReason};
 use controller::{Known, Params, State};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -36,18 +34,11 @@ fn off_by_30(p: &Params) -> Params {
 fn deriv(x: &[f64; 4], u: f64, th: &Params, k: &Known) -> [f64; 4] {
     let sig = (0.5 * k.a * x[3]).tanh();
     let g = (k.ps - x[2] * sig).max(0.0).sqrt();
-    [
-        x[1],
-        th.wa * x[2] - th.wb * x[1] - th.wc,
-        th.pa * x[3] * g - th.pb * x[2] - th.pc * x[1],
-        -k.ra * x[3] + k.rb * u,
-    ]
+    [x[1], th.wa * x[2] - th.wb * x[1] - th.wc, th.pa * x[3] * g - th.pb * x[2] - th.pc * x[1], -k.ra * x[3] + k.rb * u]
 }
 
 fn rk4(x: &[f64; 4], u: f64, h: f64, th: &Params, k: &Known) -> [f64; 4] {
-    let add = |a: &[f64; 4], b: &[f64; 4], s: f64| -> [f64; 4] {
-        core::array::from_fn(|i| a[i] + s * b[i])
-    };
+    let add = |a: &[f64; 4], b: &[f64; 4], s: f64| -> [f64; 4] { core::array::from_fn(|i| a[i] + s * b[i]) };
     let k1 = deriv(x, u, th, k);
     let k2 = deriv(&add(x, &k1, h / 2.0), u, th, k);
     let k3 = deriv(&add(x, &k2, h / 2.0), u, th, k);
@@ -214,14 +205,11 @@ const T_STEP: f64 = 1.5;
 #[test]
 fn open_loop_converges_and_recovers_from_load_step() {
     for a in [1e4, 1e3, 1e2] {
-        let run =
-            simulate(IdentifierSettings::default(), a, T_STEP + 1.0, T_STEP, 20.0, NO_NOISE, 1);
+        let run = simulate(IdentifierSettings::default(), a, T_STEP + 1.0, T_STEP, 20.0, NO_NOISE, 1);
         let truth = bench();
-        let conv =
-            settled_after(&run, 0.0, T_STEP - H, |p| rel_err(p, &truth).iter().all(|e| *e < 0.05));
-        let per_param: Vec<Option<f64>> = (0..6)
-            .map(|j| settled_after(&run, 0.0, T_STEP - H, |p| rel_err(p, &truth)[j] < 0.05))
-            .collect();
+        let conv = settled_after(&run, 0.0, T_STEP - H, |p| rel_err(p, &truth).iter().all(|e| *e < 0.05));
+        let per_param: Vec<Option<f64>> =
+            (0..6).map(|j| settled_after(&run, 0.0, T_STEP - H, |p| rel_err(p, &truth)[j] < 0.05)).collect();
         let before = at(&run, T_STEP - H);
         println!(
             "a = {a:e}: peak |u| = {:.3} V, peak |x3| = {:.1} bar; all six within 5 % from t = {conv:?} s; per parameter {per_param:?}",
@@ -237,11 +225,8 @@ fn open_loop_converges_and_recovers_from_load_step() {
         assert_eq!(run.id.resets_per_block()[1], 0, "no reset expected in the (pa, pb, pc) block");
 
         let after = bench_after_step();
-        let rec =
-            settled_after(&run, T_STEP, T_STEP + 1.0 - H, |p| ((p.wc - 20.0) / 20.0).abs() < 0.05);
-        let rec_all = settled_after(&run, T_STEP, T_STEP + 1.0 - H, |p| {
-            rel_err(p, &after).iter().all(|e| *e < 0.05)
-        });
+        let rec = settled_after(&run, T_STEP, T_STEP + 1.0 - H, |p| ((p.wc - 20.0) / 20.0).abs() < 0.05);
+        let rec_all = settled_after(&run, T_STEP, T_STEP + 1.0 - H, |p| rel_err(p, &after).iter().all(|e| *e < 0.05));
         let end = at(&run, T_STEP + 1.0 - H);
         println!(
             "  after the step: ŵc within 5 % from +{:?} ms, all six from +{:?} ms; resets = {:?}; end errors {:?}",
@@ -252,15 +237,8 @@ fn open_loop_converges_and_recovers_from_load_step() {
         );
         let rec = rec.map_or(f64::INFINITY, |t| t - T_STEP);
         assert!(rec <= 0.05, "a = {a}: ŵc not back within 5 % within 50 ms (took {rec} s)");
-        assert!(
-            rec_all.is_some_and(|t| t - T_STEP <= 0.1),
-            "a = {a}: all six not back within 5 % within 100 ms"
-        );
-        assert_eq!(
-            run.id.resets_per_block(),
-            [1, 0],
-            "exactly one reset, in the (wa, wb, wc) block"
-        );
+        assert!(rec_all.is_some_and(|t| t - T_STEP <= 0.1), "a = {a}: all six not back within 5 % within 100 ms");
+        assert_eq!(run.id.resets_per_block(), [1, 0], "exactly one reset, in the (wa, wb, wc) block");
     }
 }
 
@@ -274,8 +252,7 @@ fn bench_after_step() -> Params {
 fn forgetting_alone_recovers_slowly() {
     let settings = IdentifierSettings { reset_enabled: false, ..IdentifierSettings::default() };
     let run = simulate(settings, 1e4, T_STEP + 4.0, T_STEP, 20.0, NO_NOISE, 1);
-    let rec =
-        settled_after(&run, T_STEP, T_STEP + 4.0 - H, |p| ((p.wc - 20.0) / 20.0).abs() < 0.05);
+    let rec = settled_after(&run, T_STEP, T_STEP + 4.0 - H, |p| ((p.wc - 20.0) / 20.0).abs() < 0.05);
     let wc_50ms = at(&run, T_STEP + 0.05).wc;
     let wc_1s = at(&run, T_STEP + 1.0).wc;
     println!(
@@ -285,10 +262,7 @@ fn forgetting_alone_recovers_slowly() {
     );
     assert_eq!(run.id.resets(), 0);
     assert!((run.id.forgetting_rate() - 1.0).abs() < 1e-9, "α must converge to α_max = 1 s⁻¹");
-    assert!(
-        ((wc_50ms - 20.0) / 20.0).abs() > 0.5,
-        "without resets ŵc should still be far off at +50 ms"
-    );
+    assert!(((wc_50ms - 20.0) / 20.0).abs() > 0.5, "without resets ŵc should still be far off at +50 ms");
     let rec = rec.map_or(f64::INFINITY, |t| t - T_STEP);
     assert!(rec > 1.0, "forgetting alone should need seconds (took {rec} s)");
     // ŵc ≈ 2 + 18(1 − e^{−t}) at t = 1 s: 13.4; allow slack for the excitation's shape.
@@ -302,8 +276,7 @@ fn forgetting_alone_recovers_slowly() {
 fn noisy_measurements_no_runaway() {
     let t_end = 10.0;
     let truth = bench();
-    let three =
-        Noise { x2: 3.0 * BENCH_NOISE.x2, x3: 3.0 * BENCH_NOISE.x3, x4: 3.0 * BENCH_NOISE.x4 };
+    let three = Noise { x2: 3.0 * BENCH_NOISE.x2, x3: 3.0 * BENCH_NOISE.x3, x4: 3.0 * BENCH_NOISE.x4 };
     // (noise, seed, tolerance on the worst relative error over the last 3 s: wa wb wc pa pb pc).
     // Tolerances are ≈ 4× the measured worst values (1× noise, two seeds: 0.0002 0.0011 0.0185
     // 0.0011 0.0081 0.0011; 3×: 0.0003 0.0032 0.048 0.0024 0.0159 0.0023; see the printout).
@@ -313,16 +286,12 @@ fn noisy_measurements_no_runaway() {
         (three, 9, [0.003, 0.02, 0.25, 0.012, 0.06, 0.012]),
     ];
     for (noise, seed, tol) in cases {
-        let run =
-            simulate(IdentifierSettings::default(), 1e4, t_end, f64::INFINITY, 2.0, noise, seed);
+        let run = simulate(IdentifierSettings::default(), 1e4, t_end, f64::INFINITY, 2.0, noise, seed);
         assert!(run.in_bounds, "estimate left the projection box or became non-finite");
         assert_eq!(run.statuses_skipped, 0);
         assert_eq!(run.id.resets(), 0, "false covariance reset under sensor noise (seed {seed})");
         let traces = run.id.covariance_traces();
-        assert!(
-            traces.iter().all(|t| t.is_finite() && *t <= 15000.0 + 1e-6),
-            "trace(P) = {traces:?}"
-        );
+        assert!(traces.iter().all(|t| t.is_finite() && *t <= 15000.0 + 1e-6), "trace(P) = {traces:?}");
         let mut worst = [0.0f64; 6];
         for (t, p) in &run.trace {
             if *t >= t_end - 3.0 {
@@ -332,9 +301,8 @@ fn noisy_measurements_no_runaway() {
                 }
             }
         }
-        let per_param: Vec<Option<f64>> = (0..6)
-            .map(|j| settled_after(&run, 0.0, t_end, |p| rel_err(p, &truth)[j] < 0.05))
-            .collect();
+        let per_param: Vec<Option<f64>> =
+            (0..6).map(|j| settled_after(&run, 0.0, t_end, |p| rel_err(p, &truth)[j] < 0.05)).collect();
         println!(
             "noise ×{:.0} seed {seed}: worst rel. error over the last 3 s (wa wb wc pa pb pc) = {:?}; end = {:?}; within 5 % for good from {per_param:?} s",
             noise.x2 / BENCH_NOISE.x2,
@@ -342,12 +310,7 @@ fn noisy_measurements_no_runaway() {
             rel_err(&at(&run, t_end), &truth).map(|e| (e * 1e4).round() / 1e4)
         );
         for j in 0..6 {
-            assert!(
-                worst[j] < tol[j],
-                "seed {seed}, parameter {j}: worst error {} ≥ {}",
-                worst[j],
-                tol[j]
-            );
+            assert!(worst[j] < tol[j], "seed {seed}, parameter {j}: worst error {} ≥ {}", worst[j], tol[j]);
         }
     }
 }
@@ -357,11 +320,7 @@ fn noisy_measurements_no_runaway() {
 #[test]
 fn synthetic_regression_recovers_theta() {
     let truth = bench();
-    let settings = IdentifierSettings {
-        alpha_max: 0.0,
-        reset_enabled: false,
-        ..IdentifierSettings::default()
-    };
+    let settings = IdentifierSettings { alpha_max: 0.0, reset_enabled: false, ..IdentifierSettings::default() };
     let mut id = match Identifier::new(settings, known(1e4), truth, off_by_30(&truth), 1e-3) {
         Ok(id) => id,
         Err(e) => panic!("{e}"),
@@ -424,14 +383,8 @@ fn bad_settings_are_rejected() {
     let (s, k, n, i) = good();
     assert!(Identifier::new(s, k, n, i, H).is_ok());
 
-    assert_eq!(
-        Identifier::new(s, k, n, i, 0.0).err(),
-        Some(IdentifierError::NonPositiveStep { h: 0.0 })
-    );
-    assert!(matches!(
-        Identifier::new(s, k, n, i, f64::NAN).err(),
-        Some(IdentifierError::NonPositiveStep { .. })
-    ));
+    assert_eq!(Identifier::new(s, k, n, i, 0.0).err(), Some(IdentifierError::NonPositiveStep { h: 0.0 }));
+    assert!(matches!(Identifier::new(s, k, n, i, f64::NAN).err(), Some(IdentifierError::NonPositiveStep { .. })));
 
     let bad_nominal = Params { pb: 0.0, ..n };
     assert_eq!(
@@ -448,12 +401,7 @@ fn bad_settings_are_rejected() {
     let bad_init = Params { wc: 250.0, ..i };
     assert_eq!(
         Identifier::new(s, k, n, bad_init, H).err(),
-        Some(IdentifierError::InitialOutOfBounds {
-            field: "wc",
-            value: 250.0,
-            lower: -20.0,
-            upper: 200.0
-        })
+        Some(IdentifierError::InitialOutOfBounds { field: "wc", value: 250.0, lower: -20.0, upper: 200.0 })
     );
     let bad_init = Params { pa: f64::NAN, ..i };
     assert!(matches!(
@@ -463,10 +411,7 @@ fn bad_settings_are_rejected() {
 
     let cases: [(IdentifierSettings, &str); 14] = [
         (IdentifierSettings { limits: State { x3: 0.0, ..s.limits }, ..s }, "limits"),
-        (
-            IdentifierSettings { reset_prior_std: Params { wb: 0.0, ..s.reset_prior_std }, ..s },
-            "reset_prior_std",
-        ),
+        (IdentifierSettings { reset_prior_std: Params { wb: 0.0, ..s.reset_prior_std }, ..s }, "reset_prior_std"),
         (IdentifierSettings { p_reset_max: 10.0, ..s }, "p_reset_max"),
         (IdentifierSettings { svf_damping: 0.0, ..s }, "svf_damping"),
         (IdentifierSettings { lambda: 1.5, ..s }, "lambda"),
@@ -499,10 +444,7 @@ fn bad_settings_are_rejected() {
         Some(IdentifierError::InvalidKnown { field: "ps", value: 0.0 })
     );
     // Errors print which field and why.
-    let msg = format!(
-        "{}",
-        IdentifierError::InvalidSetting { field: "p0", reason: "must be > 0 and finite" }
-    );
+    let msg = format!("{}", IdentifierError::InvalidSetting { field: "p0", reason: "must be > 0 and finite" });
     assert!(msg.contains("p0"));
 }
 
@@ -512,11 +454,10 @@ fn bad_settings_are_rejected() {
 fn bad_measurements_are_skipped() {
     let k = known(1e4);
     let nominal = bench();
-    let mut id =
-        match Identifier::new(IdentifierSettings::default(), k, nominal, off_by_30(&nominal), H) {
-            Ok(id) => id,
-            Err(e) => panic!("{e}"),
-        };
+    let mut id = match Identifier::new(IdentifierSettings::default(), k, nominal, off_by_30(&nominal), H) {
+        Ok(id) => id,
+        Err(e) => panic!("{e}"),
+    };
     let mut input = Input::new(5);
     let mut x = [0.0; 4];
     let mut u = 0.0;
@@ -532,10 +473,7 @@ fn bad_measurements_are_skipped() {
     for i in 1..3000 {
         statuses.push(step(&mut id, &mut x, &mut u, i as f64 * H));
     }
-    assert!(
-        statuses[..199].iter().all(|s| *s == IdentifierStatus::Settling),
-        "settling for 200 samples"
-    );
+    assert!(statuses[..199].iter().all(|s| *s == IdentifierStatus::Settling), "settling for 200 samples");
     assert!(statuses[200..].iter().all(|s| *s == IdentifierStatus::Updated));
     let before = id.estimates();
     let traces = id.covariance_traces();
@@ -563,19 +501,11 @@ fn bad_measurements_are_skipped() {
     // Back to valid data: filters restart (Settling) for 1 + 200 samples, estimates untouched,
     // then updates resume with finite estimates.
     for i in 3000..3201 {
-        assert_eq!(
-            step(&mut id, &mut x, &mut u, i as f64 * H),
-            IdentifierStatus::Settling,
-            "sample {i}"
-        );
+        assert_eq!(step(&mut id, &mut x, &mut u, i as f64 * H), IdentifierStatus::Settling, "sample {i}");
     }
     assert_eq!(id.estimates(), before, "nothing may change while the filters settle");
     for i in 3201..4000 {
-        assert_eq!(
-            step(&mut id, &mut x, &mut u, i as f64 * H),
-            IdentifierStatus::Updated,
-            "sample {i}"
-        );
+        assert_eq!(step(&mut id, &mut x, &mut u, i as f64 * H), IdentifierStatus::Updated, "sample {i}");
     }
     assert_ne!(id.estimates(), before);
     assert!(id.estimates().to_array().iter().all(|v| v.is_finite()));
@@ -589,15 +519,13 @@ fn bad_measurements_are_skipped() {
 /// plain reset to P0, which is measured and printed but not required to meet 50 ms.
 #[test]
 fn load_step_at_several_phases() {
-    let plain =
-        IdentifierSettings { reset_prior_std: Params::default(), ..IdentifierSettings::default() };
+    let plain = IdentifierSettings { reset_prior_std: Params::default(), ..IdentifierSettings::default() };
     let mut times = Vec::new();
     for (k, ts) in [1.2, 1.37, 1.61, 1.83, 2.05, 2.31].into_iter().enumerate() {
         let mut line = format!("step at {ts} s:");
         for (name, settings) in [("default", IdentifierSettings::default()), ("plain P0", plain)] {
             let run = simulate(settings, 1e4, ts + 0.5, ts, 20.0, NO_NOISE, 1 + k as u64);
-            let rec =
-                settled_after(&run, ts, ts + 0.5 - H, |p| ((p.wc - 20.0) / 20.0).abs() < 0.05);
+            let rec = settled_after(&run, ts, ts + 0.5 - H, |p| ((p.wc - 20.0) / 20.0).abs() < 0.05);
             let rec = rec.map_or(f64::INFINITY, |t| t - ts);
             let (mut wa_lo, mut wa_hi) = (f64::INFINITY, f64::NEG_INFINITY);
             for (t, p) in &run.trace {
@@ -606,10 +534,7 @@ fn load_step_at_several_phases() {
                     wa_hi = wa_hi.max(p.wa);
                 }
             }
-            line += &format!(
-                " {name}: ŵc within 5 % from +{:.1} ms (ŵa in [{wa_lo:.1}, {wa_hi:.1}]);",
-                rec * 1e3
-            );
+            line += &format!(" {name}: ŵc within 5 % from +{:.1} ms (ŵa in [{wa_lo:.1}, {wa_hi:.1}]);", rec * 1e3);
             if name == "default" {
                 assert_eq!(run.id.resets_per_block(), [1, 0], "{line}");
                 assert!(rec <= 0.05, "{line}");
@@ -629,8 +554,7 @@ fn load_step_at_several_phases() {
 fn noisy_load_steps_and_false_resets() {
     for seed in 40..46u64 {
         let ts = 1.3 + 0.17 * (seed - 40) as f64;
-        let run =
-            simulate(IdentifierSettings::default(), 1e4, ts + 1.0, ts, 20.0, BENCH_NOISE, seed);
+        let run = simulate(IdentifierSettings::default(), 1e4, ts + 1.0, ts, 20.0, BENCH_NOISE, seed);
         let rec10 = settled_after(&run, ts, ts + 1.0 - H, |p| ((p.wc - 20.0) / 20.0).abs() < 0.1);
         let rec5 = settled_after(&run, ts, ts + 1.0 - H, |p| ((p.wc - 20.0) / 20.0).abs() < 0.05);
         let (mut wa_lo, mut wa_hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -652,16 +576,10 @@ fn noisy_load_steps_and_false_resets() {
         assert!(rec10.is_some_and(|t| t - ts <= 0.3), "ŵc not within 10 % by +0.3 s");
         assert!(rec5.is_some_and(|t| t - ts <= 0.5), "ŵc not within 5 % by +0.5 s");
     }
-    let three =
-        Noise { x2: 3.0 * BENCH_NOISE.x2, x3: 3.0 * BENCH_NOISE.x3, x4: 3.0 * BENCH_NOISE.x4 };
+    let three = Noise { x2: 3.0 * BENCH_NOISE.x2, x3: 3.0 * BENCH_NOISE.x3, x4: 3.0 * BENCH_NOISE.x4 };
     for (noise, seed) in [(BENCH_NOISE, 20), (BENCH_NOISE, 21), (three, 30)] {
-        let run =
-            simulate(IdentifierSettings::default(), 1e4, 20.0, f64::INFINITY, 2.0, noise, seed);
-        println!(
-            "20 s noise ×{:.0} seed {seed}: resets {:?}",
-            noise.x2 / BENCH_NOISE.x2,
-            run.id.resets_per_block()
-        );
+        let run = simulate(IdentifierSettings::default(), 1e4, 20.0, f64::INFINITY, 2.0, noise, seed);
+        println!("20 s noise ×{:.0} seed {seed}: resets {:?}", noise.x2 / BENCH_NOISE.x2, run.id.resets_per_block());
         assert!(run.in_bounds);
         assert_eq!(run.id.resets(), 0, "false reset");
     }

@@ -42,14 +42,7 @@ const N_POINTS: usize = 2000;
 /// law.md bench: pa = 2βCd/(V√ρ) with β = 7000 bar, Cd = 0.61, V = 20 cm³, ρ = 8.5e-7 daN·s²/cm⁴.
 fn bench_params() -> Params {
     let (beta, cd, v, rho) = (7000.0, 0.61, 20.0, 8.5e-7);
-    Params {
-        wa: 30.0,
-        wb: 2.0,
-        wc: 2.0,
-        pa: 2.0 * beta * cd / (v * f64::sqrt(rho)),
-        pb: 14.0,
-        pc: 420.0,
-    }
+    Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 2.0 * beta * cd / (v * f64::sqrt(rho)), pb: 14.0, pc: 420.0 }
 }
 fn known(a: f64) -> Known {
     Known { ra: 50.0, rb: 1.325, ps: 70.0, a }
@@ -61,13 +54,7 @@ const PAPER_GAINS: Gains = Gains { rho1: 50.0, rho2: 150.0, rho3: 40.0, rho4: 0.
 fn reference(t: f64) -> Reference {
     let (amp, w) = (2.0 * PI, 4.0 * PI);
     let (s, c) = (w * t).sin_cos();
-    Reference {
-        r0: amp * s,
-        r1: amp * w * c,
-        r2: -amp * w * w * s,
-        r3: -amp * w.powi(3) * c,
-        r4: amp * w.powi(4) * s,
-    }
+    Reference { r0: amp * s, r1: amp * w * c, r2: -amp * w * w * s, r3: -amp * w.powi(3) * c, r4: amp * w.powi(4) * s }
 }
 
 fn g_of(k: &Known, x3: f64, x4: f64) -> f64 {
@@ -137,15 +124,8 @@ impl Case {
     }
     /// Any function of (x, t) differentiated along the flow with u held: central differences,
     /// one Richardson step (error O(h⁴)).
-    fn flow_derivative<const N: usize>(
-        &self,
-        u: f64,
-        h: f64,
-        f: &impl Fn(&Case) -> [f64; N],
-    ) -> [f64; N] {
-        let at = |dt: f64| {
-            f(&Case { x: flow(self.x, &self.th, &self.k, u, dt, 4), t: self.t + dt, ..*self })
-        };
+    fn flow_derivative<const N: usize>(&self, u: f64, h: f64, f: &impl Fn(&Case) -> [f64; N]) -> [f64; N] {
+        let at = |dt: f64| f(&Case { x: flow(self.x, &self.th, &self.k, u, dt, 4), t: self.t + dt, ..*self });
         let central = |h: f64| {
             let (p, m) = (at(h), at(-h));
             std::array::from_fn::<f64, N, _>(|i| (p[i] - m[i]) / (2.0 * h))
@@ -180,19 +160,9 @@ fn cases(seed: u64, n: usize, a: f64, g: Gains, scatter: f64) -> Vec<Case> {
     let nom = bench_params().to_array();
     (0..n)
         .map(|i| {
-            let th =
-                Params::from_array(nom.map(|p| p * (1.0 + scatter * rng.random_range(-1.0..1.0))));
-            let x4 = if i % 2 == 0 {
-                rng.random_range(-0.2..0.2)
-            } else {
-                rng.random_range(-5.0 / a..5.0 / a)
-            };
-            let x = [
-                rng.random_range(-7.0..7.0),
-                rng.random_range(-80.0..80.0),
-                rng.random_range(-40.0..40.0),
-                x4,
-            ];
+            let th = Params::from_array(nom.map(|p| p * (1.0 + scatter * rng.random_range(-1.0..1.0))));
+            let x4 = if i % 2 == 0 { rng.random_range(-0.2..0.2) } else { rng.random_range(-5.0 / a..5.0 / a) };
+            let x = [rng.random_range(-7.0..7.0), rng.random_range(-80.0..80.0), rng.random_range(-40.0..40.0), x4];
             Case { x, t: rng.random_range(0.0..1.0), th, k: known(a), g }
         })
         .collect()
@@ -235,20 +205,11 @@ fn check_identity(name: &str, cs: &[Case], tol: f64, max_skip: f64) {
             continue;
         };
         for i in 0..4 {
-            assert!(
-                r[i] <= tol,
-                "{name}: row {} residual {:.3e} > {tol:.0e} at {c:?}",
-                i + 1,
-                r[i]
-            );
+            assert!(r[i] <= tol, "{name}: row {} residual {:.3e} > {tol:.0e} at {c:?}", i + 1, r[i]);
             worst[i] = worst[i].max(r[i]);
         }
     }
-    println!(
-        "{name}: worst |ė − A e|/Σ|A e| per row = [{}], {skipped}/{} unresolvable",
-        fmt4(worst),
-        cs.len()
-    );
+    println!("{name}: worst |ė − A e|/Σ|A e| per row = [{}], {skipped}/{} unresolvable", fmt4(worst), cs.len());
     assert!(skipped as f64 <= max_skip * cs.len() as f64, "{name}: {skipped} points unresolvable");
 }
 
@@ -265,26 +226,11 @@ fn a_matrix_identity_a200() {
 #[test]
 fn a_matrix_identity_scattered_estimates_and_paper_gains() {
     check_identity("a=1e4, θ̂ ±30 %", &cases(3, N_POINTS, 1e4, GAINS, 0.3), TOL_A, 0.0);
-    check_identity(
-        "a=200, θ̂ ±30 %, paper gains",
-        &cases(4, N_POINTS, 200.0, PAPER_GAINS, 0.3),
-        TOL_A,
-        0.01,
-    );
+    check_identity("a=200, θ̂ ±30 %, paper gains", &cases(4, N_POINTS, 200.0, PAPER_GAINS, 0.3), TOL_A, 0.01);
     // The paper's gains with a = 1e4 give |u| up to 1e7 V at random points: x4 crosses the
     // sigmoid in picoseconds and differencing is ~10× less accurate there.
-    check_identity(
-        "a=1e4, paper gains",
-        &cases(5, N_POINTS, 1e4, PAPER_GAINS, 0.0),
-        TOL_A_PAPER,
-        0.05,
-    );
-    check_identity(
-        "a=1e4, θ̂ ±30 %, paper gains",
-        &cases(6, N_POINTS, 1e4, PAPER_GAINS, 0.3),
-        TOL_A_PAPER,
-        0.05,
-    );
+    check_identity("a=1e4, paper gains", &cases(5, N_POINTS, 1e4, PAPER_GAINS, 0.0), TOL_A_PAPER, 0.05);
+    check_identity("a=1e4, θ̂ ±30 %, paper gains", &cases(6, N_POINTS, 1e4, PAPER_GAINS, 0.3), TOL_A_PAPER, 0.05);
 }
 
 #[test]
@@ -316,12 +262,7 @@ fn d_is_rb_times_one_minus_dalpha3_dx4() {
             let dadx4 = (4.0 * central(h / 2.0) - central(h)) / 3.0;
             let d_fd = c.k.rb * (1.0 - dadx4);
             let rel = (d_fd - out.d).abs() / (c.k.rb * (1.0 + dadx4.abs()));
-            assert!(
-                rel <= TOL_D,
-                "D {} vs finite-difference {} (rel {rel:.3e}) at {c:?}",
-                out.d,
-                d_fd
-            );
+            assert!(rel <= TOL_D, "D {} vs finite-difference {} (rel {rel:.3e}) at {c:?}", out.d, d_fd);
             worst = worst.max(rel);
             max_q = max_q.max(dadx4.abs());
         }
@@ -333,8 +274,7 @@ fn d_is_rb_times_one_minus_dalpha3_dx4() {
 #[test]
 fn lyapunov_derivative_is_minus_sum_of_squares() {
     let mut skipped = 0;
-    for (a, seed, g, tol) in
-        [(1e4, 21, GAINS, TOL_V), (200.0, 22, GAINS, TOL_V), (200.0, 23, PAPER_GAINS, TOL_V_PAPER)]
+    for (a, seed, g, tol) in [(1e4, 21, GAINS, TOL_V), (200.0, 22, GAINS, TOL_V), (200.0, 23, PAPER_GAINS, TOL_V_PAPER)]
     {
         let mut worst = 0.0f64;
         for c in cases(seed, N_POINTS, a, g, 0.3) {
@@ -355,9 +295,7 @@ fn lyapunov_derivative_is_minus_sum_of_squares() {
             let e = out.e;
             let target = -e.iter().map(|v| v * v).sum::<f64>();
             let terms = c.a_terms(e);
-            let scale: f64 = (0..4)
-                .map(|i| e[i].abs() * terms[i].iter().map(|v| v.abs()).sum::<f64>() / rho[i])
-                .sum();
+            let scale: f64 = (0..4).map(|i| e[i].abs() * terms[i].iter().map(|v| v.abs()).sum::<f64>() / rho[i]).sum();
             let rel = (vdot - target).abs() / scale;
             assert!(rel <= tol, "V' {vdot} vs −Σe² {target} (rel {rel:.3e}) at {c:?}");
             worst = worst.max(rel);
@@ -419,9 +357,7 @@ fn direct_law(c: &Case) -> LawOutput {
 fn agrees_with_direct_recursive_form() {
     let rel = |a: f64, b: f64, scale: f64| (a - b).abs() / scale.max(b.abs());
     let mut worst = [0.0f64; 4]; // u, α, e, d
-    for (a, seed, g, sc) in
-        [(1e4, 31, GAINS, 0.0), (200.0, 32, GAINS, 0.3), (1e4, 33, PAPER_GAINS, 0.3)]
-    {
+    for (a, seed, g, sc) in [(1e4, 31, GAINS, 0.0), (200.0, 32, GAINS, 0.3), (1e4, 33, PAPER_GAINS, 0.3)] {
         for c in cases(seed, 5 * N_POINTS, a, g, sc) {
             let (o, r) = (c.eval(), direct_law(&c));
             let w = [
@@ -431,11 +367,7 @@ fn agrees_with_direct_recursive_form() {
                 rel(o.d, r.d, c.k.rb),
             ];
             for i in 0..4 {
-                assert!(
-                    w[i] <= TOL_DIRECT,
-                    "output {i} differs by {:.3e}: {o:?} vs {r:?} at {c:?}",
-                    w[i]
-                );
+                assert!(w[i] <= TOL_DIRECT, "output {i} differs by {:.3e}: {o:?} vs {r:?} at {c:?}", w[i]);
                 worst[i] = worst[i].max(w[i]);
             }
         }
@@ -447,8 +379,8 @@ fn agrees_with_direct_recursive_form() {
 fn sigm_and_slope_are_accurate_where_tanh_saturates() {
     for a in [1e4, 200.0, -50.0] {
         for y in [
-            0.0, 1e-300, 1e-12, 1e-6, 0.01, 0.3, 0.346, 0.3466, 0.35, 0.5, 1.0, 3.0, 10.0, 19.0,
-            20.0, 25.0, 100.0, 300.0,
+            0.0, 1e-300, 1e-12, 1e-6, 0.01, 0.3, 0.346, 0.3466, 0.35, 0.5, 1.0, 3.0, 10.0, 19.0, 20.0, 25.0, 100.0,
+            300.0,
         ] {
             for y in [y, -y] {
                 let z = 2.0 * y / a;

@@ -5,7 +5,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "ehs", about = "Adaptive backstepping of an electrohydraulic servo: law evaluation and the paper's experiment")]
+#[command(
+    name = "ehs",
+    about = "Adaptive backstepping of an electrohydraulic servo: law evaluation and the paper's experiment"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Option<Cmd>,
@@ -155,7 +158,10 @@ pub fn main() -> ExitCode {
     let res = match &cli.cmd {
         Some(Cmd::Law { input, output }) => law(input, output.as_ref()),
         Some(Cmd::Run { scenario, out }) => {
-            let stem = std::path::Path::new(scenario).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| scenario.clone());
+            let stem = std::path::Path::new(scenario)
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_else(|| scenario.clone());
             let dir = out.clone().unwrap_or_else(|| PathBuf::from("out").join(stem));
             run_one(scenario, &dir).map(|(_, r)| println!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
         }

@@ -10,8 +10,8 @@ use std::io::{Read, Write};
 
 /// Input column names, in the order they fill the law's arguments.
 pub const INPUT_COLUMNS: [&str; 23] = [
-    "x1", "x2", "x3", "x4", "wa", "wb", "wc", "pa", "pb", "pc", "ra", "rb", "Ps", "a", "rho1", "rho2", "rho3",
-    "rho4", "r0", "r1", "r2", "r3", "r4",
+    "x1", "x2", "x3", "x4", "wa", "wb", "wc", "pa", "pb", "pc", "ra", "rb", "Ps", "a", "rho1", "rho2", "rho3", "rho4",
+    "r0", "r1", "r2", "r3", "r4",
 ];
 
 /// Output column names.
@@ -23,7 +23,11 @@ pub enum LawCsvError {
     /// A required column is absent from the header.
     MissingColumn(&'static str),
     /// A cell is not a number (row is 1-based, counting data rows).
-    BadNumber { row: usize, column: &'static str, text: String },
+    BadNumber {
+        row: usize,
+        column: &'static str,
+        text: String,
+    },
     /// The CSV itself is malformed (e.g. a row with too few fields).
     Csv(String),
     Io(String),

@@ -7,5 +7,5 @@ pub mod plot;
 pub mod record;
 pub mod report;
 pub mod run;
-pub mod signals;
 pub mod scenario;
+pub mod signals;

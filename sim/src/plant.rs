@@ -126,11 +126,7 @@ impl Schedule {
                 let i = p.partition_point(|&(ti, _)| ti <= t);
                 let (t0, f0) = p[i - 1];
                 let (t1, f1) = p[i];
-                if t1 > t0 {
-                    f0 + (f1 - f0) * (t - t0) / (t1 - t0)
-                } else {
-                    f1
-                }
+                if t1 > t0 { f0 + (f1 - f0) * (t - t0) / (t1 - t0) } else { f1 }
             }
         }
     }
@@ -194,10 +190,7 @@ impl Schedule {
                 return Err(format!("point {i}: factor {f} must be > 0"));
             }
             if i > 0 && t < p[i - 1].0 {
-                return Err(format!(
-                    "point {i}: time {t} s is before the previous point's {} s",
-                    p[i - 1].0
-                ));
+                return Err(format!("point {i}: time {t} s is before the previous point's {} s", p[i - 1].0));
             }
         }
         Ok(())
@@ -220,11 +213,7 @@ pub struct NoiseConfig {
 
 impl Default for NoiseConfig {
     fn default() -> Self {
-        NoiseConfig {
-            sigma: [0.0; 4],
-            quantum: [0.0; 4],
-            seed: 0,
-        }
+        NoiseConfig { sigma: [0.0; 4], quantum: [0.0; 4], seed: 0 }
     }
 }
 
@@ -288,19 +277,13 @@ impl PlantConfig {
 
     /// The plant's constants at t (Ps scaled by the supply schedule).
     pub fn known_at(&self, t: f64) -> Known {
-        Known {
-            ps: self.known.ps * self.supply.value(t),
-            ..self.known
-        }
+        Known { ps: self.known.ps * self.supply.value(t), ..self.known }
     }
 
     /// Checks the configuration; the message names the offending field.
     pub fn validate(&self) -> Result<(), PlantError> {
         let bad = |what: String| Err(PlantError::Config(what));
-        for (name, v) in ["wa", "wb", "wc", "pa", "pb", "pc"]
-            .iter()
-            .zip(self.params.to_array())
-        {
+        for (name, v) in ["wa", "wb", "wc", "pa", "pb", "pc"].iter().zip(self.params.to_array()) {
             if !v.is_finite() {
                 return bad(format!("params.{name} = {v} is not finite"));
             }
@@ -310,11 +293,7 @@ impl PlantConfig {
                 return bad(format!("known.{name} = {v} is not finite"));
             }
         }
-        for (name, s) in [
-            ("load", &self.load),
-            ("beta", &self.beta),
-            ("supply", &self.supply),
-        ] {
+        for (name, s) in [("load", &self.load), ("beta", &self.beta), ("supply", &self.supply)] {
             if let Err(e) = s.validate() {
                 return bad(format!("{name} schedule: {e}"));
             }
@@ -399,12 +378,7 @@ struct Frozen {
 }
 
 fn axpy(x: &State, a: f64, k: &State) -> State {
-    State {
-        x1: x.x1 + a * k.x1,
-        x2: x.x2 + a * k.x2,
-        x3: x.x3 + a * k.x3,
-        x4: x.x4 + a * k.x4,
-    }
+    State { x1: x.x1 + a * k.x1, x2: x.x2 + a * k.x2, x3: x.x3 + a * k.x3, x4: x.x4 + a * k.x4 }
 }
 
 fn all_finite(x: &State) -> bool {
@@ -420,9 +394,7 @@ where
     pub fn new(config: &PlantConfig, x0: State, rhs: F) -> Result<Self, PlantError> {
         config.validate()?;
         if !all_finite(&x0) {
-            return Err(PlantError::Config(format!(
-                "initial state {x0:?} is not finite"
-            )));
+            return Err(PlantError::Config(format!("initial state {x0:?} is not finite")));
         }
         Ok(Plant {
             rngs: core::array::from_fn(|i| {
@@ -458,12 +430,7 @@ where
             lo = lo.max(a);
             hi = hi.min(b);
         }
-        let f = Frozen {
-            lo,
-            hi,
-            params: c.truth_at(t),
-            known: c.known_at(t),
-        };
+        let f = Frozen { lo, hi, params: c.truth_at(t), known: c.known_at(t) };
         self.frozen = Some(f);
         covers(&f).then_some((f.params, f.known))
     }
@@ -480,13 +447,8 @@ where
         }
         let x = self.x;
         let frozen = self.frozen_over(self.t, h);
-        let Some((next, pieces)) =
-            self.integrate(&x, self.t, h, u, self.config.max_halvings, frozen.as_ref())
-        else {
-            return Err(PlantError::NonFinite {
-                t: self.t,
-                state: x,
-            });
+        let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings, frozen.as_ref()) else {
+            return Err(PlantError::NonFinite { t: self.t, state: x });
         };
         if pieces > 1 {
             self.split_steps += 1;
@@ -515,10 +477,7 @@ where
     /// x with x3 clamped to ±Ps when the pressure limit is on (`None` if nothing changed).
     fn limited(&self, x: &State, k: &Known) -> Option<State> {
         if self.config.pressure_limit && x.x3.abs() > k.ps {
-            Some(State {
-                x3: x.x3.clamp(-k.ps, k.ps),
-                ..*x
-            })
+            Some(State { x3: x.x3.clamp(-k.ps, k.ps), ..*x })
         } else {
             None
         }
@@ -541,11 +500,7 @@ where
                 let eps = TIME_EPS.min(h / 4.0);
                 // stage times: right limit at t, midpoint, left limit at t + h
                 let (t1, t2, t4) = (t + eps, t + 0.5 * h, t + h - eps);
-                (
-                    (c.truth_at(t1), c.known_at(t1)),
-                    (c.truth_at(t2), c.known_at(t2)),
-                    (c.truth_at(t4), c.known_at(t4)),
-                )
+                ((c.truth_at(t1), c.known_at(t1)), (c.truth_at(t2), c.known_at(t2)), (c.truth_at(t4), c.known_at(t4)))
             }
         };
         let k1 = self.eval(x, &p1, &k1c, u);
@@ -643,11 +598,7 @@ where
             } else {
                 x[i]
             };
-            y[i] = if n.quantum[i] > 0.0 {
-                n.quantum[i] * (v / n.quantum[i]).round()
-            } else {
-                v
-            };
+            y[i] = if n.quantum[i] > 0.0 { n.quantum[i] * (v / n.quantum[i]).round() } else { v };
         }
         State::from_array(y)
     }
@@ -664,28 +615,19 @@ where
 /// (x4 by bisection). Starting a run here avoids the start-up transient of a reference whose
 /// derivatives are not zero at t = 0 (the paper's 2 Hz sine starts at 8π² ≈ 79 rad/s). Fails if
 /// the required pressure is not below Ps or the flow is out of the valve's reach (|x4| > 10 cm²).
-pub fn state_on_reference(
-    r: &controller::Reference,
-    th: &Params,
-    k: &Known,
-) -> Result<State, String> {
+pub fn state_on_reference(r: &controller::Reference, th: &Params, k: &Known) -> Result<State, String> {
     let x1 = r.r0;
     let x2 = r.r1;
     let x3 = (r.r2 + th.wb * r.r1 + th.wc) / th.wa;
     if !(x3.is_finite() && x3.abs() < k.ps) {
-        return Err(format!(
-            "the reference needs P_L(0) = {x3} bar, not below Ps = {} bar",
-            k.ps
-        ));
+        return Err(format!("the reference needs P_L(0) = {x3} bar, not below Ps = {} bar", k.ps));
     }
     let x3dot = (r.r3 + th.wb * r.r2) / th.wa;
     let need = x3dot + th.pb * x3 + th.pc * x2;
     let flow = |x4: f64| th.pa * x4 * (k.ps - x3 * (k.a * x4 / 2.0).tanh()).sqrt() - need;
     let (mut lo, mut hi) = (-10.0, 10.0);
     if !(flow(lo) <= 0.0 && flow(hi) >= 0.0) {
-        return Err(format!(
-            "the reference needs a flow {need} bar/s beyond the valve's reach"
-        ));
+        return Err(format!("the reference needs a flow {need} bar/s beyond the valve's reach"));
     }
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
@@ -695,10 +637,5 @@ pub fn state_on_reference(
             hi = mid;
         }
     }
-    Ok(State {
-        x1,
-        x2,
-        x3,
-        x4: 0.5 * (lo + hi),
-    })
+    Ok(State { x1, x2, x3, x4: 0.5 * (lo + hi) })
 }

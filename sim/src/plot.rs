@@ -75,13 +75,7 @@ pub struct FigureOptions {
 
 impl Default for FigureOptions {
     fn default() -> Self {
-        Self {
-            width: 1200,
-            height: 800,
-            max_points: 4000,
-            u_limit: 10.0,
-            band: 0.05,
-        }
+        Self { width: 1200, height: 800, max_points: 4000, u_limit: 10.0, band: 0.05 }
     }
 }
 
@@ -134,11 +128,7 @@ pub fn ensure_font() -> Result<(), PlotError> {
 /// Non-finite points are dropped. Series with at most `max_points` finite points are returned
 /// whole.
 pub fn decimate(points: &[(f64, f64)], max_points: usize) -> Vec<(f64, f64)> {
-    let finite: Vec<(f64, f64)> = points
-        .iter()
-        .copied()
-        .filter(|(x, y)| x.is_finite() && y.is_finite())
-        .collect();
+    let finite: Vec<(f64, f64)> = points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
     let buckets = (max_points / 2).max(1);
     if finite.len() <= max_points.max(2) {
         return finite;
@@ -212,20 +202,10 @@ const PALETTE: [RGBColor; 6] = [
 
 /// The points of `f` over the samples whose time is in `x_range` (plus one neighbour on each
 /// side so the line reaches the edges), decimated.
-fn series(
-    samples: &[Sample],
-    x_range: (f64, f64),
-    max_points: usize,
-    f: impl Fn(&Sample) -> f64,
-) -> Vec<(f64, f64)> {
-    let lo = samples
-        .partition_point(|s| s.t < x_range.0)
-        .saturating_sub(1);
+fn series(samples: &[Sample], x_range: (f64, f64), max_points: usize, f: impl Fn(&Sample) -> f64) -> Vec<(f64, f64)> {
+    let lo = samples.partition_point(|s| s.t < x_range.0).saturating_sub(1);
     let hi = (samples.partition_point(|s| s.t <= x_range.1) + 1).min(samples.len());
-    let pts: Vec<(f64, f64)> = samples[lo..hi.max(lo)]
-        .iter()
-        .map(|s| (s.t, f(s)))
-        .collect();
+    let pts: Vec<(f64, f64)> = samples[lo..hi.max(lo)].iter().map(|s| (s.t, f(s))).collect();
     decimate(&pts, max_points)
 }
 
@@ -314,11 +294,10 @@ fn draw_panel(area: &Area<'_>, p: &Panel) -> Result<(), String> {
         let pts: Vec<&[(f64, f64)]> = p.lines.iter().map(|l| l.points.as_slice()).collect();
         fit_range(&pts, &[], p.x_range)
     };
-    let clipped = p.lines.iter().any(|l| {
-        l.points
-            .iter()
-            .any(|&(x, y)| x >= x0 && x <= x1 && y.is_finite() && (y < y0 || y > y1))
-    });
+    let clipped = p
+        .lines
+        .iter()
+        .any(|l| l.points.iter().any(|&(x, y)| x >= x0 && x <= x1 && y.is_finite() && (y < y0 || y > y1)));
     let title = match (&p.view, clipped) {
         (Some(v), true) => format!("{} ({v}; clipped to view)", p.title),
         (Some(v), false) => format!("{} ({v})", p.title),
@@ -327,10 +306,7 @@ fn draw_panel(area: &Area<'_>, p: &Panel) -> Result<(), String> {
     };
     // About one tick label per 45 px vertically and per 100 px horizontally.
     let (aw, ah) = area.dim_in_pixel();
-    let (nx, ny) = (
-        ((aw / 100) as usize).clamp(5, 12),
-        ((ah / 45) as usize).clamp(6, 10),
-    );
+    let (nx, ny) = (((aw / 100) as usize).clamp(5, 12), ((ah / 45) as usize).clamp(6, 10));
     let mut chart = ChartBuilder::on(area)
         .caption(&title, (FONT, 22))
         .margin(10)
@@ -362,40 +338,24 @@ fn draw_panel(area: &Area<'_>, p: &Panel) -> Result<(), String> {
     for (v, _) in &p.hlines {
         if *v >= y0 && *v <= y1 {
             let style = ShapeStyle::from(&GREY_).stroke_width(1);
-            chart
-                .draw_series(DashedLineSeries::new(vec![(x0, *v), (x1, *v)], 8, 6, style))
-                .map_err(e)?;
+            chart.draw_series(DashedLineSeries::new(vec![(x0, *v), (x1, *v)], 8, 6, style)).map_err(e)?;
         }
     }
     for l in &p.lines {
         if l.dashed {
             let style = ShapeStyle::from(&l.color).stroke_width(l.width);
-            chart
-                .draw_series(DashedLineSeries::new(
-                    l.points.iter().copied(),
-                    10,
-                    6,
-                    style,
-                ))
-                .map_err(e)?;
+            chart.draw_series(DashedLineSeries::new(l.points.iter().copied(), 10, 6, style)).map_err(e)?;
         } else {
             for (ox, oy) in brush(l.width) {
                 // A pixel up is +dy in data units (the y axis points up).
-                let shifted = l
-                    .points
-                    .iter()
-                    .map(|&(x, y)| (x + f64::from(ox) * dx, y - f64::from(oy) * dy));
-                chart
-                    .draw_series(LineSeries::new(shifted, l.color.stroke_width(1)))
-                    .map_err(e)?;
+                let shifted = l.points.iter().map(|&(x, y)| (x + f64::from(ox) * dx, y - f64::from(oy) * dy));
+                chart.draw_series(LineSeries::new(shifted, l.color.stroke_width(1))).map_err(e)?;
             }
         }
     }
     if let Some(ts) = p.step.filter(|ts| *ts >= x0 && *ts <= x1) {
         let style = ShapeStyle::from(&RED_).stroke_width(2);
-        chart
-            .draw_series(DashedLineSeries::new(vec![(ts, y0), (ts, y1)], 6, 5, style))
-            .map_err(e)?;
+        chart.draw_series(DashedLineSeries::new(vec![(ts, y0), (ts, y1)], 6, 5, style)).map_err(e)?;
     }
     Ok(())
 }
@@ -417,32 +377,17 @@ fn legend_keys(panels: &[Panel]) -> Vec<Key> {
     };
     for p in panels {
         for l in &p.lines {
-            push(Key {
-                label: l.label.clone(),
-                color: l.color,
-                width: l.width,
-                dashed: l.dashed,
-            });
+            push(Key { label: l.label.clone(), color: l.color, width: l.width, dashed: l.dashed });
         }
     }
     for p in panels {
         for (_, label) in &p.hlines {
-            push(Key {
-                label: label.clone(),
-                color: GREY_,
-                width: 1,
-                dashed: true,
-            });
+            push(Key { label: label.clone(), color: GREY_, width: 1, dashed: true });
         }
     }
     for p in panels {
         if let Some(ts) = p.step.filter(|ts| *ts >= p.x_range.0 && *ts <= p.x_range.1) {
-            push(Key {
-                label: format!("load step at {} s", short(ts)),
-                color: RED_,
-                width: 2,
-                dashed: true,
-            });
+            push(Key { label: format!("load step at {} s", short(ts)), color: RED_, width: 2, dashed: true });
         }
     }
     keys
@@ -458,9 +403,7 @@ fn legend_layout(area: &Area<'_>, keys: &[Key], width: i32) -> Result<Vec<(i32, 
     let mut rows: Vec<Vec<(usize, i32)>> = vec![vec![]];
     let mut x = 0;
     for (i, k) in keys.iter().enumerate() {
-        let (tw, _) = area
-            .estimate_text_size(&k.label, &font)
-            .map_err(|e| e.to_string())?;
+        let (tw, _) = area.estimate_text_size(&k.label, &font).map_err(|e| e.to_string())?;
         let w = KEY_SAMPLE + 8 + tw as i32;
         if x > 0 && x + w > width {
             rows.push(vec![]);
@@ -483,12 +426,7 @@ fn legend_layout(area: &Area<'_>, keys: &[Key], width: i32) -> Result<Vec<(i32, 
     Ok(out)
 }
 
-fn draw_legend(
-    area: &Area<'_>,
-    keys: &[Key],
-    layout: &[(i32, i32)],
-    left: i32,
-) -> Result<(), String> {
+fn draw_legend(area: &Area<'_>, keys: &[Key], layout: &[(i32, i32)], left: i32) -> Result<(), String> {
     let e = |e: DrawingAreaErrorKind<_>| e.to_string();
     let font = TextStyle::from((FONT, KEY_FONT)).pos(Pos::new(HPos::Left, VPos::Center));
     for (k, &(x, row)) in keys.iter().zip(layout) {
@@ -498,23 +436,14 @@ fn draw_legend(
             let mut a = x;
             while a < x + KEY_SAMPLE {
                 let b = (a + 8).min(x + KEY_SAMPLE);
-                area.draw(&PathElement::new(vec![(a, y), (b, y)], style))
-                    .map_err(e)?;
+                area.draw(&PathElement::new(vec![(a, y), (b, y)], style)).map_err(e)?;
                 a += 13;
             }
         } else {
-            area.draw(&PathElement::new(
-                vec![(x, y), (x + KEY_SAMPLE, y)],
-                style.stroke_width(k.width.max(3)),
-            ))
-            .map_err(e)?;
+            area.draw(&PathElement::new(vec![(x, y), (x + KEY_SAMPLE, y)], style.stroke_width(k.width.max(3))))
+                .map_err(e)?;
         }
-        area.draw(&Text::new(
-            k.label.clone(),
-            (x + KEY_SAMPLE + 8, y),
-            font.clone(),
-        ))
-        .map_err(e)?;
+        area.draw(&Text::new(k.label.clone(), (x + KEY_SAMPLE + 8, y), font.clone())).map_err(e)?;
     }
     Ok(())
 }
@@ -545,10 +474,7 @@ fn figure(
     };
     draw().map_err(|message| {
         let _ = std::fs::remove_file(path);
-        PlotError::Draw {
-            path: path.to_path_buf(),
-            message,
-        }
+        PlotError::Draw { path: path.to_path_buf(), message }
     })
 }
 
@@ -560,14 +486,7 @@ pub fn write_figures(
     samples: &[Sample],
     step_time: Option<f64>,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    write_figures_with(
-        dir,
-        run_name,
-        samples,
-        step_time,
-        FigureSet::Adaptive,
-        &FigureOptions::default(),
-    )
+    write_figures_with(dir, run_name, samples, step_time, FigureSet::Adaptive, &FigureOptions::default())
 }
 
 /// Writes the non-adaptive figure set (Figs. 8–9 analogues) into `dir` (created if missing).
@@ -577,14 +496,7 @@ pub fn write_non_adaptive_figures(
     samples: &[Sample],
     step_time: Option<f64>,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    write_figures_with(
-        dir,
-        run_name,
-        samples,
-        step_time,
-        FigureSet::NonAdaptive,
-        &FigureOptions::default(),
-    )
+    write_figures_with(dir, run_name, samples, step_time, FigureSet::NonAdaptive, &FigureOptions::default())
 }
 
 /// Writes the chosen figure set with explicit options.
@@ -606,11 +518,7 @@ pub fn write_figures_with(
         return Err(PlotError::BadOptions("max_points must be ≥ 2".into()));
     }
     // Plot only samples with a finite time, in order (the report rejects anything else).
-    let samples: Vec<Sample> = samples
-        .iter()
-        .copied()
-        .filter(|s| s.t.is_finite())
-        .collect();
+    let samples: Vec<Sample> = samples.iter().copied().filter(|s| s.t.is_finite()).collect();
     let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
         return Err(PlotError::NoData);
     };
@@ -625,23 +533,15 @@ pub fn write_figures_with(
     };
     let zoom = (zoom.0.max(full.0), zoom.1.min(full.1));
     let zoom = if zoom.1 > zoom.0 { zoom } else { full };
-    let zoom_what = if step.is_some() {
-        "zoom around the load step"
-    } else {
-        "zoom on the first second"
-    };
+    let zoom_what = if step.is_some() { "zoom around the load step" } else { "zoom on the first second" };
 
     ensure_font()?;
-    std::fs::create_dir_all(dir).map_err(|e| PlotError::Io {
-        path: dir.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    std::fs::create_dir_all(dir).map_err(|e| PlotError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
     let mp = opts.max_points;
     let s = samples.as_slice();
     // On the whole-run view, fit the error and control axes after the initial transient (first
     // second) when the run is long enough; the transient is then drawn clipped.
-    let fit_from =
-        |range: (f64, f64)| (range == full && full.1 - full.0 > 2.0).then_some(full.0 + 1.0);
+    let fit_from = |range: (f64, f64)| (range == full && full.1 - full.0 > 2.0).then_some(full.0 + 1.0);
 
     let position = |range: (f64, f64), what: &str| Panel {
         title: "Desired and actual position".into(),
@@ -729,11 +629,7 @@ pub fn write_figures_with(
     };
 
     let mut written = Vec::new();
-    let mut emit = |name: &str,
-                    title: String,
-                    grid: (usize, usize),
-                    panels: Vec<Panel>|
-     -> Result<(), PlotError> {
+    let mut emit = |name: &str, title: String, grid: (usize, usize), panels: Vec<Panel>| -> Result<(), PlotError> {
         let path = dir.join(name);
         figure(&path, opts, &title, grid, &panels)?;
         written.push(path);
@@ -805,11 +701,8 @@ fn estimate_panels(s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>)
         .map(|k| {
             let hat = series(s, full, mp, |x| x.hat.to_array()[k]);
             let truth = series(s, full, mp, |x| x.truth.to_array()[k]);
-            let (tlo, thi) = truth
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
-                    (a.min(p.1), b.max(p.1))
-                });
+            let (tlo, thi) =
+                truth.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
             let (mut lo, mut hi) = fit_range(&[&hat, &truth], &[], full);
             let tref = tlo.abs().max(thi.abs());
             if tlo <= thi && tref > 0.0 && tref.is_finite() {
@@ -829,20 +722,8 @@ fn estimate_panels(s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>)
                 y_range: Some((lo, hi)),
                 fit_from: None,
                 lines: vec![
-                    Line {
-                        label: "estimate".into(),
-                        points: hat,
-                        color: BLUE_,
-                        width: 2,
-                        dashed: false,
-                    },
-                    Line {
-                        label: "truth".into(),
-                        points: truth,
-                        color: GREEN_,
-                        width: 2,
-                        dashed: true,
-                    },
+                    Line { label: "estimate".into(), points: hat, color: BLUE_, width: 2, dashed: false },
+                    Line { label: "truth".into(), points: truth, color: GREEN_, width: 2, dashed: true },
                 ],
                 hlines: vec![],
                 step,
@@ -873,10 +754,7 @@ fn ratio_panel(s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>, ban
         y_range: Some((lo.max(-1.0), hi.min(3.0))),
         fit_from: None,
         lines,
-        hlines: vec![
-            (1.0 + band, format!("±{pct} % band")),
-            (1.0 - band, String::new()),
-        ],
+        hlines: vec![(1.0 + band, format!("±{pct} % band")), (1.0 - band, String::new())],
         step,
     }
 }

@@ -51,8 +51,8 @@ pub struct Sample {
 
 /// The columns of `timeseries.csv`, in the order they are written.
 pub const CSV_COLUMNS: [&str; 22] = [
-    "t", "x1", "x2", "x3", "x4", "x1d", "e1", "u", "wa_hat", "wb_hat", "wc_hat", "pa_hat",
-    "pb_hat", "pc_hat", "wa", "wb", "wc", "pa", "pb", "pc", "u_law", "d",
+    "t", "x1", "x2", "x3", "x4", "x1d", "e1", "u", "wa_hat", "wb_hat", "wc_hat", "pa_hat", "pb_hat", "pc_hat", "wa",
+    "wb", "wc", "pa", "pb", "pc", "u_law", "d",
 ];
 
 impl Sample {
@@ -61,8 +61,8 @@ impl Sample {
         let h = self.hat.to_array();
         let p = self.truth.to_array();
         [
-            self.t, self.x.x1, self.x.x2, self.x.x3, self.x.x4, self.x1d, self.e1, self.u, h[0],
-            h[1], h[2], h[3], h[4], h[5], p[0], p[1], p[2], p[3], p[4], p[5], self.u_law, self.d,
+            self.t, self.x.x1, self.x.x2, self.x.x3, self.x.x4, self.x1d, self.e1, self.u, h[0], h[1], h[2], h[3],
+            h[4], h[5], p[0], p[1], p[2], p[3], p[4], p[5], self.u_law, self.d,
         ]
     }
 
@@ -87,34 +87,15 @@ impl Sample {
 #[derive(Debug)]
 pub enum RecordError {
     /// The file could not be created, opened, written or flushed.
-    Io {
-        source: String,
-        error: std::io::Error,
-    },
+    Io { source: String, error: std::io::Error },
     /// The text is not well-formed CSV (e.g. invalid UTF-8, bad quoting).
-    Csv {
-        source: String,
-        line: Option<u64>,
-        message: String,
-    },
+    Csv { source: String, line: Option<u64>, message: String },
     /// The header lacks a required column.
-    MissingColumn {
-        source: String,
-        column: &'static str,
-    },
+    MissingColumn { source: String, column: &'static str },
     /// The header names a required column twice.
-    DuplicateColumn {
-        source: String,
-        column: &'static str,
-    },
+    DuplicateColumn { source: String, column: &'static str },
     /// A data row has a different number of fields than the header.
-    FieldCount {
-        source: String,
-        row: u64,
-        line: u64,
-        expected: usize,
-        found: usize,
-    },
+    FieldCount { source: String, row: u64, line: u64, expected: usize, found: usize },
     /// A field is not a number.
     Parse {
         source: String,
@@ -135,52 +116,22 @@ impl fmt::Display for RecordError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Io { source, error } => write!(f, "{source}: {error}"),
-            Self::Csv {
-                source,
-                line: Some(line),
-                message,
-            } => {
+            Self::Csv { source, line: Some(line), message } => {
                 write!(f, "{source}:{line}: malformed CSV: {message}")
             }
-            Self::Csv {
-                source,
-                line: None,
-                message,
-            } => write!(f, "{source}: malformed CSV: {message}"),
+            Self::Csv { source, line: None, message } => write!(f, "{source}: malformed CSV: {message}"),
             Self::MissingColumn { source, column } => {
-                write!(
-                    f,
-                    "{source}:1: header has no column `{column}` (expected {})",
-                    CSV_COLUMNS.join(",")
-                )
+                write!(f, "{source}:1: header has no column `{column}` (expected {})", CSV_COLUMNS.join(","))
             }
             Self::DuplicateColumn { source, column } => {
-                write!(
-                    f,
-                    "{source}:1: header names column `{column}` more than once"
-                )
+                write!(f, "{source}:1: header names column `{column}` more than once")
             }
-            Self::FieldCount {
-                source,
-                row,
-                line,
-                expected,
-                found,
-            } => write!(
-                f,
-                "{source}:{line}: row {row} has {found} fields, the header has {expected}"
-            ),
-            Self::Parse {
-                source,
-                row,
-                line,
-                column,
-                column_index,
-                value,
-            } => write!(
-                f,
-                "{source}:{line}: row {row}, column {column_index} `{column}`: `{value}` is not a number"
-            ),
+            Self::FieldCount { source, row, line, expected, found } => {
+                write!(f, "{source}:{line}: row {row} has {found} fields, the header has {expected}")
+            }
+            Self::Parse { source, row, line, column, column_index, value } => {
+                write!(f, "{source}:{line}: row {row}, column {column_index} `{column}`: `{value}` is not a number")
+            }
         }
     }
 }
@@ -197,21 +148,14 @@ impl std::error::Error for RecordError {
 /// Formats one number so that `str::parse::<f64>` gives back the same bits (see the module doc).
 pub fn format_f64(x: f64) -> String {
     let a = x.abs();
-    if x == 0.0 || !x.is_finite() || (1e-5..1e16).contains(&a) {
-        format!("{x}")
-    } else {
-        format!("{x:e}")
-    }
+    if x == 0.0 || !x.is_finite() || (1e-5..1e16).contains(&a) { format!("{x}") } else { format!("{x:e}") }
 }
 
 /// Writes `samples` as `timeseries.csv` to `path` (created or truncated).
 pub fn write_csv(path: impl AsRef<Path>, samples: &[Sample]) -> Result<(), RecordError> {
     let path = path.as_ref();
     let name = path.display().to_string();
-    let file = File::create(path).map_err(|error| RecordError::Io {
-        source: name.clone(),
-        error,
-    })?;
+    let file = File::create(path).map_err(|error| RecordError::Io { source: name.clone(), error })?;
     write_csv_named(BufWriter::new(file), samples, &name)
 }
 
@@ -222,15 +166,8 @@ pub fn write_csv_to<W: Write>(w: W, samples: &[Sample]) -> Result<(), RecordErro
 
 fn write_csv_named<W: Write>(w: W, samples: &[Sample], name: &str) -> Result<(), RecordError> {
     let csv_err = |e: csv::Error| match e.into_kind() {
-        csv::ErrorKind::Io(error) => RecordError::Io {
-            source: name.to_string(),
-            error,
-        },
-        other => RecordError::Csv {
-            source: name.to_string(),
-            line: None,
-            message: format!("{other:?}"),
-        },
+        csv::ErrorKind::Io(error) => RecordError::Io { source: name.to_string(), error },
+        other => RecordError::Csv { source: name.to_string(), line: None, message: format!("{other:?}") },
     };
     let mut wr = csv::WriterBuilder::new().has_headers(false).from_writer(w);
     wr.write_record(CSV_COLUMNS).map_err(csv_err)?;
@@ -240,10 +177,7 @@ fn write_csv_named<W: Write>(w: W, samples: &[Sample], name: &str) -> Result<(),
         fields.extend(s.to_row().iter().map(|&v| format_f64(v)));
         wr.write_record(&fields).map_err(csv_err)?;
     }
-    wr.flush().map_err(|error| RecordError::Io {
-        source: name.to_string(),
-        error,
-    })?;
+    wr.flush().map_err(|error| RecordError::Io { source: name.to_string(), error })?;
     Ok(())
 }
 
@@ -251,10 +185,7 @@ fn write_csv_named<W: Write>(w: W, samples: &[Sample], name: &str) -> Result<(),
 pub fn read_csv(path: impl AsRef<Path>) -> Result<Vec<Sample>, RecordError> {
     let path = path.as_ref();
     let name = path.display().to_string();
-    let file = File::open(path).map_err(|error| RecordError::Io {
-        source: name.clone(),
-        error,
-    })?;
+    let file = File::open(path).map_err(|error| RecordError::Io { source: name.clone(), error })?;
     read_csv_named(BufReader::new(file), &name)
 }
 
@@ -268,51 +199,25 @@ fn read_csv_named<R: Read>(r: R, name: &str) -> Result<Vec<Sample>, RecordError>
     let csv_err = |e: csv::Error| {
         let line = e.position().map(|p| p.line());
         match e.into_kind() {
-            csv::ErrorKind::Io(error) => RecordError::Io {
-                source: src(),
-                error,
-            },
-            csv::ErrorKind::Utf8 { err, .. } => RecordError::Csv {
-                source: src(),
-                line,
-                message: format!("invalid UTF-8: {err}"),
-            },
-            other => RecordError::Csv {
-                source: src(),
-                line,
-                message: format!("{other:?}"),
-            },
+            csv::ErrorKind::Io(error) => RecordError::Io { source: src(), error },
+            csv::ErrorKind::Utf8 { err, .. } => {
+                RecordError::Csv { source: src(), line, message: format!("invalid UTF-8: {err}") }
+            }
+            other => RecordError::Csv { source: src(), line, message: format!("{other:?}") },
         }
     };
-    let mut rd = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(r);
+    let mut rd = csv::ReaderBuilder::new().has_headers(false).flexible(true).trim(csv::Trim::All).from_reader(r);
     let mut record = csv::StringRecord::new();
     if !rd.read_record(&mut record).map_err(csv_err)? {
-        return Err(RecordError::MissingColumn {
-            source: src(),
-            column: CSV_COLUMNS[0],
-        });
+        return Err(RecordError::MissingColumn { source: src(), column: CSV_COLUMNS[0] });
     }
     let header = record.clone();
     let mut index = [0usize; 22];
     for (k, col) in CSV_COLUMNS.iter().enumerate() {
-        let mut hits = header
-            .iter()
-            .enumerate()
-            .filter(|(_, h)| h == col)
-            .map(|(i, _)| i);
-        index[k] = hits.next().ok_or(RecordError::MissingColumn {
-            source: src(),
-            column: col,
-        })?;
+        let mut hits = header.iter().enumerate().filter(|(_, h)| h == col).map(|(i, _)| i);
+        index[k] = hits.next().ok_or(RecordError::MissingColumn { source: src(), column: col })?;
         if hits.next().is_some() {
-            return Err(RecordError::DuplicateColumn {
-                source: src(),
-                column: col,
-            });
+            return Err(RecordError::DuplicateColumn { source: src(), column: col });
         }
     }
     let mut out = Vec::new();

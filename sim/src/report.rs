@@ -83,14 +83,7 @@ pub struct ReportConfig {
 
 impl Default for ReportConfig {
     fn default() -> Self {
-        Self {
-            band: 0.05,
-            window: 1.0,
-            transient: 1.0,
-            hold: 0.5,
-            recovery_fraction: 0.1,
-            u_limit: 10.0,
-        }
+        Self { band: 0.05, window: 1.0, transient: 1.0, hold: 0.5, recovery_fraction: 0.1, u_limit: 10.0 }
     }
 }
 
@@ -113,20 +106,11 @@ impl ParamTimes {
         [self.wa, self.wb, self.wc, self.pa, self.pb, self.pc]
     }
     pub fn from_array(a: [Option<f64>; 6]) -> Self {
-        Self {
-            wa: a[0],
-            wb: a[1],
-            wc: a[2],
-            pa: a[3],
-            pb: a[4],
-            pc: a[5],
-        }
+        Self { wa: a[0], wb: a[1], wc: a[2], pa: a[3], pb: a[4], pc: a[5] }
     }
     /// The largest of the six, `None` if any is `None` (the time all parameters have converged).
     pub fn all(&self) -> Option<f64> {
-        self.to_array()
-            .iter()
-            .try_fold(f64::NEG_INFINITY, |m, v| v.map(|v| m.max(v)))
+        self.to_array().iter().try_fold(f64::NEG_INFINITY, |m, v| v.map(|v| m.max(v)))
     }
 }
 
@@ -196,17 +180,9 @@ pub enum ReportError {
     /// Time goes backwards between two samples.
     TimeDecreasing { index: usize, t_prev: f64, t: f64 },
     /// The step time is not finite or lies outside [t_start, t_end].
-    StepOutsideRun {
-        step_time: f64,
-        t_start: f64,
-        t_end: f64,
-    },
+    StepOutsideRun { step_time: f64, t_start: f64, t_end: f64 },
     /// A `ReportConfig` field is out of its domain.
-    BadConfig {
-        field: &'static str,
-        value: f64,
-        rule: &'static str,
-    },
+    BadConfig { field: &'static str, value: f64, rule: &'static str },
     /// Serialising or writing `report.json` failed.
     Write { path: String, message: String },
 }
@@ -217,19 +193,11 @@ impl fmt::Display for ReportError {
             Self::Empty => write!(f, "no samples to report on"),
             Self::NonFiniteTime { index, t } => write!(f, "sample {index}: time {t} is not finite"),
             Self::TimeDecreasing { index, t_prev, t } => {
-                write!(
-                    f,
-                    "sample {index}: time {t} s is before the previous sample's {t_prev} s"
-                )
+                write!(f, "sample {index}: time {t} s is before the previous sample's {t_prev} s")
             }
-            Self::StepOutsideRun {
-                step_time,
-                t_start,
-                t_end,
-            } => write!(
-                f,
-                "load step at {step_time} s is outside the logged run [{t_start}, {t_end}] s"
-            ),
+            Self::StepOutsideRun { step_time, t_start, t_end } => {
+                write!(f, "load step at {step_time} s is outside the logged run [{t_start}, {t_end}] s")
+            }
             Self::BadConfig { field, value, rule } => {
                 write!(f, "report config: {field} = {value} must be {rule}")
             }
@@ -279,11 +247,7 @@ fn row_is_finite(s: &Sample) -> bool {
 
 impl Report {
     /// Computes the metrics of a run. `step_time` is the load-step instant (None: no step).
-    pub fn compute(
-        samples: &[Sample],
-        step_time: Option<f64>,
-        config: &ReportConfig,
-    ) -> Result<Self, ReportError> {
+    pub fn compute(samples: &[Sample], step_time: Option<f64>, config: &ReportConfig) -> Result<Self, ReportError> {
         let c = *config;
         for (field, value, rule) in [
             ("band", c.band, "finite and ≥ 0"),
@@ -304,22 +268,14 @@ impl Report {
                 return Err(ReportError::NonFiniteTime { index, t: s.t });
             }
             if index > 0 && s.t < samples[index - 1].t {
-                return Err(ReportError::TimeDecreasing {
-                    index,
-                    t_prev: samples[index - 1].t,
-                    t: s.t,
-                });
+                return Err(ReportError::TimeDecreasing { index, t_prev: samples[index - 1].t, t: s.t });
             }
         }
         let (t0, t_end) = (first.t, samples[samples.len() - 1].t);
         if let Some(ts) = step_time
             && (!ts.is_finite() || ts < t0 - TIME_EPS || ts > t_end + TIME_EPS)
         {
-            return Err(ReportError::StepOutsideRun {
-                step_time: ts,
-                t_start: t0,
-                t_end,
-            });
+            return Err(ReportError::StepOutsideRun { step_time: ts, t_start: t0, t_end });
         }
         let eps = TIME_EPS;
         // Index of the first sample at or after time a (samples are sorted).
@@ -339,8 +295,7 @@ impl Report {
             Some(ts) => samples.split_at(lower(ts)),
             None => (samples, &samples[samples.len()..]),
         };
-        let convergence_time =
-            ParamTimes::from_array(std::array::from_fn(|k| convergence(before, k, c.band, t0)));
+        let convergence_time = ParamTimes::from_array(std::array::from_fn(|k| convergence(before, k, c.band, t0)));
 
         let rms_before = {
             let a = t0 + c.transient;
@@ -373,23 +328,15 @@ impl Report {
             rms_e1_before_step: rms_before,
             rms_e1_after_step: None,
             max_abs_u: peak(samples.iter().map(|s| (s.t, s.u))).map(|(_, v)| v.abs()),
-            saturation_fraction: samples
-                .iter()
-                .filter(|s| s.u.abs() >= c.u_limit * (1.0 - 1e-9))
-                .count() as f64
+            saturation_fraction: samples.iter().filter(|s| s.u.abs() >= c.u_limit * (1.0 - 1e-9)).count() as f64
                 / samples.len() as f64,
-            d_min: samples
-                .iter()
-                .map(|s| s.d)
-                .filter(|d| d.is_finite())
-                .reduce(f64::min),
+            d_min: samples.iter().map(|s| s.d).filter(|d| d.is_finite()).reduce(f64::min),
             d_nonpositive_samples: samples.iter().filter(|s| s.d <= 0.0).count(),
         };
 
         let Some(ts) = step_time else { return Ok(r) };
-        r.reconvergence_after_step = Some(ParamTimes::from_array(std::array::from_fn(|k| {
-            convergence(after, k, c.band, ts)
-        })));
+        r.reconvergence_after_step =
+            Some(ParamTimes::from_array(std::array::from_fn(|k| convergence(after, k, c.band, ts))));
         let post_w = closed(ts, ts + c.window);
         let pre_w = half_open(ts - c.window, ts);
         let pk = peak(post_w.iter().map(|s| (s.t, s.e1)));
@@ -401,10 +348,7 @@ impl Report {
         r.rms_e1_after_step = rms(after.iter().map(|s| s.e1));
         r.post_step_peak_abs_e1 = peak(after.iter().map(|s| (s.t, s.e1))).map(|(_, v)| v.abs());
         if let Some(p) = r.post_step_peak_abs_e1 {
-            let thr = r
-                .pre_step_max_abs_e1
-                .unwrap_or(0.0)
-                .max(c.recovery_fraction * p);
+            let thr = r.pre_step_max_abs_e1.unwrap_or(0.0).max(c.recovery_fraction * p);
             r.recovery_threshold = Some(thr);
             r.recovery_time = recovery(after, thr, c.hold).map(|t| t - ts);
         }
@@ -413,10 +357,8 @@ impl Report {
 
     /// The report as pretty JSON (non-finite numbers become `null`).
     pub fn to_json(&self) -> Result<String, ReportError> {
-        serde_json::to_string_pretty(self).map_err(|e| ReportError::Write {
-            path: "<json>".into(),
-            message: e.to_string(),
-        })
+        serde_json::to_string_pretty(self)
+            .map_err(|e| ReportError::Write { path: "<json>".into(), message: e.to_string() })
     }
 
     /// Writes the report as `report.json` (pretty JSON) to `path`.
@@ -424,10 +366,8 @@ impl Report {
         let path = path.as_ref();
         let mut text = self.to_json()?;
         text.push('\n');
-        std::fs::write(path, text).map_err(|e| ReportError::Write {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })
+        std::fs::write(path, text)
+            .map_err(|e| ReportError::Write { path: path.display().to_string(), message: e.to_string() })
     }
 }
 
@@ -481,89 +421,40 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
     let w = format!("{}", c.window);
     let mut rows: Vec<(String, String, Vec<String>)> = Vec::new();
     let mut add = |label: String, paper: &str, f: &dyn Fn(&Report) -> String| {
-        rows.push((
-            label,
-            paper.to_string(),
-            runs.iter().map(|(_, r)| f(r)).collect(),
-        ));
+        rows.push((label, paper.to_string(), runs.iter().map(|(_, r)| f(r)).collect()));
     };
     let band = format!("{}", (c.band * 100.0 * 1e9).round() / 1e9);
     for (k, name) in ParamTimes::NAMES.iter().enumerate() {
-        add(
-            format!("{name} into ±{band} % before step [s]"),
-            "≈ 1 (all)",
-            &|r| fmt_num(r.convergence_time.to_array()[k]),
-        );
+        add(format!("{name} into ±{band} % before step [s]"), "≈ 1 (all)", &|r| {
+            fmt_num(r.convergence_time.to_array()[k])
+        });
     }
-    add(
-        format!("all six into ±{band} % before step [s]"),
-        "≈ 1",
-        &|r| fmt_num(r.convergence_time.all()),
-    );
-    let after_paper = [
-        "returns to its value",
-        "settles higher",
-        "→ ×10 (2 → 20)",
-        "similar",
-        "similar",
-        "similar",
-    ];
+    add(format!("all six into ±{band} % before step [s]"), "≈ 1", &|r| fmt_num(r.convergence_time.all()));
+    let after_paper = ["returns to its value", "settles higher", "→ ×10 (2 → 20)", "similar", "similar", "similar"];
     for (k, name) in ParamTimes::NAMES.iter().enumerate() {
-        add(
-            format!("{name} back in ±{band} % after step [s from step]"),
-            after_paper[k],
-            &|r| fmt_num(r.reconvergence_after_step.and_then(|p| p.to_array()[k])),
-        );
+        add(format!("{name} back in ±{band} % after step [s from step]"), after_paper[k], &|r| {
+            fmt_num(r.reconvergence_after_step.and_then(|p| p.to_array()[k]))
+        });
     }
     // Absolute values are written abs(·): a '|' would split a Markdown cell.
-    add(
-        format!("max abs(e1) in {w} s after step [rad]"),
-        "≈ π/40 ≈ 0.0785",
-        &|r| fmt_num(r.max_abs_e1_after_step),
-    );
-    add(
-        format!("max abs(e1) in {w} s before step [rad]"),
-        "—",
-        &|r| fmt_num(r.pre_step_max_abs_e1),
-    );
-    add("recovery threshold [rad]".into(), "—", &|r| {
-        fmt_num(r.recovery_threshold)
+    add(format!("max abs(e1) in {w} s after step [rad]"), "≈ π/40 ≈ 0.0785", &|r| {
+        fmt_num(r.max_abs_e1_after_step)
     });
-    add("recovery time [s]".into(), "0.07", &|r| {
-        fmt_num(r.recovery_time)
-    });
-    add(format!("u peak in {w} s after step [V]"), "−0.34", &|r| {
-        fmt_num(r.u_peak_after_step)
-    });
-    add(format!("u peak in {w} s before step [V]"), "—", &|r| {
-        fmt_num(r.u_peak_before_step)
-    });
-    add(
-        format!("RMS e1 before step, from t0+{} s [rad]", c.transient),
-        "—",
-        &|r| fmt_num(r.rms_e1_before_step),
-    );
-    add("RMS e1 after step [rad]".into(), "—", &|r| {
-        fmt_num(r.rms_e1_after_step)
-    });
-    add(
-        "max abs(e1) overall [rad]".into(),
-        "non-adaptive: tracking lost",
-        &|r| fmt_num(r.max_abs_e1),
-    );
+    add(format!("max abs(e1) in {w} s before step [rad]"), "—", &|r| fmt_num(r.pre_step_max_abs_e1));
+    add("recovery threshold [rad]".into(), "—", &|r| fmt_num(r.recovery_threshold));
+    add("recovery time [s]".into(), "0.07", &|r| fmt_num(r.recovery_time));
+    add(format!("u peak in {w} s after step [V]"), "−0.34", &|r| fmt_num(r.u_peak_after_step));
+    add(format!("u peak in {w} s before step [V]"), "—", &|r| fmt_num(r.u_peak_before_step));
+    add(format!("RMS e1 before step, from t0+{} s [rad]", c.transient), "—", &|r| fmt_num(r.rms_e1_before_step));
+    add("RMS e1 after step [rad]".into(), "—", &|r| fmt_num(r.rms_e1_after_step));
+    add("max abs(e1) overall [rad]".into(), "non-adaptive: tracking lost", &|r| fmt_num(r.max_abs_e1));
     add("max abs(u) [V]".into(), "—", &|r| fmt_num(r.max_abs_u));
-    add(
-        format!("u at ±{} V limit [% of samples]", c.u_limit),
-        "non-adaptive: saturated",
-        &|r| fmt_num(Some(100.0 * r.saturation_fraction)),
-    );
+    add(format!("u at ±{} V limit [% of samples]", c.u_limit), "non-adaptive: saturated", &|r| {
+        fmt_num(Some(100.0 * r.saturation_fraction))
+    });
     add("min D".into(), "—", &|r| fmt_num(r.d_min));
-    add("samples with D ≤ 0".into(), "—", &|r| {
-        r.d_nonpositive_samples.to_string()
-    });
-    add("first non-finite sample [s]".into(), "—", &|r| {
-        fmt_num(r.first_nonfinite_t)
-    });
+    add("samples with D ≤ 0".into(), "—", &|r| r.d_nonpositive_samples.to_string());
+    add("first non-finite sample [s]".into(), "—", &|r| fmt_num(r.first_nonfinite_t));
     add("samples / span [s]".into(), "0.1 ms sampling", &|r| {
         format!("{} / {}", r.n_samples, fmt_num(Some(r.t_end - r.t_start)))
     });
@@ -573,9 +464,7 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
     let ncol = header.len();
     let mut widths: Vec<usize> = header.iter().map(|h| h.chars().count()).collect();
     for (label, paper, vals) in &rows {
-        let cells = std::iter::once(label)
-            .chain(std::iter::once(paper))
-            .chain(vals.iter());
+        let cells = std::iter::once(label).chain(std::iter::once(paper)).chain(vals.iter());
         for (i, cell) in cells.enumerate() {
             widths[i] = widths[i].max(cell.chars().count());
         }
@@ -597,11 +486,7 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
     out.push('|');
     for (i, wd) in widths.iter().enumerate().take(ncol) {
         let dashes = "-".repeat(*wd);
-        out += &if i < 2 {
-            format!(" {dashes} |")
-        } else {
-            format!(" {}: |", &dashes[..wd - 1])
-        };
+        out += &if i < 2 { format!(" {dashes} |") } else { format!(" {}: |", &dashes[..wd - 1]) };
     }
     out.push('\n');
     for (label, paper, vals) in &rows {

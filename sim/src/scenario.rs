@@ -17,9 +17,7 @@
 //! error naming the key and where its value came from (`ScenarioError::Invalid`).
 
 use crate::plant::{NoiseConfig, PlantConfig, PlantError, Schedule, state_on_reference};
-use crate::signals::{
-    Base, Dither, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform,
-};
+use crate::signals::{Base, Dither, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
 use controller::{Gains, Known, Params, State};
 use serde::Deserialize;
 use std::fmt;
@@ -30,18 +28,9 @@ pub const BENCH_TOML: &str = include_str!("../scenarios/bench.toml");
 
 /// Scenarios bundled in the binary: (name, file text).
 pub const BUNDLED: &[(&str, &str)] = &[
-    (
-        "paper-adaptive",
-        include_str!("../scenarios/paper-adaptive.toml"),
-    ),
-    (
-        "paper-adaptive-noisy",
-        include_str!("../scenarios/paper-adaptive-noisy.toml"),
-    ),
-    (
-        "paper-nonadaptive",
-        include_str!("../scenarios/paper-nonadaptive.toml"),
-    ),
+    ("paper-adaptive", include_str!("../scenarios/paper-adaptive.toml")),
+    ("paper-adaptive-noisy", include_str!("../scenarios/paper-adaptive-noisy.toml")),
+    ("paper-nonadaptive", include_str!("../scenarios/paper-nonadaptive.toml")),
     ("paper-gains", include_str!("../scenarios/paper-gains.toml")),
     ("beta-drop", include_str!("../scenarios/beta-drop.toml")),
     ("supply-drop", include_str!("../scenarios/supply-drop.toml")),
@@ -61,30 +50,15 @@ const BENCH_LABEL: &str = "scenarios/bench.toml (bundled)";
 #[derive(Clone, Debug, PartialEq)]
 pub enum ScenarioError {
     /// Neither a bundled name nor an existing file.
-    Unknown {
-        name: String,
-        available: Vec<String>,
-    },
+    Unknown { name: String, available: Vec<String> },
     /// The file could not be read.
     Io { path: String, message: String },
     /// The TOML does not fit the schema (syntax, unknown key, wrong type, missing key).
     /// `line`, `col` are 1-based; `key` is the dotted path (empty if none applies).
-    Toml {
-        file: String,
-        line: usize,
-        col: usize,
-        key: String,
-        message: String,
-    },
+    Toml { file: String, line: usize, col: usize, key: String, message: String },
     /// A value is out of range or inconsistent; `file`, `line`, `col` locate where the value
     /// (or, if absent, its table) was written (line 0 if nowhere).
-    Invalid {
-        file: String,
-        line: usize,
-        col: usize,
-        key: String,
-        message: String,
-    },
+    Invalid { file: String, line: usize, col: usize, key: String, message: String },
     /// A signal (CSV reference, prefilter, dither) could not be built.
     Signal { key: String, error: SignalError },
     /// The plant configuration was refused.
@@ -94,32 +68,18 @@ pub enum ScenarioError {
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ScenarioError::Unknown { name, available } => write!(
-                f,
-                "no bundled scenario and no file named `{name}`; bundled scenarios: {}",
-                available.join(", ")
-            ),
+            ScenarioError::Unknown { name, available } => {
+                write!(f, "no bundled scenario and no file named `{name}`; bundled scenarios: {}", available.join(", "))
+            }
             ScenarioError::Io { path, message } => write!(f, "{path}: {message}"),
-            ScenarioError::Toml {
-                file,
-                line,
-                col,
-                key,
-                message,
-            } => {
+            ScenarioError::Toml { file, line, col, key, message } => {
                 if key.is_empty() {
                     write!(f, "{file}:{line}:{col}: {message}")
                 } else {
                     write!(f, "{file}:{line}:{col}: key `{key}`: {message}")
                 }
             }
-            ScenarioError::Invalid {
-                file,
-                line,
-                col,
-                key,
-                message,
-            } => {
+            ScenarioError::Invalid { file, line, col, key, message } => {
                 write!(f, "{file}:{line}:{col}: key `{key}`: {message}")
             }
             ScenarioError::Signal { key, error } => write!(f, "key `{key}`: {error}"),
@@ -143,12 +103,7 @@ fn line_col(text: &str, pos: usize) -> (usize, usize) {
 fn key_at(text: &str, pos: usize) -> String {
     use toml::de::{DeTable, DeValue};
     fn walk(v: &DeValue<'_>, path: &str, pos: usize, best: &mut Option<(usize, String)>) {
-        fn consider(
-            best: &mut Option<(usize, String)>,
-            pos: usize,
-            span: std::ops::Range<usize>,
-            p: &str,
-        ) {
+        fn consider(best: &mut Option<(usize, String)>, pos: usize, span: std::ops::Range<usize>, p: &str) {
             if span.contains(&pos) && best.as_ref().is_none_or(|(len, _)| span.len() < *len) {
                 *best = Some((span.len(), p.to_string()));
             }
@@ -156,11 +111,7 @@ fn key_at(text: &str, pos: usize) -> String {
         match v {
             DeValue::Table(t) => {
                 for (k, val) in t.iter() {
-                    let p = if path.is_empty() {
-                        k.get_ref().to_string()
-                    } else {
-                        format!("{path}.{}", k.get_ref())
-                    };
+                    let p = if path.is_empty() { k.get_ref().to_string() } else { format!("{path}.{}", k.get_ref()) };
                     consider(best, pos, k.span(), &p);
                     consider(best, pos, val.span(), &p);
                     walk(val.get_ref(), &p, pos, best);
@@ -210,28 +161,14 @@ fn toml_error(e: &toml::de::Error, file: &str, text: &str) -> ScenarioError {
     let span = e.span().unwrap_or(0..0);
     let (line, col) = line_col(text, span.start);
     // an empty span is the document root (e.g. a missing top-level key)
-    let mut key = if span.is_empty() {
-        String::new()
-    } else {
-        key_at(text, span.start)
-    };
+    let mut key = if span.is_empty() { String::new() } else { key_at(text, span.start) };
     // "missing field `x`" points at the table that lacks it: name the key itself
     if let Some(rest) = message.strip_prefix("missing field `")
         && let Some(field) = rest.split('`').next()
     {
-        key = if key.is_empty() {
-            field.to_string()
-        } else {
-            format!("{key}.{field}")
-        };
+        key = if key.is_empty() { field.to_string() } else { format!("{key}.{field}") };
     }
-    ScenarioError::Toml {
-        file: file.to_string(),
-        line,
-        col,
-        key,
-        message,
-    }
+    ScenarioError::Toml { file: file.to_string(), line, col, key, message }
 }
 
 // =============================================================================================
@@ -284,11 +221,7 @@ enum SchedKind {
 
 table!(ScheduleT { kind: SchedKind, points: Vec<(f64, f64)> });
 table!(FrictionT { load_coupling: f64 });
-table!(NoiseT {
-    sigma: [f64; 4],
-    quantum: [f64; 4],
-    seed: u64
-});
+table!(NoiseT { sigma: [f64; 4], quantum: [f64; 4], seed: u64 });
 
 #[derive(Deserialize, Clone, Copy, Debug, PartialEq)]
 #[serde(rename_all = "lowercase")]
@@ -314,12 +247,7 @@ table!(ReferenceT {
     csv: String,
 });
 
-table!(DitherT {
-    enabled: bool,
-    rms: f64,
-    omega: f64,
-    seed: u64
-});
+table!(DitherT { enabled: bool, rms: f64, omega: f64, seed: u64 });
 
 #[derive(Deserialize, Clone, Copy, Debug, PartialEq)]
 #[serde(rename_all = "lowercase")]
@@ -475,12 +403,7 @@ pub fn model_params(p: &Physical) -> (Params, Known) {
         pb: two_beta_over_v * p.leakage,
         pc: two_beta_over_v * p.displacement,
     };
-    let known = Known {
-        ra: 1.0 / p.tau_v,
-        rb: p.valve_gain / p.tau_v,
-        ps: p.supply_pressure,
-        a: p.sigmoid_steepness,
-    };
+    let known = Known { ra: 1.0 / p.tau_v, rb: p.valve_gain / p.tau_v, ps: p.supply_pressure, a: p.sigmoid_steepness };
     (params, known)
 }
 
@@ -610,24 +533,14 @@ pub fn sampling_criterion(gains: &Gains, pa_g: f64, h: f64) -> SamplingCheck {
             1.0 / margin
         )
     });
-    SamplingCheck {
-        pa_g,
-        omega_n,
-        damping,
-        margin,
-        warning,
-    }
+    SamplingCheck { pa_g, omega_n, damping, margin, warning }
 }
 
 impl Scenario {
     /// Loads a bundled scenario by name (see [`bundled_names`]) or a scenario file by path.
     pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
         if let Some((name, text)) = BUNDLED.iter().find(|(n, _)| *n == name_or_path) {
-            return Scenario::from_toml_str(
-                text,
-                &format!("scenarios/{name}.toml (bundled)"),
-                None,
-            );
+            return Scenario::from_toml_str(text, &format!("scenarios/{name}.toml (bundled)"), None);
         }
         let path = Path::new(name_or_path);
         let looks_like_path = name_or_path.contains(['/', '\\']) || name_or_path.ends_with(".toml");
@@ -637,32 +550,21 @@ impl Scenario {
                 available: bundled_names().iter().map(|s| s.to_string()).collect(),
             });
         }
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ScenarioError::Io { path: path.display().to_string(), message: e.to_string() })?;
         let dir = path.parent().map(Path::to_path_buf);
         Scenario::from_toml_str(&text, &path.display().to_string(), dir.as_deref())
     }
 
     /// Parses scenario text. `file` names it in errors; relative CSV paths are resolved against
     /// `base_dir` (the current directory if `None`).
-    pub fn from_toml_str(
-        text: &str,
-        file: &str,
-        base_dir: Option<&Path>,
-    ) -> Result<Scenario, ScenarioError> {
-        let bench: Tables =
-            toml::from_str(BENCH_TOML).map_err(|e| toml_error(&e, BENCH_LABEL, BENCH_TOML))?;
+    pub fn from_toml_str(text: &str, file: &str, base_dir: Option<&Path>) -> Result<Scenario, ScenarioError> {
+        let bench: Tables = toml::from_str(BENCH_TOML).map_err(|e| toml_error(&e, BENCH_LABEL, BENCH_TOML))?;
         let sf: ScenarioFile = toml::from_str(text).map_err(|e| toml_error(&e, file, text))?;
         let (name, description, duration, over) = sf.split();
         let mut t = bench;
         t.merge_deep(over);
-        let r = Resolver {
-            file,
-            text,
-            base_dir,
-        };
+        let r = Resolver { file, text, base_dir };
         r.resolve(name, description, duration, t)
     }
 
@@ -705,9 +607,7 @@ fn make_generator(
 ) -> Result<ReferenceGenerator, SignalError> {
     let base = match reference {
         ReferenceSpec::Sine(s) => Base::Sine(*s),
-        ReferenceSpec::Filtered { waveform, omega } => {
-            Base::Filtered(Filtered::new(waveform.clone(), *omega)?)
-        }
+        ReferenceSpec::Filtered { waveform, omega } => Base::Filtered(Filtered::new(waveform.clone(), *omega)?),
     };
     let dither = match dither {
         Some(d) => Some(Dither::new(d.rms, d.omega, h, d.seed)?),
@@ -723,12 +623,7 @@ struct Resolver<'a> {
 }
 
 fn gains(a: [f64; 4]) -> Gains {
-    Gains {
-        rho1: a[0],
-        rho2: a[1],
-        rho3: a[2],
-        rho4: a[3],
-    }
+    Gains { rho1: a[0], rho2: a[1], rho3: a[2], rho4: a[3] }
 }
 
 fn scale(p: &Params, f: &[f64; 6]) -> Params {
@@ -753,38 +648,19 @@ impl Resolver<'_> {
             .or_else(|| at(self.text, self.file, false))
             .or_else(|| at(BENCH_TOML, BENCH_LABEL, false))
             .unwrap_or_else(|| (self.file.to_string(), 0, 0));
-        ScenarioError::Invalid {
-            file,
-            line,
-            col,
-            key: key.to_string(),
-            message: message.into(),
-        }
+        ScenarioError::Invalid { file, line, col, key: key.to_string(), message: message.into() }
     }
 
     fn req<T: Clone>(&self, v: &Option<T>, key: &str) -> Result<T, ScenarioError> {
-        v.clone().ok_or_else(|| {
-            self.invalid(
-                key,
-                "missing required value (not in the scenario nor in bench.toml)",
-            )
-        })
+        v.clone().ok_or_else(|| self.invalid(key, "missing required value (not in the scenario nor in bench.toml)"))
     }
 
     fn positive(&self, v: f64, key: &str) -> Result<f64, ScenarioError> {
-        if v.is_finite() && v > 0.0 {
-            Ok(v)
-        } else {
-            Err(self.invalid(key, format!("{v} must be finite and > 0")))
-        }
+        if v.is_finite() && v > 0.0 { Ok(v) } else { Err(self.invalid(key, format!("{v} must be finite and > 0"))) }
     }
 
     fn finite(&self, v: f64, key: &str) -> Result<f64, ScenarioError> {
-        if v.is_finite() {
-            Ok(v)
-        } else {
-            Err(self.invalid(key, format!("{v} must be finite")))
-        }
+        if v.is_finite() { Ok(v) } else { Err(self.invalid(key, format!("{v} must be finite"))) }
     }
 
     fn schedule(&self, s: &Option<ScheduleT>, table: &str) -> Result<Schedule, ScenarioError> {
@@ -795,18 +671,11 @@ impl Resolver<'_> {
             SchedKind::Steps => Schedule::Steps(points),
             SchedKind::Linear => Schedule::Linear(points),
         };
-        sch.validate()
-            .map_err(|e| self.invalid(&format!("{table}.points"), e))?;
+        sch.validate().map_err(|e| self.invalid(&format!("{table}.points"), e))?;
         Ok(sch)
     }
 
-    fn resolve(
-        &self,
-        name: String,
-        description: String,
-        duration: f64,
-        t: Tables,
-    ) -> Result<Scenario, ScenarioError> {
+    fn resolve(&self, name: String, description: String, duration: f64, t: Tables) -> Result<Scenario, ScenarioError> {
         let duration = self.positive(duration, "duration")?;
 
         // physical
@@ -833,14 +702,8 @@ impl Resolver<'_> {
 
         // sim
         let sim = t.sim.clone().unwrap_or_default();
-        let h = self.positive(
-            self.req(&sim.sample_time, "sim.sample_time")?,
-            "sim.sample_time",
-        )?;
-        let out = self.positive(
-            self.req(&sim.output_interval, "sim.output_interval")?,
-            "sim.output_interval",
-        )?;
+        let h = self.positive(self.req(&sim.sample_time, "sim.sample_time")?, "sim.sample_time")?;
+        let out = self.positive(self.req(&sim.output_interval, "sim.output_interval")?, "sim.output_interval")?;
         let ratio = out / h;
         if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0) {
             return Err(self.invalid(
@@ -849,10 +712,7 @@ impl Resolver<'_> {
             ));
         }
         if duration < h {
-            return Err(self.invalid(
-                "duration",
-                format!("{duration} s is shorter than one sample ({h} s)"),
-            ));
+            return Err(self.invalid("duration", format!("{duration} s is shorter than one sample ({h} s)")));
         }
         let x0a = self.req(&sim.initial_state, "sim.initial_state")?;
         if x0a.iter().any(|v| !v.is_finite()) {
@@ -862,10 +722,7 @@ impl Resolver<'_> {
         let max_halvings = self.req(&sim.max_step_halvings, "sim.max_step_halvings")?;
         let pressure_limit = self.req(&sim.pressure_limit, "sim.pressure_limit")?;
         if max_halvings > 40 {
-            return Err(self.invalid(
-                "sim.max_step_halvings",
-                format!("{max_halvings} must be ≤ 40"),
-            ));
+            return Err(self.invalid("sim.max_step_halvings", format!("{max_halvings} must be ≤ 40")));
         }
 
         // plant
@@ -873,16 +730,10 @@ impl Resolver<'_> {
         let beta = self.schedule(&t.beta, "beta")?;
         let supply = self.schedule(&t.supply, "supply")?;
         let fr = t.friction.clone().unwrap_or_default();
-        let k = self.finite(
-            self.req(&fr.load_coupling, "friction.load_coupling")?,
-            "friction.load_coupling",
-        )?;
+        let k = self.finite(self.req(&fr.load_coupling, "friction.load_coupling")?, "friction.load_coupling")?;
         let worst_wb = 1.0 + k * (load.min() - 1.0).min(load.max() - 1.0);
         if worst_wb <= 0.0 {
-            return Err(self.invalid(
-                "friction.load_coupling",
-                format!("{k} makes the friction wb ≤ 0 at some load"),
-            ));
+            return Err(self.invalid("friction.load_coupling", format!("{k} makes the friction wb ≤ 0 at some load")));
         }
         let no = t.noise.clone().unwrap_or_default();
         let sigma = self.req(&no.sigma, "noise.sigma")?;
@@ -892,11 +743,7 @@ impl Resolver<'_> {
                 return Err(self.invalid(key, "values must be finite and ≥ 0"));
             }
         }
-        let noise = NoiseConfig {
-            sigma,
-            quantum,
-            seed: self.req(&no.seed, "noise.seed")?,
-        };
+        let noise = NoiseConfig { sigma, quantum, seed: self.req(&no.seed, "noise.seed")? };
         let plant = PlantConfig {
             params: nominal,
             known,
@@ -915,19 +762,10 @@ impl Resolver<'_> {
         let kind = self.req(&rf.kind, "reference.kind")?;
         let reference = match kind {
             RefKind::Sine => ReferenceSpec::Sine(Sine {
-                amplitude: self.finite(
-                    self.req(&rf.amplitude, "reference.amplitude")?,
-                    "reference.amplitude",
-                )?,
-                frequency: self.positive(
-                    self.req(&rf.frequency, "reference.frequency")?,
-                    "reference.frequency",
-                )?,
+                amplitude: self.finite(self.req(&rf.amplitude, "reference.amplitude")?, "reference.amplitude")?,
+                frequency: self.positive(self.req(&rf.frequency, "reference.frequency")?, "reference.frequency")?,
                 phase: self.finite(self.req(&rf.phase, "reference.phase")?, "reference.phase")?,
-                offset: self.finite(
-                    self.req(&rf.offset, "reference.offset")?,
-                    "reference.offset",
-                )?,
+                offset: self.finite(self.req(&rf.offset, "reference.offset")?, "reference.offset")?,
             }),
             _ => {
                 let omega = self.positive(
@@ -952,12 +790,10 @@ impl Resolver<'_> {
                             Some(d) if p.is_relative() => d.join(p),
                             _ => p,
                         };
-                        Waveform::Table(Table::from_csv_path(&p).map_err(|error| {
-                            ScenarioError::Signal {
-                                key: "reference.csv".into(),
-                                error,
-                            }
-                        })?)
+                        Waveform::Table(
+                            Table::from_csv_path(&p)
+                                .map_err(|error| ScenarioError::Signal { key: "reference.csv".into(), error })?,
+                        )
                     }
                 };
                 let wkey = match kind {
@@ -965,9 +801,7 @@ impl Resolver<'_> {
                     RefKind::Ramp => "reference.start",
                     _ => "reference.csv",
                 };
-                waveform
-                    .validate()
-                    .map_err(|e| self.invalid(wkey, e.to_string()))?;
+                waveform.validate().map_err(|e| self.invalid(wkey, e.to_string()))?;
                 ReferenceSpec::Filtered { waveform, omega }
             }
         };
@@ -981,29 +815,21 @@ impl Resolver<'_> {
         }
         let domega = self.positive(self.req(&di.omega, "dither.omega")?, "dither.omega")?;
         let dseed = self.req(&di.seed, "dither.seed")?;
-        let dither = (enabled && rms > 0.0).then_some(DitherSpec {
-            rms,
-            omega: domega,
-            seed: dseed,
-        });
+        let dither = (enabled && rms > 0.0).then_some(DitherSpec { rms, omega: domega, seed: dseed });
 
         // initial state
         let x0 = if start_on_reference {
             let r = make_generator(&reference, &dither, h)
-                .map_err(|error| ScenarioError::Signal {
-                    key: "reference".into(),
-                    error,
-                })?
+                .map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?
                 .reference();
             state_on_reference(&r, &plant.truth_at(0.0), &plant.known_at(0.0))
                 .map_err(|e| self.invalid("sim.start_on_reference", e))?
         } else {
             let x0 = State::from_array(x0a);
             if x0.x3.abs() >= plant.known_at(0.0).ps {
-                return Err(self.invalid(
-                    "sim.initial_state",
-                    format!("|P_L(0)| = {} bar must be below Ps", x0.x3.abs()),
-                ));
+                return Err(
+                    self.invalid("sim.initial_state", format!("|P_L(0)| = {} bar must be below Ps", x0.x3.abs()))
+                );
             }
             x0
         };
@@ -1023,18 +849,12 @@ impl Resolver<'_> {
         }
         let ef = self.req(&co.estimate_factors, "controller.estimate_factors")?;
         if ef.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(self.invalid(
-                "controller.estimate_factors",
-                "factors must be finite and > 0",
-            ));
+            return Err(self.invalid("controller.estimate_factors", "factors must be finite and > 0"));
         }
         let u_min = self.finite(self.req(&co.u_min, "controller.u_min")?, "controller.u_min")?;
         let u_max = self.finite(self.req(&co.u_max, "controller.u_max")?, "controller.u_max")?;
         if u_min >= u_max {
-            return Err(self.invalid(
-                "controller.u_max",
-                format!("u_max = {u_max} V must exceed u_min = {u_min} V"),
-            ));
+            return Err(self.invalid("controller.u_max", format!("u_max = {u_max} V must exceed u_min = {u_min} V")));
         }
         let controller = ControllerSpec {
             mode,
@@ -1054,30 +874,19 @@ impl Resolver<'_> {
         if !(lambda > 0.0 && lambda <= 1.0) {
             return Err(self.invalid("identifier.lambda", format!("{lambda} must be in (0, 1]")));
         }
-        let svf_omega = self.positive(
-            self.req(&id.svf_omega, "identifier.svf_omega")?,
-            "identifier.svf_omega",
-        )?;
+        let svf_omega = self.positive(self.req(&id.svf_omega, "identifier.svf_omega")?, "identifier.svf_omega")?;
         let inf = self.req(&id.initial_factors, "identifier.initial_factors")?;
         if inf.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(self.invalid(
-                "identifier.initial_factors",
-                "factors must be finite and > 0",
-            ));
+            return Err(self.invalid("identifier.initial_factors", "factors must be finite and > 0"));
         }
-        let pmin = self.positive(
-            self.req(&id.projection_min, "identifier.projection_min")?,
-            "identifier.projection_min",
-        )?;
-        let pmax = self.positive(
-            self.req(&id.projection_max, "identifier.projection_max")?,
-            "identifier.projection_max",
-        )?;
+        let pmin =
+            self.positive(self.req(&id.projection_min, "identifier.projection_min")?, "identifier.projection_min")?;
+        let pmax =
+            self.positive(self.req(&id.projection_max, "identifier.projection_max")?, "identifier.projection_max")?;
         if pmin >= pmax {
-            return Err(self.invalid(
-                "identifier.projection_max",
-                format!("{pmax} must exceed projection_min = {pmin}"),
-            ));
+            return Err(
+                self.invalid("identifier.projection_max", format!("{pmax} must exceed projection_min = {pmin}"))
+            );
         }
         if let Some(f) = inf.iter().find(|f| **f < pmin || **f > pmax) {
             return Err(self.invalid(

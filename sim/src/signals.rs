@@ -42,11 +42,7 @@ pub enum SignalError {
     /// A CSV file could not be read.
     Io { path: String, message: String },
     /// A CSV record is malformed (line is 1-based, as an editor shows it).
-    Csv {
-        source: String,
-        line: u64,
-        message: String,
-    },
+    Csv { source: String, line: u64, message: String },
 }
 
 impl fmt::Display for SignalError {
@@ -54,11 +50,7 @@ impl fmt::Display for SignalError {
         match self {
             SignalError::Invalid(m) => write!(f, "{m}"),
             SignalError::Io { path, message } => write!(f, "{path}: {message}"),
-            SignalError::Csv {
-                source,
-                line,
-                message,
-            } => write!(f, "{source}:{line}: {message}"),
+            SignalError::Csv { source, line, message } => write!(f, "{source}:{line}: {message}"),
         }
     }
 }
@@ -66,13 +58,7 @@ impl fmt::Display for SignalError {
 impl std::error::Error for SignalError {}
 
 fn add(a: Reference, b: Reference) -> Reference {
-    Reference {
-        r0: a.r0 + b.r0,
-        r1: a.r1 + b.r1,
-        r2: a.r2 + b.r2,
-        r3: a.r3 + b.r3,
-        r4: a.r4 + b.r4,
-    }
+    Reference { r0: a.r0 + b.r0, r1: a.r1 + b.r1, r2: a.r2 + b.r2, r3: a.r3 + b.r3, r4: a.r4 + b.r4 }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -94,20 +80,12 @@ pub struct Sine {
 impl Sine {
     /// The paper's reference of Figs. 4–7: 2π·sin(2π·2·t) rad.
     pub fn paper() -> Self {
-        Sine {
-            amplitude: 2.0 * std::f64::consts::PI,
-            frequency: 2.0,
-            phase: 0.0,
-            offset: 0.0,
-        }
+        Sine { amplitude: 2.0 * std::f64::consts::PI, frequency: 2.0, phase: 0.0, offset: 0.0 }
     }
 
     /// The non-adaptive figures' reference (Figs. 8–9): 2π·sin(2π·1·t) rad.
     pub fn paper_nonadaptive() -> Self {
-        Sine {
-            frequency: 1.0,
-            ..Self::paper()
-        }
+        Sine { frequency: 1.0, ..Self::paper() }
     }
 
     /// r0..r4 at t \[s\].
@@ -139,19 +117,12 @@ impl Prefilter {
     /// A prefilter of corner ω [rad/s] at rest at `initial` (all states equal, r1..r4 = 0).
     pub fn new(omega: f64, initial: f64) -> Result<Self, SignalError> {
         if !(omega.is_finite() && omega > 0.0) {
-            return Err(SignalError::Invalid(format!(
-                "prefilter ω = {omega} rad/s must be finite and > 0"
-            )));
+            return Err(SignalError::Invalid(format!("prefilter ω = {omega} rad/s must be finite and > 0")));
         }
         if !initial.is_finite() {
-            return Err(SignalError::Invalid(format!(
-                "prefilter initial value {initial} is not finite"
-            )));
+            return Err(SignalError::Invalid(format!("prefilter initial value {initial} is not finite")));
         }
-        Ok(Prefilter {
-            omega,
-            y: [initial; 5],
-        })
+        Ok(Prefilter { omega, y: [initial; 5] })
     }
 
     /// Corner frequency ω [rad/s].
@@ -246,15 +217,11 @@ impl Table {
     /// A table from `(t [s], value)` points: at least one, finite, times strictly increasing.
     pub fn new(points: Vec<(f64, f64)>) -> Result<Self, SignalError> {
         if points.is_empty() {
-            return Err(SignalError::Invalid(
-                "a table needs at least one point".into(),
-            ));
+            return Err(SignalError::Invalid("a table needs at least one point".into()));
         }
         for (i, &(t, v)) in points.iter().enumerate() {
             if !(t.is_finite() && v.is_finite()) {
-                return Err(SignalError::Invalid(format!(
-                    "table point {i} ({t}, {v}) is not finite"
-                )));
+                return Err(SignalError::Invalid(format!("table point {i} ({t}, {v}) is not finite")));
             }
             if i > 0 && t <= points[i - 1].0 {
                 return Err(SignalError::Invalid(format!(
@@ -285,11 +252,7 @@ impl Table {
                 message: e.to_string(),
             })?;
             let line = rec.position().map_or(0, |p| p.line());
-            let err = |message: String| SignalError::Csv {
-                source: source.to_string(),
-                line,
-                message,
-            };
+            let err = |message: String| SignalError::Csv { source: source.to_string(), line, message };
             if rec.iter().all(|f| f.is_empty()) {
                 continue;
             }
@@ -299,10 +262,7 @@ impl Table {
                 if was_first && rec.iter().any(|f| f.parse::<f64>().is_err()) {
                     continue; // header
                 }
-                return Err(err(format!(
-                    "expected 2 columns (t, value), found {}",
-                    rec.len()
-                )));
+                return Err(err(format!("expected 2 columns (t, value), found {}", rec.len())));
             }
             let (ft, fv) = (&rec[0], &rec[1]);
             let (t, v) = match (ft.parse::<f64>(), fv.parse::<f64>()) {
@@ -317,28 +277,20 @@ impl Table {
             if let Some(&(tp, _)) = points.last()
                 && t <= tp
             {
-                return Err(err(format!(
-                    "time {t} s is not after the previous time {tp} s"
-                )));
+                return Err(err(format!("time {t} s is not after the previous time {tp} s")));
             }
             points.push((t, v));
         }
         if points.is_empty() {
-            return Err(SignalError::Csv {
-                source: source.to_string(),
-                line: 1,
-                message: "no data rows".into(),
-            });
+            return Err(SignalError::Csv { source: source.to_string(), line: 1, message: "no data rows".into() });
         }
         Table::new(points)
     }
 
     /// Reads and parses a CSV file (see [`Table::from_csv_str`]).
     pub fn from_csv_path(path: &Path) -> Result<Self, SignalError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SignalError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SignalError::Io { path: path.display().to_string(), message: e.to_string() })?;
         Table::from_csv_str(&text, &path.display().to_string())
     }
 
@@ -369,18 +321,10 @@ impl Table {
 pub enum Waveform {
     /// `initial` \[rad\], then the value jumps to vᵢ at tᵢ: points `(tᵢ [s], vᵢ [rad])`, times
     /// non-decreasing.
-    Steps {
-        initial: f64,
-        steps: Vec<(f64, f64)>,
-    },
+    Steps { initial: f64, steps: Vec<(f64, f64)> },
     /// `initial` \[rad\] until `start` \[s\], then rising at `slope` [rad/s]; held from `stop` \[s\]
     /// on if given.
-    Ramp {
-        initial: f64,
-        start: f64,
-        slope: f64,
-        stop: Option<f64>,
-    },
+    Ramp { initial: f64, start: f64, slope: f64, stop: Option<f64> },
     /// A recorded table, linearly interpolated.
     Table(Table),
 }
@@ -400,18 +344,9 @@ impl Waveform {
                 }
                 v
             }
-            Waveform::Ramp {
-                initial,
-                start,
-                slope,
-                stop,
-            } => {
+            Waveform::Ramp { initial, start, slope, stop } => {
                 let te = stop.map_or(t, |s| t.min(s));
-                if te <= *start {
-                    *initial
-                } else {
-                    initial + slope * (te - start)
-                }
+                if te <= *start { *initial } else { initial + slope * (te - start) }
             }
             Waveform::Table(tab) => tab.value(t),
         }
@@ -443,29 +378,19 @@ impl Waveform {
                         return bad(format!("steps: point {i} ({t}, {v}) is not finite"));
                     }
                     if i > 0 && t < steps[i - 1].0 {
-                        return bad(format!(
-                            "steps: point {i} time {t} s is before the previous {} s",
-                            steps[i - 1].0
-                        ));
+                        return bad(format!("steps: point {i} time {t} s is before the previous {} s", steps[i - 1].0));
                     }
                 }
                 Ok(())
             }
-            Waveform::Ramp {
-                initial,
-                start,
-                slope,
-                stop,
-            } => {
+            Waveform::Ramp { initial, start, slope, stop } => {
                 if !(initial.is_finite() && start.is_finite() && slope.is_finite()) {
                     return bad("ramp: initial, start and slope must be finite".into());
                 }
                 if let Some(s) = stop
                     && !(s.is_finite() && *s >= *start)
                 {
-                    return bad(format!(
-                        "ramp: stop {s} s must be finite and ≥ start {start} s"
-                    ));
+                    return bad(format!("ramp: stop {s} s must be finite and ≥ start {start} s"));
                 }
                 Ok(())
             }
@@ -487,11 +412,7 @@ impl Filtered {
     pub fn new(waveform: Waveform, omega: f64) -> Result<Self, SignalError> {
         waveform.validate()?;
         let v0 = waveform.segment(0.0, 1.0).0;
-        Ok(Filtered {
-            filter: Prefilter::new(omega, v0)?,
-            waveform,
-            t: 0.0,
-        })
+        Ok(Filtered { filter: Prefilter::new(omega, v0)?, waveform, t: 0.0 })
     }
 
     /// r0..r4 at `time()`.
@@ -547,14 +468,10 @@ impl Dither {
     /// `seed` of its generator.
     pub fn new(rms: f64, omega: f64, hold: f64, seed: u64) -> Result<Self, SignalError> {
         if !(rms.is_finite() && rms >= 0.0) {
-            return Err(SignalError::Invalid(format!(
-                "dither RMS {rms} rad must be finite and ≥ 0"
-            )));
+            return Err(SignalError::Invalid(format!("dither RMS {rms} rad must be finite and ≥ 0")));
         }
         if !(hold.is_finite() && hold > 0.0) {
-            return Err(SignalError::Invalid(format!(
-                "dither hold period {hold} s must be finite and > 0"
-            )));
+            return Err(SignalError::Invalid(format!("dither hold period {hold} s must be finite and > 0")));
         }
         let filter = Prefilter::new(omega, 0.0)?;
         let sigma_in = rms / stationary_gain(omega, hold).sqrt();
@@ -678,12 +595,7 @@ pub struct ReferenceGenerator {
 impl ReferenceGenerator {
     /// Starts at t = 0.
     pub fn new(base: Base, dither: Option<Dither>) -> Self {
-        ReferenceGenerator {
-            base,
-            dither,
-            t: 0.0,
-            t_comp: 0.0,
-        }
+        ReferenceGenerator { base, dither, t: 0.0, t_comp: 0.0 }
     }
 
     /// r0..r4 at `time()` (base + dither).
@@ -700,10 +612,7 @@ impl ReferenceGenerator {
 
     /// The dither part alone at `time()` (zero without dither).
     pub fn dither(&self) -> Reference {
-        self.dither
-            .as_ref()
-            .map(|d| d.reference())
-            .unwrap_or_default()
+        self.dither.as_ref().map(|d| d.reference()).unwrap_or_default()
     }
 
     /// Advances h \[s\].

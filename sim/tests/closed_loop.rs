@@ -50,7 +50,9 @@ fn exact_estimates_errors_decay_as_the_lyapunov_identity_predicts() {
         e1_end = e[0];
         plant.step(out.u, h).expect("plant step");
     }
-    eprintln!("checked V(0) − V(t) = ∫Σe² on {checked} samples, worst relative mismatch {worst:e}; e1(0.2 s) = {e1_end:e}");
+    eprintln!(
+        "checked V(0) − V(t) = ∫Σe² on {checked} samples, worst relative mismatch {worst:e}; e1(0.2 s) = {e1_end:e}"
+    );
     assert!(checked > 1000);
     assert!(e1_end.abs() < 1e-3 * 0.05, "e1 did not converge: {e1_end}");
 }

@@ -2,9 +2,7 @@
 
 use approx::assert_relative_eq;
 use controller::{Known, Params, Reference, State};
-use sim::plant::{
-    NoiseConfig, Plant, PlantConfig, PlantError, Schedule, TIME_EPS, state_on_reference,
-};
+use sim::plant::{NoiseConfig, Plant, PlantConfig, PlantError, Schedule, TIME_EPS, state_on_reference};
 
 /// law.md eq. (10), written here independently of the generated plant function.
 fn eq10(x: &State, p: &Params, k: &Known, u: f64) -> State {
@@ -20,32 +18,15 @@ fn eq10(x: &State, p: &Params, k: &Known, u: f64) -> State {
 
 fn bench_params() -> (Params, Known) {
     (
-        Params {
-            wa: 30.0,
-            wb: 2.0,
-            wc: 2.0,
-            pa: 4.6315e5,
-            pb: 14.0,
-            pc: 420.0,
-        },
-        Known {
-            ra: 50.0,
-            rb: 1.325,
-            ps: 70.0,
-            a: 1e4,
-        },
+        Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.6315e5, pb: 14.0, pc: 420.0 },
+        Known { ra: 50.0, rb: 1.325, ps: 70.0, a: 1e4 },
     )
 }
 
 /// A linear right-hand side with a closed-form solution:
 /// x1'' = −wa·x1 (x2 = x1'), x3' = −pb·x3 + u, x4' = −ra·x4 + rb·u.
 fn linear(x: &State, p: &Params, k: &Known, u: f64) -> State {
-    State {
-        x1: x.x2,
-        x2: -p.wa * x.x1,
-        x3: -p.pb * x.x3 + u,
-        x4: -k.ra * x.x4 + k.rb * u,
-    }
+    State { x1: x.x2, x2: -p.wa * x.x1, x3: -p.pb * x.x3 + u, x4: -k.ra * x.x4 + k.rb * u }
 }
 
 fn linear_exact(p: &Params, k: &Known, u: f64, t: f64) -> State {
@@ -64,10 +45,7 @@ fn error_at(h: f64) -> f64 {
     p.pb = 14.0;
     k.ra = 50.0;
     let cfg = PlantConfig::constant(p, k);
-    let x0 = State {
-        x1: 1.0,
-        ..State::default()
-    };
+    let x0 = State { x1: 1.0, ..State::default() };
     let mut plant = Plant::new(&cfg, x0, linear).expect("config");
     let n = (1.0 / h).round() as usize;
     for _ in 0..n {
@@ -75,15 +53,7 @@ fn error_at(h: f64) -> f64 {
     }
     let ex = linear_exact(&p, &k, 0.7, plant.time());
     let x = plant.state();
-    [
-        (x.x1 - ex.x1),
-        (x.x2 - ex.x2),
-        (x.x3 - ex.x3),
-        (x.x4 - ex.x4),
-    ]
-    .iter()
-    .map(|e| e.abs())
-    .fold(0.0, f64::max)
+    [(x.x1 - ex.x1), (x.x2 - ex.x2), (x.x3 - ex.x3), (x.x4 - ex.x4)].iter().map(|e| e.abs()).fold(0.0, f64::max)
 }
 
 #[test]
@@ -93,14 +63,8 @@ fn rk4_is_fourth_order() {
     let e3 = error_at(0.0025);
     let (r1, r2) = (e1 / e2, e2 / e3);
     assert!(e1 > 1e-12, "error too small to measure the order: {e1}");
-    assert!(
-        (13.0..19.0).contains(&r1),
-        "halving h should divide the error by 16: {r1} ({e1} → {e2})"
-    );
-    assert!(
-        (13.0..19.0).contains(&r2),
-        "halving h should divide the error by 16: {r2} ({e2} → {e3})"
-    );
+    assert!((13.0..19.0).contains(&r1), "halving h should divide the error by 16: {r1} ({e1} → {e2})");
+    assert!((13.0..19.0).contains(&r2), "halving h should divide the error by 16: {r2} ({e2} → {e3})");
 }
 
 #[test]
@@ -109,12 +73,7 @@ fn equilibrium_of_eq10_holds() {
     // only if pb·x3 = 0; use the balance with pb = 0 to check the rhs wiring.
     let (mut p, k) = bench_params();
     p.pb = 0.0;
-    let x0 = State {
-        x1: 0.3,
-        x2: 0.0,
-        x3: p.wc / p.wa,
-        x4: 0.0,
-    };
+    let x0 = State { x1: 0.3, x2: 0.0, x3: p.wc / p.wa, x4: 0.0 };
     let mut plant = Plant::new(&PlantConfig::constant(p, k), x0, eq10).expect("config");
     for _ in 0..1000 {
         plant.step(0.0, 1e-4).expect("step");
@@ -128,8 +87,7 @@ fn equilibrium_of_eq10_holds() {
 #[test]
 fn eq10_open_loop_moves_and_stays_finite() {
     let (p, k) = bench_params();
-    let mut plant =
-        Plant::new(&PlantConfig::constant(p, k), State::default(), eq10).expect("config");
+    let mut plant = Plant::new(&PlantConfig::constant(p, k), State::default(), eq10).expect("config");
     for _ in 0..10_000 {
         plant.step(0.2, 1e-4).expect("step");
     }
@@ -140,12 +98,7 @@ fn eq10_open_loop_moves_and_stays_finite() {
 
 /// rhs whose only motion is x2' = −wc: x2 integrates the load exactly.
 fn load_only(_x: &State, p: &Params, _k: &Known, _u: f64) -> State {
-    State {
-        x1: 0.0,
-        x2: -p.wc,
-        x3: 0.0,
-        x4: 0.0,
-    }
+    State { x1: 0.0, x2: -p.wc, x3: 0.0, x4: 0.0 }
 }
 
 #[test]
@@ -162,12 +115,7 @@ fn load_step_takes_effect_at_the_right_sample() {
         if n + 2 >= n_step {
             // at the sample where the step acts the truth already shows it
             let wc = plant.truth(plant.time()).wc;
-            assert_eq!(
-                wc,
-                if n >= n_step { 20.0 } else { 2.0 },
-                "truth at sample {n}, t = {}",
-                plant.time()
-            );
+            assert_eq!(wc, if n >= n_step { 20.0 } else { 2.0 }, "truth at sample {n}, t = {}", plant.time());
         }
         plant.step(0.0, h).expect("step");
         let x2 = plant.state().x2;
@@ -176,34 +124,21 @@ fn load_step_takes_effect_at_the_right_sample() {
     }
     assert_eq!(plant.steps(), n_step + 3);
     for (n, inc) in incs.iter().enumerate().skip((n_step - 3) as usize) {
-        let expect = if n as u64 >= n_step {
-            -20.0 * h
-        } else {
-            -2.0 * h
-        };
+        let expect = if n as u64 >= n_step { -20.0 * h } else { -2.0 * h };
         assert_relative_eq!(*inc, expect, max_relative = 1e-6);
     }
     // the step from 12.2399 to 12.24 s sees only the old load, the one from 12.24 s only the new
-    assert_relative_eq!(
-        plant.state().x2,
-        -2.0 * 12.24 - 20.0 * 3.0 * h,
-        max_relative = 1e-9
-    );
+    assert_relative_eq!(plant.state().x2, -2.0 * 12.24 - 20.0 * 3.0 * h, max_relative = 1e-9);
 }
 
 #[test]
 fn time_accumulates_without_drift() {
     let (p, k) = bench_params();
-    let mut plant =
-        Plant::new(&PlantConfig::constant(p, k), State::default(), load_only).expect("config");
+    let mut plant = Plant::new(&PlantConfig::constant(p, k), State::default(), load_only).expect("config");
     for _ in 0..200_000 {
         plant.step(0.0, 1e-4).expect("step");
     }
-    assert!(
-        (plant.time() - 20.0).abs() < 1e-12,
-        "t = {:.17}",
-        plant.time()
-    );
+    assert!((plant.time() - 20.0).abs() < 1e-12, "t = {:.17}", plant.time());
 }
 
 #[test]
@@ -235,10 +170,7 @@ fn truth_follows_schedules_and_friction_coupling() {
 #[test]
 fn plant_uses_its_own_supply_pressure() {
     // rhs that reports Ps through x3'
-    let rhs = |_x: &State, _p: &Params, k: &Known, _u: f64| State {
-        x3: k.ps,
-        ..State::default()
-    };
+    let rhs = |_x: &State, _p: &Params, k: &Known, _u: f64| State { x3: k.ps, ..State::default() };
     let (p, k) = bench_params();
     let mut cfg = PlantConfig::constant(p, k);
     cfg.supply = Schedule::Steps(vec![(0.0, 0.8)]);
@@ -259,11 +191,7 @@ fn schedule_values() {
     assert_eq!(l.value(2.0), 3.0);
     assert_eq!(l.value(9.0), 4.0);
     assert_eq!(Schedule::Linear(vec![]).value(3.0), 1.0);
-    assert!(
-        Schedule::Steps(vec![(2.0, 1.0), (1.0, 1.0)])
-            .validate()
-            .is_err()
-    );
+    assert!(Schedule::Steps(vec![(2.0, 1.0), (1.0, 1.0)]).validate().is_err());
     assert!(Schedule::Steps(vec![(1.0, -1.0)]).validate().is_err());
     const { assert!(TIME_EPS < 1e-6) };
 }
@@ -271,23 +199,14 @@ fn schedule_values() {
 fn noisy_config(seed: u64) -> PlantConfig {
     let (p, k) = bench_params();
     let mut cfg = PlantConfig::constant(p, k);
-    cfg.noise = NoiseConfig {
-        sigma: [1e-4, 0.05, 0.05, 2.65e-5],
-        quantum: [0.0; 4],
-        seed,
-    };
+    cfg.noise = NoiseConfig { sigma: [1e-4, 0.05, 0.05, 2.65e-5], quantum: [0.0; 4], seed };
     cfg
 }
 
 #[test]
 fn noise_statistics() {
     let cfg = noisy_config(42);
-    let x0 = State {
-        x1: 1.0,
-        x2: -2.0,
-        x3: 10.0,
-        x4: 0.01,
-    };
+    let x0 = State { x1: 1.0, x2: -2.0, x3: 10.0, x4: 0.01 };
     let zero = |_x: &State, _p: &Params, _k: &Known, _u: f64| State::default();
     let mut plant = Plant::new(&cfg, x0, zero).expect("config");
     let n = 40_000;
@@ -309,17 +228,11 @@ fn noise_statistics() {
         let s = cfg.noise.sigma[i];
         let mean = sum[i] / nf;
         let sd = (sq[i] / nf - mean * mean).sqrt();
-        assert!(
-            mean.abs() < 4.0 * s / nf.sqrt(),
-            "channel {i}: mean {mean} vs σ {s}"
-        );
+        assert!(mean.abs() < 4.0 * s / nf.sqrt(), "channel {i}: mean {mean} vs σ {s}");
         assert!((sd / s - 1.0).abs() < 0.03, "channel {i}: sd {sd} vs σ {s}");
     }
     let corr = cross / nf / (0.05 * 0.05);
-    assert!(
-        corr.abs() < 0.03,
-        "channels should be independent: correlation {corr}"
-    );
+    assert!(corr.abs() < 0.03, "channels should be independent: correlation {corr}");
     // measuring does not disturb the true state
     assert_eq!(plant.state(), x0);
 }
@@ -330,12 +243,7 @@ fn quantisation() {
     let mut cfg = PlantConfig::constant(p, k);
     cfg.noise.quantum = [0.0, 0.0, 0.1, 0.0];
     let zero = |_x: &State, _p: &Params, _k: &Known, _u: f64| State::default();
-    let x0 = State {
-        x1: 0.123456,
-        x2: 0.0,
-        x3: 12.345,
-        x4: 0.0,
-    };
+    let x0 = State { x1: 0.123456, x2: 0.0, x3: 12.345, x4: 0.0 };
     let mut plant = Plant::new(&cfg, x0, zero).expect("config");
     let y = plant.measure();
     assert_eq!(y.x1, 0.123456);
@@ -365,27 +273,13 @@ fn errors_are_reported() {
     let (p, k) = bench_params();
     let mut cfg = PlantConfig::constant(p, k);
     cfg.noise.sigma[1] = -1.0;
-    assert!(matches!(
-        Plant::new(&cfg, State::default(), eq10),
-        Err(PlantError::Config(_))
-    ));
+    assert!(matches!(Plant::new(&cfg, State::default(), eq10), Err(PlantError::Config(_))));
     let cfg = PlantConfig::constant(p, k);
     let mut plant = Plant::new(&cfg, State::default(), eq10).expect("config");
-    assert!(matches!(
-        plant.step(0.0, 0.0),
-        Err(PlantError::BadStep { .. })
-    ));
-    assert!(matches!(
-        plant.step(f64::NAN, 1e-4),
-        Err(PlantError::BadInput { .. })
-    ));
+    assert!(matches!(plant.step(0.0, 0.0), Err(PlantError::BadStep { .. })));
+    assert!(matches!(plant.step(f64::NAN, 1e-4), Err(PlantError::BadInput { .. })));
     // x3 beyond Ps with the valve open makes g imaginary
-    let x0 = State {
-        x1: 0.0,
-        x2: 0.0,
-        x3: 200.0,
-        x4: 0.1,
-    };
+    let x0 = State { x1: 0.0, x2: 0.0, x3: 200.0, x4: 0.1 };
     let mut plant = Plant::new(&cfg, x0, eq10).expect("config");
     let e = plant.step(0.0, 1e-4).unwrap_err();
     assert!(matches!(e, PlantError::NonFinite { .. }), "{e}");
@@ -400,13 +294,8 @@ fn state_on_reference_follows_the_reference() {
     let a = 2.0 * std::f64::consts::PI;
     for &t in &[0.0, 0.05, 0.13] {
         let (s, c) = (w * t).sin_cos();
-        let r = Reference {
-            r0: a * s,
-            r1: a * w * c,
-            r2: -a * w * w * s,
-            r3: -a * w * w * w * c,
-            r4: a * w.powi(4) * s,
-        };
+        let r =
+            Reference { r0: a * s, r1: a * w * c, r2: -a * w * w * s, r3: -a * w * w * w * c, r4: a * w.powi(4) * s };
         let x = state_on_reference(&r, &p, &k).expect("reachable");
         let f = eq10(&x, &p, &k, 0.0);
         assert_relative_eq!(x.x1, r.r0);
@@ -421,10 +310,7 @@ fn state_on_reference_follows_the_reference() {
     assert_relative_eq!(x.x3, p.wc / p.wa, max_relative = 1e-12);
     assert_eq!(x.x2, 0.0);
     // unreachable: needs P_L beyond Ps
-    let r = Reference {
-        r2: 1e5,
-        ..Reference::default()
-    };
+    let r = Reference { r2: 1e5, ..Reference::default() };
     assert!(state_on_reference(&r, &p, &k).is_err());
 }
 
@@ -435,12 +321,7 @@ fn stiff_steps_near_supply_pressure_are_split() {
     let (mut p, k) = bench_params();
     p.wa = 0.0; // the motor does not move: x2 = 0
     p.wc = 0.0;
-    let x0 = State {
-        x1: 0.0,
-        x2: 0.0,
-        x3: 60.0,
-        x4: 0.265,
-    };
+    let x0 = State { x1: 0.0, x2: 0.0, x3: 60.0, x4: 0.265 };
     let mut cfg = PlantConfig::constant(p, k);
     cfg.max_halvings = 0;
     let mut bare = Plant::new(&cfg, x0, eq10).expect("config");
@@ -464,12 +345,7 @@ fn pressure_limit_keeps_an_overrunning_motor_finite() {
     p.wa = 0.0; // keep the speed up (inertia overrunning)
     p.wb = 0.0;
     p.wc = 0.0;
-    let x0 = State {
-        x1: 0.0,
-        x2: 100.0,
-        x3: -60.0,
-        x4: -0.01,
-    };
+    let x0 = State { x1: 0.0, x2: 100.0, x3: -60.0, x4: -0.01 };
     let mut cfg = PlantConfig::constant(p, k);
     let mut bare = Plant::new(&cfg, x0, eq10).expect("config");
     let err = (0..1000).find_map(|_| bare.step(-10.0, 1e-4).err());

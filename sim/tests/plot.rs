@@ -9,14 +9,7 @@ use sim::plot::{self, FigureOptions, FigureSet, PlotError};
 use sim::record::Sample;
 
 fn nominal() -> Params {
-    Params {
-        wa: 30.0,
-        wb: 2.0,
-        wc: 2.0,
-        pa: 4.63e5,
-        pb: 14.0,
-        pc: 420.0,
-    }
+    Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 }
 }
 
 /// A plausible adaptive run: 20 s at 1 ms, 2 Hz reference, load step at 12.24 s, estimates
@@ -32,13 +25,9 @@ fn adaptive_run() -> Vec<Sample> {
             let a = t - ts;
             let e1 = 0.05 * (-t / 0.05).exp() * (30.0 * t).cos()
                 + 4e-4 * (w * t + 0.3).sin()
-                + if after {
-                    3e-3 * (-a / 0.8).exp() * (1.0 - (-a / 0.01).exp())
-                } else {
-                    0.0
-                };
-            let u = 0.35 * (w * t).cos() - if after { 0.05 * (-a / 0.3).exp() } else { 0.0 }
-                + 0.003 * (900.0 * t).sin();
+                + if after { 3e-3 * (-a / 0.8).exp() * (1.0 - (-a / 0.01).exp()) } else { 0.0 };
+            let u =
+                0.35 * (w * t).cos() - if after { 0.05 * (-a / 0.3).exp() } else { 0.0 } + 0.003 * (900.0 * t).sin();
             let p = nominal();
             let conv = 1.0 - 0.5 * (-t / 0.3).exp();
             let mut truth = p;
@@ -51,12 +40,7 @@ fn adaptive_run() -> Vec<Sample> {
             }
             Sample {
                 t,
-                x: State {
-                    x1: x1d + e1,
-                    x2: 0.0,
-                    x3: 0.0,
-                    x4: 0.0,
-                },
+                x: State { x1: x1d + e1, x2: 0.0, x3: 0.0, x4: 0.0 },
                 x1d,
                 e1,
                 u,
@@ -77,26 +61,15 @@ fn non_adaptive_run() -> Vec<Sample> {
             let t = k as f64 * 1e-3;
             let x1d = 2.0 * PI * (2.0 * PI * t).sin();
             let lost = t >= ts;
-            let x1 = if lost {
-                x1d * 0.3 + 2.0 * (25.0 * t).sin()
-            } else {
-                x1d + 1e-3 * (7.0 * t).sin()
-            };
-            let u_law = if lost {
-                40.0 * (60.0 * t).sin()
-            } else {
-                0.2 * (2.0 * PI * t).cos()
-            };
+            let x1 = if lost { x1d * 0.3 + 2.0 * (25.0 * t).sin() } else { x1d + 1e-3 * (7.0 * t).sin() };
+            let u_law = if lost { 40.0 * (60.0 * t).sin() } else { 0.2 * (2.0 * PI * t).cos() };
             let mut truth = nominal();
             if lost {
                 truth.wc = 20.0;
             }
             Sample {
                 t,
-                x: State {
-                    x1,
-                    ..Default::default()
-                },
+                x: State { x1, ..Default::default() },
                 x1d,
                 e1: x1 - x1d,
                 u: u_law.clamp(-10.0, 10.0),
@@ -110,9 +83,7 @@ fn non_adaptive_run() -> Vec<Sample> {
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .join("plot_tests")
-        .join(name);
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("plot_tests").join(name);
     let _ = std::fs::remove_dir_all(&dir);
     dir
 }
@@ -125,12 +96,7 @@ fn check_png(path: &Path, width: u32, height: u32) {
     let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
     let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
     assert_eq!((w, h), (width, height), "{}", path.display());
-    assert!(
-        bytes.len() > 20_000,
-        "{} is only {} bytes",
-        path.display(),
-        bytes.len()
-    );
+    assert!(bytes.len() > 20_000, "{} is only {} bytes", path.display(), bytes.len());
 }
 
 #[test]
@@ -138,19 +104,10 @@ fn adaptive_figures_are_written_as_png() {
     let dir = out_dir("adaptive");
     let s = adaptive_run();
     let files = plot::write_figures(&dir, "paper bench, adaptive", &s, Some(12.24)).unwrap();
-    let names: Vec<String> = files
-        .iter()
-        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
-        .collect();
+    let names: Vec<String> = files.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(
         names,
-        [
-            "fig4_position.png",
-            "fig5_error.png",
-            "fig6_control.png",
-            "fig7_estimates.png",
-            "fig7b_estimates_ratio.png"
-        ]
+        ["fig4_position.png", "fig5_error.png", "fig6_control.png", "fig7_estimates.png", "fig7b_estimates_ratio.png"]
     );
     for f in &files {
         assert!(f.starts_with(&dir));
@@ -161,17 +118,9 @@ fn adaptive_figures_are_written_as_png() {
 #[test]
 fn non_adaptive_figures_are_written_as_png() {
     let dir = out_dir("non_adaptive");
-    let files = plot::write_non_adaptive_figures(
-        &dir,
-        "non-adaptive, paper gains",
-        &non_adaptive_run(),
-        Some(5.0),
-    )
-    .unwrap();
-    let names: Vec<_> = files
-        .iter()
-        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
-        .collect();
+    let files =
+        plot::write_non_adaptive_figures(&dir, "non-adaptive, paper gains", &non_adaptive_run(), Some(5.0)).unwrap();
+    let names: Vec<_> = files.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(names, ["fig8_position.png", "fig9_control.png"]);
     for f in &files {
         check_png(f, 1200, 800);
@@ -182,14 +131,8 @@ fn non_adaptive_figures_are_written_as_png() {
 fn options_size_and_no_step() {
     let dir = out_dir("small_no_step");
     let s: Vec<Sample> = adaptive_run().into_iter().take(3000).collect();
-    let opts = FigureOptions {
-        width: 800,
-        height: 500,
-        max_points: 600,
-        ..Default::default()
-    };
-    let files =
-        plot::write_figures_with(&dir, "no step", &s, None, FigureSet::Adaptive, &opts).unwrap();
+    let opts = FigureOptions { width: 800, height: 500, max_points: 600, ..Default::default() };
+    let files = plot::write_figures_with(&dir, "no step", &s, None, FigureSet::Adaptive, &opts).unwrap();
     assert_eq!(files.len(), 5);
     for f in &files {
         let bytes = std::fs::read(f).unwrap();
@@ -201,19 +144,9 @@ fn options_size_and_no_step() {
 #[test]
 fn degenerate_data_does_not_panic() {
     let p = nominal();
-    let one = [Sample {
-        t: 1.0,
-        hat: p,
-        truth: p,
-        ..Default::default()
-    }];
+    let one = [Sample { t: 1.0, hat: p, truth: p, ..Default::default() }];
     let dir = out_dir("degenerate");
-    assert_eq!(
-        plot::write_figures(&dir, "one sample", &one, Some(1.0))
-            .unwrap()
-            .len(),
-        5
-    );
+    assert_eq!(plot::write_figures(&dir, "one sample", &one, Some(1.0)).unwrap().len(), 5);
 
     // NaNs, infinities, zero truths, a diverging estimate.
     let mut s = adaptive_run();
@@ -240,29 +173,15 @@ fn degenerate_data_does_not_panic() {
         x.e1 = 0.0;
         x.u = 3.0;
     }
-    assert_eq!(
-        plot::write_figures(&dir, "flat", &s, Some(100.0))
-            .unwrap()
-            .len(),
-        5
-    );
+    assert_eq!(plot::write_figures(&dir, "flat", &s, Some(100.0)).unwrap().len(), 5);
 }
 
 #[test]
 fn errors_are_reported() {
     let dir = out_dir("errors");
-    assert!(matches!(
-        plot::write_figures(&dir, "empty", &[], None),
-        Err(PlotError::NoData)
-    ));
-    let nan_only = [Sample {
-        t: f64::NAN,
-        ..Default::default()
-    }];
-    assert!(matches!(
-        plot::write_figures(&dir, "nan", &nan_only, None),
-        Err(PlotError::NoData)
-    ));
+    assert!(matches!(plot::write_figures(&dir, "empty", &[], None), Err(PlotError::NoData)));
+    let nan_only = [Sample { t: f64::NAN, ..Default::default() }];
+    assert!(matches!(plot::write_figures(&dir, "nan", &nan_only, None), Err(PlotError::NoData)));
 
     // The directory is a file.
     std::fs::create_dir_all(&dir).unwrap();
@@ -273,19 +192,14 @@ fn errors_are_reported() {
     assert!(matches!(e, PlotError::Io { .. }), "{e}");
     assert!(e.to_string().contains("not-a-dir"), "{e}");
 
-    let bad = FigureOptions {
-        width: 10,
-        ..Default::default()
-    };
+    let bad = FigureOptions { width: 10, ..Default::default() };
     let e = plot::write_figures_with(&dir, "x", &s, None, FigureSet::Adaptive, &bad).unwrap_err();
     assert!(matches!(e, PlotError::BadOptions(_)), "{e}");
 }
 
 #[test]
 fn decimation_keeps_extremes_and_bounds_the_count() {
-    let pts: Vec<(f64, f64)> = (0..20_000)
-        .map(|k| (k as f64, ((k * 7919) % 1000) as f64))
-        .collect();
+    let pts: Vec<(f64, f64)> = (0..20_000).map(|k| (k as f64, ((k * 7919) % 1000) as f64)).collect();
     let mut spiky = pts.clone();
     spiky[12_345].1 = 1e6;
     spiky[777].1 = -1e6;

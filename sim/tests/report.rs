@@ -11,14 +11,7 @@ use sim::report::{self, Report, ReportConfig, ReportError};
 const H: f64 = 1e-3;
 
 fn nominal() -> Params {
-    Params {
-        wa: 30.0,
-        wb: 2.0,
-        wc: 2.0,
-        pa: 4.63e5,
-        pb: 14.0,
-        pc: 420.0,
-    }
+    Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 }
 }
 
 /// Samples at t = k·H for k = 0..=n, built by `f`, which starts from a default sample whose
@@ -27,13 +20,7 @@ fn run(n: usize, f: impl Fn(f64, &mut Sample)) -> Vec<Sample> {
     (0..=n)
         .map(|k| {
             let t = k as f64 * H;
-            let mut s = Sample {
-                t,
-                hat: nominal(),
-                truth: nominal(),
-                d: 1.5,
-                ..Default::default()
-            };
+            let mut s = Sample { t, hat: nominal(), truth: nominal(), d: 1.5, ..Default::default() };
             f(t, &mut s);
             s
         })
@@ -61,11 +48,7 @@ fn convergence_times_hand_computed() {
     let s = run(2000, |t, s| {
         let p = nominal();
         s.hat.wa = p.wa * (1.0 + 0.5 * (-t / 0.1).exp());
-        s.hat.wc = if t < 0.1 - 1e-12 || (0.3 - 1e-12..0.4 - 1e-12).contains(&t) {
-            3.0
-        } else {
-            2.05
-        };
+        s.hat.wc = if t < 0.1 - 1e-12 || (0.3 - 1e-12..0.4 - 1e-12).contains(&t) { 3.0 } else { 2.05 };
         s.hat.pa = 2.0 * p.pa;
         s.hat.pb = if t < 1.5 { p.pb } else { 1.1 * p.pb };
         s.hat.pc = 441.0; // 1.05 × 420
@@ -97,11 +80,7 @@ fn convergence_stops_at_the_step_and_reconvergence_follows_the_new_truth() {
         }
     });
     let r = Report::compute(&s, Some(ts), &ReportConfig::default()).unwrap();
-    assert!(
-        close(r.convergence_time.wc, 0.461, 1e-9),
-        "{:?}",
-        r.convergence_time.wc
-    );
+    assert!(close(r.convergence_time.wc, 0.461, 1e-9), "{:?}", r.convergence_time.wc);
     assert!(close(r.convergence_time.all(), 0.461, 1e-9));
     let re = r.reconvergence_after_step.unwrap();
     assert!(close(re.wc, 0.290, 1e-9), "{:?}", re.wc);
@@ -114,26 +93,15 @@ fn step_run() -> Vec<Sample> {
     let ts = 3.0;
     run(5000, |t, s| {
         let sine = 1e-3 * (4.0 * PI * t).sin();
-        s.e1 = if t < ts - 1e-12 {
-            0.2 * (-t / 0.02).exp() + sine
-        } else {
-            0.05 * (-(t - ts) / 0.1).exp()
-        };
+        s.e1 = if t < ts - 1e-12 { 0.2 * (-t / 0.02).exp() + sine } else { 0.05 * (-(t - ts) / 0.1).exp() };
         s.x1d = 2.0 * PI * (4.0 * PI * t).sin();
-        s.x = State {
-            x1: s.x1d + s.e1,
-            ..Default::default()
-        };
+        s.x = State { x1: s.x1d + s.e1, ..Default::default() };
         s.u = 0.3 * (4.0 * PI * t).sin() + 0.01;
         if (t - 3.01).abs() < 1e-9 {
             s.u = -0.8;
         }
         s.u_law = s.u;
-        s.d = if (0.9995..1.0095).contains(&t) {
-            -0.5
-        } else {
-            1.2 + t
-        };
+        s.d = if (0.9995..1.0095).contains(&t) { -0.5 } else { 1.2 + t };
     })
 }
 
@@ -152,37 +120,21 @@ fn error_and_control_metrics_hand_computed() {
     assert!(close(r.t_max_abs_e1_after_step, 3.0, 1e-12));
     assert!(close(r.post_step_peak_abs_e1, 0.05, 1e-15));
     // Pre-step max over [2, 3): the sine's amplitude (sin(4πt) = 1 at t = 2.125).
-    assert!(
-        close(r.pre_step_max_abs_e1, 1e-3, 1e-12),
-        "{:?}",
-        r.pre_step_max_abs_e1
-    );
+    assert!(close(r.pre_step_max_abs_e1, 1e-3, 1e-12), "{:?}", r.pre_step_max_abs_e1);
     // Threshold max(1e-3, 0.1·0.05) = 5e-3; 0.05·e^(−s/0.1) ≤ 5e-3 from s = 0.1·ln 10 = 0.23026 → 0.231.
     assert!(close(r.recovery_threshold, 5e-3, 1e-15));
     assert!(close(r.recovery_time, 0.231, 1e-9), "{:?}", r.recovery_time);
     // u peaks: −0.8 spike after the step; +0.31 before it (positive half-waves are larger).
     assert_eq!(r.u_peak_after_step, Some(-0.8));
-    assert!(
-        close(r.u_peak_before_step, 0.31, 1e-9),
-        "{:?}",
-        r.u_peak_before_step
-    );
+    assert!(close(r.u_peak_before_step, 0.31, 1e-9), "{:?}", r.u_peak_before_step);
     assert_eq!(r.max_abs_u, Some(0.8));
     // RMS before over [1, 3): four whole periods of a 1 mrad sine (initial transient is 1e-22 there).
-    assert!(
-        close(r.rms_e1_before_step, 1e-3 / 2f64.sqrt(), 1e-12),
-        "{:?}",
-        r.rms_e1_before_step
-    );
+    assert!(close(r.rms_e1_before_step, 1e-3 / 2f64.sqrt(), 1e-12), "{:?}", r.rms_e1_before_step);
     // RMS after over [3, 5]: 2001 samples of 0.05·q^k, q = e^(−H/0.1): mean of squares is a
     // geometric sum.
     let q2 = (-2.0 * H / 0.1).exp();
     let expect = (0.05f64.powi(2) * (1.0 - q2.powi(2001)) / (1.0 - q2) / 2001.0).sqrt();
-    assert!(
-        close(r.rms_e1_after_step, expect, 1e-12),
-        "{:?} vs {expect}",
-        r.rms_e1_after_step
-    );
+    assert!(close(r.rms_e1_after_step, expect, 1e-12), "{:?} vs {expect}", r.rms_e1_after_step);
     assert_eq!(r.saturation_fraction, 0.0);
     // D ≤ 0 on [1, 1.01): samples 1000..=1009.
     assert_eq!(r.d_nonpositive_samples, 10);
@@ -211,26 +163,16 @@ fn recovery_needs_the_hold_and_the_log_to_cover_it() {
     assert!(close(r.recovery_time, 0.6, 1e-9), "{:?}", r.recovery_time);
 
     // The same signal cut 0.4 s after it settles: the 0.5 s hold is not covered → None.
-    let cut: Vec<Sample> = s
-        .iter()
-        .copied()
-        .filter(|x| x.t <= ts + 1.0 + 1e-9)
-        .collect();
+    let cut: Vec<Sample> = s.iter().copied().filter(|x| x.t <= ts + 1.0 + 1e-9).collect();
     let r = Report::compute(&cut, Some(ts), &cfg).unwrap();
     assert_eq!(r.recovery_time, None);
     // Exactly covered (log ends at 0.6 + 0.5 s after the step) → recovered.
-    let cut: Vec<Sample> = s
-        .iter()
-        .copied()
-        .filter(|x| x.t <= ts + 1.1 + 1e-9)
-        .collect();
+    let cut: Vec<Sample> = s.iter().copied().filter(|x| x.t <= ts + 1.1 + 1e-9).collect();
     let r = Report::compute(&cut, Some(ts), &cfg).unwrap();
     assert!(close(r.recovery_time, 0.6, 1e-9), "{:?}", r.recovery_time);
 
     // Never recovers: the error grows after the step.
-    let s = run(3000, |t, s| {
-        s.e1 = if t < ts { 1e-3 } else { 1e-3 + (t - ts) }
-    });
+    let s = run(3000, |t, s| s.e1 = if t < ts { 1e-3 } else { 1e-3 + (t - ts) });
     let r = Report::compute(&s, Some(ts), &cfg).unwrap();
     assert_eq!(r.recovery_time, None);
     assert!(close(r.max_abs_e1_after_step, 1.001, 1e-9));
@@ -263,11 +205,7 @@ fn no_step_fills_only_the_whole_run_metrics() {
         assert_eq!(v, None);
     }
     // RMS over [1, 3]: four periods plus one endpoint where sin(4π·3) ≈ 0.
-    assert!(close(
-        r.rms_e1_before_step,
-        2e-3 / 2f64.sqrt() * (2000.0f64 / 2001.0).sqrt(),
-        1e-10
-    ));
+    assert!(close(r.rms_e1_before_step, 2e-3 / 2f64.sqrt() * (2000.0f64 / 2001.0).sqrt(), 1e-10));
     assert!(close(r.max_abs_e1, 2e-3, 1e-12));
     assert_eq!(r.saturation_fraction, 1.0);
     assert_eq!(r.convergence_time.all(), Some(0.0));
@@ -278,51 +216,29 @@ fn saturation_fraction_counts_samples_at_the_limit() {
     // Chatter: ±10 V on every other sample for the first 1000 of 2001 samples.
     let s = run(2000, |t, s| {
         let k = (t / H).round() as i64;
-        s.u = if k < 1000 {
-            if k % 2 == 0 { 10.0 } else { -10.0 }
-        } else {
-            0.5
-        };
+        s.u = if k < 1000 { if k % 2 == 0 { 10.0 } else { -10.0 } } else { 0.5 };
     });
     let r = Report::compute(&s, None, &ReportConfig::default()).unwrap();
     assert_eq!(r.saturation_fraction, 1000.0 / 2001.0);
-    let cfg = ReportConfig {
-        u_limit: 0.5,
-        ..Default::default()
-    };
-    assert_eq!(
-        Report::compute(&s, None, &cfg).unwrap().saturation_fraction,
-        1.0
-    );
+    let cfg = ReportConfig { u_limit: 0.5, ..Default::default() };
+    assert_eq!(Report::compute(&s, None, &cfg).unwrap().saturation_fraction, 1.0);
 }
 
 #[test]
 fn edge_cases_are_errors_not_panics() {
     let cfg = ReportConfig::default();
-    assert!(matches!(
-        Report::compute(&[], None, &cfg),
-        Err(ReportError::Empty)
-    ));
-    assert!(matches!(
-        Report::compute(&[], Some(1.0), &cfg),
-        Err(ReportError::Empty)
-    ));
+    assert!(matches!(Report::compute(&[], None, &cfg), Err(ReportError::Empty)));
+    assert!(matches!(Report::compute(&[], Some(1.0), &cfg), Err(ReportError::Empty)));
 
     let mut s = run(100, |_, _| {});
     s[50].t = f64::NAN;
     let e = Report::compute(&s, None, &cfg).unwrap_err();
-    assert!(
-        matches!(e, ReportError::NonFiniteTime { index: 50, .. }),
-        "{e}"
-    );
+    assert!(matches!(e, ReportError::NonFiniteTime { index: 50, .. }), "{e}");
 
     let mut s = run(100, |_, _| {});
     s[60].t = 0.01;
     let e = Report::compute(&s, None, &cfg).unwrap_err();
-    assert!(
-        matches!(e, ReportError::TimeDecreasing { index: 60, .. }),
-        "{e}"
-    );
+    assert!(matches!(e, ReportError::TimeDecreasing { index: 60, .. }), "{e}");
     assert!(e.to_string().contains("sample 60"), "{e}");
 
     let s = run(100, |_, _| {});
@@ -333,14 +249,8 @@ fn edge_cases_are_errors_not_panics() {
     for bad in [
         ReportConfig { band: -0.1, ..cfg },
         ReportConfig { window: 0.0, ..cfg },
-        ReportConfig {
-            hold: f64::NAN,
-            ..cfg
-        },
-        ReportConfig {
-            u_limit: 0.0,
-            ..cfg
-        },
+        ReportConfig { hold: f64::NAN, ..cfg },
+        ReportConfig { u_limit: 0.0, ..cfg },
     ] {
         let e = Report::compute(&s, None, &bad).unwrap_err();
         assert!(matches!(e, ReportError::BadConfig { .. }), "{e}");
@@ -368,10 +278,7 @@ fn non_finite_values_are_flagged_not_fatal() {
     assert_eq!(r.nonfinite_samples, 500);
     assert!(close(r.first_nonfinite_t, 1.501, 1e-12));
     assert_eq!(r.max_abs_e1, Some(1e-3));
-    assert_eq!(
-        r.convergence_time.wa, None,
-        "an infinite estimate is out of the band"
-    );
+    assert_eq!(r.convergence_time.wa, None, "an infinite estimate is out of the band");
     let v: serde_json::Value = serde_json::from_str(&r.to_json().unwrap()).unwrap();
     assert!((v["first_nonfinite_t"].as_f64().unwrap() - 1.501).abs() < 1e-12);
 }
@@ -381,8 +288,7 @@ fn report_json_has_every_metric() {
     let r = Report::compute(&step_run(), Some(3.0), &ReportConfig::default()).unwrap();
     let path = tmp("report.json");
     r.write_json(&path).unwrap();
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     for key in [
         "convergence_time",
         "reconvergence_after_step",
@@ -407,46 +313,21 @@ fn report_json_has_every_metric() {
 #[test]
 fn table_sets_runs_beside_the_paper() {
     let a = Report::compute(&step_run(), Some(3.0), &ReportConfig::default()).unwrap();
-    let b = Report::compute(
-        &run(2000, |_, s| s.u = 10.0),
-        None,
-        &ReportConfig::default(),
-    )
-    .unwrap();
+    let b = Report::compute(&run(2000, |_, s| s.u = 10.0), None, &ReportConfig::default()).unwrap();
     let t = report::table(&[("adaptive", &a), ("non-adaptive", &b)]);
     println!("{t}");
     let lines: Vec<&str> = t.lines().take_while(|l| l.starts_with('|')).collect();
     assert!(lines.len() > 20);
     let width = lines[0].chars().count();
-    assert!(
-        lines.iter().all(|l| l.chars().count() == width),
-        "columns are aligned"
-    );
-    assert!(
-        lines[0].contains("paper")
-            && lines[0].contains("adaptive")
-            && lines[0].contains("non-adaptive")
-    );
-    for needle in [
-        "π/40 ≈ 0.0785",
-        "| 0.07 ",
-        "−0.34",
-        "0.2310",
-        "-0.8000",
-        "100.0",
-        "≈ 1",
-        "±5 %",
-        "in 1 s after",
-    ] {
+    assert!(lines.iter().all(|l| l.chars().count() == width), "columns are aligned");
+    assert!(lines[0].contains("paper") && lines[0].contains("adaptive") && lines[0].contains("non-adaptive"));
+    for needle in ["π/40 ≈ 0.0785", "| 0.07 ", "−0.34", "0.2310", "-0.8000", "100.0", "≈ 1", "±5 %", "in 1 s after"]
+    {
         assert!(t.contains(needle), "table lacks {needle}:\n{t}");
     }
     let row = lines.iter().find(|l| l.contains("recovery time")).unwrap();
     let cells: Vec<&str> = row.split('|').map(str::trim).collect();
-    assert_eq!(
-        cells,
-        ["", "recovery time [s]", "0.07", "0.2310", "—", ""],
-        "{row}"
-    );
+    assert_eq!(cells, ["", "recovery time [s]", "0.07", "0.2310", "—", ""], "{row}");
     // Every row has the same number of cells (no stray '|' inside a cell).
     assert!(lines.iter().all(|l| l.matches('|').count() == 5), "{t}");
     assert!(t.contains("Windows:"));
@@ -473,19 +354,15 @@ fn csv_header_is_exact() {
     record::write_csv(&path, &step_run()[..3]).unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
     let header = text.lines().next().unwrap();
-    assert!(header.starts_with(
-        "t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc"
-    ));
-    assert_eq!(
-        header,
-        "t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc,u_law,d"
-    );
+    assert!(header.starts_with("t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc"));
+    assert_eq!(header, "t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc,u_law,d");
     assert_eq!(header, CSV_COLUMNS.join(","));
     assert_eq!(text.lines().count(), 4);
     assert!(
-        text.lines().nth(1).unwrap().starts_with(
-            "0,0.2,0,0,0,0,0.2,0.01,30,2,2,463000,14,420,30,2,2,463000,14,420,0.01,1.2"
-        )
+        text.lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("0,0.2,0,0,0,0,0.2,0.01,30,2,2,463000,14,420,30,2,2,463000,14,420,0.01,1.2")
     );
 }
 
@@ -522,13 +399,7 @@ fn csv_round_trip_is_bit_exact_and_the_report_identical() {
     for (a, b) in s.iter().zip(&back) {
         let (ra, rb) = (a.to_row(), b.to_row());
         for k in 0..22 {
-            assert_eq!(
-                ra[k].to_bits(),
-                rb[k].to_bits(),
-                "column {} of t = {}",
-                CSV_COLUMNS[k],
-                a.t
-            );
+            assert_eq!(ra[k].to_bits(), rb[k].to_bits(), "column {} of t = {}", CSV_COLUMNS[k], a.t);
         }
     }
     let cfg = ReportConfig::default();
@@ -566,43 +437,18 @@ fn csv_errors_name_row_and_column() {
     let bad = lines.join("\n");
     let e = record::read_csv_from(bad.as_bytes()).unwrap_err();
     match &e {
-        RecordError::Parse {
-            row,
-            line,
-            column,
-            column_index,
-            value,
-            ..
-        } => {
-            assert_eq!(
-                (*row, *line, *column, *column_index, value.as_str()),
-                (3, 4, "x3", 4, "1.2.3")
-            );
+        RecordError::Parse { row, line, column, column_index, value, .. } => {
+            assert_eq!((*row, *line, *column, *column_index, value.as_str()), (3, 4, "x3", 4, "1.2.3"));
         }
         other => panic!("{other}"),
     }
-    assert_eq!(
-        e.to_string(),
-        "<reader>:4: row 3, column 4 `x3`: `1.2.3` is not a number"
-    );
+    assert_eq!(e.to_string(), "<reader>:4: row 3, column 4 `x3`: `1.2.3` is not a number");
 
     // A short row.
     let mut short = lines.clone();
     short[2] = "0.001,1,2".into();
     let e = record::read_csv_from(short.join("\n").as_bytes()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            RecordError::FieldCount {
-                row: 2,
-                line: 3,
-                expected: 22,
-                found: 3,
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, RecordError::FieldCount { row: 2, line: 3, expected: 22, found: 3, .. }), "{e}");
 
     // An empty field.
     let mut empty = lines.clone();
@@ -610,48 +456,19 @@ fn csv_errors_name_row_and_column() {
     fields[1] = "";
     empty[1] = fields.join(",");
     let e = record::read_csv_from(empty.join("\n").as_bytes()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            RecordError::Parse {
-                row: 1,
-                column: "x1",
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, RecordError::Parse { row: 1, column: "x1", .. }), "{e}");
 
     // Missing and duplicated columns.
     let e = record::read_csv_from(text.replacen("u_law", "ulaw", 1).as_bytes()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            RecordError::MissingColumn {
-                column: "u_law",
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, RecordError::MissingColumn { column: "u_law", .. }), "{e}");
     let e = record::read_csv_from(text.replacen(",d\n", ",t\n", 1).as_bytes()).unwrap_err();
-    assert!(
-        matches!(e, RecordError::DuplicateColumn { column: "t", .. }),
-        "{e}"
-    );
+    assert!(matches!(e, RecordError::DuplicateColumn { column: "t", .. }), "{e}");
     let e = record::read_csv_from(&b""[..]).unwrap_err();
-    assert!(
-        matches!(e, RecordError::MissingColumn { column: "t", .. }),
-        "{e}"
-    );
+    assert!(matches!(e, RecordError::MissingColumn { column: "t", .. }), "{e}");
 
     // A file that is not there, and a file that is not UTF-8.
     let e = record::read_csv("/nonexistent-dir/timeseries.csv").unwrap_err();
-    assert!(
-        matches!(e, RecordError::Io { .. })
-            && e.to_string().starts_with("/nonexistent-dir/timeseries.csv"),
-        "{e}"
-    );
+    assert!(matches!(e, RecordError::Io { .. }) && e.to_string().starts_with("/nonexistent-dir/timeseries.csv"), "{e}");
     let mut binary = text.clone().into_bytes();
     binary.extend_from_slice(b"\xff\xfe,1\n");
     assert!(record::read_csv_from(binary.as_slice()).is_err());
@@ -677,10 +494,5 @@ fn csv_reader_accepts_reordered_and_extra_columns() {
     let back = record::read_csv_from(moved.join("\r\n").as_bytes()).unwrap();
     assert_eq!(back, s[..5].to_vec());
     assert!(record::read_csv_from(text.as_bytes()).unwrap().len() == 5);
-    assert!(
-        record::read_csv_from(format!("{text}\n\n").as_bytes())
-            .unwrap()
-            .len()
-            == 5
-    );
+    assert!(record::read_csv_from(format!("{text}\n\n").as_bytes()).unwrap().len() == 5);
 }

@@ -4,8 +4,7 @@
 use approx::assert_relative_eq;
 use controller::Gains;
 use sim::scenario::{
-    BENCH_TOML, ControllerMode, ReferenceSpec, Scenario, ScenarioError, bundled_names,
-    model_params, sampling_criterion,
+    BENCH_TOML, ControllerMode, ReferenceSpec, Scenario, ScenarioError, bundled_names, model_params, sampling_criterion,
 };
 use sim::signals::Waveform;
 
@@ -25,14 +24,8 @@ const HEAD: &str = "name = \"t\"\ndescription = \"d\"\nduration = 1.0\n";
 #[test]
 fn every_bundled_scenario_loads() {
     let names = bundled_names();
-    for n in [
-        "paper-adaptive",
-        "paper-adaptive-noisy",
-        "paper-nonadaptive",
-        "paper-gains",
-        "beta-drop",
-        "supply-drop",
-    ] {
+    for n in ["paper-adaptive", "paper-adaptive-noisy", "paper-nonadaptive", "paper-gains", "beta-drop", "supply-drop"]
+    {
         assert!(names.contains(&n), "{n} not bundled");
     }
     for n in names {
@@ -50,11 +43,7 @@ fn physical_to_model_conversion() {
     let s = load("paper-adaptive");
     let (p, k) = model_params(&s.physical);
     assert_relative_eq!(p.pa, 4.63e5, max_relative = 1e-3);
-    assert_relative_eq!(
-        p.pa,
-        2.0 * 7000.0 * 0.61 / (20.0 * 8.5e-7f64.sqrt()),
-        max_relative = 1e-12
-    );
+    assert_relative_eq!(p.pa, 2.0 * 7000.0 * 0.61 / (20.0 * 8.5e-7f64.sqrt()), max_relative = 1e-12);
     assert_relative_eq!(p.pb, 14.0, max_relative = 1e-12);
     assert_relative_eq!(p.pc, 420.0, max_relative = 1e-12);
     assert_relative_eq!(p.wa, 30.0, max_relative = 1e-12);
@@ -77,24 +66,8 @@ fn paper_adaptive_is_the_papers_experiment() {
     assert_eq!(s.output_every(), 10);
     assert_eq!(s.steps(), 200_000);
     assert_eq!(s.controller.mode, ControllerMode::Adaptive);
-    assert_eq!(
-        s.controller.gains,
-        Gains {
-            rho1: 50.0,
-            rho2: 150.0,
-            rho3: 2000.0,
-            rho4: 1.5e-4
-        }
-    );
-    assert_eq!(
-        s.controller.paper_gains,
-        Gains {
-            rho1: 50.0,
-            rho2: 150.0,
-            rho3: 40.0,
-            rho4: 0.001
-        }
-    );
+    assert_eq!(s.controller.gains, Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 });
+    assert_eq!(s.controller.paper_gains, Gains { rho1: 50.0, rho2: 150.0, rho3: 40.0, rho4: 0.001 });
     assert_eq!((s.controller.u_min, s.controller.u_max), (-10.0, 10.0));
     match &s.reference {
         ReferenceSpec::Sine(sine) => {
@@ -121,16 +94,8 @@ fn overrides_take_effect() {
 
     let na = load("paper-nonadaptive");
     assert_eq!(na.controller.mode, ControllerMode::Fixed);
-    assert_relative_eq!(
-        na.controller.estimates.pa,
-        0.5 * na.nominal.pa,
-        max_relative = 1e-12
-    );
-    assert_relative_eq!(
-        na.controller.estimates.wa,
-        na.nominal.wa,
-        max_relative = 1e-12
-    );
+    assert_relative_eq!(na.controller.estimates.pa, 0.5 * na.nominal.pa, max_relative = 1e-12);
+    assert_relative_eq!(na.controller.estimates.wa, na.nominal.wa, max_relative = 1e-12);
     assert!(na.dither.is_none());
     match &na.reference {
         ReferenceSpec::Sine(s) => {
@@ -144,20 +109,13 @@ fn overrides_take_effect() {
     assert_eq!(pg.controller.gains, pg.controller.paper_gains);
 
     let b = load("beta-drop");
-    assert_relative_eq!(
-        b.plant.truth_at(10.0).pa,
-        0.75 * b.nominal.pa,
-        max_relative = 1e-12
-    );
+    assert_relative_eq!(b.plant.truth_at(10.0).pa, 0.75 * b.nominal.pa, max_relative = 1e-12);
     assert_relative_eq!(b.plant.truth_at(20.0).pc, 0.5 * 420.0, max_relative = 1e-12);
     assert_eq!(b.plant.truth_at(15.0).wc, 2.0, "load step removed");
 
     let sd = load("supply-drop");
     assert_relative_eq!(sd.plant.known_at(6.0).ps, 56.0, max_relative = 1e-12);
-    assert_eq!(
-        sd.controller.known.ps, 70.0,
-        "the controller keeps the nominal Ps"
-    );
+    assert_eq!(sd.controller.known.ps, 70.0, "the controller keeps the nominal Ps");
 
     // an inline scenario overriding bench numbers
     let text = format!(
@@ -169,20 +127,10 @@ fn overrides_take_effect() {
     assert_eq!(s.nominal.wa, 30.0, "untouched numbers stay the bench's");
     assert_eq!(s.output_every(), 5);
     assert_eq!(s.plant.friction_load_coupling, 0.0);
-    assert_relative_eq!(
-        s.identifier.initial.pa,
-        0.5 * s.nominal.pa,
-        max_relative = 1e-12
-    );
+    assert_relative_eq!(s.identifier.initial.pa, 0.5 * s.nominal.pa, max_relative = 1e-12);
     match &s.reference {
-        ReferenceSpec::Filtered {
-            waveform: Waveform::Steps { initial, steps },
-            omega,
-        } => {
-            assert_eq!(
-                (*initial, steps.as_slice(), *omega),
-                (0.0, &[(0.1, 1.0)][..], 40.0)
-            );
+        ReferenceSpec::Filtered { waveform: Waveform::Steps { initial, steps }, omega } => {
+            assert_eq!((*initial, steps.as_slice(), *omega), (0.0, &[(0.1, 1.0)][..], 40.0));
         }
         other => panic!("{other:?}"),
     }
@@ -205,9 +153,7 @@ fn initial_state_on_the_reference_or_given() {
     .expect("parse");
     assert_eq!(t.x0.to_array(), [0.1, 0.0, 1.0, 0.0]);
     assert!(!t.plant.pressure_limit);
-    match parse(&format!(
-        "{HEAD}[sim]\nstart_on_reference = false\ninitial_state = [0.0, 0.0, 90.0, 0.0]\n"
-    )) {
+    match parse(&format!("{HEAD}[sim]\nstart_on_reference = false\ninitial_state = [0.0, 0.0, 90.0, 0.0]\n")) {
         Err(ScenarioError::Invalid { line, key, .. }) => {
             assert_eq!((line, key.as_str()), (6, "sim.initial_state"))
         }
@@ -225,11 +171,7 @@ fn sampling_criterion_numbers() {
     assert_relative_eq!(c.omega_n, 1060.0, max_relative = 0.01);
     assert_relative_eq!(c.damping, 0.94, max_relative = 0.01);
     let p = s.sampling_check_for(&s.controller.paper_gains);
-    assert!(
-        (1.0 / p.margin - 469.0).abs() < 5.0,
-        "paper violation {}",
-        1.0 / p.margin
-    );
+    assert!((1.0 / p.margin - 469.0).abs() < 5.0, "paper violation {}", 1.0 / p.margin);
     assert_relative_eq!(p.omega_n, 19_400.0, max_relative = 0.01);
     assert!(p.damping < 0.0011);
     let w = p.warning.expect("paper gains warn");
@@ -237,12 +179,7 @@ fn sampling_criterion_numbers() {
     // the paper-gains scenario warns by itself
     assert!(load("paper-gains").sampling_check().warning.is_some());
     // the bare function
-    let g = Gains {
-        rho1: 1.0,
-        rho2: 1.0,
-        rho3: 1.0,
-        rho4: 1.0,
-    };
+    let g = Gains { rho1: 1.0, rho2: 1.0, rho3: 1.0, rho4: 1.0 };
     let c = sampling_criterion(&g, 10.0, 0.01);
     assert_relative_eq!(c.margin, 4.0 / (100.0 * 0.01));
 }
@@ -251,21 +188,9 @@ fn toml_err(text: &str) -> (usize, usize, String, String) {
     match parse(text) {
         Err(e @ ScenarioError::Toml { .. }) => {
             let shown = e.to_string();
-            let ScenarioError::Toml {
-                file,
-                line,
-                col,
-                key,
-                message,
-            } = e
-            else {
-                unreachable!()
-            };
+            let ScenarioError::Toml { file, line, col, key, message } = e else { unreachable!() };
             assert_eq!(file, "test.toml");
-            assert!(
-                shown.starts_with(&format!("test.toml:{line}:{col}: key `{key}`")),
-                "{shown}"
-            );
+            assert!(shown.starts_with(&format!("test.toml:{line}:{col}: key `{key}`")), "{shown}");
             (line, col, key, message)
         }
         Err(e) => panic!("expected a TOML error, got {e}"),
@@ -275,9 +200,7 @@ fn toml_err(text: &str) -> (usize, usize, String, String) {
 
 #[test]
 fn unknown_key_names_line_and_key() {
-    let (line, col, key, msg) = toml_err(&format!(
-        "{HEAD}[reference]\nfrequency = 1.0\nfrequncy = 2.0\n"
-    ));
+    let (line, col, key, msg) = toml_err(&format!("{HEAD}[reference]\nfrequency = 1.0\nfrequncy = 2.0\n"));
     assert_eq!((line, col), (6, 1));
     assert_eq!(key, "reference.frequncy");
     assert!(msg.contains("unknown field"), "{msg}");
@@ -309,8 +232,7 @@ fn wrong_type_names_line_and_key() {
 
 #[test]
 fn missing_required_value_names_line_and_key() {
-    let (line, _, key, msg) =
-        toml_err("name = \"t\"\ndescription = \"d\"\n[sim]\nsample_time = 1e-4\n");
+    let (line, _, key, msg) = toml_err("name = \"t\"\ndescription = \"d\"\n[sim]\nsample_time = 1e-4\n");
     assert_eq!(key, "duration");
     assert_eq!(line, 1);
     assert!(msg.contains("missing field"), "{msg}");
@@ -318,17 +240,8 @@ fn missing_required_value_names_line_and_key() {
     match parse(&format!("{HEAD}[reference]\nkind = \"csv\"\n")) {
         Err(e @ ScenarioError::Invalid { .. }) => {
             let shown = e.to_string();
-            let ScenarioError::Invalid {
-                file, line, key, ..
-            } = e
-            else {
-                unreachable!()
-            };
-            assert_eq!(
-                (file.as_str(), line, key.as_str()),
-                ("test.toml", 4, "reference.csv"),
-                "{shown}"
-            );
+            let ScenarioError::Invalid { file, line, key, .. } = e else { unreachable!() };
+            assert_eq!((file.as_str(), line, key.as_str()), ("test.toml", 4, "reference.csv"), "{shown}");
             assert!(shown.contains("missing required value"), "{shown}");
         }
         other => panic!("{other:?}"),
@@ -338,27 +251,14 @@ fn missing_required_value_names_line_and_key() {
 #[test]
 fn out_of_range_values_name_line_and_key() {
     match parse(&format!("{HEAD}[sim]\n\nsample_time = -1e-4\n")) {
-        Err(ScenarioError::Invalid {
-            file,
-            line,
-            col,
-            key,
-            message,
-        }) => {
-            assert_eq!(
-                (file.as_str(), line, col, key.as_str()),
-                ("test.toml", 6, 1, "sim.sample_time")
-            );
+        Err(ScenarioError::Invalid { file, line, col, key, message }) => {
+            assert_eq!((file.as_str(), line, col, key.as_str()), ("test.toml", 6, 1, "sim.sample_time"));
             assert!(message.contains("> 0"), "{message}");
         }
         other => panic!("{other:?}"),
     }
-    match parse(&format!(
-        "{HEAD}[load]\npoints = [[2.0, 1.0], [1.0, 3.0]]\n"
-    )) {
-        Err(ScenarioError::Invalid {
-            line, key, message, ..
-        }) => {
+    match parse(&format!("{HEAD}[load]\npoints = [[2.0, 1.0], [1.0, 3.0]]\n")) {
+        Err(ScenarioError::Invalid { line, key, message, .. }) => {
             assert_eq!((line, key.as_str()), (5, "load.points"), "{message}");
         }
         other => panic!("{other:?}"),
@@ -389,19 +289,13 @@ fn files_by_path_and_unknown_names() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     std::fs::write(dir.join("ref.csv"), "t,value\n0,0\n0.5,1\n1,1\n").expect("write csv");
     let path = dir.join("csv.toml");
-    std::fs::write(
-        &path,
-        format!("{HEAD}[reference]\nkind = \"csv\"\ncsv = \"ref.csv\"\nprefilter_omega = 30.0\n"),
-    )
-    .expect("write scenario");
+    std::fs::write(&path, format!("{HEAD}[reference]\nkind = \"csv\"\ncsv = \"ref.csv\"\nprefilter_omega = 30.0\n"))
+        .expect("write scenario");
     let p = path.to_str().expect("utf-8 path");
     let s = load(p);
     assert_eq!(s.origin, p);
     match &s.reference {
-        ReferenceSpec::Filtered {
-            waveform: Waveform::Table(t),
-            omega,
-        } => {
+        ReferenceSpec::Filtered { waveform: Waveform::Table(t), omega } => {
             assert_eq!(t.points().len(), 3);
             assert_eq!(*omega, 30.0);
         }
@@ -409,17 +303,10 @@ fn files_by_path_and_unknown_names() {
     }
     // a bad file names itself
     let bad = dir.join("bad.toml");
-    std::fs::write(
-        &bad,
-        format!("{HEAD}[noise]\nsigma = [0.0, 0.0, 0.0, \"x\"]\n"),
-    )
-    .expect("write");
+    std::fs::write(&bad, format!("{HEAD}[noise]\nsigma = [0.0, 0.0, 0.0, \"x\"]\n")).expect("write");
     let e = Scenario::load(bad.to_str().expect("utf-8")).unwrap_err();
     let shown = e.to_string();
-    assert!(
-        shown.starts_with(&format!("{}:5:", bad.display())),
-        "{shown}"
-    );
+    assert!(shown.starts_with(&format!("{}:5:", bad.display())), "{shown}");
     assert!(shown.contains("noise.sigma"), "{shown}");
     // a CSV with a bad line: the error names the CSV file and line
     std::fs::write(dir.join("ref.csv"), "t,value\n0,0\n0.5,x\n").expect("write csv");
@@ -434,10 +321,7 @@ fn files_by_path_and_unknown_names() {
         }
         other => panic!("{other:?}"),
     }
-    assert!(matches!(
-        Scenario::load("missing/dir/x.toml"),
-        Err(ScenarioError::Io { .. })
-    ));
+    assert!(matches!(Scenario::load("missing/dir/x.toml"), Err(ScenarioError::Io { .. })));
 }
 
 #[test]
@@ -453,9 +337,7 @@ fn bench_file_documents_every_number() {
             let is_number = v.starts_with(|c: char| c.is_ascii_digit() || c == '-' || c == '[');
             if is_number && !v.starts_with("[]") {
                 assert!(
-                    ["[paper", "[law.md]", "[assumed]"]
-                        .iter()
-                        .any(|t| l.contains(t)),
+                    ["[paper", "[law.md]", "[assumed]"].iter().any(|t| l.contains(t)),
                     "bench.toml line {} has a number without a source: {l}",
                     i + 1
                 );

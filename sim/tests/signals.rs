@@ -2,9 +2,7 @@
 
 use approx::assert_relative_eq;
 use controller::Reference;
-use sim::signals::{
-    Base, Dither, Filtered, Prefilter, ReferenceGenerator, SignalError, Sine, Table, Waveform,
-};
+use sim::signals::{Base, Dither, Filtered, Prefilter, ReferenceGenerator, SignalError, Sine, Table, Waveform};
 
 fn arr(r: &Reference) -> [f64; 5] {
     r.to_array()
@@ -18,14 +16,8 @@ fn sine_derivatives_match_finite_differences() {
         let (m, c, p) = (arr(&s.at(t - h)), arr(&s.at(t)), arr(&s.at(t + h)));
         for k in 0..4 {
             let fd = (p[k] - m[k]) / (2.0 * h);
-            let scale =
-                2.0 * std::f64::consts::PI * (4.0 * std::f64::consts::PI).powi(k as i32 + 1);
-            assert!(
-                (fd - c[k + 1]).abs() < 1e-6 * scale,
-                "t={t} r{}: fd {fd} vs {}",
-                k + 1,
-                c[k + 1]
-            );
+            let scale = 2.0 * std::f64::consts::PI * (4.0 * std::f64::consts::PI).powi(k as i32 + 1);
+            assert!((fd - c[k + 1]).abs() < 1e-6 * scale, "t={t} r{}: fd {fd} vs {}", k + 1, c[k + 1]);
         }
     }
     let r = s.at(0.125); // quarter period of 2 Hz
@@ -53,14 +45,7 @@ fn prefilter_step_response_is_exact_monotone_and_reaches_the_step() {
     let omega = 20.0;
     let h = 1e-3;
     let ts = 0.1;
-    let mut f = Filtered::new(
-        Waveform::Steps {
-            initial: 0.0,
-            steps: vec![(ts, 1.0)],
-        },
-        omega,
-    )
-    .expect("filter");
+    let mut f = Filtered::new(Waveform::Steps { initial: 0.0, steps: vec![(ts, 1.0)] }, omega).expect("filter");
     let mut prev = f.reference().r0;
     assert_eq!(prev, 0.0);
     let mut max = 0.0f64;
@@ -68,12 +53,7 @@ fn prefilter_step_response_is_exact_monotone_and_reaches_the_step() {
         f.advance(h);
         let r = f.reference();
         let t = f.time();
-        assert!(
-            (r.r0 - step5(omega, t - ts)).abs() < 1e-12,
-            "t={t}: {} vs {}",
-            r.r0,
-            step5(omega, t - ts)
-        );
+        assert!((r.r0 - step5(omega, t - ts)).abs() < 1e-12, "t={t}: {} vs {}", r.r0, step5(omega, t - ts));
         assert!(r.r0 >= prev - 1e-15, "not monotone at t={t}");
         assert!(r.r1 >= -1e-12, "negative slope at t={t}");
         max = max.max(r.r0);
@@ -88,10 +68,7 @@ fn prefilter_derivatives_match_finite_differences() {
     // r_k over one step must equal the integral of r_{k+1}: Simpson on a fine grid
     let omega = 30.0;
     let h = 1e-4;
-    let wf = Waveform::Steps {
-        initial: 0.5,
-        steps: vec![(0.05, 1.5), (0.2, -1.0)],
-    };
+    let wf = Waveform::Steps { initial: 0.5, steps: vec![(0.05, 1.5), (0.2, -1.0)] };
     let mut f = Filtered::new(wf, omega).expect("filter");
     let mut rs = vec![arr(&f.reference())];
     for _ in 0..4000 {
@@ -118,16 +95,8 @@ fn prefilter_derivatives_match_finite_differences() {
 #[test]
 fn prefilter_follows_a_ramp_with_lag_five_over_omega() {
     let omega = 50.0;
-    let mut f = Filtered::new(
-        Waveform::Ramp {
-            initial: 0.0,
-            start: 0.0,
-            slope: 2.0,
-            stop: None,
-        },
-        omega,
-    )
-    .expect("filter");
+    let mut f =
+        Filtered::new(Waveform::Ramp { initial: 0.0, start: 0.0, slope: 2.0, stop: None }, omega).expect("filter");
     for _ in 0..1000 {
         f.advance(1e-3);
     }
@@ -135,10 +104,7 @@ fn prefilter_follows_a_ramp_with_lag_five_over_omega() {
     // steady-state lag of five lags: 5/ω
     assert_relative_eq!(r.r0, 2.0 * (1.0 - 5.0 / omega), max_relative = 1e-9);
     assert_relative_eq!(r.r1, 2.0, max_relative = 1e-9);
-    assert!(
-        r.r2.abs() < 1e-6 && r.r3.abs() < 1e-4 && r.r4.abs() < 1e-2,
-        "{r:?}"
-    );
+    assert!(r.r2.abs() < 1e-6 && r.r3.abs() < 1e-4 && r.r4.abs() < 1e-2, "{r:?}");
 }
 
 #[test]
@@ -175,10 +141,7 @@ fn dither_rms_and_derivatives() {
         prev = cur;
     }
     let got = (sq / n as f64).sqrt();
-    eprintln!(
-        "dither: RMS {got:.4e} (target {rms:.1e}), input σ {:.4e}",
-        d.input_sigma()
-    );
+    eprintln!("dither: RMS {got:.4e} (target {rms:.1e}), input σ {:.4e}", d.input_sigma());
     assert!((got / rms - 1.0).abs() < 0.08, "dither RMS {got} vs {rms}");
     // trapezoid error is h³/12·r_{k+3}; for r4 (r6 ≈ ω²·r4) that is a few % of h·r4
     let tol = [0.02, 0.02, 0.02, 0.1];
@@ -209,18 +172,11 @@ fn dither_rms_and_derivatives() {
         }
     }
     for (k, w) in worst_fine.iter().enumerate() {
-        assert!(
-            *w < 1e-4,
-            "r{}: central-difference mismatch {w} (relative to RMS)",
-            k + 1
-        );
+        assert!(*w < 1e-4, "r{}: central-difference mismatch {w} (relative to RMS)", k + 1);
     }
     // each derivative is ≈ ω times the previous one (the five-lag spectrum)
     let r4 = (rms_k[4] / n as f64).sqrt();
-    assert!(
-        r4 > 0.3 * rms * omega.powi(4) && r4 < 3.0 * rms * omega.powi(4),
-        "r4 RMS {r4}"
-    );
+    assert!(r4 > 0.3 * rms * omega.powi(4) && r4 < 3.0 * rms * omega.powi(4), "r4 RMS {r4}");
 }
 
 #[test]
@@ -280,18 +236,9 @@ fn csv_table_parses_and_interpolates() {
 
 fn csv_err(text: &str) -> (u64, String) {
     match Table::from_csv_str(text, "ref.csv") {
-        Err(SignalError::Csv {
-            source,
-            line,
-            message,
-        }) => {
+        Err(SignalError::Csv { source, line, message }) => {
             assert_eq!(source, "ref.csv");
-            let shown = SignalError::Csv {
-                source: source.clone(),
-                line,
-                message: message.clone(),
-            }
-            .to_string();
+            let shown = SignalError::Csv { source: source.clone(), line, message: message.clone() }.to_string();
             assert!(shown.starts_with(&format!("ref.csv:{line}:")), "{shown}");
             (line, message)
         }

@@ -19,11 +19,7 @@ pub fn derive_file(path: &std::path::Path) -> Derived {
 
 /// Symbol values in arena order from (name, value) pairs; missing names are NaN.
 pub fn env(d: &Derived, vals: &[(&str, f64)]) -> Vec<f64> {
-    d.arena
-        .symbols()
-        .iter()
-        .map(|s| vals.iter().find(|(n, _)| n == s).map(|v| v.1).unwrap_or(f64::NAN))
-        .collect()
+    d.arena.symbols().iter().map(|s| vals.iter().find(|(n, _)| n == s).map(|v| v.1).unwrap_or(f64::NAN)).collect()
 }
 
 pub struct Eval {
