@@ -59,7 +59,17 @@ fn operand(n: &Names, prog: &Program, o: &Operand) -> TokenStream {
     }
 }
 
-fn body(n: &Names, prog: &Program) -> TokenStream {
+/// Where the emitted code takes sqrt, exp, |·| and copysign from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Math {
+    /// `f64` methods (`z.sqrt()`): std.
+    #[default]
+    Std,
+    /// `libm::sqrt(z)`, …: core only, for `#![no_std]` crates that depend on `libm`.
+    Libm,
+}
+
+fn body(n: &Names, prog: &Program, math: Math) -> TokenStream {
     let lets = prog.instrs.iter().map(|ins| {
         let dst = n.temp(prog, ins.dst);
         let o = |x: &Operand| operand(n, prog, x);
@@ -86,12 +96,23 @@ fn body(n: &Names, prog: &Program) -> TokenStream {
             }
             Op::Call(f, a) => {
                 let a = o(a);
-                let m = format_ident!("{}", f.table().name);
-                quote!(#a.#m())
+                match (math, f.table().libm) {
+                    (Math::Libm, Some(name)) => {
+                        let m = format_ident!("{}", name);
+                        quote!(libm::#m(#a))
+                    }
+                    _ => {
+                        let m = format_ident!("{}", f.table().name);
+                        quote!(#a.#m())
+                    }
+                }
             }
             Op::Abs(a) => {
                 let a = o(a);
-                quote!(#a.abs())
+                match math {
+                    Math::Std => quote!(#a.abs()),
+                    Math::Libm => quote!(libm::fabs(#a)),
+                }
             }
             Op::CopySign(a, b) => {
                 // A literal sign source needs no parentheses inside the call.
@@ -103,7 +124,10 @@ fn body(n: &Names, prog: &Program) -> TokenStream {
                     _ => o(b),
                 };
                 let a = o(a);
-                quote!(#a.copysign(#b))
+                match math {
+                    Math::Std => quote!(#a.copysign(#b)),
+                    Math::Libm => quote!(libm::copysign(#a, #b)),
+                }
             }
             Op::NonNeg(a, strict) => {
                 let a = o(a);
@@ -137,6 +161,7 @@ pub fn emit(
     law: &Program,
     plant: &Program,
     law_derived: &Law,
+    math: Math,
 ) -> String {
     let n = Names::new(symbols);
     let order = model.order();
@@ -186,8 +211,8 @@ pub fn emit(
         }
         None => quote!(true),
     };
-    let law_body = body(&n, law);
-    let plant_body = body(&n, plant);
+    let law_body = body(&n, law, math);
+    let plant_body = body(&n, plant, math);
     let f: Vec<TokenStream> = (1..=ns).map(|i| out(&format!("f{i}"), plant)).collect();
     let _ = plant_domain;
 

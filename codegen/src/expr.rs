@@ -49,6 +49,8 @@ pub enum Func {
 pub struct FuncInfo {
     /// Name in model files and in emitted code (as a method: `z.sqrt()`).
     pub name: &'static str,
+    /// The `libm` function that computes it (for `no_std` code; `None`: lowered before emission).
+    pub libm: Option<&'static str>,
     pub eval: fn(f64) -> f64,
     pub transcendental: bool,
 }
@@ -63,13 +65,13 @@ impl Func {
 
     pub fn table(self) -> FuncInfo {
         match self {
-            Func::Sqrt => FuncInfo { name: "sqrt", eval: f64::sqrt, transcendental: false },
-            Func::Exp => FuncInfo { name: "exp", eval: f64::exp, transcendental: true },
-            Func::Ln => FuncInfo { name: "ln", eval: f64::ln, transcendental: true },
-            Func::Sin => FuncInfo { name: "sin", eval: f64::sin, transcendental: true },
-            Func::Cos => FuncInfo { name: "cos", eval: f64::cos, transcendental: true },
-            Func::Tanh => FuncInfo { name: "tanh", eval: f64::tanh, transcendental: true },
-            Func::Sech2 => FuncInfo { name: "sech2", eval: sech2, transcendental: true },
+            Func::Sqrt => FuncInfo { name: "sqrt", libm: Some("sqrt"), eval: f64::sqrt, transcendental: false },
+            Func::Exp => FuncInfo { name: "exp", libm: Some("exp"), eval: f64::exp, transcendental: true },
+            Func::Ln => FuncInfo { name: "ln", libm: Some("log"), eval: f64::ln, transcendental: true },
+            Func::Sin => FuncInfo { name: "sin", libm: Some("sin"), eval: f64::sin, transcendental: true },
+            Func::Cos => FuncInfo { name: "cos", libm: Some("cos"), eval: f64::cos, transcendental: true },
+            Func::Tanh => FuncInfo { name: "tanh", libm: Some("tanh"), eval: f64::tanh, transcendental: true },
+            Func::Sech2 => FuncInfo { name: "sech2", libm: None, eval: sech2, transcendental: true },
         }
     }
 

@@ -18,6 +18,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 pub use backstep::Law;
+pub use emit::Math;
 pub use expr::{Arena, Func, Id};
 pub use model::{Loc, Model, ModelError};
 pub use schedule::{Program, Stats};
@@ -86,9 +87,14 @@ impl Derived {
         Ok(Derived { arena, model, law, law_program, plant_program })
     }
 
-    /// The generated Rust source.
+    /// The generated Rust source (std math).
     pub fn code(&self, label: &str) -> String {
-        emit::emit(&self.model, label, self.arena.symbols(), &self.law_program, &self.plant_program, &self.law)
+        self.code_with(label, emit::Math::Std)
+    }
+
+    /// The generated Rust source, its math functions taken from `math`.
+    pub fn code_with(&self, label: &str, math: emit::Math) -> String {
+        emit::emit(&self.model, label, self.arena.symbols(), &self.law_program, &self.plant_program, &self.law, math)
     }
 }
 
@@ -120,10 +126,15 @@ pub fn law_outputs(law: &Law) -> Vec<(String, Id)> {
 
 /// Generates the Rust source for the model file at `model_path`. Errors name the file as given.
 pub fn generate(model_path: &Path) -> Result<String, Error> {
+    generate_with(model_path, emit::Math::Std)
+}
+
+/// As [`generate`], with the math functions taken from `math` (`Math::Libm` for `no_std`).
+pub fn generate_with(model_path: &Path, math: emit::Math) -> Result<String, Error> {
     let src =
         std::fs::read_to_string(model_path).map_err(|source| Error::Io { path: model_path.to_path_buf(), source })?;
     let label = model_path.display().to_string().replace('\\', "/");
-    generate_source(&label, &src).map_err(Error::from)
+    Ok(Derived::from_source(&label, &src)?.code_with(&label, math))
 }
 
 /// Generates the Rust source for model text `src`, `label` naming it in the header and errors.
