@@ -54,6 +54,16 @@ fn bench(c: &mut Criterion) {
             acc
         })
     });
+    g.bench_function("generated no_std (law-core, libm)", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (x, th, k, gn, r) in &pts {
+                acc +=
+                    law_core::law(black_box(*x).to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u;
+            }
+            acc
+        })
+    });
     g.bench_function("generated (checked API)", |b| {
         b.iter(|| {
             let mut acc = 0.0;
