@@ -32,6 +32,12 @@ fn points() -> Vec<(State, Params, Known, Gains, Reference)> {
 
 const MODEL: &str = include_str!("../controller/models/ehs.model");
 
+/// The paper's law with the sweep the generator rejected (root `build.rs`).
+#[allow(dead_code, clippy::all)]
+mod forward {
+    include!(concat!(env!("OUT_DIR"), "/ehs_forward.rs"));
+}
+
 fn bench(c: &mut Criterion) {
     // criterion's charts use plotters' sans-serif family: register the embedded font.
     sim::plot::ensure_font().expect("embedded font registers");
@@ -50,6 +56,16 @@ fn bench(c: &mut Criterion) {
                     r.to_array(),
                 )
                 .u;
+            }
+            acc
+        })
+    });
+    g.bench_function("generated, forward-mode sweep (not chosen)", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (x, th, k, gn, r) in &pts {
+                acc +=
+                    forward::law(black_box(*x).to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u;
             }
             acc
         })

@@ -69,17 +69,30 @@ impl Derived {
     /// cycles instead of 168, same op count) and the small operation count where it is not (the
     /// fifth-order fixture, nonlinear in every equation: 518 ops instead of 718).
     pub fn from_source(label: &str, src: &str) -> Result<Derived, ModelError> {
+        Derived::from_source_sweeps(label, src, &[backstep::Sweep::LateByPartials, backstep::Sweep::Forward])
+    }
+
+    /// As [`Derived::from_source`], trying only the given sweeps (in order; ties keep the
+    /// first). One sweep forces it, e.g. to time the derivation the cost model did not choose.
+    pub fn from_source_sweeps(label: &str, src: &str, sweeps: &[backstep::Sweep]) -> Result<Derived, ModelError> {
         let model = Model::parse(label, src)?;
         let opts = schedule::Options::default();
-        let derive = |sweep| -> Result<(Arena, Law, Program), ModelError> {
+        let mut best: Option<(Arena, Law, Program)> = None;
+        for &sweep in sweeps {
             let mut arena = Arena::new();
             let law = backstep::derive(&model, &mut arena, sweep)?;
             let program = schedule::schedule_opts(&mut arena, &law_outputs(&law), &varying_of(&law), opts);
-            Ok((arena, law, program))
+            if best.as_ref().is_none_or(|b| cost_key(&program) < cost_key(&b.2)) {
+                best = Some((arena, law, program));
+            }
+        }
+        let Some((mut arena, law, law_program)) = best else {
+            return Err(ModelError {
+                file: label.to_string(),
+                loc: Loc::default(),
+                message: "no sweep to derive with".into(),
+            });
         };
-        let late = derive(backstep::Sweep::LateByPartials)?;
-        let forward = derive(backstep::Sweep::Forward)?;
-        let (mut arena, law, law_program) = if cost_key(&forward.2) < cost_key(&late.2) { forward } else { late };
         let varying = varying_of(&law);
         let plant_outputs: Vec<(String, Id)> =
             law.lowered.rhs.iter().enumerate().map(|(i, &f)| (format!("f{}", i + 1), f)).collect();
