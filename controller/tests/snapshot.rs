@@ -4,13 +4,20 @@
 
 use std::path::Path;
 
-fn first_difference(a: &str, b: &str) -> String {
-    for (i, (la, lb)) in a.lines().zip(b.lines()).enumerate() {
-        if la != lb {
-            return format!("line {}:\n- {la}\n+ {lb}", i + 1);
-        }
+/// A unified diff (3 lines of context) of the snapshot against the fresh generation, at most
+/// 80 lines of it.
+fn diff(snapshot: &str, fresh: &str) -> String {
+    let text = similar::TextDiff::from_lines(snapshot, fresh)
+        .unified_diff()
+        .context_radius(3)
+        .header("controller/generated/ehs.rs (checked in)", "fresh generation")
+        .to_string();
+    let lines: Vec<&str> = text.lines().collect();
+    if lines.len() <= 80 {
+        text
+    } else {
+        format!("{}\n… {} more lines", lines[..80].join("\n"), lines.len() - 80)
     }
-    format!("lengths differ: {} vs {} lines", a.lines().count(), b.lines().count())
 }
 
 #[test]
@@ -24,8 +31,8 @@ fn checked_in_law_is_current() {
     let snap = std::fs::read_to_string(snap_path).unwrap_or_default();
     assert!(
         snap == fresh,
-        "controller/generated/ehs.rs is stale (rerun with UPDATE_SNAPSHOTS=1 and review the diff); first difference at {}",
-        first_difference(&snap, &fresh)
+        "controller/generated/ehs.rs is stale: rerun with UPDATE_SNAPSHOTS=1 and review the diff\n{}",
+        diff(&snap, &fresh)
     );
     let compiled = include_str!(concat!(env!("OUT_DIR"), "/ehs.rs"));
     assert_eq!(compiled, fresh, "build.rs output differs from a fresh generation");
