@@ -49,10 +49,11 @@ pub enum Sweep {
 /// Time derivative along the model with the estimates held constant:
 /// Σ ∂E/∂x_i·f_i + Σ ∂E/∂r_k·r_{k+1}.
 ///
-/// Most seeds go through one forward-mode sweep, which keeps the structure of E. A state whose
-/// f_i calls a function (sqrt, exp, tanh…) has a late value: pushed through the sweep it would
-/// enter at the leaves and every operation above it would wait for it. Such seeds are applied
-/// as ∂E/∂x_i·f_i instead, a single product at the end, and the partial itself is early.
+/// Seeds go through one forward-mode sweep, which keeps the structure of E. A state whose f_i
+/// calls a function (sqrt, exp, tanh…) has a late value, though: pushed through the sweep it
+/// enters at the leaves and every operation above it waits for it. With
+/// [`Sweep::LateByPartials`] such seeds are applied as ∂E/∂x_i·f_i instead, a single product at
+/// the end whose partial is early.
 pub fn time_derivative(ar: &mut Arena, low: &Lowered, e: Id, sweep: Sweep) -> Id {
     let mut seeds: Vec<(Id, Id)> = Vec::new();
     let mut late: Vec<(Id, Id)> = Vec::new();
