@@ -641,10 +641,31 @@ impl Scheduler<'_> {
     /// shared by their factor/term sets.
     fn pair_reduce(&mut self, mut xs: Vec<(Operand, Vec<Id>)>, is_product: bool) -> Option<(Operand, Vec<Id>)> {
         while xs.len() > 1 {
-            // The two earliest-ready operands (stable: first occurrence wins ties).
-            let mut idx: Vec<usize> = (0..xs.len()).collect();
-            idx.sort_by_key(|&i| (self.ready(&xs[i].0), i));
-            let (i, j) = (idx[0].min(idx[1]), idx[0].max(idx[1]));
+            // A pair whose combination is already computed costs nothing: take it first. Else
+            // the two earliest-ready operands (stable: first occurrence wins ties).
+            let table = if is_product { &self.products } else { &self.sums };
+            let mut free = None;
+            'search: for i in 0..xs.len() {
+                for j in i + 1..xs.len() {
+                    if xs[i].1.is_empty() || xs[j].1.is_empty() {
+                        continue;
+                    }
+                    let mut set: Vec<Id> = xs[i].1.iter().chain(&xs[j].1).copied().collect();
+                    set.sort();
+                    if table.iter().any(|(s, _)| *s == set) {
+                        free = Some((i, j));
+                        break 'search;
+                    }
+                }
+            }
+            let (i, j) = match free {
+                Some(p) => p,
+                None => {
+                    let mut idx: Vec<usize> = (0..xs.len()).collect();
+                    idx.sort_by_key(|&i| (self.ready(&xs[i].0), i));
+                    (idx[0].min(idx[1]), idx[0].max(idx[1]))
+                }
+            };
             let b = xs.remove(j);
             let a = xs.remove(i);
             let shareable = !a.1.is_empty() && !b.1.is_empty();
