@@ -67,7 +67,7 @@ impl Derived {
     /// [`Stats::cost`] is kept (ties: fewer operations, then late seeds by partials). A model
     /// thus gets the short dependency path where it is cheap (the paper's law: 140 estimated
     /// cycles instead of 168, same op count) and the small operation count where it is not (the
-    /// fifth-order fixture, nonlinear in every equation: 518 ops instead of 718).
+    /// fifth-order fixture, nonlinear in every equation: 510 ops instead of 703).
     pub fn from_source(label: &str, src: &str) -> Result<Derived, ModelError> {
         Derived::from_source_sweeps(label, src, &[backstep::Sweep::LateByPartials, backstep::Sweep::Forward])
     }
