@@ -2,11 +2,12 @@
 //! interpreter, on the same points; and derivation + emission of the paper model.
 //! Run: `cargo bench --bench law`.
 
+use controller::law::generated;
 use controller::{Gains, Known, Params, Reference, State};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
-fn points() -> Vec<(State, Params, Known, Gains, Reference)> {
+fn points() -> Vec<Point> {
     (0..64)
         .map(|i| {
             let t = i as f64 * 0.013;
@@ -38,65 +39,51 @@ mod forward {
     include!(concat!(env!("OUT_DIR"), "/ehs_forward.rs"));
 }
 
+type Point = (State, Params, Known, Gains, Reference);
+
+/// Σ law(state, point) over the points, the state passed through `black_box`.
+#[inline(always)]
+fn over(pts: &[Point], law: impl Fn(State, &Point) -> f64) -> f64 {
+    let mut acc = 0.0;
+    for p in pts {
+        acc += law(black_box(p.0), p);
+    }
+    acc
+}
+
 fn bench(c: &mut Criterion) {
     // criterion's charts use plotters' sans-serif family: register the embedded font.
     sim::plot::ensure_font().expect("embedded font registers");
     let pts = points();
     let mut g = c.benchmark_group("law per evaluation");
     g.throughput(criterion::Throughput::Elements(pts.len() as u64));
+    // Each variant sums u over the points; the state goes through black_box.
     g.bench_function("generated (raw)", |b| {
         b.iter(|| {
-            let mut acc = 0.0;
-            for (x, th, k, gn, r) in &pts {
-                acc += controller::law::generated::law(
-                    black_box(*x).to_array(),
-                    th.to_array(),
-                    k.to_array(),
-                    gn.to_array(),
-                    r.to_array(),
-                )
-                .u;
-            }
-            acc
+            over(&pts, |x, (_, th, k, gn, r)| {
+                generated::law(x.to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u
+            })
         })
     });
     g.bench_function("generated, forward-mode sweep (not chosen)", |b| {
         b.iter(|| {
-            let mut acc = 0.0;
-            for (x, th, k, gn, r) in &pts {
-                acc +=
-                    forward::law(black_box(*x).to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u;
-            }
-            acc
+            over(&pts, |x, (_, th, k, gn, r)| {
+                forward::law(x.to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u
+            })
         })
     });
     g.bench_function("generated no_std (law-core, libm)", |b| {
         b.iter(|| {
-            let mut acc = 0.0;
-            for (x, th, k, gn, r) in &pts {
-                acc +=
-                    law_core::law(black_box(*x).to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u;
-            }
-            acc
+            over(&pts, |x, (_, th, k, gn, r)| {
+                law_core::law(x.to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u
+            })
         })
     });
     g.bench_function("generated (checked API)", |b| {
-        b.iter(|| {
-            let mut acc = 0.0;
-            for (x, th, k, gn, r) in &pts {
-                acc += controller::evaluate(black_box(x), th, k, gn, r).out.u;
-            }
-            acc
-        })
+        b.iter(|| over(&pts, |x, (_, th, k, gn, r)| controller::evaluate(&x, th, k, gn, r).out.u))
     });
     g.bench_function("hand-written reference", |b| {
-        b.iter(|| {
-            let mut acc = 0.0;
-            for (x, th, k, gn, r) in &pts {
-                acc += controller::reference::law(black_box(x), th, k, gn, r).u;
-            }
-            acc
-        })
+        b.iter(|| over(&pts, |x, (_, th, k, gn, r)| controller::reference::law(&x, th, k, gn, r).u))
     });
     let d = codegen::Derived::from_source("ehs.model", MODEL).expect("paper model derives");
     let outs = codegen::law_outputs(&d.law);

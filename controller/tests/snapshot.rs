@@ -13,11 +13,7 @@ fn diff(snapshot: &str, fresh: &str) -> String {
         .header("controller/generated/ehs.rs (checked in)", "fresh generation")
         .to_string();
     let lines: Vec<&str> = text.lines().collect();
-    if lines.len() <= 80 {
-        text
-    } else {
-        format!("{}\n… {} more lines", lines[..80].join("\n"), lines.len() - 80)
-    }
+    if lines.len() <= 80 { text } else { format!("{}\n… {} more lines", lines[..80].join("\n"), lines.len() - 80) }
 }
 
 #[test]
