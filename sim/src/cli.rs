@@ -36,6 +36,17 @@ enum Cmd {
     },
 }
 
+/// Prints a line on stdout. A reader that has gone (`ehs scenarios | head -1`) is not an error,
+/// and the runs' products go to files, so a failed status line is dropped, not a panic.
+fn say_line(text: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout().lock(), "{text}");
+}
+
+macro_rules! say {
+    ($($t:tt)*) => { say_line(&format!($($t)*)) };
+}
+
 fn law(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
     let file = std::fs::File::open(input).map_err(|e| format!("{}: {e}", input.display()))?;
     let res = match output {
@@ -93,10 +104,10 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
         ControllerMode::Fixed => crate::plot::write_non_adaptive_figures(dir, &sc.name, &res.samples, res.step_time),
     }
     .map_err(|e| e.to_string())?;
-    println!("{}: {} samples -> {}", sc.name, res.samples.len(), dir.display());
-    println!("  {}\n  {}", csv.display(), json_path.display());
+    say!("{}: {} samples -> {}", sc.name, res.samples.len(), dir.display());
+    say!("  {}\n  {}", csv.display(), json_path.display());
     for f in figs {
-        println!("  {}", f.display());
+        say!("  {}", f.display());
     }
     Ok((sc.name, report))
 }
@@ -146,9 +157,9 @@ fn paper() -> Result<(), String> {
     table.push_str("\n\nWhere our numbers differ from the paper's, and why:\n\n");
     table.push_str(&paper_notes(&reports[0].1, &reports[1].1));
     table.push('\n');
-    println!("\n{table}");
+    say!("\n{table}");
     std::fs::write("out/summary.md", &table).map_err(|e| format!("out/summary.md: {e}"))?;
-    println!("table written to out/summary.md");
+    say!("table written to out/summary.md");
     Ok(())
 }
 
@@ -163,11 +174,11 @@ pub fn main() -> ExitCode {
                 .map(|s| s.to_string_lossy().to_string())
                 .unwrap_or_else(|| scenario.clone());
             let dir = out.clone().unwrap_or_else(|| PathBuf::from("out").join(stem));
-            run_one(scenario, &dir).map(|(_, r)| println!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
+            run_one(scenario, &dir).map(|(_, r)| say!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
         }
         Some(Cmd::Scenarios) => {
             for n in crate::scenario::bundled_names() {
-                println!("{n}");
+                say!("{n}");
             }
             Ok(())
         }
