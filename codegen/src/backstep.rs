@@ -1,7 +1,8 @@
 //! The backstepping recipe of `shared/design/law.md` over a lowered [`Model`].
 //!
-//! For a strict-feedback chain x_i' = f_i (i = 1…n), write f_i = φ_i + x_{i+1}·b_i, where b_i
-//! collects the terms that carry x_{i+1} as a factor (b_i may itself depend on x_{i+1}). With
+//! For a strict-feedback chain x_i' = f_i (i = 1…n), write f_i = φ_i + x_{i+1}·b_i with φ_i free
+//! of x_{i+1}: b_i collects the terms that carry x_{i+1} as a factor (b_i may itself depend on
+//! x_{i+1}), products over sums holding x_{i+1} being multiplied out first ([`expand`]). With
 //! e_1 = x_1 − r_0, e_{i+1} = x_{i+1} − α_i, the virtual controls α_i make
 //!
 //! ```text
@@ -14,6 +15,7 @@
 //!
 //! This module knows nothing about Rust tokens.
 
+use crate::expand;
 use crate::expr::{Arena, Id, Node};
 use crate::model::{Loc, Lowered, Model, ModelError};
 
@@ -85,35 +87,20 @@ fn has_call(ar: &Arena, id: Id) -> bool {
     }
 }
 
-/// Splits f into (φ, b) with f = φ + x·b, where b collects the terms having `x` as a factor.
-/// Returns the term of φ that still depends on `x`, if any (then f is not in strict-feedback form).
-fn split_factor(ar: &mut Arena, f: Id, x: Id) -> (Id, Id, Option<Id>) {
-    let terms: Vec<Id> = match ar.node(f) {
-        Node::Sum(ts) => ts.to_vec(),
-        _ => vec![f],
+/// Splits f into (φ, b) with f = φ + x·b and φ free of x, expanding only what holds x (see
+/// [`expand`]). Err: the sub-expression through which f depends on x inseparably.
+fn split_factor(ar: &mut Arena, f: Id, x: Id) -> Result<(Id, Id), Id> {
+    expand::separate(ar, f, x)
+}
+
+/// What `bad` (returned by [`split_factor`]) does with x that keeps f from being φ + x·b.
+fn inseparable(ar: &Arena, bad: Id, x: &str) -> String {
+    let what = match ar.node(bad) {
+        Node::Pow(_, k) if *k < 0 => format!("divides by an expression in `{x}`"),
+        Node::Call(..) => format!("is a function of `{x}`"),
+        _ => format!("depends on `{x}`"),
     };
-    let mut phi = Vec::new();
-    let mut b = Vec::new();
-    let mut bad = None;
-    for t in terms {
-        // x or x^k (k ≥ 1), alone or as a factor of a product, carries x.
-        let carries = |f: Id| f == x || matches!(ar.node(f), Node::Pow(b, k) if *b == x && *k >= 1);
-        let has_factor = match ar.node(t) {
-            Node::Prod(fs) => fs.iter().any(|&f| carries(f)),
-            _ => carries(t),
-        };
-        if has_factor {
-            b.push(ar.div(t, x));
-        } else {
-            if ar.depends_on(t, x) && bad.is_none() {
-                bad = Some(t);
-            }
-            phi.push(t);
-        }
-    }
-    let phi = ar.add(&phi);
-    let b = ar.add(&b);
-    (phi, b, bad)
+    format!("`{}` {what}", expand::show(ar, bad))
 }
 
 /// Derives the backstepping law of a model, its time derivatives formed as `sweep` says.
@@ -161,18 +148,19 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
     let mut b = Vec::new();
     let mut phi = Vec::new();
     for i in 0..n - 1 {
-        let (p, bi, bad) = split_factor(ar, low.rhs[i], low.states[i + 1]);
-        if let Some(_t) = bad {
-            return Err(err(
+        let (p, bi) = split_factor(ar, low.rhs[i], low.states[i + 1]).map_err(|bad| {
+            err(
                 low.eq_locs[i],
                 format!(
-                    "equation for `{}`: a term depends on `{}` without having it as a factor; write f = φ + {}·b",
+                    "equation for `{}`: {}: f{} cannot be written φ + {}·b with φ free of `{}`",
                     name(i),
+                    inseparable(ar, bad, name(i + 1)),
+                    i + 1,
                     name(i + 1),
                     name(i + 1)
                 ),
-            ));
-        }
+            )
+        })?;
         if ar.is_zero(bi) {
             return Err(err(
                 low.eq_locs[i],

@@ -10,6 +10,7 @@
 
 pub mod backstep;
 pub mod emit;
+pub mod expand;
 pub mod expr;
 pub mod model;
 pub mod schedule;

@@ -75,7 +75,7 @@ const CASES: &[Row] = &[
     ("not_strict.model", 6, 5, "equation for `x1` depends on `x3`: not a strict-feedback chain"),
     ("input_early.model", 7, 5, "equation for `x2` depends on the input `u`"),
     ("input_via_let.model", 8, 5, "equation for `x2` depends on the input `u`"),
-    ("no_factor.model", 6, 5, "a term depends on `x2` without having it as a factor"),
+    ("no_factor.model", 6, 5, "`sin(x2)` is a function of `x2`: f1 cannot be written φ + x2·b"),
     ("no_coupling.model", 6, 5, "has no term with the factor `x2`"),
     ("no_input.model", 7, 5, "the last equation (for `x2`) does not depend on the input `u`"),
     ("not_affine_square.model", 7, 5, "the last equation (for `x2`) is not affine in the input `u`"),
