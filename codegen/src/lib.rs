@@ -13,6 +13,8 @@ pub mod emit;
 pub mod expr;
 pub mod model;
 pub mod schedule;
+// Derived from the model beyond the law; not emitted yet.
+pub mod regression;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
