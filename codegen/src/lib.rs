@@ -14,6 +14,7 @@ pub mod expr;
 pub mod model;
 pub mod schedule;
 // Derived from the model beyond the law; not emitted yet.
+pub mod linearise;
 pub mod regression;
 
 use std::fmt;
