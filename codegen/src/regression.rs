@@ -87,7 +87,10 @@ pub fn derive(ar: &mut Arena, model: &Model, low: &Lowered) -> Result<Regression
             // numeric check above accepted it): any value gives the same φ, 0 gives the
             // simplest expression.
             let phi = if theta.iter().any(|&t| ar.depends_on(phi, t)) { ar.substitute(phi, &at_zero) } else { phi };
-            terms.push((j, phi));
+            // θ_j only inside such a zero: it does not enter f_i.
+            if !ar.is_zero(phi) {
+                terms.push((j, phi));
+            }
         }
         let phi0 = ar.substitute(f, &at_zero);
         if let Some(e) = ar.take_error() {
@@ -158,8 +161,8 @@ fn blocks_of(equations: &mut [Regressors], n_params: usize) -> Vec<Block> {
     }
     let mut blocks: Vec<Block> = Vec::new();
     let mut block_of_root: Vec<Option<usize>> = vec![None; equations.len()];
-    for i in 0..equations.len() {
-        if equations[i].terms.is_empty() {
+    for (i, eq) in equations.iter_mut().enumerate() {
+        if eq.terms.is_empty() {
             continue;
         }
         let r = root(&mut parent, i);
@@ -168,12 +171,12 @@ fn blocks_of(equations: &mut [Regressors], n_params: usize) -> Vec<Block> {
             blocks.len() - 1
         });
         blocks[b].equations.push(i);
-        for &(j, _) in &equations[i].terms {
+        for &(j, _) in &eq.terms {
             if !blocks[b].params.contains(&j) {
                 blocks[b].params.push(j);
             }
         }
-        equations[i].block = Some(b);
+        eq.block = Some(b);
     }
     for b in &mut blocks {
         b.params.sort_unstable();
@@ -461,6 +464,21 @@ mod tests {
         assert!(!ar.is_zero(psi));
         assert_eq!(r.equations[1].terms, vec![(0, x3), (1, nx2), (2, m1)]);
         assert_eq!(r.equations[1].phi0, zero);
+    }
+
+    /// pa enters ẋ2 only multiplied by that zero: not a regressor of ẋ2, and no coupling of the
+    /// two blocks.
+    #[test]
+    fn an_estimate_only_inside_a_zero_does_not_enter() {
+        let src = ehs_src().replacen(
+            "wa * x3",
+            "wa * x3 + pa * x2 * (tanh(wb) - (1.0 - exp(-2.0 * wb)) / (1.0 + exp(-2.0 * wb)))",
+            1,
+        );
+        let (_, _, r) = regression_of("ehs.model, a zero", &src).unwrap_or_else(|e| panic!("{e}"));
+        let params: Vec<usize> = r.equations[1].terms.iter().map(|t| t.0).collect();
+        assert_eq!(params, [0, 1, 2]);
+        assert_eq!(r.blocks.len(), 2);
     }
 
     #[test]
