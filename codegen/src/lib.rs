@@ -15,6 +15,7 @@ pub mod model;
 pub mod schedule;
 // Derived from the model beyond the law; not emitted yet.
 pub mod linearise;
+pub mod lyapunov;
 pub mod regression;
 
 use std::fmt;

@@ -3,7 +3,7 @@
 //! Jacobians against central differences of the plant program, and the Lyapunov monitor
 //! against the closed-loop identity V' = −Σ e_i² and a finite difference of V along the flow.
 mod common;
-use codegen::{Derived, linearise, regression};
+use codegen::{Derived, linearise, lyapunov, regression};
 use common::*;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 use std::path::PathBuf;
@@ -188,16 +188,16 @@ fn jacobians_match_central_differences_on_every_model() {
                     },
                     h,
                 );
-                for i in 0..n {
+                for (i, &fd) in fd.iter().enumerate() {
                     let exact = match c < n {
                         true => get(&out, &format!("dfdx_{}_{}", i + 1, c + 1)),
                         false => get(&out, &format!("dfdu_{}", i + 1)),
                     };
                     // Truncation O(h⁴); roundoff of the stencil ≈ 3·ε·max|f|/h.
                     let allowed = 1e-6 * exact.abs() + 30.0 * 3.0 * f64::EPSILON * mag / h;
-                    let err = (fd[i] - exact).abs();
+                    let err = (fd - exact).abs();
                     worst = worst.max(err / allowed);
-                    assert!(err <= allowed, "{}: ∂f{}/∂{label} = {exact}, fd {}", name(&path), i + 1, fd[i]);
+                    assert!(err <= allowed, "{}: ∂f{}/∂{label} = {exact}, fd {fd}", name(&path), i + 1);
                 }
             }
         }
@@ -211,6 +211,179 @@ fn jacobians_match_central_differences_on_every_model() {
             s.divisions,
             s.sqrt,
             s.transcendental
+        );
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Lyapunov monitor
+
+struct MonitorCheck {
+    points: usize,
+    /// |V' + Σe²| / Σe² at the law's u.
+    worst_identity: f64,
+    /// Of the allowed error, V' against central differences of V.
+    worst_fd: f64,
+}
+
+/// At `syms` (u ignored): V' at the law's u against −Σe², V' at another u against the same plus
+/// (e_n/ρ_n)·D·Δu (V' is affine in u: only ė_n reads it, with coefficient D), and V' at that u
+/// against a central difference of V along the straight line (x + s·f(x, u), r_k + s·r_{k+1}),
+/// whose derivative at s = 0 is V' exactly. `weights` scale |f_i| in the step (stiff states
+/// get a smaller one). Returns (identity error, fd error / allowed), or None where D ≈ 0.
+fn check_monitor(
+    d: &Derived,
+    mon: &lyapunov::Monitor,
+    syms: &[f64],
+    other_u: f64,
+    weights: &[f64],
+    tol_identity: f64,
+) -> Option<(f64, f64)> {
+    let low = &d.law.lowered;
+    let n = low.states.len();
+    let iu = sym(d, low.input);
+    let u = d.arena.eval(d.law.u, syms);
+    let dd = d.arena.eval(d.law.d, syms);
+    if !u.is_finite() || dd.abs() < 1e-3 {
+        return None;
+    }
+    let mut at_law = syms.to_vec();
+    at_law[iu] = u;
+    let ids = [mon.v, mon.v_dot];
+    let out = run_checked(d, &mon.program, &ids, &at_law);
+    let e: Vec<f64> = d.law.e.iter().map(|&e| d.arena.eval(e, syms)).collect();
+    let rho: Vec<f64> = low.gains.iter().map(|&g| syms[sym(d, g)]).collect();
+    let sum_e2: f64 = e.iter().map(|x| x * x).sum();
+    let v: f64 = e.iter().zip(&rho).map(|(e, r)| e * e / (2.0 * r)).sum();
+    assert!((get(&out, "v") - v).abs() <= 1e-14 * v, "V = {} but Σe²/2ρ = {v}", get(&out, "v"));
+    let identity = (get(&out, "v_dot") + sum_e2).abs() / sum_e2;
+    assert!(identity <= tol_identity, "V' = {} at the law's u but −Σe² = {}", get(&out, "v_dot"), -sum_e2);
+
+    let mut at_u = syms.to_vec();
+    at_u[iu] = other_u;
+    let vd = get(&run_checked(d, &mon.program, &ids, &at_u), "v_dot");
+    let affine = -sum_e2 + e[n - 1] / rho[n - 1] * dd * (other_u - u);
+    let scale = sum_e2 + (e[n - 1] / rho[n - 1] * dd * (other_u - u)).abs();
+    assert!((vd - affine).abs() <= tol_identity * scale, "V'(u) = {vd} but −Σe² + (e_n/ρ_n)·D·Δu = {affine}");
+
+    let f: Vec<f64> = d.plant_program.run(&at_u).into_iter().map(|o| o.1).collect();
+    let h = 1e-4 / (1.0 + f.iter().zip(weights).map(|(f, w)| f.abs() * w).sum::<f64>());
+    let (fd, mag) = fd4(
+        |s| {
+            let mut p = at_u.clone();
+            for i in 0..n {
+                p[sym(d, low.states[i])] += s * f[i];
+            }
+            for k in 0..n {
+                p[sym(d, low.reference[k])] += s * syms[sym(d, low.reference[k + 1])];
+            }
+            vec![d.arena.eval(mon.v, &p)]
+        },
+        h,
+    );
+    let allowed = 1e-6 * vd.abs() + 30.0 * 3.0 * f64::EPSILON * mag / h;
+    let err = (fd[0] - vd).abs();
+    assert!(err <= allowed, "V' = {vd} but along the flow {}", fd[0]);
+    Some((identity, err / allowed))
+}
+
+#[test]
+fn lyapunov_monitor_on_every_model() {
+    for path in all_models() {
+        let mut d = derive_file(&path);
+        let mon = lyapunov::derive(&mut d.arena, &d.law);
+        let low = d.law.lowered.clone();
+        let rn = *low.reference.last().unwrap();
+        // V reads r_0…r_{n−1}; its derivative needs r_n, and the input.
+        assert!(!d.arena.depends_on(mon.v, rn) && d.arena.depends_on(mon.v_dot, rn), "{}", name(&path));
+        assert!(!d.arena.depends_on(mon.v, low.input) && d.arena.depends_on(mon.v_dot, low.input));
+        let mut rng = StdRng::seed_from_u64(23);
+        let mut c = MonitorCheck { points: 0, worst_identity: 0.0, worst_fd: 0.0 };
+        let weights = vec![1.0; low.states.len()];
+        let mut tries = 0;
+        while c.points < 200 {
+            tries += 1;
+            assert!(tries < 4000, "{}: too few usable points", name(&path));
+            let syms = draw(&d, &mut rng);
+            if d.plant_program.run(&syms).iter().any(|v| !v.1.is_finite()) {
+                continue;
+            }
+            let other_u = rng.random_range(-2.0..2.0);
+            if let Some((id, fd)) = check_monitor(&d, &mon, &syms, other_u, &weights, 1e-9) {
+                c.points += 1;
+                c.worst_identity = c.worst_identity.max(id);
+                c.worst_fd = c.worst_fd.max(fd);
+            }
+        }
+        let s = mon.program.stats();
+        eprintln!(
+            "{}: monitor {} ops, {} div, {} sqrt, {} transcendental; {} points, worst |V' + Σe²|/Σe² {:.1e}, fd {:.1e} of allowed",
+            name(&path),
+            s.ops,
+            s.divisions,
+            s.sqrt,
+            s.transcendental,
+            c.points,
+            c.worst_identity,
+            c.worst_fd
+        );
+    }
+}
+
+/// The paper model at the bench's own scale (law.md: pa ≈ 4.6e5, pa·g ≈ 3.9e6, a steep
+/// sigmoid), with the default gains and the paper's, on the paper's reference 2π·sin(4πt).
+#[test]
+fn lyapunov_monitor_on_the_paper_bench() {
+    let mut d = derive_file(&models_dir().join("ehs.model"));
+    let mon = lyapunov::derive(&mut d.arena, &d.law);
+    let mut rng = StdRng::seed_from_u64(24);
+    let params = [
+        ("wa", 30.0),
+        ("wb", 2.0),
+        ("wc", 2.0),
+        ("pa", 4.63e5),
+        ("pb", 14.0),
+        ("pc", 420.0),
+        ("ra", 50.0),
+        ("rb", 1.325),
+        ("Ps", 70.0),
+    ];
+    let (amp, w) = (2.0 * std::f64::consts::PI, 4.0 * std::f64::consts::PI);
+    for (gains, a) in [([50.0, 150.0, 2000.0, 1.5e-4], 300.0), ([50.0, 150.0, 40.0, 0.001], 1e4)] {
+        let mut c = MonitorCheck { points: 0, worst_identity: 0.0, worst_fd: 0.0 };
+        while c.points < 200 {
+            let t: f64 = rng.random_range(0.0..1.0);
+            let x = [
+                rng.random_range(-7.0..7.0),
+                rng.random_range(-60.0..60.0),
+                rng.random_range(-30.0..30.0),
+                rng.random_range(-0.2..0.2),
+            ];
+            let mut v: Vec<(String, f64)> = params.iter().map(|(n, x)| (n.to_string(), *x)).collect();
+            v.push(("a".into(), a));
+            for (i, xi) in x.iter().enumerate() {
+                v.push((format!("x{}", i + 1), *xi));
+            }
+            for (i, g) in gains.iter().enumerate() {
+                v.push((format!("rho{}", i + 1), *g));
+            }
+            for k in 0..5 {
+                let phase = w * t + k as f64 * std::f64::consts::FRAC_PI_2;
+                v.push((format!("r{k}"), amp * w.powi(k) * phase.sin()));
+            }
+            v.push(("u".into(), 0.0));
+            let named: Vec<(&str, f64)> = v.iter().map(|(n, x)| (n.as_str(), *x)).collect();
+            let syms = env(&d, &named);
+            let other_u = rng.random_range(-10.0..10.0);
+            if let Some((id, fd)) = check_monitor(&d, &mon, &syms, other_u, &[1.0, 1.0, 0.1, a], 1e-9) {
+                c.points += 1;
+                c.worst_identity = c.worst_identity.max(id);
+                c.worst_fd = c.worst_fd.max(fd);
+            }
+        }
+        eprintln!(
+            "ehs bench, ρ = {gains:?}, a = {a}: {} points, worst |V' + Σe²|/Σe² {:.1e}, fd {:.1e} of allowed",
+            c.points, c.worst_identity, c.worst_fd
         );
     }
 }
