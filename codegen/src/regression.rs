@@ -184,7 +184,7 @@ fn blocks_of(equations: &mut [Regressors], n_params: usize) -> Vec<Block> {
     blocks
 }
 
-/// Points the numeric check draws; each varies θ_k over [`THETA_DRAWS`] values.
+/// Points the numeric check draws; each varies θ_k over `THETA_DRAWS` values.
 const POINTS: usize = 8;
 const THETA_DRAWS: usize = 6;
 /// Draws allowed to find points where φ is defined (a sqrt or ln may be out of its domain).
@@ -194,12 +194,12 @@ const NOISE: f64 = 256.0 * f64::EPSILON;
 
 /// The numeric side of the linearity check: is φ, which mentions θ_k, independent of it?
 ///
-/// At [`POINTS`] random points (every symbol drawn, either sign, magnitudes 0.1…3.2), with θ_k
-/// at [`THETA_DRAWS`] values, two things must hold:
-/// - ψ = ∂φ/∂θ_k is 0, or only rounding: |ψ| ≤ [`NOISE`]·M_ψ, M_ψ the largest intermediate
+/// At `POINTS` random points (every symbol drawn, either sign, magnitudes 0.1…3.2), with θ_k
+/// at `THETA_DRAWS` values, two things must hold:
+/// - ψ = ∂φ/∂θ_k is 0, or only rounding: |ψ| ≤ `NOISE`·M_ψ, M_ψ the largest intermediate
 ///   value of ψ's evaluation (a zero the simplifier missed cancels terms of that size, a real
 ///   dependence does not: 1e-12·θ² is rejected);
-/// - φ takes one value: |Δφ| ≤ 1e-12·|φ| + [`NOISE`]·M_φ. ψ = 0 everywhere φ is smooth is not
+/// - φ takes one value: |Δφ| ≤ 1e-12·|φ| + `NOISE`·M_φ. ψ = 0 everywhere φ is smooth is not
 ///   enough: sqrt(θ²) = |θ| has ψ = 0 but two branches, and θ_k takes both signs.
 ///
 /// Deterministic (a fixed-seed generator). Points where φ or ψ is not finite are skipped; with
