@@ -14,6 +14,10 @@ pub mod expand;
 pub mod expr;
 pub mod model;
 pub mod schedule;
+// Derived from the model beyond the law; not emitted yet.
+pub mod linearise;
+pub mod lyapunov;
+pub mod regression;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
