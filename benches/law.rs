@@ -17,7 +17,7 @@ fn points() -> Vec<Point> {
             (
                 State { x1: a * s + 0.01, x2: a * w * c - 0.2, x3: 20.0 * s, x4: 0.05 * c },
                 Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 },
-                Known { ra: 50.0, rb: 1.325, ps: 70.0, a: 1e4 },
+                Known { ra: 50.0, rb: 1.325, Ps: 70.0, a: 1e4 },
                 Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 },
                 Reference {
                     r0: a * s,
@@ -80,7 +80,7 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.bench_function("generated (checked API)", |b| {
-        b.iter(|| over(&pts, |x, (_, th, k, gn, r)| controller::evaluate(&x, th, k, gn, r).out.u))
+        b.iter(|| over(&pts, |x, (_, th, k, gn, r)| controller::evaluate::<controller::Ehs>(&x, th, k, gn, r).out.u))
     });
     g.bench_function("hand-written reference", |b| {
         b.iter(|| over(&pts, |x, (_, th, k, gn, r)| controller::reference::law(&x, th, k, gn, r).u))

@@ -1,19 +1,14 @@
-//! Generates the backstepping law of every model in `MODELS` into `OUT_DIR`.
-const MODELS: [&str; 3] = ["ehs", "second_order", "third_order"];
-
+//! Generates every model of `models/` (and the test fixtures the equivalence tests compile) into
+//! `OUT_DIR`: one `Config` call, see `codegen::Config`.
 fn main() {
-    let out = std::path::PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
-    for name in MODELS {
-        let model = format!("models/{name}.model");
-        println!("cargo:rerun-if-changed={model}");
-        match codegen::generate(std::path::Path::new(&model)) {
-            Ok(code) => {
-                codegen::write_if_changed(&out.join(format!("{name}.rs")), &code).expect("write generated law");
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                std::process::exit(1);
-            }
-        }
+    let models = [
+        "models/ehs.model",
+        "models/second_order.model",
+        "models/third_order.model",
+        "tests/fixtures/ehs_reordered.model",
+    ];
+    if let Err(e) = codegen::Config::new().models(models).compile() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
     }
 }

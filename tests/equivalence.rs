@@ -41,7 +41,7 @@ fn random_point(rng: &mut StdRng) -> Point {
             pb: 14.0 * f(rng),
             pc: 420.0 * f(rng),
         },
-        k: Known { ra: 50.0, rb: 1.325, ps: 70.0 * f(rng), a: 10f64.powf(rng.random_range(2.0..4.5)) },
+        k: Known { ra: 50.0, rb: 1.325, Ps: 70.0 * f(rng), a: 10f64.powf(rng.random_range(2.0..4.5)) },
         g: if rng.random_bool(0.5) {
             Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 }
         } else {
@@ -68,7 +68,7 @@ fn perturbed(p: &Point, rng: &mut StdRng) -> Point {
     Point {
         x: State { x1: q(p.x.x1), x2: q(p.x.x2), x3: q(p.x.x3), x4: q(p.x.x4) },
         th: Params { wa: q(p.th.wa), wb: q(p.th.wb), wc: q(p.th.wc), pa: q(p.th.pa), pb: q(p.th.pb), pc: q(p.th.pc) },
-        k: Known { ra: q(p.k.ra), rb: q(p.k.rb), ps: q(p.k.ps), a: q(p.k.a) },
+        k: Known { ra: q(p.k.ra), rb: q(p.k.rb), Ps: q(p.k.Ps), a: q(p.k.a) },
         g: Gains { rho1: q(p.g.rho1), rho2: q(p.g.rho2), rho3: q(p.g.rho3), rho4: q(p.g.rho4) },
         r: Reference { r0: q(p.r.r0), r1: q(p.r.r1), r2: q(p.r.r2), r3: q(p.r.r3), r4: q(p.r.r4) },
     }
@@ -81,11 +81,11 @@ fn generated_law_equals_hand_written_reference() {
     let mut worst_well = 0.0f64;
     for _ in 0..N {
         let p = random_point(&mut rng);
-        if p.k.ps - p.x.x3 * (p.k.a * p.x.x4 / 2.0).tanh() <= 0.0 {
+        if p.k.Ps - p.x.x3 * (p.k.a * p.x.x4 / 2.0).tanh() <= 0.0 {
             skipped += 1; // outside the sqrt domain: both are NaN by definition
             continue;
         }
-        let gen_v = values(&controller::evaluate(&p.x, &p.th, &p.k, &p.g, &p.r).out);
+        let gen_v = values(&controller::evaluate::<controller::Ehs>(&p.x, &p.th, &p.k, &p.g, &p.r).out);
         let ref_v = values(&controller::reference::law(&p.x, &p.th, &p.k, &p.g, &p.r));
         let mut spread = [0.0f64; 9];
         for _ in 0..4 {
@@ -138,7 +138,7 @@ fn generated_law_equals_interpreter() {
     let mut n = 0;
     for _ in 0..2_000 {
         let p = random_point(&mut rng);
-        let gen_v = values(&controller::evaluate(&p.x, &p.th, &p.k, &p.g, &p.r).out);
+        let gen_v = values(&controller::evaluate::<controller::Ehs>(&p.x, &p.th, &p.k, &p.g, &p.r).out);
         let mut sym = vec![0.0; d.arena.symbols().len()];
         let named = [
             ("x1", p.x.x1),
@@ -153,7 +153,7 @@ fn generated_law_equals_interpreter() {
             ("pc", p.th.pc),
             ("ra", p.k.ra),
             ("rb", p.k.rb),
-            ("Ps", p.k.ps),
+            ("Ps", p.k.Ps),
             ("a", p.k.a),
             ("rho1", p.g.rho1),
             ("rho2", p.g.rho2),

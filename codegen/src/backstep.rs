@@ -33,6 +33,9 @@ pub struct Law {
     pub u: Id,
     /// D = ∂(last equation)/∂u.
     pub d: Id,
+    /// ∂f_n/∂u, the input's gain in the model itself: the scale against which D counts as
+    /// singular (for the paper, rb).
+    pub d0: Id,
     /// How the time derivatives were formed.
     pub sweep: Sweep,
 }
@@ -200,6 +203,7 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
     let minus_ad = ar.neg(alpha_dot_prev);
     let eq = ar.add(&[low.rhs[last], minus_ad, coupling, damping]);
     let d = ar.diff(eq, low.input);
+    let d0 = ar.diff(low.rhs[last], low.input);
     if ar.depends_on(d, low.input) {
         return Err(err(
             low.eq_locs[last],
@@ -217,5 +221,5 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
     if let Some(x) = ar.take_error() {
         return Err(err(low.eq_locs[last], format!("deriving the law: {x}")));
     }
-    Ok(Law { lowered: low, alpha, e, b, u, d, sweep })
+    Ok(Law { lowered: low, alpha, e, b, u, d, d0, sweep })
 }

@@ -2,7 +2,6 @@
 //! `// @generated` header. Only core `f64` arithmetic and the `f64` methods `sqrt`, `exp`, `ln`,
 //! `sin`, `cos`, `tanh`, `abs`, `copysign` appear (tanh and sech² are emitted through one `exp`); no allocation, no panics, no loops.
 
-use crate::backstep::Law;
 use crate::expr::Func;
 use crate::model::Model;
 use crate::schedule::{Op, Operand, Program};
@@ -143,47 +142,185 @@ fn body(n: &Names, prog: &Program, math: Math) -> TokenStream {
     quote!(#(#lets)*)
 }
 
-fn destructure(names: &[String], param: &Ident) -> TokenStream {
-    let ids = names.iter().map(|s| Ident::new(s, Span::call_site()));
-    quote!(let [#(#ids),*] = #param;)
+/// What the emitter needs besides the programs: the model type's name and where the `Vector`
+/// and `Model` traits live (None: plain structs and functions only, e.g. for a `no_std` crate).
+#[derive(Clone, Debug)]
+pub struct Interface {
+    /// Name of the zero-sized type that names the model (e.g. `Ehs`).
+    pub type_name: String,
+    /// Path of the module holding the `Vector`, `LawValues` and `Model` traits.
+    pub traits: Option<String>,
+    /// Where sqrt, exp, … come from.
+    pub math: Math,
 }
 
-fn decl_names(ds: &[crate::model::Decl]) -> Vec<String> {
-    ds.iter().map(|d| d.name.clone()).collect()
+/// `second_order` → `SecondOrder`.
+pub fn camel_case(stem: &str) -> String {
+    let mut out = String::new();
+    for part in stem.split(|c: char| !c.is_ascii_alphanumeric()).filter(|p| !p.is_empty()) {
+        let mut cs = part.chars();
+        if let Some(c) = cs.next() {
+            out.push(c.to_ascii_uppercase());
+            out.extend(cs);
+        }
+    }
+    if out.is_empty() || out.starts_with(|c: char| c.is_ascii_digit()) {
+        out.insert_str(0, "Model");
+    }
+    out
 }
 
-/// The whole generated file for a model: constants naming the inputs, `LawValues`, `law` and
-/// `plant`.
+/// One generated named vector: a struct of `f64` fields with its name tables and conversions.
+struct VecType {
+    ty: Ident,
+    doc: String,
+    names: Vec<String>,
+    docs: Vec<String>,
+}
+
+impl VecType {
+    fn new(ty: &str, doc: String, decls: &[crate::model::Decl]) -> VecType {
+        VecType {
+            ty: Ident::new(ty, Span::call_site()),
+            doc,
+            names: decls.iter().map(|d| d.name.clone()).collect(),
+            docs: decls.iter().map(|d| d.doc.clone()).collect(),
+        }
+    }
+
+    fn fields(&self) -> Vec<Ident> {
+        self.names.iter().map(|s| Ident::new(s, Span::call_site())).collect()
+    }
+
+    fn tokens(&self, traits: Option<&TokenStream>) -> TokenStream {
+        let ty = &self.ty;
+        let doc = &self.doc;
+        let n = self.names.len();
+        let fields = self.fields();
+        let field_docs: Vec<String> = self
+            .names
+            .iter()
+            .zip(&self.docs)
+            .map(|(s, d)| if d.is_empty() { format!(" `{s}`") } else { format!(" {d}") })
+            .collect();
+        let names = &self.names;
+        let docs = &self.docs;
+        let idx: Vec<usize> = (0..n).collect();
+        let imp = traits.map(|t| {
+            quote! {
+                impl #t::Vector for #ty {
+                    const N: usize = #n;
+                    const NAMES: &'static [&'static str] = &#ty::NAMES;
+                    const DOCS: &'static [&'static str] = &#ty::DOCS;
+                    #[inline]
+                    fn get(&self, i: usize) -> f64 {
+                        match i { #(#idx => self.#fields,)* _ => f64::NAN }
+                    }
+                    #[inline]
+                    fn set(&mut self, i: usize, v: f64) {
+                        match i { #(#idx => self.#fields = v,)* _ => {} }
+                    }
+                    #[inline]
+                    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+                        #ty { #(#fields: f(#idx)),* }
+                    }
+                }
+            }
+        });
+        quote! {
+            #[doc = #doc]
+            #[derive(Clone, Copy, Debug, Default, PartialEq)]
+            #[allow(non_snake_case)]
+            pub struct #ty {
+                #(#[doc = #field_docs] pub #fields: f64,)*
+            }
+            #[allow(non_snake_case)]
+            impl #ty {
+                /// Number of fields.
+                pub const N: usize = #n;
+                /// Field names, in the model's declaration order (states: chain order).
+                pub const NAMES: [&'static str; #n] = [#(#names),*];
+                /// The `///` doc comment of each name in the model file ("" if none).
+                pub const DOCS: [&'static str; #n] = [#(#docs),*];
+                /// The fields in [`Self::NAMES`] order.
+                #[inline]
+                pub const fn to_array(&self) -> [f64; #n] {
+                    [#(self.#fields),*]
+                }
+                /// From values in [`Self::NAMES`] order.
+                #[inline]
+                pub const fn from_array(a: [f64; #n]) -> Self {
+                    #ty { #(#fields: a[#idx]),* }
+                }
+            }
+            #imp
+        }
+    }
+}
+
+/// The whole generated file for a model: named types, `law` and `plant`, and (with
+/// `Interface::traits`) the `Vector` and `Model` implementations.
 pub fn emit(
     model: &Model,
     source_label: &str,
     symbols: &[String],
     law: &Program,
     plant: &Program,
-    law_derived: &Law,
-    math: Math,
+    iface: &Interface,
 ) -> String {
+    let math = iface.math;
     let n = Names::new(symbols);
     let order = model.order();
-    let states = decl_names(&model.states);
-    let est = decl_names(&model.estimated);
-    let known = decl_names(&model.known);
-    let gains = decl_names(&model.gains);
-    let refs: Vec<String> = (0..=order).map(|k| format!("r{k}")).collect();
-    let (ns, ne, nk, ng, nr, na) = (order, est.len(), known.len(), gains.len(), order + 1, order - 1);
+    let na = order - 1;
     let input_name = model.input.name.clone();
-    let _ = law_derived;
-
+    let ref_decls: Vec<crate::model::Decl> = (0..=order)
+        .map(|k| crate::model::Decl {
+            name: format!("r{k}"),
+            loc: Default::default(),
+            doc: if k == 0 {
+                format!("r0 = {}d, the desired `{}`", model.states[0].name, model.states[0].name)
+            } else {
+                format!("r{k} = d^{k}r0/dt^{k}")
+            },
+        })
+        .collect();
+    let types = [
+        VecType::new("State", format!(" State x of `{source_label}`, in chain order."), &model.states),
+        VecType::new(
+            "Params",
+            format!(
+                " Estimated parameters θ of `{source_label}`: true values in a plant, estimates θ̂ in a controller."
+            ),
+            &model.estimated,
+        ),
+        VecType::new("Known", format!(" Constants of `{source_label}` the controller knows."), &model.known),
+        VecType::new(
+            "Gains",
+            format!(" Backstepping gains ρ of `{source_label}`, one per state (V = Σ eᵢ²/(2ρᵢ))."),
+            &model.gains,
+        ),
+        VecType::new("Reference", " The reference r0 and its time derivatives r1..rn.".to_string(), &ref_decls),
+    ];
+    let traits: Option<TokenStream> = iface
+        .traits
+        .as_ref()
+        .map(|t| syn::parse_str::<syn::Path>(t).map(|p| quote!(#p)).unwrap_or_else(|_| quote!(crate::model)));
+    let type_defs: Vec<TokenStream> = types.iter().map(|t| t.tokens(traits.as_ref())).collect();
+    let destructure = |t: &VecType, param: &Ident| {
+        let ty = &t.ty;
+        let f = t.fields();
+        quote!(let #ty { #(#f),* } = #param;)
+    };
     let p_x = format_ident!("in_x");
     let p_th = format_ident!("in_theta");
     let p_k = format_ident!("in_known");
     let p_g = format_ident!("in_rho");
     let p_r = format_ident!("in_r");
-    let d_x = destructure(&states, &p_x);
-    let d_th = destructure(&est, &p_th);
-    let d_k = destructure(&known, &p_k);
-    let d_g = destructure(&gains, &p_g);
-    let d_r = destructure(&refs, &p_r);
+    let d_x = destructure(&types[0], &p_x);
+    let d_th = destructure(&types[1], &p_th);
+    let d_k = destructure(&types[2], &p_k);
+    let d_g = destructure(&types[3], &p_g);
+    let d_r = destructure(&types[4], &p_r);
     let input = Ident::new(&input_name, Span::call_site());
 
     let out = |name: &str, prog: &Program| -> TokenStream {
@@ -194,92 +331,163 @@ pub fn emit(
             .unwrap_or_else(|| quote!(f64::NAN))
     };
     let alpha: Vec<TokenStream> = (1..=na).map(|i| out(&format!("alpha{i}"), law)).collect();
-    let e: Vec<TokenStream> = (1..=ns).map(|i| out(&format!("e{i}"), law)).collect();
+    let e: Vec<TokenStream> = (1..=order).map(|i| out(&format!("e{i}"), law)).collect();
     let u = out("u", law);
     let d = out("d", law);
+    let d0 = out("d0", law);
     let domain = match &law.domain {
-        Some(o) => {
-            let t = operand(&n, law, o);
-            quote!(#t)
-        }
-        None => quote!(true),
-    };
-    let plant_domain = match &plant.domain {
-        Some(o) => {
-            let t = operand(&n, plant, o);
-            quote!(#t)
-        }
+        Some(o) => operand(&n, law, o),
         None => quote!(true),
     };
     let law_body = body(&n, law, math);
     let plant_body = body(&n, plant, math);
-    let f: Vec<TokenStream> = (1..=ns).map(|i| out(&format!("f{i}"), plant)).collect();
-    let _ = plant_domain;
+    let f: Vec<TokenStream> = (1..=order).map(|i| out(&format!("f{i}"), plant)).collect();
+    let state_fields = types[0].fields();
 
     let doc_law = format!(
-        " The backstepping law of `{source_label}`: u, α1..α{na}, e1..e{ns} and D = ∂(eq. 27)/∂u.\n\n Inputs: state ({}), estimates ({}), known constants ({}), gains ({}), reference r0..r{order}.",
-        states.join(", "),
-        est.join(", "),
-        known.join(", "),
-        gains.join(", ")
+        " The backstepping law of `{source_label}`: {input_name}, α1..α{na}, e1..e{order} and D = ∂(last equation)/∂{input_name}."
     );
     let doc_plant = format!(" Right-hand side dx/dt = f(x, θ, {input_name}) of `{source_label}`.");
-    let c_states = states.iter().map(|s| quote!(#s));
-    let c_est = est.iter().map(|s| quote!(#s));
-    let c_known = known.iter().map(|s| quote!(#s));
-    let c_gains = gains.iter().map(|s| quote!(#s));
+    let doc_input = format!(
+        " Name of the input{}.",
+        if model.input.doc.is_empty() { String::new() } else { format!(": {}", model.input.doc) }
+    );
+    let out_names: Vec<String> = (1..=na)
+        .map(|i| format!("alpha{i}"))
+        .chain((1..=order).map(|i| format!("e{i}")))
+        .chain(["u".to_string(), "D".to_string()])
+        .collect();
+    let nout = out_names.len();
+    let ai: Vec<usize> = (0..na).collect();
+    let ei: Vec<usize> = (0..order).collect();
+    let ai_off: Vec<usize> = (0..na).collect();
+    let ei_off: Vec<usize> = (na..na + order).collect();
+    let (iu, id) = (na + order, na + order + 1);
+    let ty_name = Ident::new(&iface.type_name, Span::call_site());
+    let model_name = std::path::Path::new(source_label)
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| iface.type_name.clone());
+    let doc_ty =
+        format!(" The model `{model_name}` (`{source_label}`) as a type: generic code takes it as `M: Model`.");
+    let trait_impls = traits.as_ref().map(|t| {
+        quote! {
+            impl #t::Vector for LawOutput {
+                const N: usize = #nout;
+                const NAMES: &'static [&'static str] = &LawOutput::NAMES;
+                const DOCS: &'static [&'static str] = &[""; #nout];
+                #[inline]
+                fn get(&self, i: usize) -> f64 {
+                    match i {
+                        #(#ai_off => self.alpha[#ai],)*
+                        #(#ei_off => self.e[#ei],)*
+                        #iu => self.u,
+                        #id => self.d,
+                        _ => f64::NAN,
+                    }
+                }
+                #[inline]
+                fn set(&mut self, i: usize, v: f64) {
+                    match i {
+                        #(#ai_off => self.alpha[#ai] = v,)*
+                        #(#ei_off => self.e[#ei] = v,)*
+                        #iu => self.u = v,
+                        #id => self.d = v,
+                        _ => {}
+                    }
+                }
+            }
+            impl #t::LawValues for LawOutput {
+                #[inline]
+                fn u(&self) -> f64 { self.u }
+                #[inline]
+                fn d(&self) -> f64 { self.d }
+                #[inline]
+                fn d0(&self) -> f64 { self.d0 }
+                #[inline]
+                fn domain_ok(&self) -> bool { self.domain_ok }
+                #[inline]
+                fn alpha(&self, i: usize) -> f64 { match self.alpha.get(i) { Some(v) => *v, None => f64::NAN } }
+                #[inline]
+                fn e(&self, i: usize) -> f64 { match self.e.get(i) { Some(v) => *v, None => f64::NAN } }
+            }
+            impl #t::Model for #ty_name {
+                const NAME: &'static str = #model_name;
+                const SOURCE: &'static str = #source_label;
+                const INPUT: &'static str = #input_name;
+                const ORDER: usize = #order;
+                type State = State;
+                type Params = Params;
+                type Known = Known;
+                type Gains = Gains;
+                type Reference = Reference;
+                type Output = LawOutput;
+                #[inline]
+                fn law(x: State, th: Params, k: Known, g: Gains, r: Reference) -> LawOutput { law(x, th, k, g, r) }
+                #[inline]
+                fn plant(x: State, th: Params, k: Known, u: f64) -> State { plant(x, th, k, u) }
+            }
+        }
+    });
 
     let tokens = quote! {
-        /// Names of the states, in chain order.
-        pub const STATES: [&str; #ns] = [#(#c_states),*];
-        /// Name of the input.
+        #[doc = #doc_ty]
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+        pub struct #ty_name;
+
+        #(#type_defs)*
+
+        #[doc = #doc_input]
         pub const INPUT: &str = #input_name;
-        /// Names of the estimated parameters θ, in input order.
-        pub const ESTIMATED: [&str; #ne] = [#(#c_est),*];
-        /// Names of the known constants, in input order.
-        pub const KNOWN: [&str; #nk] = [#(#c_known),*];
-        /// Names of the gains ρ, in input order.
-        pub const GAINS: [&str; #ng] = [#(#c_gains),*];
 
         /// What [`law`] returns; raw values (no checks beyond `domain_ok`).
-        #[derive(Clone, Copy, Debug, PartialEq)]
-        pub struct LawValues {
+        #[derive(Clone, Copy, Debug, Default, PartialEq)]
+        pub struct LawOutput {
             /// The input that solves the last backstepping equation.
             pub u: f64,
             /// Virtual controls α1..α(n−1) (desired x2..xn).
             pub alpha: [f64; #na],
             /// Errors e1 = x1 − r0, e(i+1) = x(i+1) − αi.
-            pub e: [f64; #ns],
+            pub e: [f64; #order],
             /// Coefficient of u in the last equation; u = −c0/D, singular as D → 0.
             pub d: f64,
+            /// ∂f_n/∂u, the input's gain in the model: the scale against which D is singular.
+            pub d0: f64,
             /// Every sqrt argument was ≥ 0 and every ln argument > 0.
             pub domain_ok: bool,
+        }
+
+        impl LawOutput {
+            /// Column names of the values: alpha1.., e1.., u, D.
+            pub const NAMES: [&'static str; #nout] = [#(#out_names),*];
         }
 
         #[doc = #doc_law]
         #[inline]
         #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn law(#p_x: [f64; #ns], #p_th: [f64; #ne], #p_k: [f64; #nk], #p_g: [f64; #ng], #p_r: [f64; #nr]) -> LawValues {
+        pub fn law(#p_x: State, #p_th: Params, #p_k: Known, #p_g: Gains, #p_r: Reference) -> LawOutput {
             #d_x
             #d_th
             #d_k
             #d_g
             #d_r
             #law_body
-            LawValues { u: #u, alpha: [#(#alpha),*], e: [#(#e),*], d: #d, domain_ok: #domain }
+            LawOutput { u: #u, alpha: [#(#alpha),*], e: [#(#e),*], d: #d, d0: #d0, domain_ok: #domain }
         }
 
         #[doc = #doc_plant]
         #[inline]
         #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn plant(#p_x: [f64; #ns], #p_th: [f64; #ne], #p_k: [f64; #nk], in_u: f64) -> [f64; #ns] {
+        pub fn plant(#p_x: State, #p_th: Params, #p_k: Known, in_u: f64) -> State {
             #d_x
             #d_th
             #d_k
             let #input = in_u;
             #plant_body
-            [#(#f),*]
+            State { #(#state_fields: #f),* }
         }
+
+        #trait_impls
     };
     let file: syn::File = match syn::parse2(tokens) {
         Ok(f) => f,

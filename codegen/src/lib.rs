@@ -35,6 +35,8 @@ pub enum Error {
     Io { path: PathBuf, source: std::io::Error },
     /// The model file is malformed or not a strict-feedback chain.
     Model(ModelError),
+    /// No output folder: not run by cargo as a build script, and none configured.
+    NoOutDir,
 }
 
 impl fmt::Display for Error {
@@ -42,6 +44,9 @@ impl fmt::Display for Error {
         match self {
             Error::Io { path, source } => write!(f, "{}: cannot read: {source}", path.display()),
             Error::Model(e) => e.fmt(f),
+            Error::NoOutDir => {
+                write!(f, "no output folder: OUT_DIR is not set (call Config::out_dir outside build.rs)")
+            }
         }
     }
 }
@@ -86,7 +91,7 @@ impl Derived {
         for &sweep in sweeps {
             let mut arena = Arena::new();
             let law = backstep::derive(&model, &mut arena, sweep)?;
-            let program = schedule::schedule_opts(&mut arena, &law_outputs(&law), &varying_of(&law), opts);
+            let program = schedule::schedule_opts(&mut arena, &program_outputs(&law), &varying_of(&law), opts);
             if best.as_ref().is_none_or(|b| cost_key(&program) < cost_key(&b.2)) {
                 best = Some((arena, law, program));
             }
@@ -105,15 +110,30 @@ impl Derived {
         Ok(Derived { arena, model, law, law_program, plant_program })
     }
 
-    /// The generated Rust source (std math).
+    /// The generated Rust source (std math, traits at `crate::model`, type named after the file).
     pub fn code(&self, label: &str) -> String {
         self.code_with(label, emit::Math::Std)
     }
 
     /// The generated Rust source, its math functions taken from `math`.
     pub fn code_with(&self, label: &str, math: emit::Math) -> String {
-        emit::emit(&self.model, label, self.arena.symbols(), &self.law_program, &self.plant_program, &self.law, math)
+        let iface = emit::Interface { type_name: type_name_of(label), traits: Some(DEFAULT_TRAITS.into()), math };
+        self.code_for(label, &iface)
     }
+
+    /// The generated Rust source for an explicit [`emit::Interface`].
+    pub fn code_for(&self, label: &str, iface: &emit::Interface) -> String {
+        emit::emit(&self.model, label, self.arena.symbols(), &self.law_program, &self.plant_program, iface)
+    }
+}
+
+/// Where generated code finds the `Vector`, `LawValues` and `Model` traits unless configured.
+pub const DEFAULT_TRAITS: &str = "crate::model";
+
+/// The model type's name from a model path: `models/second_order.model` → `SecondOrder`.
+pub fn type_name_of(label: &str) -> String {
+    let stem = Path::new(label).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+    emit::camel_case(&stem)
 }
 
 /// Programs compare by estimated cycles, then by operations.
@@ -142,6 +162,14 @@ pub fn law_outputs(law: &Law) -> Vec<(String, Id)> {
     out
 }
 
+/// The outputs of the emitted law program: [`law_outputs`], then `d0` = ∂f_n/∂u (the scale the
+/// checked API measures D against; not a column of `codegen eval`).
+pub fn program_outputs(law: &Law) -> Vec<(String, Id)> {
+    let mut out = law_outputs(law);
+    out.push(("d0".to_string(), law.d0));
+    out
+}
+
 /// Generates the Rust source for the model file at `model_path`. Errors name the file as given.
 pub fn generate(model_path: &Path) -> Result<String, Error> {
     generate_with(model_path, emit::Math::Std)
@@ -149,15 +177,123 @@ pub fn generate(model_path: &Path) -> Result<String, Error> {
 
 /// As [`generate`], with the math functions taken from `math` (`Math::Libm` for `no_std`).
 pub fn generate_with(model_path: &Path, math: emit::Math) -> Result<String, Error> {
+    let (label, src) = read_model(model_path)?;
+    Ok(Derived::from_source(&label, &src)?.code_with(&label, math))
+}
+
+fn read_model(model_path: &Path) -> Result<(String, String), Error> {
     let src =
         std::fs::read_to_string(model_path).map_err(|source| Error::Io { path: model_path.to_path_buf(), source })?;
-    let label = model_path.display().to_string().replace('\\', "/");
-    Ok(Derived::from_source(&label, &src)?.code_with(&label, math))
+    Ok((model_path.display().to_string().replace('\\', "/"), src))
 }
 
 /// Generates the Rust source for model text `src`, `label` naming it in the header and errors.
 pub fn generate_source(label: &str, src: &str) -> Result<String, ModelError> {
     Ok(Derived::from_source(label, src)?.code(label))
+}
+
+/// A build script's whole job, in prost-build's style:
+///
+/// ```no_run
+/// // build.rs
+/// fn main() {
+///     if let Err(e) = codegen::Config::new().model("models/ehs.model").compile() {
+///         eprintln!("error: {e}");
+///         std::process::exit(1);
+///     }
+/// }
+/// ```
+///
+/// Each model `dir/name.model` becomes `OUT_DIR/name.rs` (written only if it changed), with a
+/// zero-sized type `Name` implementing the `Model` trait found at [`Config::traits`], and cargo
+/// is told to rerun when a model file changes.
+#[derive(Clone, Debug)]
+pub struct Config {
+    models: Vec<PathBuf>,
+    math: emit::Math,
+    out_dir: Option<PathBuf>,
+    traits: Option<String>,
+    cargo: bool,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            models: Vec::new(),
+            math: emit::Math::Std,
+            out_dir: None,
+            traits: Some(DEFAULT_TRAITS.into()),
+            cargo: true,
+        }
+    }
+}
+
+impl Config {
+    /// std math, traits at `crate::model`, output to `OUT_DIR`, cargo directives on.
+    pub fn new() -> Config {
+        Config::default()
+    }
+
+    /// Adds a model file.
+    pub fn model(mut self, path: impl Into<PathBuf>) -> Config {
+        self.models.push(path.into());
+        self
+    }
+
+    /// Adds model files.
+    pub fn models<P: Into<PathBuf>>(mut self, paths: impl IntoIterator<Item = P>) -> Config {
+        self.models.extend(paths.into_iter().map(Into::into));
+        self
+    }
+
+    /// Where the emitted code takes sqrt, exp, … from (`Math::Libm` for `no_std`).
+    pub fn math(mut self, math: emit::Math) -> Config {
+        self.math = math;
+        self
+    }
+
+    /// Output folder (default: the `OUT_DIR` cargo gives build scripts).
+    pub fn out_dir(mut self, dir: impl Into<PathBuf>) -> Config {
+        self.out_dir = Some(dir.into());
+        self
+    }
+
+    /// Path of the module with the `Vector`, `LawValues` and `Model` traits (default
+    /// `crate::model`); `None` emits plain structs and functions only.
+    pub fn traits(mut self, path: Option<&str>) -> Config {
+        self.traits = path.map(str::to_string);
+        self
+    }
+
+    /// Whether to print `cargo:rerun-if-changed` lines (default on; off outside build scripts).
+    pub fn cargo_directives(mut self, on: bool) -> Config {
+        self.cargo = on;
+        self
+    }
+
+    /// Generates every model; returns the files (written or already current). Stops at the first
+    /// model that fails, naming its file, line and column.
+    pub fn compile(&self) -> Result<Vec<PathBuf>, Error> {
+        let out = match &self.out_dir {
+            Some(d) => d.clone(),
+            None => PathBuf::from(std::env::var_os("OUT_DIR").ok_or(Error::NoOutDir)?),
+        };
+        let mut written = Vec::new();
+        for path in &self.models {
+            if self.cargo {
+                println!("cargo:rerun-if-changed={}", path.display());
+            }
+            let (label, src) = read_model(path)?;
+            let iface =
+                emit::Interface { type_name: type_name_of(&label), traits: self.traits.clone(), math: self.math };
+            let code = Derived::from_source(&label, &src)?.code_for(&label, &iface);
+            let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "model".into());
+            let file = out.join(format!("{stem}.rs"));
+            write_if_changed(&file, &code).map_err(|source| Error::Io { path: file.clone(), source })?;
+            written.push(file);
+        }
+        Ok(written)
+    }
 }
 
 /// Writes `contents` to `path` only if it differs, so unchanged output does not trigger

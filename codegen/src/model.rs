@@ -24,6 +24,7 @@
 use crate::expr::{Arena, Func, Id};
 use indexmap::IndexMap;
 use proc_macro2::{Span, TokenStream};
+use std::cell::RefCell;
 use std::fmt;
 use std::str::FromStr;
 use syn::parse::{Parse, ParseStream};
@@ -70,11 +71,13 @@ impl fmt::Display for ModelError {
 
 impl std::error::Error for ModelError {}
 
-/// A declared name and where it was declared.
+/// A declared name, where it was declared, and its `///` doc comment (units live there, e.g.
+/// `/// [bar] load pressure`): it becomes the doc of the generated field.
 #[derive(Clone, Debug)]
 pub struct Decl {
     pub name: String,
     pub loc: Loc,
+    pub doc: String,
 }
 
 /// One `dot x = expr;` equation.
@@ -124,12 +127,18 @@ pub struct Lowered {
 // ---------------------------------------------------------------------------------------------
 // Syntax
 
+/// A name in a declaration list with the doc comment written before it.
+struct Named {
+    ident: Ident,
+    doc: String,
+}
+
 enum Item {
-    States(Span, Vec<Ident>),
-    Input(Span, Vec<Ident>),
-    Estimated(Span, Vec<Ident>),
-    Known(Span, Vec<Ident>),
-    Gains(Span, Vec<Ident>),
+    States(Span, Vec<Named>),
+    Input(Span, Vec<Named>),
+    Estimated(Span, Vec<Named>),
+    Known(Span, Vec<Named>),
+    Gains(Span, Vec<Named>),
     Helper(Ident, Option<Vec<Ident>>, Expr),
     Dot(Ident, Expr),
 }
@@ -138,10 +147,33 @@ struct File {
     items: Vec<Item>,
 }
 
-fn ident_list(input: ParseStream) -> syn::Result<Vec<Ident>> {
+/// The text of `///` doc attributes; any other attribute is an error.
+fn doc_text(attrs: &[syn::Attribute]) -> syn::Result<String> {
+    let mut lines = Vec::new();
+    for a in attrs {
+        let syn::Meta::NameValue(nv) = &a.meta else {
+            return Err(syn::Error::new(a.span(), "attributes are not allowed: only `///` doc comments"));
+        };
+        if !nv.path.is_ident("doc") {
+            return Err(syn::Error::new(a.span(), "attributes are not allowed: only `///` doc comments"));
+        }
+        match &nv.value {
+            Expr::Lit(syn::ExprLit { lit: Lit::Str(t), .. }) => lines.push(t.value().trim().to_string()),
+            _ => return Err(syn::Error::new(a.span(), "a doc comment must be plain text")),
+        }
+    }
+    Ok(lines.join(" ").trim().to_string())
+}
+
+fn ident_list(input: ParseStream, item_doc: &str) -> syn::Result<Vec<Named>> {
     let mut names = Vec::new();
     while !input.peek(Token![;]) {
-        names.push(input.parse::<Ident>()?);
+        let attrs = input.call(syn::Attribute::parse_outer)?;
+        let mut doc = doc_text(&attrs)?;
+        if doc.is_empty() {
+            doc = item_doc.to_string();
+        }
+        names.push(Named { ident: input.parse::<Ident>()?, doc });
         if input.peek(Token![;]) {
             break;
         }
@@ -152,22 +184,26 @@ fn ident_list(input: ParseStream) -> syn::Result<Vec<Ident>> {
 
 impl Parse for Item {
     fn parse(input: ParseStream) -> syn::Result<Self> {
+        // A doc comment before a one-name declaration (`/// [V] valve command` + `input u;`) is
+        // that name's doc; before a list it is the default doc of every name in it.
+        let attrs = input.call(syn::Attribute::parse_outer)?;
+        let doc = doc_text(&attrs)?;
         let la = input.lookahead1();
         let item = if la.peek(kw::states) {
             let k: kw::states = input.parse()?;
-            Item::States(k.span, ident_list(input)?)
+            Item::States(k.span, ident_list(input, &doc)?)
         } else if la.peek(kw::input) {
             let k: kw::input = input.parse()?;
-            Item::Input(k.span, ident_list(input)?)
+            Item::Input(k.span, ident_list(input, &doc)?)
         } else if la.peek(kw::estimated) {
             let k: kw::estimated = input.parse()?;
-            Item::Estimated(k.span, ident_list(input)?)
+            Item::Estimated(k.span, ident_list(input, &doc)?)
         } else if la.peek(kw::known) {
             let k: kw::known = input.parse()?;
-            Item::Known(k.span, ident_list(input)?)
+            Item::Known(k.span, ident_list(input, &doc)?)
         } else if la.peek(kw::gains) {
             let k: kw::gains = input.parse()?;
-            Item::Gains(k.span, ident_list(input)?)
+            Item::Gains(k.span, ident_list(input, &doc)?)
         } else if la.peek(Token![fn]) {
             input.parse::<Token![fn]>()?;
             let name: Ident = input.parse()?;
@@ -221,6 +257,40 @@ fn builtin(name: &str) -> Option<(Option<Func>, usize)> {
     Func::from_name(name).filter(|f| *f != Func::Sech2).map(|f| (Some(f), 1))
 }
 
+/// Names a model may not declare: Rust keywords that syn accepts as identifiers, and the items
+/// the emitter generates beside the model's names (a field or local of that name would shadow or
+/// clash with them).
+const RESERVED: [&str; 28] = [
+    "State",
+    "Params",
+    "Known",
+    "Gains",
+    "Reference",
+    "LawOutput",
+    "INPUT",
+    "law",
+    "plant",
+    "f64",
+    "gen",
+    "try",
+    "async",
+    "await",
+    "dyn",
+    "abstract",
+    "become",
+    "box",
+    "do",
+    "final",
+    "macro",
+    "override",
+    "priv",
+    "typeof",
+    "unsized",
+    "virtual",
+    "yield",
+    "union",
+];
+
 const RESERVED_HINT: &str = "is reserved: r0 … rn name the reference x1d and its derivatives";
 
 fn is_reference_name(name: &str) -> bool {
@@ -240,7 +310,7 @@ impl Model {
         let mut helpers = Vec::new();
         let mut equations: Vec<Equation> = Vec::new();
         let mut names: IndexMap<String, Loc> = IndexMap::new();
-        let mut declare = |id: &Ident, what: &str| -> Result<Decl, ModelError> {
+        let mut declare = |id: &Ident, doc: &str, what: &str| -> Result<Decl, ModelError> {
             let name = id.to_string();
             let loc = Loc::of(id.span());
             if is_reference_name(&name) {
@@ -250,6 +320,15 @@ impl Model {
                 return Err(err(
                     id.span(),
                     format!("name `{name}`: the prefix `in_` is reserved for the generated functions' parameters"),
+                ));
+            }
+            if RESERVED.contains(&name.as_str()) {
+                return Err(err(
+                    id.span(),
+                    format!(
+                        "name `{name}` is reserved (a Rust keyword or an item of the generated code: {})",
+                        RESERVED.join(", ")
+                    ),
                 ));
             }
             if builtin(&name).is_some() {
@@ -262,7 +341,7 @@ impl Model {
                 ));
             }
             names.insert(name.clone(), loc);
-            Ok(Decl { name, loc })
+            Ok(Decl { name, loc, doc: doc.to_string() })
         };
         let mut last_section: Option<usize> = None;
         let mut in_body = false;
@@ -281,7 +360,7 @@ impl Model {
                         return Err(err(name.span(), "helpers must come before the `dot` equations".into()));
                     }
                     in_body = true;
-                    let decl = declare(&name, if params.is_some() { "function" } else { "definition" })?;
+                    let decl = declare(&name, "", if params.is_some() { "function" } else { "definition" })?;
                     let params = match params {
                         None => None,
                         Some(ps) => {
@@ -291,7 +370,7 @@ impl Model {
                                 if out.iter().any(|d| d.name == pname) {
                                     return Err(err(p.span(), format!("parameter `{pname}` appears twice")));
                                 }
-                                out.push(Decl { name: pname, loc: Loc::of(p.span()) });
+                                out.push(Decl { name: pname, loc: Loc::of(p.span()), doc: String::new() });
                             }
                             Some(out)
                         }
@@ -315,7 +394,10 @@ impl Model {
                             format!("second equation for `{sname}` (first at line {})", prev.state.loc.line),
                         ));
                     }
-                    equations.push(Equation { state: Decl { name: sname, loc: Loc::of(name.span()) }, rhs });
+                    equations.push(Equation {
+                        state: Decl { name: sname, loc: Loc::of(name.span()), doc: String::new() },
+                        rhs,
+                    });
                     continue;
                 }
             };
@@ -333,8 +415,8 @@ impl Model {
             last_section = Some(k);
             let what = ["state", "input", "estimated parameter", "known constant", "gain"][k];
             let mut decls = Vec::new();
-            for id in &list {
-                decls.push(declare(id, what)?);
+            for n in &list {
+                decls.push(declare(&n.ident, &n.doc, what)?);
             }
             match k {
                 0 if decls.len() < 2 => {
@@ -386,7 +468,104 @@ impl Model {
                 ordered.push(e.clone());
             }
         }
-        Ok(Model { file: file.to_string(), states, input, estimated, known, gains, helpers, equations: ordered })
+        let mut model =
+            Model { file: file.to_string(), states, input, estimated, known, gains, helpers, equations: ordered };
+        model.infer_chain();
+        Ok(model)
+    }
+
+    /// Puts the states in chain order as the equations define it, so the order of the `states`
+    /// line does not matter: the last state is the one whose equation uses the input, and each
+    /// state before it is the only remaining one whose equation uses the state after it. Gain i
+    /// stays paired with the i-th name of the `states` line. When the equations do not define a
+    /// unique chain the declared order is kept, and the strict-feedback checks of
+    /// [`crate::backstep::derive`] report what is wrong with it.
+    fn infer_chain(&mut self) {
+        let mut scratch = Arena::new();
+        let Ok(low) = self.lower(&mut scratch) else { return };
+        let n = self.states.len();
+        let uses = |i: usize, s: Id| scratch.depends_on(low.rhs[i], s);
+        let mut left: Vec<usize> = (0..n).collect();
+        let mut chain: Vec<usize> = Vec::with_capacity(n);
+        let mut next = low.input;
+        while !left.is_empty() {
+            let hits: Vec<usize> = left.iter().copied().filter(|&i| uses(i, next)).collect();
+            let [i] = hits[..] else { return };
+            chain.push(i);
+            left.retain(|&j| j != i);
+            next = low.states[i];
+        }
+        chain.reverse();
+        if chain.iter().enumerate().all(|(k, &i)| k == i) {
+            return;
+        }
+        self.states = chain.iter().map(|&i| self.states[i].clone()).collect();
+        self.gains = chain.iter().map(|&i| self.gains[i].clone()).collect();
+        self.equations = chain.iter().map(|&i| self.equations[i].clone()).collect();
+    }
+
+    /// Estimated, known and `let` names in the order they first appear in the equations (chain
+    /// order, left to right, `let`/`fn` helpers entered where they are used, a `let` after the
+    /// names its body uses), then those never used. Symbols are registered and `let`s built in
+    /// this order, so the derived law, hence every emitted operation and every rounding, does not
+    /// depend on the order of the `estimated`, `known` and `let` lines.
+    fn appearance_order(&self) -> Vec<String> {
+        fn walk(e: &Expr, m: &Model, seen: &mut IndexMap<String, ()>, locals: &[String], depth: usize) {
+            if depth > MAX_INLINE_DEPTH {
+                return;
+            }
+            match e {
+                Expr::Paren(p) => walk(&p.expr, m, seen, locals, depth),
+                Expr::Group(g) => walk(&g.expr, m, seen, locals, depth),
+                Expr::Unary(u) => walk(&u.expr, m, seen, locals, depth),
+                Expr::Binary(b) => {
+                    walk(&b.left, m, seen, locals, depth);
+                    walk(&b.right, m, seen, locals, depth);
+                }
+                Expr::Path(p) => {
+                    let Some(id) = p.path.get_ident() else { return };
+                    let name = id.to_string();
+                    if locals.contains(&name) || seen.contains_key(&name) {
+                        return;
+                    }
+                    if let Some(h) = m.helpers.iter().find(|h| h.decl.name == name && h.params.is_none()) {
+                        walk(&h.body, m, seen, &[], depth + 1);
+                    }
+                    seen.insert(name, ());
+                }
+                Expr::Call(c) => {
+                    for a in &c.args {
+                        walk(a, m, seen, locals, depth);
+                    }
+                    let Expr::Path(p) = &*c.func else { return };
+                    let Some(id) = p.path.get_ident() else { return };
+                    let name = id.to_string();
+                    if let Some(h) = m.helpers.iter().find(|h| h.decl.name == name) {
+                        let ps: Vec<String> = h.params.iter().flatten().map(|d| d.name.clone()).collect();
+                        walk(&h.body, m, seen, &ps, depth + 1);
+                    }
+                }
+                _ => {}
+            }
+        }
+        let mut seen = IndexMap::new();
+        for e in &self.equations {
+            walk(&e.rhs, self, &mut seen, &[], 0);
+        }
+        let mut out: Vec<String> = Vec::new();
+        let lets = self.helpers.iter().filter(|h| h.params.is_none()).map(|h| &h.decl);
+        let named: Vec<&Decl> = self.estimated.iter().chain(&self.known).chain(lets).collect();
+        for name in seen.keys() {
+            if named.iter().any(|d| &d.name == name) {
+                out.push(name.clone());
+            }
+        }
+        for d in named {
+            if !out.contains(&d.name) {
+                out.push(d.name.clone());
+            }
+        }
+        out
     }
 
     /// Order of the chain.
@@ -394,18 +573,31 @@ impl Model {
         self.states.len()
     }
 
-    /// Registers the symbols (states, input, estimated, known, gains, r0…rn — in that order, so
-    /// symbol indices are stable) and lowers each equation into the arena.
+    /// Registers the symbols (states in chain order, input, the estimated and known names in
+    /// [`Model::appearance_order`], gains, r0…rn) and lowers each equation into the arena.
+    /// `Lowered::estimated` and `Lowered::known` follow the declaration order of the model.
     pub fn lower(&self, ar: &mut Arena) -> Result<Lowered, ModelError> {
         let syms = |ar: &mut Arena, ds: &[Decl]| ds.iter().map(|d| ar.sym(&d.name)).collect::<Vec<_>>();
         let states = syms(ar, &self.states);
         let input = ar.sym(&self.input.name);
+        let order = self.appearance_order();
+        for name in &order {
+            if self.estimated.iter().chain(&self.known).any(|d| &d.name == name) {
+                ar.sym(name);
+            }
+        }
         let estimated = syms(ar, &self.estimated);
         let known = syms(ar, &self.known);
         let gains = syms(ar, &self.gains);
         let reference = (0..=self.order()).map(|k| ar.sym(&format!("r{k}"))).collect();
 
-        let mut scope = Scope { file: &self.file, globals: IndexMap::new(), fns: IndexMap::new() };
+        let mut scope = Scope {
+            file: &self.file,
+            globals: IndexMap::new(),
+            fns: IndexMap::new(),
+            lets: IndexMap::new(),
+            built: RefCell::new(IndexMap::new()),
+        };
         for d in self.states.iter().chain([&self.input]).chain(&self.estimated).chain(&self.known).chain(&self.gains) {
             let id = ar.sym(&d.name);
             scope.globals.insert(d.name.clone(), id);
@@ -424,9 +616,17 @@ impl Model {
                         .insert(h.decl.name.clone(), (ps.iter().map(|p| p.name.clone()).collect(), h.body.clone()));
                 }
                 None => {
-                    let id = scope.lower(ar, &h.body, &IndexMap::new(), 0)?;
-                    scope.globals.insert(h.decl.name.clone(), id);
+                    // Checked now, built below in order of first use (appearance_order): the
+                    // arena then grows in equation order whatever the order of the `let` lines.
+                    scope.check(&h.body, &IndexMap::new())?;
+                    scope.lets.insert(h.decl.name.clone(), h.body.clone());
                 }
+            }
+        }
+        for name in &order {
+            if let Some(body) = scope.lets.get(name) {
+                let id = scope.lower(ar, body, &IndexMap::new(), 0)?;
+                scope.built.borrow_mut().insert(name.clone(), id);
             }
         }
         let mut rhs = Vec::new();
@@ -449,6 +649,9 @@ struct Scope<'a> {
     file: &'a str,
     globals: IndexMap<String, Id>,
     fns: IndexMap<String, (Vec<String>, Expr)>,
+    /// `let` definitions, lowered at their first use and then shared.
+    lets: IndexMap<String, Expr>,
+    built: RefCell<IndexMap<String, Id>>,
 }
 
 const MAX_INLINE_DEPTH: usize = 32;
@@ -465,8 +668,15 @@ impl Scope<'_> {
         // checked for names and arity without being evaluated at a dummy value.
         let locals: IndexMap<String, Id> =
             locals.keys().map(|k| (k.clone(), scratch.sym(&format!("{k}#param")))).collect();
-        let globals: IndexMap<String, Id> = self.globals.keys().map(|k| (k.clone(), scratch.sym(k))).collect();
-        let s = Scope { file: self.file, globals, fns: self.fns.clone() };
+        let globals: IndexMap<String, Id> =
+            self.globals.keys().chain(self.lets.keys()).map(|k| (k.clone(), scratch.sym(k))).collect();
+        let s = Scope {
+            file: self.file,
+            globals,
+            fns: self.fns.clone(),
+            lets: IndexMap::new(),
+            built: RefCell::new(IndexMap::new()),
+        };
         s.lower(&mut scratch, e, &locals, 0).map(|_| ())
     }
 
@@ -519,6 +729,14 @@ impl Scope<'_> {
                     return Ok(v);
                 }
                 if let Some(&v) = self.globals.get(&name) {
+                    return Ok(v);
+                }
+                if let Some(body) = self.lets.get(&name) {
+                    if let Some(&v) = self.built.borrow().get(&name) {
+                        return Ok(v);
+                    }
+                    let v = self.lower(ar, body, &IndexMap::new(), depth + 1)?;
+                    self.built.borrow_mut().insert(name, v);
                     return Ok(v);
                 }
                 if self.fns.contains_key(&name) || builtin(&name).is_some() {

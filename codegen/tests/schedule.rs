@@ -218,7 +218,7 @@ fn programs_compute_what_the_arena_computes() {
     const POINTS: usize = 2000;
     for sm in SAMPLERS {
         let d = derive_file(&path_of(sm.file));
-        let outputs = codegen::law_outputs(&d.law);
+        let outputs = codegen::program_outputs(&d.law);
         let names: Vec<&str> = d.law_program.outputs.iter().map(|o| o.0.as_str()).collect();
         let want_names: Vec<&str> = outputs.iter().map(|o| o.0.as_str()).collect();
         assert_eq!(names, want_names, "{}: law program outputs", sm.file);
@@ -247,7 +247,7 @@ fn programs_compute_what_the_arena_computes() {
             }
         }
         eprintln!("{}: {tally:?}", sm.file);
-        assert_eq!(tally.values, POINTS * (2 * n + 1 + n));
+        assert_eq!(tally.values, POINTS * (2 * n + 2 + n)); // alpha, e, d, u, d0; f
         // Ill-conditioned values are the exception, not the rule.
         assert!(
             tally.ill_conditioned * 10 <= tally.values,

@@ -142,12 +142,28 @@ use core::fmt;
 
 use nalgebra::{Matrix2, Matrix3, SMatrix, Vector2, Vector3};
 
-use crate::types::{Known, Params, State};
+use core::marker::PhantomData;
+
+use crate::model::{Model, Vector};
+use crate::{Params, State};
 
 /// Winsorisation of the error level: samples above 9·L (3σ of a Gaussian m) count as 9·L.
 const WINSOR: f64 = 9.0;
 
+/// The six parameters of the published model's regression (paper eqs. 11–13), in the order of
+/// the two blocks. The regression below is written by hand for those equations: a model `M` is
+/// bound to it by these names at [`Identifier::new`], which refuses a model that lacks one of
+/// them or estimates anything else.
 const NAMES: [&str; 6] = ["wa", "wb", "wc", "pa", "pb", "pc"];
+/// The measured states the regression reads (x1 is not used).
+const STATE_NAMES: [&str; 3] = ["x2", "x3", "x4"];
+/// The known constants in g = sqrt(Ps − x3·tanh(a·x4/2)).
+const KNOWN_NAMES: [&str; 2] = ["Ps", "a"];
+
+/// θ in the identifier's block order, read by name (a settings struct of the published model).
+fn theta6(p: &Params) -> [f64; 6] {
+    [p.wa, p.wb, p.wc, p.pa, p.pb, p.pc]
+}
 
 /// Tuning of the identifier. All times in s, rates in s⁻¹. Bounds are in multiples of the nominal
 /// parameter values passed to [`Identifier::new`] (the estimator works on θ/θ_nom).
@@ -233,12 +249,15 @@ impl Default for IdentifierSettings {
 }
 
 /// Why [`Identifier::new`] refused its arguments.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum IdentifierError {
     /// The sample period h is not a positive finite number.
     NonPositiveStep { h: f64 },
     /// A field of [`IdentifierSettings`] is out of range.
     InvalidSetting { field: &'static str, reason: &'static str },
+    /// The model lacks a name the hand-written regression reads, or estimates one it does not
+    /// know (the regression describes the published model, law.md eq. 10).
+    ModelMismatch { what: &'static str, name: String },
     /// A known constant (Ps or a) is not positive and finite.
     InvalidKnown { field: &'static str, value: f64 },
     /// A nominal parameter is not positive and finite (it is the normalisation scale).
@@ -256,6 +275,10 @@ impl fmt::Display for IdentifierError {
                 write!(f, "sample period h = {h} must be > 0 and finite")
             }
             Self::InvalidSetting { field, reason } => write!(f, "setting `{field}`: {reason}"),
+            Self::ModelMismatch { what, name } => write!(
+                f,
+                "the identifier's hand-written regression describes the published model (law.md eq. 10): {what} `{name}`"
+            ),
             Self::InvalidKnown { field, value } => {
                 write!(f, "known constant `{field}` = {value} must be > 0 and finite")
             }
@@ -625,10 +648,15 @@ fn rls_pair(
 /// Continuous-time RLS identifier of eq. (16) with SVF regressors, forgetting schedule, trace cap,
 /// projection and covariance resetting (see the module documentation).
 #[derive(Clone, Debug)]
-pub struct Identifier {
+pub struct Identifier<M: Model = crate::Ehs> {
     settings: IdentifierSettings,
-    known: Known,
-    nominal: Params,
+    /// Ps and a.
+    known: [f64; 2],
+    /// Indices of x2, x3, x4 in `M::State`.
+    xi: [usize; 3],
+    /// Index in `M::Params` of each of [`NAMES`].
+    pi: [usize; 6],
+    nominal: [f64; 6],
     h: f64,
     svf: SvfCoeffs,
     consts: RlsConsts,
@@ -642,6 +670,23 @@ pub struct Identifier {
     p: Block,
     updates: u64,
     skipped: u64,
+    model: PhantomData<M>,
+}
+
+/// Index of each name in `names`, or which one is missing.
+fn bind<const K: usize>(
+    names: &[&str],
+    want: [&'static str; K],
+    what: &'static str,
+) -> Result<[usize; K], IdentifierError> {
+    let mut out = [0; K];
+    for (o, w) in out.iter_mut().zip(want) {
+        *o = names
+            .iter()
+            .position(|n| *n == w)
+            .ok_or_else(|| IdentifierError::ModelMismatch { what, name: w.to_string() })?;
+    }
+    Ok(out)
 }
 
 fn check_positive(field: &'static str, v: f64) -> Result<(), IdentifierError> {
@@ -660,17 +705,29 @@ fn check_non_negative(field: &'static str, v: f64) -> Result<(), IdentifierError
     }
 }
 
-impl Identifier {
+impl<M: Model> Identifier<M> {
     /// Validates everything and starts with P = P0 in both blocks, α = α(0), filters unstarted.
     /// `nominal` is the normalisation scale θ_nom (all > 0), `initial` the starting estimate θ̂(0)
     /// in physical units (inside the box `lower..upper` × nominal), `h` the sample period \[s\].
     pub fn new(
         settings: IdentifierSettings,
-        known: Known,
-        nominal: Params,
-        initial: Params,
+        known: M::Known,
+        nominal: M::Params,
+        initial: M::Params,
         h: f64,
     ) -> Result<Self, IdentifierError> {
+        let xi = bind(M::State::NAMES, STATE_NAMES, "the model has no state")?;
+        let ki = bind(M::Known::NAMES, KNOWN_NAMES, "the model has no known constant")?;
+        let pi = bind(M::Params::NAMES, NAMES, "the model does not estimate")?;
+        if let Some(extra) = M::Params::NAMES.iter().find(|n| !NAMES.contains(n)) {
+            return Err(IdentifierError::ModelMismatch {
+                what: "no regression for the estimated parameter",
+                name: extra.to_string(),
+            });
+        }
+        let known = [known.get(ki[0]), known.get(ki[1])];
+        let pick = |p: &M::Params| -> [f64; 6] { core::array::from_fn(|j| p.get(pi[j])) };
+        let (nominal, initial) = (pick(&nominal), pick(&initial));
         if !(h.is_finite() && h > 0.0) {
             return Err(IdentifierError::NonPositiveStep { h });
         }
@@ -693,7 +750,7 @@ impl Identifier {
                 reason: "must be finite and ≥ 3·p0 (the trace of a 3×3 block of P0)",
             });
         }
-        let prior = s.reset_prior_std.to_array();
+        let prior = theta6(&s.reset_prior_std);
         let all_zero = prior.iter().all(|v| *v == 0.0);
         let all_positive = prior.iter().all(|v| v.is_finite() && *v > 0.0);
         if !(all_zero || all_positive) {
@@ -729,17 +786,16 @@ impl Identifier {
                 reason: "x2, x3, x4 limits must be > 0 (may be infinite)",
             });
         }
-        if !(known.ps.is_finite() && known.ps > 0.0) {
-            return Err(IdentifierError::InvalidKnown { field: "ps", value: known.ps });
-        }
-        if !(known.a.is_finite() && known.a > 0.0) {
-            return Err(IdentifierError::InvalidKnown { field: "a", value: known.a });
+        for (field, value) in KNOWN_NAMES.into_iter().zip(known) {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(IdentifierError::InvalidKnown { field, value });
+            }
         }
 
-        let nom = nominal.to_array();
-        let lo = s.lower.to_array();
-        let hi = s.upper.to_array();
-        let init = initial.to_array();
+        let nom = nominal;
+        let lo = theta6(&s.lower);
+        let hi = theta6(&s.upper);
+        let init = initial;
         for i in 0..6 {
             let field = NAMES[i];
             if !(nom[i].is_finite() && nom[i] > 0.0) {
@@ -789,6 +845,8 @@ impl Identifier {
         Ok(Self {
             settings,
             known,
+            xi,
+            pi,
             nominal,
             h,
             svf: SvfCoeffs::new(s.svf_bandwidth, s.svf_damping, h),
@@ -801,14 +859,15 @@ impl Identifier {
             p: Block::new(v3(&norm_init, 3), v3(&lo, 3), v3(&hi, 3), v3(&prior, 3), s.p0),
             updates: 0,
             skipped: 0,
+            model: PhantomData,
         })
     }
 
     /// One sample of period h: `measured` is the sensor reading at this instant, `u` the command
     /// applied over the last sample (unused: the valve equation is known).
-    pub fn update(&mut self, measured: &State, u: f64) -> IdentifierStatus {
+    pub fn update(&mut self, measured: &M::State, u: f64) -> IdentifierStatus {
         let _ = u;
-        let (x2, x3, x4) = (measured.x2, measured.x3, measured.x4);
+        let (x2, x3, x4) = (measured.get(self.xi[0]), measured.get(self.xi[1]), measured.get(self.xi[2]));
         if !(x2.is_finite() && x3.is_finite() && x4.is_finite()) {
             return self.skip(SkipReason::NonFinite);
         }
@@ -818,9 +877,10 @@ impl Identifier {
         }
         // tanh(y) = sign(y)·(1 − E)/(1 + E), E = e^{−2|y|}: one exp, absolute error of a few ulps
         // (all g needs), cheaper than libm's tanh on the per-sample path.
-        let y = 0.5 * self.known.a * x4;
+        let [ps, a] = self.known;
+        let y = 0.5 * a * x4;
         let e = (-2.0 * y.abs()).exp();
-        let arg = self.known.ps - x3 * ((1.0 - e) / (1.0 + e)).copysign(y);
+        let arg = ps - x3 * ((1.0 - e) / (1.0 + e)).copysign(y);
         if arg.is_nan() || arg < 0.0 {
             return self.skip(SkipReason::OutOfDomain);
         }
@@ -863,8 +923,8 @@ impl Identifier {
             return IdentifierStatus::Skipped(SkipReason::NonFinite);
         }
         let n = &self.nominal;
-        let pw = Vector3::new(phi_w[0] * n.wa, phi_w[1] * n.wb, phi_w[2] * n.wc);
-        let pp = Vector3::new(phi_p[0] * n.pa, phi_p[1] * n.pb, phi_p[2] * n.pc);
+        let pw = Vector3::new(phi_w[0] * n[0], phi_w[1] * n[1], phi_w[2] * n[2]);
+        let pp = Vector3::new(phi_p[0] * n[3], phi_p[1] * n[4], phi_p[2] * n[5]);
         let s = &self.settings;
         let alpha = s.alpha_max - s.lambda * (s.alpha_max - self.alpha);
         let mu = 1.0 - alpha * self.h;
@@ -889,16 +949,28 @@ impl Identifier {
     }
 
     /// Current estimates θ̂ in physical units.
-    pub fn estimates(&self) -> Params {
-        let n = self.nominal.to_array();
-        let t = self.normalised_estimates().to_array();
-        Params::from_array(core::array::from_fn(|i| t[i] * n[i]))
+    pub fn estimates(&self) -> M::Params {
+        let t = self.normalised6();
+        self.to_model(core::array::from_fn(|j| t[j] * self.nominal[j]))
     }
 
     /// Current estimates θ̂/θ_nom.
-    pub fn normalised_estimates(&self) -> Params {
+    pub fn normalised_estimates(&self) -> M::Params {
+        self.to_model(self.normalised6())
+    }
+
+    fn normalised6(&self) -> [f64; 6] {
         let (w, p) = (&self.w.output, &self.p.output);
-        Params::from_array([w[0], w[1], w[2], p[0], p[1], p[2]])
+        [w[0], w[1], w[2], p[0], p[1], p[2]]
+    }
+
+    /// Values in [`NAMES`] order as the model's struct, by name.
+    fn to_model(&self, v: [f64; 6]) -> M::Params {
+        let mut out = M::Params::default();
+        for (j, x) in v.into_iter().enumerate() {
+            out.set(self.pi[j], x);
+        }
+        out
     }
 
     /// Number of covariance resets so far (both blocks).
@@ -961,14 +1033,11 @@ impl Identifier {
     }
 
     /// Projection box in physical units (lower, upper).
-    pub fn bounds(&self) -> (Params, Params) {
-        let n = self.nominal.to_array();
-        let lo = self.settings.lower.to_array();
-        let hi = self.settings.upper.to_array();
-        (
-            Params::from_array(core::array::from_fn(|i| lo[i] * n[i])),
-            Params::from_array(core::array::from_fn(|i| hi[i] * n[i])),
-        )
+    pub fn bounds(&self) -> (M::Params, M::Params) {
+        let n = &self.nominal;
+        let lo = theta6(&self.settings.lower);
+        let hi = theta6(&self.settings.upper);
+        (self.to_model(core::array::from_fn(|i| lo[i] * n[i])), self.to_model(core::array::from_fn(|i| hi[i] * n[i])))
     }
 }
 

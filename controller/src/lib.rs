@@ -1,10 +1,38 @@
-//! The controller: generated backstepping law, hand-written reference, identifier, valve limits.
+//! The controller: generated backstepping laws, hand-written reference, identifier, valve limits.
+//!
+//! Every model file listed in `build.rs` is generated into [`models`]: a zero-sized model type
+//! implementing [`model::Model`] and its named structs. The paper's model is re-exported at the
+//! crate root ([`Ehs`], [`State`], [`Params`], …) because the hand-written parts (the reference
+//! law, the identifier's regression) describe that model.
 
 pub mod identifier;
 pub mod law;
+pub mod model;
 pub mod reference;
 pub mod step;
-pub mod types;
+
+/// The generated code of each model (`OUT_DIR/<model>.rs`, from `build.rs`).
+pub mod models {
+    /// The paper's electrohydraulic servo (`models/ehs.model`).
+    pub mod ehs {
+        include!(concat!(env!("OUT_DIR"), "/ehs.rs"));
+    }
+    /// A second-order example chain (`models/second_order.model`).
+    pub mod second_order {
+        include!(concat!(env!("OUT_DIR"), "/second_order.rs"));
+    }
+    /// A third-order example chain (`models/third_order.model`).
+    pub mod third_order {
+        include!(concat!(env!("OUT_DIR"), "/third_order.rs"));
+    }
+    /// Test fixture: the paper model with every declaration reordered
+    /// (`tests/fixtures/ehs_reordered.model`); the reorder tests run it beside [`ehs`].
+    #[doc(hidden)]
+    pub mod ehs_reordered {
+        include!(concat!(env!("OUT_DIR"), "/ehs_reordered.rs"));
+    }
+}
 
 pub use law::{Evaluation, LawStatus, evaluate, plant_rhs};
-pub use types::{Gains, Known, LawOutput, Params, Reference, State};
+pub use model::{LawValues, Model, Vector};
+pub use models::ehs::{Ehs, Gains, Known, LawOutput, Params, Reference, State};

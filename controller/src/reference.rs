@@ -40,7 +40,7 @@
 //! so is the stray ρ in its "2 p̂a C_d ρ g(·)³": ∂g/∂x4 = −x3 sigm'(x4)/(2g) has no density in it.
 //! The second derivative of sigm does not occur: u needs only first partials of α3.
 
-use crate::types::{Gains, Known, LawOutput, Params, Reference, State};
+use crate::{Gains, Known, LawOutput, Params, Reference, State};
 
 /// Below this value of |a·z| (= 2|y|, y = a·z/2) `sigm` uses `exp_m1`, above it `exp`; either
 /// way every quantity it forms stays free of cancellation.
@@ -80,7 +80,7 @@ pub fn sigm(a: f64, z: f64) -> (f64, f64) {
 pub fn law(x: &State, th: &Params, k: &Known, g: &Gains, r: &Reference) -> LawOutput {
     let State { x1, x2, x3, x4 } = *x;
     let Params { wa, wb, wc, pa, pb, pc } = *th;
-    let Known { ra, rb, ps, a } = *k;
+    let Known { ra, rb, Ps: ps, a } = *k;
     let Gains { rho1: p1, rho2: p2, rho3: p3, rho4: p4 } = *g;
     let Reference { r0, r1, r2, r3, r4 } = *r;
 
@@ -164,5 +164,5 @@ pub fn law(x: &State, th: &Params, k: &Known, g: &Gains, r: &Reference) -> LawOu
     let num = ra * x4 * one_m + j0 * ipg + kh * s * f3 - q43 * pg * e3 - (c2 + p4) * e4;
     let u = num / d;
 
-    LawOutput { u, alpha: [alpha1, alpha2, alpha3], e: [e1, e2, e3, e4], d }
+    LawOutput { u, alpha: [alpha1, alpha2, alpha3], e: [e1, e2, e3, e4], d, d0: rb, domain_ok: g2 >= 0.0 }
 }

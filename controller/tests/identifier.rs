@@ -21,7 +21,7 @@ fn bench() -> Params {
 }
 
 fn known(a: f64) -> Known {
-    Known { ra: 50.0, rb: 1.325, ps: 70.0, a }
+    Known { ra: 50.0, rb: 1.325, Ps: 70.0, a }
 }
 
 /// Initial estimates off by ±30 % (alternating signs).
@@ -33,7 +33,7 @@ fn off_by_30(p: &Params) -> Params {
 
 fn deriv(x: &[f64; 4], u: f64, th: &Params, k: &Known) -> [f64; 4] {
     let sig = (0.5 * k.a * x[3]).tanh();
-    let g = (k.ps - x[2] * sig).max(0.0).sqrt();
+    let g = (k.Ps - x[2] * sig).max(0.0).sqrt();
     [x[1], th.wa * x[2] - th.wb * x[1] - th.wc, th.pa * x[3] * g - th.pb * x[2] - th.pc * x[1], -k.ra * x[3] + k.rb * u]
 }
 
@@ -114,7 +114,7 @@ fn simulate(
 ) -> Run {
     let k = known(a);
     let nominal = bench();
-    let mut id = match Identifier::new(settings, k, nominal, off_by_30(&nominal), H) {
+    let mut id = match Identifier::<controller::Ehs>::new(settings, k, nominal, off_by_30(&nominal), H) {
         Ok(id) => id,
         Err(e) => panic!("identifier rejected default settings: {e}"),
     };
@@ -321,7 +321,7 @@ fn noisy_measurements_no_runaway() {
 fn synthetic_regression_recovers_theta() {
     let truth = bench();
     let settings = IdentifierSettings { alpha_max: 0.0, reset_enabled: false, ..IdentifierSettings::default() };
-    let mut id = match Identifier::new(settings, known(1e4), truth, off_by_30(&truth), 1e-3) {
+    let mut id = match Identifier::<controller::Ehs>::new(settings, known(1e4), truth, off_by_30(&truth), 1e-3) {
         Ok(id) => id,
         Err(e) => panic!("{e}"),
     };
@@ -355,7 +355,7 @@ fn synthetic_regression_recovers_theta() {
 #[test]
 fn forgetting_schedule_and_covariance_cap() {
     let truth = bench();
-    let mut id = match Identifier::new(IdentifierSettings::default(), known(1e4), truth, truth, H) {
+    let mut id = match Identifier::<controller::Ehs>::new(IdentifierSettings::default(), known(1e4), truth, truth, H) {
         Ok(id) => id,
         Err(e) => panic!("{e}"),
     };
@@ -381,31 +381,37 @@ fn good() -> (IdentifierSettings, Known, Params, Params) {
 #[test]
 fn bad_settings_are_rejected() {
     let (s, k, n, i) = good();
-    assert!(Identifier::new(s, k, n, i, H).is_ok());
+    assert!(Identifier::<controller::Ehs>::new(s, k, n, i, H).is_ok());
 
-    assert_eq!(Identifier::new(s, k, n, i, 0.0).err(), Some(IdentifierError::NonPositiveStep { h: 0.0 }));
-    assert!(matches!(Identifier::new(s, k, n, i, f64::NAN).err(), Some(IdentifierError::NonPositiveStep { .. })));
+    assert_eq!(
+        Identifier::<controller::Ehs>::new(s, k, n, i, 0.0).err(),
+        Some(IdentifierError::NonPositiveStep { h: 0.0 })
+    );
+    assert!(matches!(
+        Identifier::<controller::Ehs>::new(s, k, n, i, f64::NAN).err(),
+        Some(IdentifierError::NonPositiveStep { .. })
+    ));
 
     let bad_nominal = Params { pb: 0.0, ..n };
     assert_eq!(
-        Identifier::new(s, k, bad_nominal, i, H).err(),
+        Identifier::<controller::Ehs>::new(s, k, bad_nominal, i, H).err(),
         Some(IdentifierError::NonPositiveNominal { field: "pb", value: 0.0 })
     );
     let bad_nominal = Params { wa: -30.0, ..n };
     assert!(matches!(
-        Identifier::new(s, k, bad_nominal, i, H).err(),
+        Identifier::<controller::Ehs>::new(s, k, bad_nominal, i, H).err(),
         Some(IdentifierError::NonPositiveNominal { field: "wa", .. })
     ));
 
     // wc bounds are [−10, 100] × 2 = [−20, 200]: 250 is outside.
     let bad_init = Params { wc: 250.0, ..i };
     assert_eq!(
-        Identifier::new(s, k, n, bad_init, H).err(),
+        Identifier::<controller::Ehs>::new(s, k, n, bad_init, H).err(),
         Some(IdentifierError::InitialOutOfBounds { field: "wc", value: 250.0, lower: -20.0, upper: 200.0 })
     );
     let bad_init = Params { pa: f64::NAN, ..i };
     assert!(matches!(
-        Identifier::new(s, k, n, bad_init, H).err(),
+        Identifier::<controller::Ehs>::new(s, k, n, bad_init, H).err(),
         Some(IdentifierError::InitialOutOfBounds { field: "pa", .. })
     ));
 
@@ -426,7 +432,7 @@ fn bad_settings_are_rejected() {
         (IdentifierSettings { lower: Params { pa: -1.0, ..s.lower }, ..s }, "lower.pa"),
     ];
     for (bad, field) in cases {
-        match Identifier::new(bad, k, n, i, H) {
+        match Identifier::<controller::Ehs>::new(bad, k, n, i, H) {
             Err(IdentifierError::InvalidSetting { field: f, reason }) => {
                 assert_eq!(f, field, "wrong field reported ({reason})");
             }
@@ -435,13 +441,13 @@ fn bad_settings_are_rejected() {
     }
     let empty = IdentifierSettings { upper: Params { wb: -1.0, ..s.upper }, ..s };
     assert!(matches!(
-        Identifier::new(empty, k, n, i, H).err(),
+        Identifier::<controller::Ehs>::new(empty, k, n, i, H).err(),
         Some(IdentifierError::InvalidBounds { field: "wb", .. })
     ));
-    let bad_known = Known { ps: 0.0, ..k };
+    let bad_known = Known { Ps: 0.0, ..k };
     assert_eq!(
-        Identifier::new(s, bad_known, n, i, H).err(),
-        Some(IdentifierError::InvalidKnown { field: "ps", value: 0.0 })
+        Identifier::<controller::Ehs>::new(s, bad_known, n, i, H).err(),
+        Some(IdentifierError::InvalidKnown { field: "Ps", value: 0.0 })
     );
     // Errors print which field and why.
     let msg = format!("{}", IdentifierError::InvalidSetting { field: "p0", reason: "must be > 0 and finite" });
@@ -454,10 +460,11 @@ fn bad_settings_are_rejected() {
 fn bad_measurements_are_skipped() {
     let k = known(1e4);
     let nominal = bench();
-    let mut id = match Identifier::new(IdentifierSettings::default(), k, nominal, off_by_30(&nominal), H) {
-        Ok(id) => id,
-        Err(e) => panic!("{e}"),
-    };
+    let mut id =
+        match Identifier::<controller::Ehs>::new(IdentifierSettings::default(), k, nominal, off_by_30(&nominal), H) {
+            Ok(id) => id,
+            Err(e) => panic!("{e}"),
+        };
     let mut input = Input::new(5);
     let mut x = [0.0; 4];
     let mut u = 0.0;
@@ -583,4 +590,39 @@ fn noisy_load_steps_and_false_resets() {
         assert!(run.in_bounds);
         assert_eq!(run.id.resets(), 0, "false reset");
     }
+}
+
+/// The hand-written regression describes the published model: a model without its names, or
+/// with an estimated parameter it has no regression for, is refused by name, not run silently.
+#[test]
+fn a_model_the_regression_does_not_describe_is_refused_by_name() {
+    use controller::models::second_order as so;
+    let err = Identifier::<so::SecondOrder>::new(
+        IdentifierSettings::default(),
+        so::Known { m: 1.0 },
+        so::Params { k: 1.0, c: 1.0 },
+        so::Params { k: 1.0, c: 1.0 },
+        H,
+    )
+    .err();
+    match err {
+        Some(IdentifierError::ModelMismatch { name, .. }) => assert_eq!(name, "x2"),
+        other => panic!("expected ModelMismatch, got {other:?}"),
+    }
+    let msg = err_text::<so::SecondOrder>();
+    assert!(msg.contains("describes the published model") && msg.contains("`x2`"), "{msg}");
+}
+
+fn err_text<M: controller::Model>() -> String {
+    let e = Identifier::<M>::new(
+        IdentifierSettings::default(),
+        M::Known::default(),
+        M::Params::default(),
+        M::Params::default(),
+        H,
+    )
+    .err()
+    .map(|e| e.to_string())
+    .unwrap_or_default();
+    e
 }

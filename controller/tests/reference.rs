@@ -45,7 +45,7 @@ fn bench_params() -> Params {
     Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 2.0 * beta * cd / (v * f64::sqrt(rho)), pb: 14.0, pc: 420.0 }
 }
 fn known(a: f64) -> Known {
-    Known { ra: 50.0, rb: 1.325, ps: 70.0, a }
+    Known { ra: 50.0, rb: 1.325, Ps: 70.0, a }
 }
 const GAINS: Gains = Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 };
 const PAPER_GAINS: Gains = Gains { rho1: 50.0, rho2: 150.0, rho3: 40.0, rho4: 0.001 };
@@ -58,7 +58,7 @@ fn reference(t: f64) -> Reference {
 }
 
 fn g_of(k: &Known, x3: f64, x4: f64) -> f64 {
-    (k.ps - x3 * (0.5 * k.a * x4).tanh()).sqrt()
+    (k.Ps - x3 * (0.5 * k.a * x4).tanh()).sqrt()
 }
 
 /// Plant eq. (10) of law.md.
@@ -311,7 +311,7 @@ fn lyapunov_derivative_is_minus_sum_of_squares() {
 fn direct_law(c: &Case) -> LawOutput {
     let [x1, x2, x3, x4] = c.x;
     let Params { wa, wb, wc, pa, pb, pc } = c.th;
-    let Known { ra, rb, ps, a } = c.k;
+    let Known { ra, rb, Ps: ps, a } = c.k;
     let Gains { rho1, rho2, rho3, rho4 } = c.g;
     let Reference { r0, r1, r2, r3, r4 } = reference(c.t);
     let y = 0.5 * a * x4;
@@ -350,7 +350,7 @@ fn direct_law(c: &Case) -> LawOutput {
     // −ra x4 + rb u − q − p(−ra x4 + rb u) = −(ρ4/ρ3) pa g e3 − ρ4 e4
     let d = rb * (1.0 - p);
     let u = (ra * x4 * (1.0 - p) + q - rho4 / rho3 * pa * g * e3 - rho4 * e4) / d;
-    LawOutput { u, alpha: [alpha1, alpha2, alpha3], e: [e1, e2, e3, e4], d }
+    LawOutput { u, alpha: [alpha1, alpha2, alpha3], e: [e1, e2, e3, e4], d, d0: rb, domain_ok: ps - x3 * s >= 0.0 }
 }
 
 #[test]

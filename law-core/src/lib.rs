@@ -1,7 +1,7 @@
 //! The backstepping law of `controller/models/ehs.model`, generated with `libm` math into a
 //! `#![no_std]` crate: it compiles against `core` alone, which is what a valve controller without
 //! an operating system needs. Same generator, same model file, same straight-line program as
-//! `controller::law::generated`; only sqrt, exp, |·| and copysign come from `libm`.
+//! `controller::models::ehs`; only sqrt, exp, |·| and copysign come from `libm`.
 //! `tests/no_std.rs` at the workspace root checks the two agree.
 //!
 //! Raw values, no checks: the checks (non-finite input, sqrt domain, singular D) are
@@ -14,4 +14,4 @@ mod generated {
     include!(concat!(env!("OUT_DIR"), "/ehs.rs"));
 }
 
-pub use generated::{ESTIMATED, GAINS, INPUT, KNOWN, LawValues, STATES, law, plant};
+pub use generated::{Ehs, Gains, INPUT, Known, LawOutput, Params, Reference, State, law, plant};

@@ -52,9 +52,9 @@ fn law(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
     let res = match output {
         Some(p) => {
             let out = std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?;
-            crate::lawcsv::run(file, std::io::BufWriter::new(out))
+            crate::lawcsv::run::<controller::Ehs>(file, std::io::BufWriter::new(out))
         }
-        None => crate::lawcsv::run(file, std::io::BufWriter::new(std::io::stdout().lock())),
+        None => crate::lawcsv::run::<controller::Ehs>(file, std::io::BufWriter::new(std::io::stdout().lock())),
     };
     match res {
         Ok(_) | Err(crate::lawcsv::LawCsvError::Closed) => Ok(()),
@@ -65,9 +65,9 @@ fn law(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
 /// Runs one scenario into `dir` and returns its report.
 fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::Report), String> {
     use crate::scenario::{ControllerMode, Scenario};
-    let sc = Scenario::load(name).map_err(|e| e.to_string())?;
+    let sc = Scenario::<controller::Ehs>::load(name).map_err(|e| e.to_string())?;
     let check = sc.sampling_check();
-    if let Some(w) = &check.warning {
+    if let Some(w) = check.as_ref().and_then(|c| c.warning.as_ref()) {
         eprintln!("warning: {}: {w}", sc.name);
     }
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -85,14 +85,19 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
     let cr = if live { "\r" } else { "" };
     eprintln!("{cr}{label}: done in {secs:.3} s ({} steps, {:.0}× real time)", res.stats.steps, sc.duration / secs);
     let csv = dir.join("timeseries.csv");
-    crate::record::write_csv(&csv, &res.samples).map_err(|e| e.to_string())?;
-    let report = crate::report::Report::compute(&res.samples, res.step_time, &crate::report::ReportConfig::default())
-        .map_err(|e| e.to_string())?;
+    crate::record::write_csv(&csv, &res.layout, &res.samples).map_err(|e| e.to_string())?;
+    let report = crate::report::Report::compute(
+        &res.layout,
+        &res.samples,
+        res.step_time,
+        &crate::report::ReportConfig::default(),
+    )
+    .map_err(|e| e.to_string())?;
     let json = serde_json::json!({
         "scenario": sc.name,
         "description": sc.description,
         "origin": sc.origin,
-        "sampling_check": { "margin": check.margin, "omega_n": check.omega_n, "damping": check.damping, "warning": check.warning },
+        "sampling_check": check.as_ref().map(|c| serde_json::json!({ "margin": c.margin, "omega_n": c.omega_n, "damping": c.damping, "warning": c.warning })),
         "stats": res.stats,
         "report": report,
     });
@@ -100,8 +105,10 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
     let text = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
     std::fs::write(&json_path, text).map_err(|e| format!("{}: {e}", json_path.display()))?;
     let figs = match sc.controller.mode {
-        ControllerMode::Adaptive => crate::plot::write_figures(dir, &sc.name, &res.samples, res.step_time),
-        ControllerMode::Fixed => crate::plot::write_non_adaptive_figures(dir, &sc.name, &res.samples, res.step_time),
+        ControllerMode::Adaptive => crate::plot::write_figures(dir, &sc.name, &res.layout, &res.samples, res.step_time),
+        ControllerMode::Fixed => {
+            crate::plot::write_non_adaptive_figures(dir, &sc.name, &res.layout, &res.samples, res.step_time)
+        }
     }
     .map_err(|e| e.to_string())?;
     say!("{}: {} samples -> {}", sc.name, res.samples.len(), dir.display());

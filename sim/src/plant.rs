@@ -50,7 +50,7 @@
 //! anti-cavitation model, not part of the paper's model). Inside the range the plant is the bare
 //! eq. (10); `limited_steps()` counts the steps where the clamp acted.
 
-use controller::{Known, Params, State};
+use controller::{Ehs, LawValues, Model, Vector};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
@@ -179,6 +179,21 @@ impl Schedule {
         self.points().iter().fold(init, |m, &(_, f)| m.min(f))
     }
 
+    /// True when f(t) = 1 for all t (no points, or every factor 1).
+    pub fn is_constant(&self) -> bool {
+        self.points().iter().all(|p| p.1 == 1.0)
+    }
+
+    /// The schedule of 1 + k·(f − 1): the same kind and times, each factor mapped (exact for
+    /// both kinds, as the map is affine).
+    pub fn affine(&self, k: f64) -> Schedule {
+        let map = |p: &Vec<(f64, f64)>| p.iter().map(|&(t, f)| (t, 1.0 + k * (f - 1.0))).collect();
+        match self {
+            Schedule::Steps(p) => Schedule::Steps(map(p)),
+            Schedule::Linear(p) => Schedule::Linear(map(p)),
+        }
+    }
+
     /// Checks finite values, non-decreasing times and factors > 0. The error says which point.
     pub fn validate(&self) -> Result<(), String> {
         let p = self.points();
@@ -203,111 +218,170 @@ impl Schedule {
 /// nothing.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NoiseConfig {
-    /// Standard deviation per channel: x1 \[rad\], x2 [rad/s], x3 \[bar\], x4 \[cm²\]. 0 = noise-free.
-    pub sigma: [f64; 4],
-    /// Quantisation step per channel, same units. 0 = no quantisation.
-    pub quantum: [f64; 4],
+    /// Standard deviation per state (index of the model's `State`; units of that state). 0 =
+    /// noise-free. Missing entries count as 0.
+    pub sigma: Vec<f64>,
+    /// Quantisation step per state, same units. 0 = no quantisation.
+    pub quantum: Vec<f64>,
     /// Seed of the measurement noise generator.
     pub seed: u64,
 }
 
 impl Default for NoiseConfig {
     fn default() -> Self {
-        NoiseConfig { sigma: [0.0; 4], quantum: [0.0; 4], seed: 0 }
+        NoiseConfig { sigma: Vec::new(), quantum: Vec::new(), seed: 0 }
     }
+}
+
+/// What a truth schedule scales.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Target {
+    /// An estimated parameter (index in the model's `Params`).
+    Param(usize),
+    /// A known constant (index in the model's `Known`): the plant's own value drifts, the
+    /// controller keeps the nominal one.
+    Known(usize),
+}
+
+/// A true parameter or constant times a factor f(t).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Factor {
+    pub target: Target,
+    /// The model name of the target (for messages).
+    pub name: String,
+    pub schedule: Schedule,
+}
+
+/// |x_state| ≤ known_bound(t), held by projection (for the paper: |x3| ≤ Ps, ideal relief and
+/// anti-cavitation valves; see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Clamp {
+    /// Index of the state in the model's `State`.
+    pub state: usize,
+    /// Index of the bound in the model's `Known` (the plant's value at t).
+    pub bound: usize,
 }
 
 /// Everything the plant needs besides its initial state and right-hand side.
 #[derive(Clone, Debug, PartialEq)]
-pub struct PlantConfig {
+pub struct PlantConfig<M: Model = Ehs> {
     /// Nominal true parameters θ0 (before any schedule acts).
-    pub params: Params,
-    /// The plant's own constants ra, rb, Ps0, a (Ps is scaled by `supply`).
-    pub known: Known,
-    /// Load factor L(t) on wc (the paper: `Steps([(12.24, 10.0)])`).
-    pub load: Schedule,
-    /// Bulk-modulus ratio β(t)/β0 on pa, pb, pc (oil temperature).
-    pub beta: Schedule,
-    /// Supply-pressure factor on Ps.
-    pub supply: Schedule,
-    /// k in wb = wb0·(1 + k·(L − 1)) \[dimensionless\]; 0 = friction independent of load.
-    pub friction_load_coupling: f64,
+    pub params: M::Params,
+    /// The plant's own constants at their nominal values.
+    pub known: M::Known,
+    /// Truth schedules: each target is multiplied by its factor (several factors on one target
+    /// multiply). For the paper bench: the load L(t) on wc, 1 + k·(L − 1) on wb, β(t)/β0 on pa,
+    /// pb, pc, the supply factor on Ps.
+    pub factors: Vec<Factor>,
     /// Sensor noise and quantisation.
     pub noise: NoiseConfig,
     /// Where an RK4 step yields a non-finite state (a stage beyond the rhs's domain, e.g.
     /// x3·sigm(x4) > Ps where g is imaginary), the step is split in halves, recursively, at most
     /// this many times (h/2^n), before `step` reports `NonFinite`. 0 = never split.
     pub max_halvings: u32,
-    /// Hold the load pressure within the physical range |x3| ≤ Ps (the plant's actual Ps):
-    /// ideal relief and anti-cavitation valves. Eq. (10) has no such limit; see the module doc.
-    /// `false` = the bare eq. (10).
-    pub pressure_limit: bool,
+    /// State limits held by projection (empty = the bare model).
+    pub clamps: Vec<Clamp>,
 }
 
-impl PlantConfig {
+impl<M: Model> PlantConfig<M> {
     /// A plant with constant parameters and perfect sensors.
-    pub fn constant(params: Params, known: Known) -> Self {
+    pub fn constant(params: M::Params, known: M::Known) -> Self {
         PlantConfig {
             params,
             known,
-            load: Schedule::constant(),
-            beta: Schedule::constant(),
-            supply: Schedule::constant(),
-            friction_load_coupling: 0.0,
+            factors: Vec::new(),
             noise: NoiseConfig::default(),
             max_halvings: DEFAULT_MAX_HALVINGS,
-            pressure_limit: false,
+            clamps: Vec::new(),
         }
     }
 
     /// True parameters θ(t) (exact evaluation of the schedules at t).
-    pub fn truth_at(&self, t: f64) -> Params {
-        let p = &self.params;
-        let load = self.load.value(t);
-        let b = self.beta.value(t);
-        Params {
-            wa: p.wa,
-            wb: p.wb * (1.0 + self.friction_load_coupling * (load - 1.0)),
-            wc: p.wc * load,
-            pa: p.pa * b,
-            pb: p.pb * b,
-            pc: p.pc * b,
+    pub fn truth_at(&self, t: f64) -> M::Params {
+        let mut p = self.params;
+        for f in &self.factors {
+            if let Target::Param(i) = f.target {
+                p.set(i, p.get(i) * f.schedule.value(t));
+            }
         }
+        p
     }
 
-    /// The plant's constants at t (Ps scaled by the supply schedule).
-    pub fn known_at(&self, t: f64) -> Known {
-        Known { ps: self.known.ps * self.supply.value(t), ..self.known }
+    /// The plant's constants at t (scaled by their schedules).
+    pub fn known_at(&self, t: f64) -> M::Known {
+        let mut k = self.known;
+        for f in &self.factors {
+            if let Target::Known(i) = f.target {
+                k.set(i, k.get(i) * f.schedule.value(t));
+            }
+        }
+        k
+    }
+
+    /// Adds a truth schedule on the parameter or constant called `name`.
+    pub fn scale(&mut self, name: &str, schedule: Schedule) -> Result<(), PlantError> {
+        let target = match (M::Params::index_of(name), M::Known::index_of(name)) {
+            (Some(i), _) => Target::Param(i),
+            (None, Some(i)) => Target::Known(i),
+            _ => {
+                return Err(PlantError::Config(format!("`{name}` is neither a parameter nor a constant of the model")));
+            }
+        };
+        self.factors.push(Factor { target, name: name.to_string(), schedule });
+        Ok(())
+    }
+
+    /// Holds |state| ≤ the constant `bound` (names of the model).
+    pub fn limit(&mut self, state: &str, bound: &str) -> Result<(), PlantError> {
+        let s = M::State::index_of(state).ok_or_else(|| PlantError::Config(format!("`{state}` is not a state")))?;
+        let b = M::Known::index_of(bound).ok_or_else(|| PlantError::Config(format!("`{bound}` is not a constant")))?;
+        self.clamps.push(Clamp { state: s, bound: b });
+        Ok(())
+    }
+
+    /// The factors on the target called `name`, multiplied, at t.
+    pub fn factor_at(&self, name: &str, t: f64) -> f64 {
+        self.factors.iter().filter(|f| f.name == name).map(|f| f.schedule.value(t)).product()
+    }
+
+    /// Largest product of the factors acting on `target` (1 if none).
+    pub fn max_factor(&self, target: Target) -> f64 {
+        self.factors.iter().filter(|f| f.target == target).map(|f| f.schedule.max()).product()
     }
 
     /// Checks the configuration; the message names the offending field.
     pub fn validate(&self) -> Result<(), PlantError> {
         let bad = |what: String| Err(PlantError::Config(what));
-        for (name, v) in ["wa", "wb", "wc", "pa", "pb", "pc"].iter().zip(self.params.to_array()) {
+        for (i, name) in M::Params::NAMES.iter().enumerate() {
+            let v = self.params.get(i);
             if !v.is_finite() {
                 return bad(format!("params.{name} = {v} is not finite"));
             }
         }
-        for (name, v) in ["ra", "rb", "ps", "a"].iter().zip(self.known.to_array()) {
+        for (i, name) in M::Known::NAMES.iter().enumerate() {
+            let v = self.known.get(i);
             if !v.is_finite() {
                 return bad(format!("known.{name} = {v} is not finite"));
             }
         }
-        for (name, s) in [("load", &self.load), ("beta", &self.beta), ("supply", &self.supply)] {
-            if let Err(e) = s.validate() {
-                return bad(format!("{name} schedule: {e}"));
+        for f in &self.factors {
+            if let Err(e) = f.schedule.validate() {
+                return bad(format!("schedule on {}: {e}", f.name));
             }
         }
-        if !self.friction_load_coupling.is_finite() {
-            return bad("friction_load_coupling is not finite".into());
-        }
-        for i in 0..4 {
-            let (s, q) = (self.noise.sigma[i], self.noise.quantum[i]);
-            if !(s.is_finite() && s >= 0.0) {
-                return bad(format!("noise.sigma[{i}] = {s} must be finite and ≥ 0"));
+        for (what, v) in [("sigma", &self.noise.sigma), ("quantum", &self.noise.quantum)] {
+            if v.len() > M::State::N {
+                return bad(format!("noise.{what} has {} entries for {} states", v.len(), M::State::N));
             }
-            if !(q.is_finite() && q >= 0.0) {
-                return bad(format!("noise.quantum[{i}] = {q} must be finite and ≥ 0"));
+            for (i, s) in v.iter().enumerate() {
+                if !(s.is_finite() && *s >= 0.0) {
+                    return bad(format!("noise.{what}.{} = {s} must be finite and ≥ 0", M::State::NAMES[i]));
+                }
+            }
+        }
+        for c in &self.clamps {
+            if c.state >= M::State::N || c.bound >= M::Known::N {
+                return bad(format!("state limit {c:?} indexes beyond the model"));
             }
         }
         Ok(())
@@ -325,7 +399,7 @@ pub enum PlantError {
     BadInput { t: f64, u: f64 },
     /// The state became NaN or infinite during the step starting at t \[s\] (e.g. x3 beyond Ps
     /// makes g imaginary); the state is left at its last finite value.
-    NonFinite { t: f64, state: State },
+    NonFinite { t: f64, state: Vec<(&'static str, f64)> },
 }
 
 impl fmt::Display for PlantError {
@@ -336,11 +410,10 @@ impl fmt::Display for PlantError {
             PlantError::BadInput { t, u } => {
                 write!(f, "plant command u = {u} V at t = {t} s is not finite")
             }
-            PlantError::NonFinite { t, state } => write!(
-                f,
-                "plant state became non-finite in the step from t = {t} s (last state x1={}, x2={}, x3={}, x4={})",
-                state.x1, state.x2, state.x3, state.x4
-            ),
+            PlantError::NonFinite { t, state } => {
+                let s: Vec<String> = state.iter().map(|(n, v)| format!("{n}={v}")).collect();
+                write!(f, "plant state became non-finite in the step from t = {t} s (last state {})", s.join(", "))
+            }
         }
     }
 }
@@ -349,10 +422,10 @@ impl std::error::Error for PlantError {}
 
 /// The bench. `F(x, θ, known, u) -> dx/dt` is the right-hand side of eq. (10) (the generated
 /// plant function in real runs).
-pub struct Plant<F> {
-    config: PlantConfig,
+pub struct Plant<M: Model, F> {
+    config: PlantConfig<M>,
     rhs: F,
-    x: State,
+    x: M::State,
     t: f64,
     /// Kahan compensation of the accumulated time.
     t_comp: f64,
@@ -362,44 +435,53 @@ pub struct Plant<F> {
     limited_steps: u64,
     /// One generator per channel (seeded from `noise.seed` and the channel), so a channel's noise
     /// sequence does not depend on the others' settings and a noise-free channel draws nothing.
-    rngs: [StdRng; 4],
+    rngs: Vec<StdRng>,
     /// Interval [lo, hi) on which all schedules are constant, with θ and the constants there
     /// (None: not known to be constant around the current time).
-    frozen: Option<Frozen>,
+    frozen: Option<Frozen<M>>,
 }
 
 /// Parameters that hold unchanged over a time interval (all schedules constant on it).
-#[derive(Clone, Copy, Debug)]
-struct Frozen {
+struct Frozen<M: Model> {
     lo: f64,
     hi: f64,
-    params: Params,
-    known: Known,
+    params: M::Params,
+    known: M::Known,
 }
 
-fn axpy(x: &State, a: f64, k: &State) -> State {
-    State { x1: x.x1 + a * k.x1, x2: x.x2 + a * k.x2, x3: x.x3 + a * k.x3, x4: x.x4 + a * k.x4 }
+impl<M: Model> Clone for Frozen<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<M: Model> Copy for Frozen<M> {}
+
+#[inline(always)]
+fn axpy<V: Vector>(x: &V, a: f64, k: &V) -> V {
+    x.zip_with(k, |x, k| x + a * k)
 }
 
-fn all_finite(x: &State) -> bool {
-    x.to_array().iter().all(|v| v.is_finite())
+fn named<V: Vector>(x: &V) -> Vec<(&'static str, f64)> {
+    V::NAMES.iter().enumerate().map(|(i, n)| (*n, x.get(i))).collect()
 }
 
-impl<F> Plant<F>
+impl<M: Model, F> Plant<M, F>
 where
-    F: Fn(&State, &Params, &Known, f64) -> State,
+    F: Fn(&M::State, &M::Params, &M::Known, f64) -> M::State,
 {
     /// A plant at t = 0 in state `x0`. Fails if the configuration does not validate or x0 is
     /// not finite.
-    pub fn new(config: &PlantConfig, x0: State, rhs: F) -> Result<Self, PlantError> {
+    pub fn new(config: &PlantConfig<M>, x0: M::State, rhs: F) -> Result<Self, PlantError> {
         config.validate()?;
-        if !all_finite(&x0) {
+        if !x0.all_finite() {
             return Err(PlantError::Config(format!("initial state {x0:?} is not finite")));
         }
         Ok(Plant {
-            rngs: core::array::from_fn(|i| {
-                StdRng::seed_from_u64(config.noise.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)))
-            }),
+            rngs: (0..M::State::N)
+                .map(|i| {
+                    StdRng::seed_from_u64(config.noise.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)))
+                })
+                .collect(),
             config: config.clone(),
             rhs,
             x: x0,
@@ -415,8 +497,8 @@ where
 
     /// θ and the constants if every schedule is constant over [t, t + h] (then every stage time
     /// of the step, and of any split of it, reads exactly these values), else None.
-    fn frozen_over(&mut self, t: f64, h: f64) -> Option<(Params, Known)> {
-        let covers = |f: &Frozen| f.lo <= t && t + h <= f.hi;
+    fn frozen_over(&mut self, t: f64, h: f64) -> Option<(M::Params, M::Known)> {
+        let covers = |f: &Frozen<M>| f.lo <= t && t + h <= f.hi;
         if let Some(f) = &self.frozen
             && covers(f)
         {
@@ -425,8 +507,8 @@ where
         let c = &self.config;
         let mut lo = f64::NEG_INFINITY;
         let mut hi = f64::INFINITY;
-        for s in [&c.load, &c.beta, &c.supply] {
-            let (a, b) = s.constant_around(t)?;
+        for f in &c.factors {
+            let (a, b) = f.schedule.constant_around(t)?;
             lo = lo.max(a);
             hi = hi.min(b);
         }
@@ -448,7 +530,7 @@ where
         let x = self.x;
         let frozen = self.frozen_over(self.t, h);
         let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings, frozen.as_ref()) else {
-            return Err(PlantError::NonFinite { t: self.t, state: x });
+            return Err(PlantError::NonFinite { t: self.t, state: named(&x) });
         };
         if pieces > 1 {
             self.split_steps += 1;
@@ -474,16 +556,19 @@ where
         Ok(())
     }
 
-    /// x with x3 clamped to ±Ps when the pressure limit is on (`None` if nothing changed).
-    fn limited(&self, x: &State, k: &Known) -> Option<State> {
-        if self.config.pressure_limit && x.x3.abs() > k.ps {
-            Some(State { x3: x.x3.clamp(-k.ps, k.ps), ..*x })
-        } else {
-            None
+    /// x with each limited state clamped to ±its bound (`None` if nothing changed).
+    fn limited(&self, x: &M::State, k: &M::Known) -> Option<M::State> {
+        let mut out: Option<M::State> = None;
+        for c in &self.config.clamps {
+            let (v, b) = (x.get(c.state), k.get(c.bound));
+            if v.abs() > b {
+                out.get_or_insert(*x).set(c.state, v.clamp(-b, b));
+            }
         }
+        out
     }
 
-    fn eval(&self, x: &State, p: &Params, k: &Known, u: f64) -> State {
+    fn eval(&self, x: &M::State, p: &M::Params, k: &M::Known, u: f64) -> M::State {
         match self.limited(x, k) {
             Some(xl) => (self.rhs)(&xl, p, k, u),
             None => (self.rhs)(x, p, k, u),
@@ -492,7 +577,7 @@ where
 
     /// One classical RK4 step from (x, t) of length h with u held; `frozen`: the parameters if
     /// they are constant over the step (saves evaluating the schedules at each stage).
-    fn rk4(&self, x: &State, t: f64, h: f64, u: f64, frozen: Option<&(Params, Known)>) -> State {
+    fn rk4(&self, x: &M::State, t: f64, h: f64, u: f64, frozen: Option<&(M::Params, M::Known)>) -> M::State {
         let c = &self.config;
         let ((p1, k1c), (p2, k2c), (p4, k4c)) = match frozen {
             Some(&pk) => (pk, pk, pk),
@@ -508,27 +593,22 @@ where
         let k3 = self.eval(&axpy(x, 0.5 * h, &k2), &p2, &k2c, u);
         let k4 = self.eval(&axpy(x, h, &k3), &p4, &k4c, u);
         let w = h / 6.0;
-        State {
-            x1: x.x1 + w * (k1.x1 + 2.0 * k2.x1 + 2.0 * k3.x1 + k4.x1),
-            x2: x.x2 + w * (k1.x2 + 2.0 * k2.x2 + 2.0 * k3.x2 + k4.x2),
-            x3: x.x3 + w * (k1.x3 + 2.0 * k2.x3 + 2.0 * k3.x3 + k4.x3),
-            x4: x.x4 + w * (k1.x4 + 2.0 * k2.x4 + 2.0 * k3.x4 + k4.x4),
-        }
+        M::State::from_fn(|i| x.get(i) + w * (k1.get(i) + 2.0 * k2.get(i) + 2.0 * k3.get(i) + k4.get(i)))
     }
 
     /// RK4 over [t, t+h], halving the step (at most `depth` times) where a stage leaves the
     /// rhs's domain. Returns the end state and the number of RK4 pieces used.
     fn integrate(
         &self,
-        x: &State,
+        x: &M::State,
         t: f64,
         h: f64,
         u: f64,
         depth: u32,
-        frozen: Option<&(Params, Known)>,
-    ) -> Option<(State, u32)> {
+        frozen: Option<&(M::Params, M::Known)>,
+    ) -> Option<(M::State, u32)> {
         let next = self.rk4(x, t, h, u, frozen);
-        if all_finite(&next) {
+        if next.all_finite() {
             return Some((next, 1));
         }
         if depth == 0 {
@@ -555,7 +635,7 @@ where
     }
 
     /// True state at `time()`.
-    pub fn state(&self) -> State {
+    pub fn state(&self) -> M::State {
         self.x
     }
 
@@ -571,71 +651,75 @@ where
 
     /// True parameters in force from t on (schedules read at t + [`TIME_EPS`], so
     /// `truth(time())` at the sample where a load step happens already shows the new load).
-    pub fn truth(&self, t: f64) -> Params {
+    pub fn truth(&self, t: f64) -> M::Params {
         self.config.truth_at(t + TIME_EPS)
     }
 
-    /// The plant's constants (ra, rb, its actual Ps, a) in force from `time()` on.
-    pub fn known(&self) -> Known {
+    /// The plant's constants (their actual values) in force from `time()` on.
+    pub fn known(&self) -> M::Known {
         self.config.known_at(self.t + TIME_EPS)
     }
 
     /// The configuration the plant was built with.
-    pub fn config(&self) -> &PlantConfig {
+    pub fn config(&self) -> &PlantConfig<M> {
         &self.config
     }
 
     /// Sensor readings of the current state: noise then quantisation per channel (see
     /// [`NoiseConfig`]). Advances the noise generator.
-    pub fn measure(&mut self) -> State {
-        let x = self.x.to_array();
+    pub fn measure(&mut self) -> M::State {
         let n = &self.config.noise;
-        let mut y = [0.0; 4];
-        for i in 0..4 {
-            let v = if n.sigma[i] > 0.0 {
-                let z: f64 = self.rngs[i].sample(StandardNormal);
-                x[i] + n.sigma[i] * z
+        let mut y = self.x;
+        for (i, rng) in self.rngs.iter_mut().enumerate() {
+            let (sigma, q) = (n.sigma.get(i).copied().unwrap_or(0.0), n.quantum.get(i).copied().unwrap_or(0.0));
+            let x = y.get(i);
+            let v = if sigma > 0.0 {
+                let z: f64 = rng.sample(StandardNormal);
+                x + sigma * z
             } else {
-                x[i]
+                x
             };
-            y[i] = if n.quantum[i] > 0.0 { n.quantum[i] * (v / n.quantum[i]).round() } else { v };
+            y.set(i, if q > 0.0 { q * (v / q).round() } else { v });
         }
-        State::from_array(y)
+        y
     }
 }
 
-/// The state on which eq. (10) with parameters θ and constants `k` follows the reference exactly
-/// at this instant (all backstepping errors zero with exact estimates):
+/// The state on which the model with parameters θ and constants `k` follows the reference
+/// exactly at this instant (all backstepping errors zero with exact estimates): x1 = r0 and, for
+/// each later state, x_(i+1) = α_i, the law's own virtual control at e = 0, found by fixed-point
+/// iteration where α_i depends on x_(i+1) itself (the paper's α3 through g). For the paper model
+/// this is x2 = r1, x3 = (r2 + wb·r1 + wc)/wa and x4 solving pa·x4·g = ẋ3 + pb·x3 + pc·x2.
 ///
-/// ```text
-/// x1 = r0,  x2 = r1,  x3 = (r2 + wb·r1 + wc)/wa,
-/// x4 solves pa·x4·sqrt(Ps − x3·sigm(x4)) = ẋ3 + pb·x3 + pc·x2,  ẋ3 = (r3 + wb·r2)/wa
-/// ```
-///
-/// (x4 by bisection). Starting a run here avoids the start-up transient of a reference whose
-/// derivatives are not zero at t = 0 (the paper's 2 Hz sine starts at 8π² ≈ 79 rad/s). Fails if
-/// the required pressure is not below Ps or the flow is out of the valve's reach (|x4| > 10 cm²).
-pub fn state_on_reference(r: &controller::Reference, th: &Params, k: &Known) -> Result<State, String> {
-    let x1 = r.r0;
-    let x2 = r.r1;
-    let x3 = (r.r2 + th.wb * r.r1 + th.wc) / th.wa;
-    if !(x3.is_finite() && x3.abs() < k.ps) {
-        return Err(format!("the reference needs P_L(0) = {x3} bar, not below Ps = {} bar", k.ps));
-    }
-    let x3dot = (r.r3 + th.wb * r.r2) / th.wa;
-    let need = x3dot + th.pb * x3 + th.pc * x2;
-    let flow = |x4: f64| th.pa * x4 * (k.ps - x3 * (k.a * x4 / 2.0).tanh()).sqrt() - need;
-    let (mut lo, mut hi) = (-10.0, 10.0);
-    if !(flow(lo) <= 0.0 && flow(hi) >= 0.0) {
-        return Err(format!("the reference needs a flow {need} bar/s beyond the valve's reach"));
-    }
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if flow(mid) < 0.0 {
-            lo = mid;
-        } else {
-            hi = mid;
+/// Starting a run here avoids the start-up transient of a reference whose derivatives are not
+/// zero at t = 0 (the paper's 2 Hz sine starts at 8π² ≈ 79 rad/s). Fails, naming the state, where
+/// the law is not defined on the way or the iteration does not settle.
+pub fn state_on_reference<M: Model>(
+    r: &M::Reference,
+    th: &M::Params,
+    k: &M::Known,
+    gains: &M::Gains,
+) -> Result<M::State, String> {
+    let mut x = M::State::default();
+    x.set(0, r.get(0));
+    for i in 0..M::ORDER - 1 {
+        let name = M::State::NAMES[i + 1];
+        let mut converged = false;
+        for _ in 0..200 {
+            let a = M::law(x, *th, *k, *gains, *r).alpha(i);
+            if !a.is_finite() {
+                return Err(format!("the law's α{} is not finite on the way to {name}(0) (value {a})", i + 1));
+            }
+            let old = x.get(i + 1);
+            x.set(i + 1, a);
+            if (a - old).abs() <= 4.0 * f64::EPSILON * a.abs().max(f64::MIN_POSITIVE) {
+                converged = true;
+                break;
+            }
+        }
+        if !converged {
+            return Err(format!("{name}(0) = α{}(x) did not settle in 200 fixed-point iterations", i + 1));
         }
     }
-    Ok(State { x1, x2, x3, x4: 0.5 * (lo + hi) })
+    Ok(x)
 }

@@ -47,7 +47,7 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::record::Sample;
+use crate::record::{Layout, Sample};
 
 /// Which figures to draw.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -483,26 +483,29 @@ fn figure(
 pub fn write_figures(
     dir: &Path,
     run_name: &str,
+    layout: &Layout,
     samples: &[Sample],
     step_time: Option<f64>,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    write_figures_with(dir, run_name, samples, step_time, FigureSet::Adaptive, &FigureOptions::default())
+    write_figures_with(dir, run_name, layout, samples, step_time, FigureSet::Adaptive, &FigureOptions::default())
 }
 
 /// Writes the non-adaptive figure set (Figs. 8–9 analogues) into `dir` (created if missing).
 pub fn write_non_adaptive_figures(
     dir: &Path,
     run_name: &str,
+    layout: &Layout,
     samples: &[Sample],
     step_time: Option<f64>,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    write_figures_with(dir, run_name, samples, step_time, FigureSet::NonAdaptive, &FigureOptions::default())
+    write_figures_with(dir, run_name, layout, samples, step_time, FigureSet::NonAdaptive, &FigureOptions::default())
 }
 
 /// Writes the chosen figure set with explicit options.
 pub fn write_figures_with(
     dir: &Path,
     run_name: &str,
+    layout: &Layout,
     samples: &[Sample],
     step_time: Option<f64>,
     set: FigureSet,
@@ -518,7 +521,7 @@ pub fn write_figures_with(
         return Err(PlotError::BadOptions("max_points must be ≥ 2".into()));
     }
     // Plot only samples with a finite time, in order (the report rejects anything else).
-    let samples: Vec<Sample> = samples.iter().copied().filter(|s| s.t.is_finite()).collect();
+    let samples: Vec<Sample> = samples.iter().filter(|s| s.t.is_finite()).cloned().collect();
     let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
         return Err(PlotError::NoData);
     };
@@ -559,8 +562,8 @@ pub fn write_figures_with(
                 dashed: false,
             },
             Line {
-                label: "actual x1".into(),
-                points: series(s, range, mp, |s| s.x.x1),
+                label: format!("actual {}", layout.states.first().map_or("x1", |n| n.as_str())),
+                points: series(s, range, mp, |s| s.x.first().copied().unwrap_or(f64::NAN)),
                 color: BLUE_,
                 width: 1,
                 dashed: false,
@@ -660,13 +663,13 @@ pub fn write_figures_with(
                 "fig7_estimates.png",
                 format!("{run_name}: parameter estimates vs truth (cf. paper Figs. 6–7)"),
                 (3, 2),
-                estimate_panels(s, full, mp, step),
+                estimate_panels(layout, s, full, mp, step),
             )?;
             emit(
                 "fig7b_estimates_ratio.png",
                 format!("{run_name}: estimates normalised by the truth"),
                 (1, 1),
-                vec![ratio_panel(s, full, mp, step, opts.band)],
+                vec![ratio_panel(layout, s, full, mp, step, opts.band)],
             )?;
         }
         FigureSet::NonAdaptive => {
@@ -687,20 +690,32 @@ pub fn write_figures_with(
     Ok(written)
 }
 
-const PARAM_LABELS: [(&str, &str); 6] = [
-    ("wa = Dm/J", "wa [rad/s² per bar]"),
-    ("wb = B/J", "wb [1/s]"),
-    ("wc = T_L/J", "wc [rad/s²]"),
-    ("pa = 2βCd/(V√ρ)", "pa [bar/s per cm²√bar]"),
-    ("pb = 2βC_L/V", "pb [1/s]"),
-    ("pc = 2βDm/V", "pc [bar/rad]"),
-];
+/// A panel title and y label from a model name and its `///` doc in the model file:
+/// `wa = Dm/J, pressure to acceleration [rad/(s²·bar)]` gives the title `wa = Dm/J` (the doc up
+/// to its first comma or bracket) and the label `wa [rad/(s²·bar)]` (its last bracket).
+pub fn doc_labels(name: &str, doc: &str) -> (String, String) {
+    let head = doc.split([',', '[']).next().unwrap_or("").trim();
+    let title = if head.is_empty() {
+        name.to_string()
+    } else if head.starts_with(name) {
+        head.to_string()
+    } else {
+        format!("{name}: {head}")
+    };
+    let unit = doc.rfind('[').and_then(|a| doc[a..].find(']').map(|b| &doc[a..=a + b]));
+    let label = match unit {
+        Some(u) => format!("{name} {u}"),
+        None => name.to_string(),
+    };
+    (title, label)
+}
 
-fn estimate_panels(s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>) -> Vec<Panel> {
-    (0..6)
+fn estimate_panels(layout: &Layout, s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>) -> Vec<Panel> {
+    (0..layout.params.len())
         .map(|k| {
-            let hat = series(s, full, mp, |x| x.hat.to_array()[k]);
-            let truth = series(s, full, mp, |x| x.truth.to_array()[k]);
+            let (title, y_label) = doc_labels(&layout.params[k], layout.param_docs.get(k).map_or("", |d| d.as_str()));
+            let hat = series(s, full, mp, |x| x.hat[k]);
+            let truth = series(s, full, mp, |x| x.truth[k]);
             let (tlo, thi) =
                 truth.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
             let (mut lo, mut hi) = fit_range(&[&hat, &truth], &[], full);
@@ -715,9 +730,9 @@ fn estimate_panels(s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>)
                 }
             }
             Panel {
-                title: PARAM_LABELS[k].0.to_string(),
+                title,
                 view: None,
-                y_label: PARAM_LABELS[k].1.to_string(),
+                y_label,
                 x_range: full,
                 y_range: Some((lo, hi)),
                 fit_from: None,
@@ -732,13 +747,12 @@ fn estimate_panels(s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>)
         .collect()
 }
 
-fn ratio_panel(s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>, band: f64) -> Panel {
-    let names = ["wa", "wb", "wc", "pa", "pb", "pc"];
-    let lines: Vec<Line> = (0..6)
+fn ratio_panel(layout: &Layout, s: &[Sample], full: (f64, f64), mp: usize, step: Option<f64>, band: f64) -> Panel {
+    let lines: Vec<Line> = (0..layout.params.len())
         .map(|k| Line {
-            label: names[k].to_string(),
-            points: series(s, full, mp, |x| x.hat.to_array()[k] / x.truth.to_array()[k]),
-            color: PALETTE[k],
+            label: layout.params[k].clone(),
+            points: series(s, full, mp, |x| x.hat[k] / x.truth[k]),
+            color: PALETTE[k % PALETTE.len()],
             width: 2,
             dashed: false,
         })

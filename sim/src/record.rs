@@ -4,7 +4,9 @@
 //! CSV writer/reader. It computes nothing: metrics live in `report`, figures in `plot`.
 //!
 //! # File format
-//! A header line, then one line per sample. The columns, in this order, are [`CSV_COLUMNS`]:
+//! A header line, then one line per sample. The columns come from the model's names
+//! ([`Layout::columns`]): `t`, each state, `x1d`, `e1`, `u`, `<p>_hat` for each estimated
+//! parameter, `<p>` (its truth), `u_law`, `d`. For the paper model:
 //!
 //! ```text
 //! t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc,u_law,d
@@ -17,68 +19,109 @@
 //! short. Non-finite values are written `NaN`, `inf`, `-inf` and read back as such.
 //!
 //! The reader finds columns by header name (order free, extra columns ignored, every column of
-//! [`CSV_COLUMNS`] required once) and reports the row, line and column of any bad field.
+//! [`Layout::columns`] required once) and reports the row, line and column of any bad field.
 
 use std::fmt;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
-use controller::{Params, State};
+use controller::{Model, Vector};
 
-/// One row of a run's time series.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// The names a run's records carry: the model's states and estimated parameters, with the
+/// docs of the model file (units), taken from the generated interface.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layout {
+    /// The model's name (`ehs`).
+    pub model: String,
+    pub states: Vec<String>,
+    pub state_docs: Vec<String>,
+    pub params: Vec<String>,
+    pub param_docs: Vec<String>,
+}
+
+impl Layout {
+    /// The layout of model `M`.
+    pub fn of<M: Model>() -> Layout {
+        let v = |s: &[&str]| s.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+        Layout {
+            model: M::NAME.to_string(),
+            states: v(M::State::NAMES),
+            state_docs: v(M::State::DOCS),
+            params: v(M::Params::NAMES),
+            param_docs: v(M::Params::DOCS),
+        }
+    }
+
+    /// The columns of `timeseries.csv`, in the order they are written: `t`, each state, `x1d`,
+    /// `e1`, `u`, `<p>_hat` and `<p>` for each estimated parameter, `u_law`, `d`.
+    pub fn columns(&self) -> Vec<String> {
+        let mut c = vec!["t".to_string()];
+        c.extend(self.states.iter().cloned());
+        c.extend(["x1d", "e1", "u"].map(String::from));
+        c.extend(self.params.iter().map(|p| format!("{p}_hat")));
+        c.extend(self.params.iter().cloned());
+        c.extend(["u_law", "d"].map(String::from));
+        c
+    }
+}
+
+/// One row of a run's time series (states and parameters in the [`Layout`]'s order).
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Sample {
     /// Time \[s\].
     pub t: f64,
     /// Plant state (true, not measured).
-    pub x: State,
-    /// Desired position x1d = r0 \[rad\].
+    pub x: Vec<f64>,
+    /// Desired first state x1d = r0.
     pub x1d: f64,
-    /// Tracking error e1 = x1 − x1d \[rad\].
+    /// Tracking error e1 = x1 − x1d.
     pub e1: f64,
-    /// Valve command sent to the plant \[V\] (after limits).
+    /// Input sent to the plant (after limits).
     pub u: f64,
-    /// Command the law asked for before limits \[V\].
+    /// Input the law asked for before limits.
     pub u_law: f64,
-    /// Coefficient D of u in eq. (27).
+    /// Coefficient D of u in the last backstepping equation.
     pub d: f64,
     /// Estimates θ̂ in force at t.
-    pub hat: Params,
+    pub hat: Vec<f64>,
     /// True parameters θ in force at t.
-    pub truth: Params,
+    pub truth: Vec<f64>,
 }
 
-/// The columns of `timeseries.csv`, in the order they are written.
-pub const CSV_COLUMNS: [&str; 22] = [
-    "t", "x1", "x2", "x3", "x4", "x1d", "e1", "u", "wa_hat", "wb_hat", "wc_hat", "pa_hat", "pb_hat", "pc_hat", "wa",
-    "wb", "wc", "pa", "pb", "pc", "u_law", "d",
-];
-
 impl Sample {
-    /// The row's values in the order of [`CSV_COLUMNS`].
-    pub fn to_row(&self) -> [f64; 22] {
-        let h = self.hat.to_array();
-        let p = self.truth.to_array();
-        [
-            self.t, self.x.x1, self.x.x2, self.x.x3, self.x.x4, self.x1d, self.e1, self.u, h[0], h[1], h[2], h[3],
-            h[4], h[5], p[0], p[1], p[2], p[3], p[4], p[5], self.u_law, self.d,
-        ]
+    /// The row's values in the order of [`Layout::columns`].
+    pub fn to_row(&self) -> Vec<f64> {
+        let mut r = Vec::with_capacity(6 + self.x.len() + 2 * self.hat.len());
+        r.push(self.t);
+        r.extend(&self.x);
+        r.extend([self.x1d, self.e1, self.u]);
+        r.extend(&self.hat);
+        r.extend(&self.truth);
+        r.extend([self.u_law, self.d]);
+        r
     }
 
-    /// The inverse of [`Sample::to_row`].
-    pub fn from_row(r: &[f64; 22]) -> Self {
+    /// The inverse of [`Sample::to_row`] for a layout with `n` states and `p` parameters.
+    pub fn from_row(r: &[f64], n: usize, p: usize) -> Self {
+        let at = |i: usize| r.get(i).copied().unwrap_or(f64::NAN);
+        let sl = |a: usize, len: usize| (a..a + len).map(at).collect::<Vec<f64>>();
         Self {
-            t: r[0],
-            x: State::from_array([r[1], r[2], r[3], r[4]]),
-            x1d: r[5],
-            e1: r[6],
-            u: r[7],
-            hat: Params::from_array([r[8], r[9], r[10], r[11], r[12], r[13]]),
-            truth: Params::from_array([r[14], r[15], r[16], r[17], r[18], r[19]]),
-            u_law: r[20],
-            d: r[21],
+            t: at(0),
+            x: sl(1, n),
+            x1d: at(1 + n),
+            e1: at(2 + n),
+            u: at(3 + n),
+            hat: sl(4 + n, p),
+            truth: sl(4 + n + p, p),
+            u_law: at(4 + n + 2 * p),
+            d: at(5 + n + 2 * p),
         }
+    }
+
+    /// The value of a named state (NaN if the layout has none such).
+    pub fn state(&self, layout: &Layout, name: &str) -> f64 {
+        layout.states.iter().position(|s| s == name).and_then(|i| self.x.get(i)).copied().unwrap_or(f64::NAN)
     }
 }
 
@@ -91,9 +134,9 @@ pub enum RecordError {
     /// The text is not well-formed CSV (e.g. invalid UTF-8, bad quoting).
     Csv { source: String, line: Option<u64>, message: String },
     /// The header lacks a required column.
-    MissingColumn { source: String, column: &'static str },
-    /// The header names a required column twice.
-    DuplicateColumn { source: String, column: &'static str },
+    MissingColumn { source: String, column: String, expected: String },
+    /// The header names a required column twice (or the model's names make two columns alike).
+    DuplicateColumn { source: String, column: String },
     /// A data row has a different number of fields than the header.
     FieldCount { source: String, row: u64, line: u64, expected: usize, found: usize },
     /// A field is not a number.
@@ -104,7 +147,7 @@ pub enum RecordError {
         /// 1-based line of the file.
         line: u64,
         /// Column name.
-        column: &'static str,
+        column: String,
         /// 1-based column index in the file.
         column_index: usize,
         /// The offending text.
@@ -120,8 +163,8 @@ impl fmt::Display for RecordError {
                 write!(f, "{source}:{line}: malformed CSV: {message}")
             }
             Self::Csv { source, line: None, message } => write!(f, "{source}: malformed CSV: {message}"),
-            Self::MissingColumn { source, column } => {
-                write!(f, "{source}:1: header has no column `{column}` (expected {})", CSV_COLUMNS.join(","))
+            Self::MissingColumn { source, column, expected } => {
+                write!(f, "{source}:1: header has no column `{column}` (expected {expected})")
             }
             Self::DuplicateColumn { source, column } => {
                 write!(f, "{source}:1: header names column `{column}` more than once")
@@ -151,27 +194,38 @@ pub fn format_f64(x: f64) -> String {
     if x == 0.0 || !x.is_finite() || (1e-5..1e16).contains(&a) { format!("{x}") } else { format!("{x:e}") }
 }
 
+fn check_unique(cols: &[String], name: &str) -> Result<(), RecordError> {
+    for (i, c) in cols.iter().enumerate() {
+        if cols[..i].contains(c) {
+            return Err(RecordError::DuplicateColumn { source: name.to_string(), column: c.clone() });
+        }
+    }
+    Ok(())
+}
+
 /// Writes `samples` as `timeseries.csv` to `path` (created or truncated).
-pub fn write_csv(path: impl AsRef<Path>, samples: &[Sample]) -> Result<(), RecordError> {
+pub fn write_csv(path: impl AsRef<Path>, layout: &Layout, samples: &[Sample]) -> Result<(), RecordError> {
     let path = path.as_ref();
     let name = path.display().to_string();
     let file = File::create(path).map_err(|error| RecordError::Io { source: name.clone(), error })?;
-    write_csv_named(BufWriter::new(file), samples, &name)
+    write_csv_named(BufWriter::new(file), layout, samples, &name)
 }
 
 /// Writes `samples` in the `timeseries.csv` format to any writer.
-pub fn write_csv_to<W: Write>(w: W, samples: &[Sample]) -> Result<(), RecordError> {
-    write_csv_named(w, samples, "<writer>")
+pub fn write_csv_to<W: Write>(w: W, layout: &Layout, samples: &[Sample]) -> Result<(), RecordError> {
+    write_csv_named(w, layout, samples, "<writer>")
 }
 
-fn write_csv_named<W: Write>(w: W, samples: &[Sample], name: &str) -> Result<(), RecordError> {
+fn write_csv_named<W: Write>(w: W, layout: &Layout, samples: &[Sample], name: &str) -> Result<(), RecordError> {
     let csv_err = |e: csv::Error| match e.into_kind() {
         csv::ErrorKind::Io(error) => RecordError::Io { source: name.to_string(), error },
         other => RecordError::Csv { source: name.to_string(), line: None, message: format!("{other:?}") },
     };
+    let cols = layout.columns();
+    check_unique(&cols, name)?;
     let mut wr = csv::WriterBuilder::new().has_headers(false).from_writer(w);
-    wr.write_record(CSV_COLUMNS).map_err(csv_err)?;
-    let mut fields: Vec<String> = Vec::with_capacity(CSV_COLUMNS.len());
+    wr.write_record(&cols).map_err(csv_err)?;
+    let mut fields: Vec<String> = Vec::with_capacity(cols.len());
     for s in samples {
         fields.clear();
         fields.extend(s.to_row().iter().map(|&v| format_f64(v)));
@@ -182,19 +236,21 @@ fn write_csv_named<W: Write>(w: W, samples: &[Sample], name: &str) -> Result<(),
 }
 
 /// Reads a `timeseries.csv` written by [`write_csv`] (or by hand, see the module doc).
-pub fn read_csv(path: impl AsRef<Path>) -> Result<Vec<Sample>, RecordError> {
+pub fn read_csv(path: impl AsRef<Path>, layout: &Layout) -> Result<Vec<Sample>, RecordError> {
     let path = path.as_ref();
     let name = path.display().to_string();
     let file = File::open(path).map_err(|error| RecordError::Io { source: name.clone(), error })?;
-    read_csv_named(BufReader::new(file), &name)
+    read_csv_named(BufReader::new(file), layout, &name)
 }
 
 /// Reads the `timeseries.csv` format from any reader.
-pub fn read_csv_from<R: Read>(r: R) -> Result<Vec<Sample>, RecordError> {
-    read_csv_named(r, "<reader>")
+pub fn read_csv_from<R: Read>(r: R, layout: &Layout) -> Result<Vec<Sample>, RecordError> {
+    read_csv_named(r, layout, "<reader>")
 }
 
-fn read_csv_named<R: Read>(r: R, name: &str) -> Result<Vec<Sample>, RecordError> {
+fn read_csv_named<R: Read>(r: R, layout: &Layout, name: &str) -> Result<Vec<Sample>, RecordError> {
+    let cols = layout.columns();
+    check_unique(&cols, name)?;
     let src = || name.to_string();
     let csv_err = |e: csv::Error| {
         let line = e.position().map(|p| p.line());
@@ -206,22 +262,26 @@ fn read_csv_named<R: Read>(r: R, name: &str) -> Result<Vec<Sample>, RecordError>
             other => RecordError::Csv { source: src(), line, message: format!("{other:?}") },
         }
     };
+    let missing =
+        |c: &str| RecordError::MissingColumn { source: src(), column: c.to_string(), expected: cols.join(",") };
     let mut rd = csv::ReaderBuilder::new().has_headers(false).flexible(true).trim(csv::Trim::All).from_reader(r);
     let mut record = csv::StringRecord::new();
     if !rd.read_record(&mut record).map_err(csv_err)? {
-        return Err(RecordError::MissingColumn { source: src(), column: CSV_COLUMNS[0] });
+        return Err(missing(&cols[0]));
     }
     let header = record.clone();
-    let mut index = [0usize; 22];
-    for (k, col) in CSV_COLUMNS.iter().enumerate() {
+    let mut index = vec![0usize; cols.len()];
+    for (k, col) in cols.iter().enumerate() {
         let mut hits = header.iter().enumerate().filter(|(_, h)| h == col).map(|(i, _)| i);
-        index[k] = hits.next().ok_or(RecordError::MissingColumn { source: src(), column: col })?;
+        index[k] = hits.next().ok_or_else(|| missing(col))?;
         if hits.next().is_some() {
-            return Err(RecordError::DuplicateColumn { source: src(), column: col });
+            return Err(RecordError::DuplicateColumn { source: src(), column: col.clone() });
         }
     }
+    let (n, p) = (layout.states.len(), layout.params.len());
     let mut out = Vec::new();
     let mut row = 0u64;
+    let mut vals = vec![0.0f64; cols.len()];
     while rd.read_record(&mut record).map_err(csv_err)? {
         row += 1;
         let line = record.position().map_or(row + 1, |p| p.line());
@@ -238,19 +298,18 @@ fn read_csv_named<R: Read>(r: R, name: &str) -> Result<Vec<Sample>, RecordError>
                 found: record.len(),
             });
         }
-        let mut vals = [0.0f64; 22];
         for (k, &i) in index.iter().enumerate() {
             let text = record.get(i).unwrap_or("");
             vals[k] = text.parse::<f64>().map_err(|_| RecordError::Parse {
                 source: src(),
                 row,
                 line,
-                column: CSV_COLUMNS[k],
+                column: cols[k].clone(),
                 column_index: i + 1,
                 value: text.to_string(),
             })?;
         }
-        out.push(Sample::from_row(&vals));
+        out.push(Sample::from_row(&vals, n, p));
     }
     Ok(out)
 }

@@ -47,7 +47,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::record::Sample;
+use crate::record::{Layout, Sample};
 
 /// Tolerance used when comparing a sample time with a window edge \[s\].
 pub const TIME_EPS: f64 = 1e-9;
@@ -62,6 +62,8 @@ pub mod paper {
     pub const RECOVERY_TIME: f64 = 0.07;
     /// "the peak of voltage (−0.34 V) in the control signal, due to the load increase" \[V\].
     pub const U_PEAK_AFTER_STEP: f64 = -0.34;
+    /// The parameters the paper reports on (its Figs. 5–7).
+    pub const PARAMS: [&str; 6] = ["wa", "wb", "wc", "pa", "pb", "pc"];
 }
 
 /// Knobs of the metric definitions (see the module doc). `Default` is the documented set.
@@ -87,30 +89,34 @@ impl Default for ReportConfig {
     }
 }
 
-/// One optional duration per identified parameter \[s\].
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct ParamTimes {
-    pub wa: Option<f64>,
-    pub wb: Option<f64>,
-    pub wc: Option<f64>,
-    pub pa: Option<f64>,
-    pub pb: Option<f64>,
-    pub pc: Option<f64>,
+/// One optional duration per identified parameter \[s\], by the model's names (serialised as
+/// a JSON object in the model's order).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ParamTimes(pub Vec<(String, Option<f64>)>);
+
+impl Serialize for ParamTimes {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(Some(self.0.len()))?;
+        for (k, v) in &self.0 {
+            m.serialize_entry(k, v)?;
+        }
+        m.end()
+    }
 }
 
 impl ParamTimes {
-    /// Names in the order of [`ParamTimes::to_array`].
-    pub const NAMES: [&'static str; 6] = ["wa", "wb", "wc", "pa", "pb", "pc"];
-
-    pub fn to_array(&self) -> [Option<f64>; 6] {
-        [self.wa, self.wb, self.wc, self.pa, self.pb, self.pc]
+    /// The time of parameter `name`.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.0.iter().find(|(n, _)| n == name).and_then(|x| x.1)
     }
-    pub fn from_array(a: [Option<f64>; 6]) -> Self {
-        Self { wa: a[0], wb: a[1], wc: a[2], pa: a[3], pb: a[4], pc: a[5] }
+    /// The time of the k-th parameter.
+    pub fn at(&self, k: usize) -> Option<f64> {
+        self.0.get(k).and_then(|x| x.1)
     }
-    /// The largest of the six, `None` if any is `None` (the time all parameters have converged).
+    /// The largest, `None` if any is `None` (the time all parameters have converged).
     pub fn all(&self) -> Option<f64> {
-        self.to_array().iter().try_fold(f64::NEG_INFINITY, |m, v| v.map(|v| m.max(v)))
+        self.0.iter().try_fold(f64::NEG_INFINITY, |m, (_, v)| v.map(|v| m.max(v)))
     }
 }
 
@@ -231,7 +237,7 @@ fn rms(iter: impl Iterator<Item = f64>) -> Option<f64> {
 /// Convergence of estimate `k` over `seg`, as `t − origin`.
 fn convergence(seg: &[Sample], k: usize, band: f64, origin: f64) -> Option<f64> {
     let inside = |s: &Sample| {
-        let (h, p) = (s.hat.to_array()[k], s.truth.to_array()[k]);
+        let (h, p) = (s.hat[k], s.truth[k]);
         (h - p).abs() <= band * p.abs()
     };
     let first_ok = match seg.iter().rposition(|s| !inside(s)) {
@@ -247,7 +253,12 @@ fn row_is_finite(s: &Sample) -> bool {
 
 impl Report {
     /// Computes the metrics of a run. `step_time` is the load-step instant (None: no step).
-    pub fn compute(samples: &[Sample], step_time: Option<f64>, config: &ReportConfig) -> Result<Self, ReportError> {
+    pub fn compute(
+        layout: &Layout,
+        samples: &[Sample],
+        step_time: Option<f64>,
+        config: &ReportConfig,
+    ) -> Result<Self, ReportError> {
         let c = *config;
         for (field, value, rule) in [
             ("band", c.band, "finite and ≥ 0"),
@@ -295,7 +306,17 @@ impl Report {
             Some(ts) => samples.split_at(lower(ts)),
             None => (samples, &samples[samples.len()..]),
         };
-        let convergence_time = ParamTimes::from_array(std::array::from_fn(|k| convergence(before, k, c.band, t0)));
+        let times = |seg: &[Sample], origin: f64| {
+            ParamTimes(
+                layout
+                    .params
+                    .iter()
+                    .enumerate()
+                    .map(|(k, n)| (n.clone(), convergence(seg, k, c.band, origin)))
+                    .collect(),
+            )
+        };
+        let convergence_time = times(before, t0);
 
         let rms_before = {
             let a = t0 + c.transient;
@@ -335,8 +356,7 @@ impl Report {
         };
 
         let Some(ts) = step_time else { return Ok(r) };
-        r.reconvergence_after_step =
-            Some(ParamTimes::from_array(std::array::from_fn(|k| convergence(after, k, c.band, ts))));
+        r.reconvergence_after_step = Some(times(after, ts));
         let post_w = closed(ts, ts + c.window);
         let pre_w = half_open(ts - c.window, ts);
         let pk = peak(post_w.iter().map(|s| (s.t, s.e1)));
@@ -424,16 +444,20 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
         rows.push((label, paper.to_string(), runs.iter().map(|(_, r)| f(r)).collect()));
     };
     let band = format!("{}", (c.band * 100.0 * 1e9).round() / 1e9);
-    for (k, name) in ParamTimes::NAMES.iter().enumerate() {
-        add(format!("{name} into ±{band} % before step [s]"), "≈ 1 (all)", &|r| {
-            fmt_num(r.convergence_time.to_array()[k])
-        });
+    // Rows by the parameter names of the first run (the runs of one table share a model).
+    let names: Vec<String> =
+        runs.first().map(|(_, r)| r.convergence_time.0.iter().map(|(n, _)| n.clone()).collect()).unwrap_or_default();
+    for name in &names {
+        let paper = if paper::PARAMS.contains(&name.as_str()) { "≈ 1 (all)" } else { "—" };
+        add(format!("{name} into ±{band} % before step [s]"), paper, &|r| fmt_num(r.convergence_time.get(name)));
     }
-    add(format!("all six into ±{band} % before step [s]"), "≈ 1", &|r| fmt_num(r.convergence_time.all()));
+    let all = if names.len() == 6 { "all six".to_string() } else { format!("all {}", names.len()) };
+    add(format!("{all} into ±{band} % before step [s]"), "≈ 1", &|r| fmt_num(r.convergence_time.all()));
     let after_paper = ["returns to its value", "settles higher", "→ ×10 (2 → 20)", "similar", "similar", "similar"];
-    for (k, name) in ParamTimes::NAMES.iter().enumerate() {
-        add(format!("{name} back in ±{band} % after step [s from step]"), after_paper[k], &|r| {
-            fmt_num(r.reconvergence_after_step.and_then(|p| p.to_array()[k]))
+    for name in &names {
+        let paper = paper::PARAMS.iter().position(|p| p == name).map_or("—", |k| after_paper[k]);
+        add(format!("{name} back in ±{band} % after step [s from step]"), paper, &|r| {
+            fmt_num(r.reconvergence_after_step.as_ref().and_then(|p| p.get(name)))
         });
     }
     // Absolute values are written abs(·): a '|' would split a Markdown cell.

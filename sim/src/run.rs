@@ -2,12 +2,12 @@
 //! valve range) ← measured signals; logs a [`Sample`] every `output_interval`.
 
 use crate::plant::{Plant, PlantError};
-use crate::record::Sample;
+use crate::record::{Layout, Sample};
 use crate::scenario::{ControllerMode, Scenario};
 use crate::signals::SignalError;
 use controller::identifier::{Identifier, IdentifierError, IdentifierSettings};
 use controller::step::{Controller, ControllerError, Estimator};
-use controller::{LawStatus, Params};
+use controller::{LawStatus, LawValues, Model, Params, Vector};
 use std::fmt;
 
 /// Why a run could not start or was stopped.
@@ -17,6 +17,11 @@ pub enum RunError {
     Signal(SignalError),
     Identifier(IdentifierError),
     Controller(ControllerError),
+    /// The model's chain is longer than the reference generators' smoothness.
+    Order {
+        model: &'static str,
+        order: usize,
+    },
 }
 
 impl fmt::Display for RunError {
@@ -26,6 +31,11 @@ impl fmt::Display for RunError {
             RunError::Signal(e) => write!(f, "reference: {e}"),
             RunError::Identifier(e) => write!(f, "identifier: {e}"),
             RunError::Controller(e) => write!(f, "controller: {e}"),
+            RunError::Order { model, order } => write!(
+                f,
+                "model `{model}` has order {order}: its law needs r0..r{order}, the reference generators give r0..r{}",
+                crate::signals::MAX_ORDER
+            ),
         }
     }
 }
@@ -49,20 +59,17 @@ pub struct RunStats {
 /// A finished run.
 #[derive(Clone, Debug)]
 pub struct RunResult {
+    /// The names the samples carry (the model's states and parameters).
+    pub layout: Layout,
     pub samples: Vec<Sample>,
     pub stats: RunStats,
-    /// Time of the load step, if the scenario has one.
+    /// Time of the scenario's parameter step, if it has one.
     pub step_time: Option<f64>,
-}
-
-/// The first time the load factor changes, if it falls inside the run.
-pub fn load_step_time(sc: &Scenario) -> Option<f64> {
-    sc.plant.load.points().iter().find(|p| p.1 != 1.0).map(|p| p.0).filter(|&t| t <= sc.duration)
 }
 
 /// The identifier settings of a scenario: the defaults of `controller::identifier` with the
 /// scenario's λ, P0, SVF corner and projection box.
-pub fn identifier_settings(sc: &Scenario) -> IdentifierSettings {
+pub fn identifier_settings<M: Model>(sc: &Scenario<M>) -> IdentifierSettings {
     let id = &sc.identifier;
     let lo = id.projection_min;
     let hi = id.projection_max;
@@ -71,14 +78,14 @@ pub fn identifier_settings(sc: &Scenario) -> IdentifierSettings {
         p0: id.p0,
         trace_cap: 3.0 * id.p0,
         svf_bandwidth: id.svf_omega,
-        lower: Params { wa: lo, wb: lo, wc: lo, pa: lo, pb: lo, pc: lo },
-        upper: Params { wa: hi, wb: hi, wc: hi, pa: hi, pb: hi, pc: hi },
+        lower: Params::from_fn(|_| lo),
+        upper: Params::from_fn(|_| hi),
         ..IdentifierSettings::default()
     }
 }
 
 /// Builds the controller a scenario asks for.
-pub fn build_controller(sc: &Scenario) -> Result<Controller, RunError> {
+pub fn build_controller<M: Model>(sc: &Scenario<M>) -> Result<Controller<M>, RunError> {
     let c = &sc.controller;
     let estimator = match c.mode {
         ControllerMode::Adaptive => Estimator::Adaptive(Box::new(
@@ -90,10 +97,18 @@ pub fn build_controller(sc: &Scenario) -> Result<Controller, RunError> {
     Controller::new(estimator, c.known, c.gains, c.u_min, c.u_max).map_err(RunError::Controller)
 }
 
-/// Runs a scenario to its end. `progress` is called with the fraction done, about 100 times.
-pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, RunError> {
+fn values<V: Vector>(v: &V) -> Vec<f64> {
+    (0..V::N).map(|i| v.get(i)).collect()
+}
+
+/// Runs a scenario of model `M` to its end. `progress` is called with the fraction done, about
+/// 100 times.
+pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<RunResult, RunError> {
     let h = sc.sample_time;
-    let mut plant = Plant::new(&sc.plant, sc.x0, controller::plant_rhs).map_err(RunError::Plant)?;
+    if M::ORDER > crate::signals::MAX_ORDER {
+        return Err(RunError::Order { model: M::NAME, order: M::ORDER });
+    }
+    let mut plant = Plant::new(&sc.plant, sc.x0, controller::plant_rhs::<M>).map_err(RunError::Plant)?;
     let mut refgen = sc.reference_generator().map_err(RunError::Signal)?;
     let mut ctrl = build_controller(sc)?;
     let steps = sc.steps();
@@ -101,9 +116,10 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Ru
     let mut samples = Vec::with_capacity((steps / every + 1) as usize);
     let mut stats = RunStats { steps, ..RunStats::default() };
     let tick = (steps / 100).max(1);
+    let mut r = M::Reference::default();
     for n in 0..=steps {
         let t = n as f64 * h;
-        let r = refgen.reference();
+        refgen.fill(|k, v| r.set(k, v), M::ORDER + 1);
         let y = plant.measure();
         let out = ctrl.step(&y, &r);
         match out.law.status {
@@ -115,16 +131,17 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Ru
         stats.clipped += u64::from(out.clipped);
         if n % every == 0 {
             let x = plant.state();
+            let r0 = r.get(0);
             samples.push(Sample {
                 t,
-                x,
-                x1d: r.r0,
-                e1: x.x1 - r.r0,
+                x: values(&x),
+                x1d: r0,
+                e1: x.get(0) - r0,
                 u: out.u,
-                u_law: out.law.out.u,
-                d: out.law.out.d,
-                hat: out.estimates,
-                truth: plant.truth(t),
+                u_law: out.law.out.u(),
+                d: out.law.out.d(),
+                hat: values(&out.estimates),
+                truth: values(&plant.truth(t)),
             });
         }
         if n == steps {
@@ -140,5 +157,5 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Ru
         stats.resets = id.resets();
     }
     progress(1.0);
-    Ok(RunResult { samples, stats, step_time: load_step_time(sc) })
+    Ok(RunResult { layout: Layout::of::<M>(), samples, stats, step_time: sc.step_time })
 }

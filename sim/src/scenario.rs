@@ -16,9 +16,10 @@
 //! the file, the line and column, and the key (`ScenarioError::Toml`); a value out of range is an
 //! error naming the key and where its value came from (`ScenarioError::Invalid`).
 
-use crate::plant::{NoiseConfig, PlantConfig, PlantError, Schedule, state_on_reference};
+use crate::plant::{Clamp, Factor, NoiseConfig, PlantConfig, PlantError, Schedule, Target, state_on_reference};
 use crate::signals::{Base, Dither, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
-use controller::{Gains, Known, Params, State};
+use controller::{Ehs, Known, Model, Params, Vector};
+use indexmap::IndexMap;
 use serde::Deserialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -174,15 +175,65 @@ fn toml_error(e: &toml::de::Error, file: &str, text: &str) -> ScenarioError {
 // =============================================================================================
 // File schema: every table has all keys optional; the bench gives all of them.
 
+/// How a field of a scenario table merges onto the bench's: a value replaces, except that a
+/// by-name table (`gains = { rho3 = 40.0 }`) replaces only the names it gives.
+trait MergeField: Sized {
+    fn merge_into(a: &mut Option<Self>, b: Option<Self>) {
+        if b.is_some() {
+            *a = b;
+        }
+    }
+}
+impl MergeField for f64 {}
+impl MergeField for bool {}
+impl MergeField for u32 {}
+impl MergeField for u64 {}
+impl MergeField for String {}
+impl MergeField for Vec<(f64, f64)> {}
+impl MergeField for Named<f64> {
+    fn merge_into(a: &mut Option<Self>, b: Option<Self>) {
+        match (a.as_mut(), b) {
+            (Some(a), Some(b)) => a.0.extend(b.0),
+            (None, b) => *a = b,
+            (_, None) => {}
+        }
+    }
+}
+/// `sim.state_limits` is a set of limits: a scenario's replaces the bench's whole (`{}` = none).
+impl MergeField for Named<String> {}
+impl MergeField for Named<ScheduleT> {
+    fn merge_into(a: &mut Option<Self>, b: Option<Self>) {
+        match (a.as_mut(), b) {
+            (Some(a), Some(b)) => a.0.extend(b.0),
+            (None, b) => *a = b,
+            (_, None) => {}
+        }
+    }
+}
+
+/// Values by model name (`{ x2 = 0.05, x3 = 0.05 }`), in the order written.
+#[derive(Deserialize, Default, Clone, Debug, PartialEq)]
+#[serde(transparent)]
+struct Named<T>(IndexMap<String, T>);
+
 macro_rules! table {
     ($(#[$m:meta])* $name:ident { $($(#[$fm:meta])* $f:ident : $t:ty),* $(,)? }) => {
         $(#[$m])*
-        #[derive(Deserialize, Default, Clone, Debug)]
+        #[derive(Deserialize, Default, Clone, Debug, PartialEq)]
         #[serde(deny_unknown_fields)]
         struct $name { $($(#[$fm])* $f: Option<$t>),* }
         impl $name {
             #[allow(dead_code)] // `Tables` merges table-wise (merge_deep)
-            fn merge(&mut self, o: Self) { $(if o.$f.is_some() { self.$f = o.$f; })* }
+            fn merge(&mut self, o: Self) { $(<$t as MergeField>::merge_into(&mut self.$f, o.$f);)* }
+        }
+        impl MergeField for $name {
+            fn merge_into(a: &mut Option<Self>, b: Option<Self>) {
+                match (a.as_mut(), b) {
+                    (Some(a), Some(b)) => a.merge(b),
+                    (None, b) => *a = b,
+                    (_, None) => {}
+                }
+            }
         }
     };
 }
@@ -207,9 +258,9 @@ table!(SimT {
     sample_time: f64,
     output_interval: f64,
     start_on_reference: bool,
-    initial_state: [f64; 4],
+    initial_state: Named<f64>,
     max_step_halvings: u32,
-    pressure_limit: bool,
+    state_limits: Named<String>,
 });
 
 #[derive(Deserialize, Clone, Copy, Debug, PartialEq)]
@@ -218,10 +269,11 @@ enum SchedKind {
     Steps,
     Linear,
 }
+impl MergeField for SchedKind {}
 
 table!(ScheduleT { kind: SchedKind, points: Vec<(f64, f64)> });
 table!(FrictionT { load_coupling: f64 });
-table!(NoiseT { sigma: [f64; 4], quantum: [f64; 4], seed: u64 });
+table!(NoiseT { sigma: Named<f64>, quantum: Named<f64>, seed: u64 });
 
 #[derive(Deserialize, Clone, Copy, Debug, PartialEq)]
 #[serde(rename_all = "lowercase")]
@@ -231,6 +283,7 @@ enum RefKind {
     Ramp,
     Csv,
 }
+impl MergeField for RefKind {}
 
 table!(ReferenceT {
     kind: RefKind,
@@ -255,12 +308,13 @@ enum ModeT {
     Adaptive,
     Fixed,
 }
+impl MergeField for ModeT {}
 
 table!(ControllerT {
     mode: ModeT,
-    gains: [f64; 4],
-    paper_gains: [f64; 4],
-    estimate_factors: [f64; 6],
+    gains: Named<f64>,
+    paper_gains: Named<f64>,
+    estimate_factors: Named<f64>,
     u_min: f64,
     u_max: f64,
 });
@@ -269,13 +323,16 @@ table!(IdentifierT {
     p0: f64,
     lambda: f64,
     svf_omega: f64,
-    initial_factors: [f64; 6],
+    initial_factors: Named<f64>,
     projection_min: f64,
     projection_max: f64,
 });
 
 table!(Tables {
     physical: PhysicalT,
+    params: Named<f64>,
+    known: Named<f64>,
+    factors: Named<ScheduleT>,
     sim: SimT,
     load: ScheduleT,
     beta: ScheduleT,
@@ -297,6 +354,9 @@ impl Tables {
             }
         }
         m(&mut self.physical, o.physical, PhysicalT::merge);
+        <Named<f64>>::merge_into(&mut self.params, o.params);
+        <Named<f64>>::merge_into(&mut self.known, o.known);
+        <Named<ScheduleT>>::merge_into(&mut self.factors, o.factors);
         m(&mut self.sim, o.sim, SimT::merge);
         m(&mut self.load, o.load, ScheduleT::merge);
         m(&mut self.beta, o.beta, ScheduleT::merge);
@@ -318,6 +378,9 @@ struct ScenarioFile {
     description: String,
     duration: f64,
     physical: Option<PhysicalT>,
+    params: Option<Named<f64>>,
+    known: Option<Named<f64>>,
+    factors: Option<Named<ScheduleT>>,
     sim: Option<SimT>,
     load: Option<ScheduleT>,
     beta: Option<ScheduleT>,
@@ -334,6 +397,9 @@ impl ScenarioFile {
     fn split(self) -> (String, String, f64, Tables) {
         let t = Tables {
             physical: self.physical,
+            params: self.params,
+            known: self.known,
+            factors: self.factors,
             sim: self.sim,
             load: self.load,
             beta: self.beta,
@@ -383,7 +449,7 @@ pub struct Physical {
     pub sigmoid_steepness: f64,
 }
 
-/// The model's parameters from the physical ones (law.md):
+/// The paper model's parameters from the physical ones (law.md), by name:
 ///
 /// ```text
 /// ra = 1/τv        rb = K/τv         Ps = Ps           a = a
@@ -392,19 +458,30 @@ pub struct Physical {
 /// ```
 ///
 /// With the bench numbers: ra = 50 s⁻¹, rb = 1.325 cm²/(V·s), pa ≈ 4.63e5, pb = 14 s⁻¹,
-/// pc = 420 bar/rad, wa = 30, wb = 2 s⁻¹, wc = 2 s⁻².
-pub fn model_params(p: &Physical) -> (Params, Known) {
+/// pc = 420 bar/rad, wa = 30, wb = 2 s⁻¹, wc = 2 s⁻². This conversion is the published model's
+/// physics written by hand: a model is bound to it by these names, and a bench for another model
+/// gives `[params]` and `[known]` by name instead of `[physical]`.
+pub fn physical_values(p: &Physical) -> [(&'static str, f64); 10] {
     let two_beta_over_v = 2.0 * p.bulk_modulus / p.volume;
-    let params = Params {
-        wa: p.displacement / p.inertia,
-        wb: p.viscous_friction / p.inertia,
-        wc: p.load_torque / p.inertia,
-        pa: two_beta_over_v * p.discharge_coefficient / p.oil_density.sqrt(),
-        pb: two_beta_over_v * p.leakage,
-        pc: two_beta_over_v * p.displacement,
-    };
-    let known = Known { ra: 1.0 / p.tau_v, rb: p.valve_gain / p.tau_v, ps: p.supply_pressure, a: p.sigmoid_steepness };
-    (params, known)
+    [
+        ("wa", p.displacement / p.inertia),
+        ("wb", p.viscous_friction / p.inertia),
+        ("wc", p.load_torque / p.inertia),
+        ("pa", two_beta_over_v * p.discharge_coefficient / p.oil_density.sqrt()),
+        ("pb", two_beta_over_v * p.leakage),
+        ("pc", two_beta_over_v * p.displacement),
+        ("ra", 1.0 / p.tau_v),
+        ("rb", p.valve_gain / p.tau_v),
+        ("Ps", p.supply_pressure),
+        ("a", p.sigmoid_steepness),
+    ]
+}
+
+/// The paper model's (θ, known constants) from the physical parameters (see [`physical_values`]).
+pub fn model_params(p: &Physical) -> (Params, Known) {
+    let v = physical_values(p);
+    let get = |n: &str| v.iter().find(|(k, _)| *k == n).map_or(f64::NAN, |x| x.1);
+    (Params::from_fn(|i| get(Params::NAMES[i])), Known::from_fn(|i| get(Known::NAMES[i])))
 }
 
 /// Whether the estimates adapt.
@@ -418,36 +495,36 @@ pub enum ControllerMode {
 
 /// Controller settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ControllerSpec {
+pub struct ControllerSpec<M: Model = Ehs> {
     pub mode: ControllerMode,
-    /// ρ1..ρ4 in use.
-    pub gains: Gains,
-    /// ρ1..ρ4 of the paper's Appendix (for reference and reports).
-    pub paper_gains: Gains,
-    /// Fixed mode: θ̂ = estimate_factors ⊙ nominal θ (order wa, wb, wc, pa, pb, pc).
-    pub estimate_factors: [f64; 6],
+    /// ρ in use.
+    pub gains: M::Gains,
+    /// ρ of the paper's Appendix (for reference and reports), if the bench gives them.
+    pub paper_gains: Option<M::Gains>,
+    /// Fixed mode: θ̂ = estimate_factors ⊙ nominal θ (fieldwise, by name).
+    pub estimate_factors: M::Params,
     /// Fixed mode: the constant estimates θ̂.
-    pub estimates: Params,
-    /// What the controller knows: ra, rb, the nominal Ps, a (the plant's true Ps may differ).
-    pub known: Known,
-    /// Valve command limits \[V\].
+    pub estimates: M::Params,
+    /// What the controller knows: the nominal constants (the plant's true ones may drift).
+    pub known: M::Known,
+    /// Input limits (for the paper: valve command \[V\]).
     pub u_min: f64,
     pub u_max: f64,
 }
 
 /// Identifier settings (the RLS of eq. 16; θ normalised by its nominal values).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct IdentifierSpec {
-    /// P(0) = p0·I6 (normalised θ).
+pub struct IdentifierSpec<M: Model = Ehs> {
+    /// P(0) = p0·I (normalised θ).
     pub p0: f64,
     /// λ of the forgetting recursion α_n = 1 − λ(1 − α_{n−1}).
     pub lambda: f64,
-    /// Corner of the state-variable filters for ẋ2, ẋ3 [rad/s].
+    /// Corner of the state-variable filters [rad/s].
     pub svf_omega: f64,
     /// θ̂(0) = initial_factors ⊙ nominal θ.
-    pub initial_factors: [f64; 6],
+    pub initial_factors: M::Params,
     /// θ̂(0).
-    pub initial: Params,
+    pub initial: M::Params,
     /// Projection box θ̂ ∈ [projection_min, projection_max] ⊙ nominal θ.
     pub projection_min: f64,
     pub projection_max: f64,
@@ -472,9 +549,10 @@ pub struct DitherSpec {
     pub seed: u64,
 }
 
-/// A loaded, validated scenario: everything a run needs, as plain values.
+/// A loaded, validated scenario for model `M`: everything a run needs, as plain values, every
+/// per-name setting bound to `M`'s names.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Scenario {
+pub struct Scenario<M: Model = Ehs> {
     pub name: String,
     pub description: String,
     /// Where it came from: `scenarios/NAME.toml (bundled)` or the file path.
@@ -485,20 +563,23 @@ pub struct Scenario {
     pub sample_time: f64,
     /// Time between logged samples \[s\] (a multiple of h; see `output_every`).
     pub output_interval: f64,
-    /// Physical parameters.
-    pub physical: Physical,
-    /// Nominal true θ (from `physical`, before schedules act).
-    pub nominal: Params,
-    /// The true plant (its own Known, schedules, sensors).
-    pub plant: PlantConfig,
+    /// Physical parameters of the paper's bench, if the bench gives `[physical]`.
+    pub physical: Option<Physical>,
+    /// Nominal true θ (before schedules act).
+    pub nominal: M::Params,
+    /// The true plant (its own constants, schedules, sensors).
+    pub plant: PlantConfig<M>,
     /// Initial state x(0): on the reference (`sim.start_on_reference`, see
     /// [`state_on_reference`]) or `sim.initial_state`.
-    pub x0: State,
+    pub x0: M::State,
     pub reference: ReferenceSpec,
     /// None when `dither.enabled = false` or its RMS is 0.
     pub dither: Option<DitherSpec>,
-    pub controller: ControllerSpec,
-    pub identifier: IdentifierSpec,
+    pub controller: ControllerSpec<M>,
+    pub identifier: IdentifierSpec<M>,
+    /// The time of the scenario's parameter step, if any (the first change of the `[load]`
+    /// schedule, else of any truth schedule) within the run: the report's "step".
+    pub step_time: Option<f64>,
 }
 
 /// law.md's sampling criterion for the e3/e4 mode of A (eq. 29b).
@@ -519,8 +600,7 @@ pub struct SamplingCheck {
 /// The e3/e4 block of A has characteristic polynomial s² + (ρ3+ρ4)s + ρ3ρ4 + (ρ4/ρ3)(pa·g)²;
 /// holding u over a sample h destabilises it unless (ρ4/ρ3)(pa·g)²·h < 2(ρ3+ρ4) (law.md).
 /// `pa_g` should be pa·g at its largest, g = sqrt(Ps) (x3·sigm(x4) = 0).
-pub fn sampling_criterion(gains: &Gains, pa_g: f64, h: f64) -> SamplingCheck {
-    let (r3, r4) = (gains.rho3, gains.rho4);
+pub fn sampling_criterion(r3: f64, r4: f64, pa_g: f64, h: f64) -> SamplingCheck {
     let stiff = r4 / r3 * pa_g * pa_g;
     let omega_n = (r3 * r4 + stiff).sqrt();
     let damping = (r3 + r4) / (2.0 * omega_n);
@@ -536,11 +616,11 @@ pub fn sampling_criterion(gains: &Gains, pa_g: f64, h: f64) -> SamplingCheck {
     SamplingCheck { pa_g, omega_n, damping, margin, warning }
 }
 
-impl Scenario {
+impl<M: Model> Scenario<M> {
     /// Loads a bundled scenario by name (see [`bundled_names`]) or a scenario file by path.
-    pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
         if let Some((name, text)) = BUNDLED.iter().find(|(n, _)| *n == name_or_path) {
-            return Scenario::from_toml_str(text, &format!("scenarios/{name}.toml (bundled)"), None);
+            return Self::from_toml_str(text, &format!("scenarios/{name}.toml (bundled)"), None);
         }
         let path = Path::new(name_or_path);
         let looks_like_path = name_or_path.contains(['/', '\\']) || name_or_path.ends_with(".toml");
@@ -553,19 +633,19 @@ impl Scenario {
         let text = std::fs::read_to_string(path)
             .map_err(|e| ScenarioError::Io { path: path.display().to_string(), message: e.to_string() })?;
         let dir = path.parent().map(Path::to_path_buf);
-        Scenario::from_toml_str(&text, &path.display().to_string(), dir.as_deref())
+        Self::from_toml_str(&text, &path.display().to_string(), dir.as_deref())
     }
 
-    /// Parses scenario text. `file` names it in errors; relative CSV paths are resolved against
+    /// Parses scenario text over the bench defaults; relative paths inside it resolve against
     /// `base_dir` (the current directory if `None`).
-    pub fn from_toml_str(text: &str, file: &str, base_dir: Option<&Path>) -> Result<Scenario, ScenarioError> {
+    pub fn from_toml_str(text: &str, file: &str, base_dir: Option<&Path>) -> Result<Self, ScenarioError> {
         let bench: Tables = toml::from_str(BENCH_TOML).map_err(|e| toml_error(&e, BENCH_LABEL, BENCH_TOML))?;
         let sf: ScenarioFile = toml::from_str(text).map_err(|e| toml_error(&e, file, text))?;
         let (name, description, duration, over) = sf.split();
         let mut t = bench;
         t.merge_deep(over);
         let r = Resolver { file, text, base_dir };
-        r.resolve(name, description, duration, t)
+        r.resolve::<M>(name, description, duration, t)
     }
 
     /// Logged samples every this many control steps: output_interval / sample_time.
@@ -583,17 +663,18 @@ impl Scenario {
         make_generator(&self.reference, &self.dither, self.sample_time)
     }
 
-    /// The sampling criterion for the gains in use, with pa·g at its largest over the run:
-    /// pa·(largest β ratio)·sqrt(Ps·largest supply factor).
-    pub fn sampling_check(&self) -> SamplingCheck {
+    /// The sampling criterion for the gains in use (paper model only: it needs `rho3`, `rho4`,
+    /// `pa` and `Ps`; None for a model without them), with pa·g at its largest over the run.
+    pub fn sampling_check(&self) -> Option<SamplingCheck> {
         self.sampling_check_for(&self.controller.gains)
     }
 
     /// The sampling criterion for other gains on this bench (e.g. `controller.paper_gains`).
-    pub fn sampling_check_for(&self, gains: &Gains) -> SamplingCheck {
-        let pa = self.nominal.pa * self.plant.beta.max();
-        let ps = self.plant.known.ps * self.plant.supply.max();
-        sampling_criterion(gains, pa * ps.sqrt(), self.sample_time)
+    pub fn sampling_check_for(&self, gains: &M::Gains) -> Option<SamplingCheck> {
+        let (r3, r4) = (gains.by_name("rho3")?, gains.by_name("rho4")?);
+        let pa = self.nominal.by_name("pa")? * self.plant.max_factor(Target::Param(M::Params::index_of("pa")?));
+        let ps = self.plant.known.by_name("Ps")? * self.plant.max_factor(Target::Known(M::Known::index_of("Ps")?));
+        Some(sampling_criterion(r3, r4, pa * ps.sqrt(), self.sample_time))
     }
 }
 
@@ -622,13 +703,9 @@ struct Resolver<'a> {
     base_dir: Option<&'a Path>,
 }
 
-fn gains(a: [f64; 4]) -> Gains {
-    Gains { rho1: a[0], rho2: a[1], rho3: a[2], rho4: a[3] }
-}
-
-fn scale(p: &Params, f: &[f64; 6]) -> Params {
-    let a = p.to_array();
-    Params::from_array(std::array::from_fn(|i| a[i] * f[i]))
+/// Fieldwise product.
+fn scale<V: Vector>(p: &V, f: &V) -> V {
+    p.zip_with(f, |a, b| a * b)
 }
 
 impl Resolver<'_> {
@@ -675,30 +752,88 @@ impl Resolver<'_> {
         Ok(sch)
     }
 
-    fn resolve(&self, name: String, description: String, duration: f64, t: Tables) -> Result<Scenario, ScenarioError> {
-        let duration = self.positive(duration, "duration")?;
-
-        // physical
-        let ph = t.physical.clone().unwrap_or_default();
-        macro_rules! phys {
-            ($($f:ident),*) => { Physical { $($f: self.positive(self.req(&ph.$f, concat!("physical.", stringify!($f)))?, concat!("physical.", stringify!($f)))?),* } };
+    /// Binds a by-name table (`key = { name = value, … }`) to `V`'s names: a name `V` lacks
+    /// is an error that lists `V`'s names; a name not given takes `default`, or is an error
+    /// naming it when there is no default. Each value must pass `check`.
+    fn named<V: Vector>(
+        &self,
+        t: &Option<Named<f64>>,
+        key: &str,
+        what: &str,
+        default: Option<f64>,
+        check: impl Fn(f64) -> Result<(), &'static str>,
+    ) -> Result<V, ScenarioError> {
+        let empty = Named::default();
+        let t = t.as_ref().unwrap_or(&empty);
+        for name in t.0.keys() {
+            if V::index_of(name).is_none() {
+                return Err(self.invalid(
+                    &format!("{key}.{name}"),
+                    format!("`{name}` is not {what} of the model (it has: {})", V::NAMES.join(", ")),
+                ));
+            }
         }
-        let physical = phys!(
-            tau_v,
-            valve_gain,
-            supply_pressure,
-            discharge_coefficient,
-            oil_density,
-            bulk_modulus,
-            volume,
-            displacement,
-            leakage,
-            inertia,
-            viscous_friction,
-            load_torque,
-            sigmoid_steepness
-        );
-        let (nominal, known) = model_params(&physical);
+        let mut v = V::default();
+        for (i, name) in V::NAMES.iter().enumerate() {
+            let x = match (t.0.get(*name), default) {
+                (Some(x), _) => *x,
+                (None, Some(d)) => d,
+                (None, None) => {
+                    return Err(self.invalid(key, format!("no value for {what} `{name}` (give `{name} = …`)")));
+                }
+            };
+            check(x).map_err(|m| self.invalid(&format!("{key}.{name}"), format!("{x}: {m}")))?;
+            v.set(i, x);
+        }
+        Ok(v)
+    }
+
+    fn resolve<M: Model>(
+        &self,
+        name: String,
+        description: String,
+        duration: f64,
+        t: Tables,
+    ) -> Result<Scenario<M>, ScenarioError> {
+        let duration = self.positive(duration, "duration")?;
+        let finite = |x: f64| if x.is_finite() { Ok(()) } else { Err("must be finite") };
+        let positive = |x: f64| if x.is_finite() && x > 0.0 { Ok(()) } else { Err("must be finite and > 0") };
+        let non_negative = |x: f64| if x.is_finite() && x >= 0.0 { Ok(()) } else { Err("must be finite and ≥ 0") };
+
+        // physical (the paper's bench) → named values; `[params]` and `[known]` by name on top
+        let physical = match &t.physical {
+            Some(ph) => {
+                macro_rules! phys {
+                    ($($f:ident),*) => { Physical { $($f: self.positive(self.req(&ph.$f, concat!("physical.", stringify!($f)))?, concat!("physical.", stringify!($f)))?),* } };
+                }
+                Some(phys!(
+                    tau_v,
+                    valve_gain,
+                    supply_pressure,
+                    discharge_coefficient,
+                    oil_density,
+                    bulk_modulus,
+                    volume,
+                    displacement,
+                    leakage,
+                    inertia,
+                    viscous_friction,
+                    load_torque,
+                    sigmoid_steepness
+                ))
+            }
+            None => None,
+        };
+        let mut params = t.params.clone().unwrap_or_default();
+        let mut known_t = t.known.clone().unwrap_or_default();
+        if let Some(ph) = &physical {
+            for (n, v) in physical_values(ph) {
+                let into = if M::Params::index_of(n).is_some() { &mut params } else { &mut known_t };
+                into.0.entry(n.to_string()).or_insert(v);
+            }
+        }
+        let nominal: M::Params = self.named(&Some(params), "params", "an estimated parameter", None, finite)?;
+        let known: M::Known = self.named(&Some(known_t), "known", "a known constant", None, finite)?;
 
         // sim
         let sim = t.sim.clone().unwrap_or_default();
@@ -714,47 +849,99 @@ impl Resolver<'_> {
         if duration < h {
             return Err(self.invalid("duration", format!("{duration} s is shorter than one sample ({h} s)")));
         }
-        let x0a = self.req(&sim.initial_state, "sim.initial_state")?;
-        if x0a.iter().any(|v| !v.is_finite()) {
-            return Err(self.invalid("sim.initial_state", "values must be finite"));
-        }
+        let x0_given: M::State = self.named(&sim.initial_state, "sim.initial_state", "a state", Some(0.0), finite)?;
         let start_on_reference = self.req(&sim.start_on_reference, "sim.start_on_reference")?;
         let max_halvings = self.req(&sim.max_step_halvings, "sim.max_step_halvings")?;
-        let pressure_limit = self.req(&sim.pressure_limit, "sim.pressure_limit")?;
         if max_halvings > 40 {
             return Err(self.invalid("sim.max_step_halvings", format!("{max_halvings} must be ≤ 40")));
         }
+        let mut clamps = Vec::new();
+        for (state, bound) in sim.state_limits.clone().unwrap_or_default().0 {
+            let key = format!("sim.state_limits.{state}");
+            let Some(si) = M::State::index_of(&state) else {
+                return Err(self.invalid(
+                    &key,
+                    format!("`{state}` is not a state of the model (it has: {})", M::State::NAMES.join(", ")),
+                ));
+            };
+            let Some(ki) = M::Known::index_of(&bound) else {
+                return Err(self.invalid(
+                    &key,
+                    format!("`{bound}` is not a known constant of the model (it has: {})", M::Known::NAMES.join(", ")),
+                ));
+            };
+            clamps.push(Clamp { state: si, bound: ki });
+        }
 
-        // plant
+        // plant: truth schedules as factors on named parameters and constants
+        let mut factors: Vec<Factor> = Vec::new();
+        let mut push = |this: &Self, target_name: &str, key: &str, schedule: Schedule| -> Result<(), ScenarioError> {
+            let target = match (M::Params::index_of(target_name), M::Known::index_of(target_name)) {
+                (Some(i), _) => Target::Param(i),
+                (None, Some(i)) => Target::Known(i),
+                _ => {
+                    return Err(this.invalid(
+                        key,
+                        format!(
+                            "`{target_name}` is neither an estimated parameter ({}) nor a known constant ({}) of the model",
+                            M::Params::NAMES.join(", "),
+                            M::Known::NAMES.join(", ")
+                        ),
+                    ));
+                }
+            };
+            factors.push(Factor { target, name: target_name.to_string(), schedule });
+            Ok(())
+        };
+        // The paper bench's tables: load on wc (and, through the friction coupling, wb), the
+        // bulk modulus on pa, pb, pc, the supply on Ps.
         let load = self.schedule(&t.load, "load")?;
-        let beta = self.schedule(&t.beta, "beta")?;
-        let supply = self.schedule(&t.supply, "supply")?;
         let fr = t.friction.clone().unwrap_or_default();
         let k = self.finite(self.req(&fr.load_coupling, "friction.load_coupling")?, "friction.load_coupling")?;
-        let worst_wb = 1.0 + k * (load.min() - 1.0).min(load.max() - 1.0);
+        let worst_wb = (1.0 + k * (load.min() - 1.0)).min(1.0 + k * (load.max() - 1.0));
         if worst_wb <= 0.0 {
             return Err(self.invalid("friction.load_coupling", format!("{k} makes the friction wb ≤ 0 at some load")));
         }
-        let no = t.noise.clone().unwrap_or_default();
-        let sigma = self.req(&no.sigma, "noise.sigma")?;
-        let quantum = self.req(&no.quantum, "noise.quantum")?;
-        for (key, arr) in [("noise.sigma", sigma), ("noise.quantum", quantum)] {
-            if arr.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
-                return Err(self.invalid(key, "values must be finite and ≥ 0"));
+        let step_time = load.points().iter().find(|p| p.1 != 1.0).map(|p| p.0);
+        if !load.is_constant() {
+            push(self, "wc", "load", load.clone())?;
+            if k != 0.0 {
+                push(self, "wb", "friction.load_coupling", load.affine(k))?;
             }
         }
-        let noise = NoiseConfig { sigma, quantum, seed: self.req(&no.seed, "noise.seed")? };
-        let plant = PlantConfig {
-            params: nominal,
-            known,
-            load,
-            beta,
-            supply,
-            friction_load_coupling: k,
-            noise,
-            max_halvings,
-            pressure_limit,
+        let beta = self.schedule(&t.beta, "beta")?;
+        if !beta.is_constant() {
+            for n in ["pa", "pb", "pc"] {
+                push(self, n, "beta", beta.clone())?;
+            }
+        }
+        let supply = self.schedule(&t.supply, "supply")?;
+        if !supply.is_constant() {
+            push(self, "Ps", "supply", supply)?;
+        }
+        for (target, st) in t.factors.clone().unwrap_or_default().0 {
+            let key = format!("factors.{target}");
+            let sch = self.schedule(&Some(st), &key)?;
+            push(self, &target, &key, sch)?;
+        }
+        let step_time = step_time
+            .or_else(|| {
+                factors
+                    .iter()
+                    .filter_map(|f| f.schedule.points().iter().find(|p| p.1 != 1.0).map(|p| p.0))
+                    .reduce(f64::min)
+            })
+            .filter(|&ts| ts <= duration);
+
+        let no = t.noise.clone().unwrap_or_default();
+        let sigma: M::State = self.named(&no.sigma, "noise.sigma", "a state", Some(0.0), non_negative)?;
+        let quantum: M::State = self.named(&no.quantum, "noise.quantum", "a state", Some(0.0), non_negative)?;
+        let noise = NoiseConfig {
+            sigma: (0..M::State::N).map(|i| sigma.get(i)).collect(),
+            quantum: (0..M::State::N).map(|i| quantum.get(i)).collect(),
+            seed: self.req(&no.seed, "noise.seed")?,
         };
+        let plant: PlantConfig<M> = PlantConfig { params: nominal, known, factors, noise, max_halvings, clamps };
         plant.validate().map_err(ScenarioError::Plant)?;
 
         // reference
@@ -817,40 +1004,24 @@ impl Resolver<'_> {
         let dseed = self.req(&di.seed, "dither.seed")?;
         let dither = (enabled && rms > 0.0).then_some(DitherSpec { rms, omega: domega, seed: dseed });
 
-        // initial state
-        let x0 = if start_on_reference {
-            let r = make_generator(&reference, &dither, h)
-                .map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?
-                .reference();
-            state_on_reference(&r, &plant.truth_at(0.0), &plant.known_at(0.0))
-                .map_err(|e| self.invalid("sim.start_on_reference", e))?
-        } else {
-            let x0 = State::from_array(x0a);
-            if x0.x3.abs() >= plant.known_at(0.0).ps {
-                return Err(
-                    self.invalid("sim.initial_state", format!("|P_L(0)| = {} bar must be below Ps", x0.x3.abs()))
-                );
-            }
-            x0
-        };
-
         // controller
         let co = t.controller.clone().unwrap_or_default();
         let mode = match self.req(&co.mode, "controller.mode")? {
             ModeT::Adaptive => ControllerMode::Adaptive,
             ModeT::Fixed => ControllerMode::Fixed,
         };
-        let g = self.req(&co.gains, "controller.gains")?;
-        let pg = self.req(&co.paper_gains, "controller.paper_gains")?;
-        for (key, arr) in [("controller.gains", g), ("controller.paper_gains", pg)] {
-            if arr.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(self.invalid(key, "gains ρ1..ρ4 must be finite and > 0"));
-            }
-        }
-        let ef = self.req(&co.estimate_factors, "controller.estimate_factors")?;
-        if ef.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(self.invalid("controller.estimate_factors", "factors must be finite and > 0"));
-        }
+        let gains: M::Gains = self.named(&co.gains, "controller.gains", "a gain", None, positive)?;
+        let paper_gains: Option<M::Gains> = match &co.paper_gains {
+            Some(_) => Some(self.named(&co.paper_gains, "controller.paper_gains", "a gain", None, positive)?),
+            None => None,
+        };
+        let ef: M::Params = self.named(
+            &co.estimate_factors,
+            "controller.estimate_factors",
+            "an estimated parameter",
+            Some(1.0),
+            positive,
+        )?;
         let u_min = self.finite(self.req(&co.u_min, "controller.u_min")?, "controller.u_min")?;
         let u_max = self.finite(self.req(&co.u_max, "controller.u_max")?, "controller.u_max")?;
         if u_min >= u_max {
@@ -858,13 +1029,41 @@ impl Resolver<'_> {
         }
         let controller = ControllerSpec {
             mode,
-            gains: gains(g),
-            paper_gains: gains(pg),
+            gains,
+            paper_gains,
             estimate_factors: ef,
             estimates: scale(&nominal, &ef),
             known,
             u_min,
             u_max,
+        };
+
+        // initial state
+        let x0 = if start_on_reference {
+            let gen_ = make_generator(&reference, &dither, h)
+                .map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?;
+            let mut r = M::Reference::default();
+            gen_.fill(|k, v| r.set(k, v), M::Reference::N);
+            state_on_reference::<M>(&r, &plant.truth_at(0.0), &plant.known_at(0.0), &gains)
+                .map_err(|e| self.invalid("sim.start_on_reference", e))?
+        } else {
+            let k0: M::Known = plant.known_at(0.0);
+            for c in &plant.clamps {
+                let (x, b) = (x0_given.get(c.state), k0.get(c.bound));
+                if x.abs() >= b {
+                    let key = format!("sim.initial_state.{}", M::State::NAMES[c.state]);
+                    return Err(self.invalid(
+                        &key,
+                        format!(
+                            "|{}(0)| = {} must be below {} = {b} (sim.state_limits)",
+                            M::State::NAMES[c.state],
+                            x.abs(),
+                            M::Known::NAMES[c.bound]
+                        ),
+                    ));
+                }
+            }
+            x0_given
         };
 
         // identifier
@@ -875,10 +1074,8 @@ impl Resolver<'_> {
             return Err(self.invalid("identifier.lambda", format!("{lambda} must be in (0, 1]")));
         }
         let svf_omega = self.positive(self.req(&id.svf_omega, "identifier.svf_omega")?, "identifier.svf_omega")?;
-        let inf = self.req(&id.initial_factors, "identifier.initial_factors")?;
-        if inf.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(self.invalid("identifier.initial_factors", "factors must be finite and > 0"));
-        }
+        let inf: M::Params =
+            self.named(&id.initial_factors, "identifier.initial_factors", "an estimated parameter", None, positive)?;
         let pmin =
             self.positive(self.req(&id.projection_min, "identifier.projection_min")?, "identifier.projection_min")?;
         let pmax =
@@ -888,10 +1085,11 @@ impl Resolver<'_> {
                 self.invalid("identifier.projection_max", format!("{pmax} must exceed projection_min = {pmin}"))
             );
         }
-        if let Some(f) = inf.iter().find(|f| **f < pmin || **f > pmax) {
+        if let Some(i) = (0..M::Params::N).find(|&i| inf.get(i) < pmin || inf.get(i) > pmax) {
+            let n = M::Params::NAMES[i];
             return Err(self.invalid(
-                "identifier.initial_factors",
-                format!("factor {f} lies outside the projection box [{pmin}, {pmax}]"),
+                &format!("identifier.initial_factors.{n}"),
+                format!("factor {} lies outside the projection box [{pmin}, {pmax}]", inf.get(i)),
             ));
         }
         let identifier = IdentifierSpec {
@@ -919,6 +1117,7 @@ impl Resolver<'_> {
             dither,
             controller,
             identifier,
+            step_time,
         })
     }
 }

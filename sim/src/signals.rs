@@ -27,7 +27,12 @@
 //! without error; a breakpoint inside a step is smeared over that step.
 
 use crate::plant::TIME_EPS;
-use controller::Reference;
+/// r0..r4: the signals here are C⁴ (five lags), enough for a chain of order ≤ 4.
+pub use controller::Reference;
+use controller::Vector;
+
+/// Highest chain order the generators here can feed (r0..r4).
+pub const MAX_ORDER: usize = 4;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
@@ -607,6 +612,15 @@ impl ReferenceGenerator {
         match &self.dither {
             Some(d) => add(b, d.reference()),
             None => b,
+        }
+    }
+
+    /// Writes r0..r(count−1) through `set(k, value)`; `count` ≤ [`MAX_ORDER`] + 1.
+    #[inline]
+    pub fn fill(&self, mut set: impl FnMut(usize, f64), count: usize) {
+        let r = self.reference();
+        for k in 0..count.min(MAX_ORDER + 1) {
+            set(k, r.get(k));
         }
     }
 

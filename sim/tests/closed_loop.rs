@@ -1,6 +1,7 @@
 //! Closed-loop checks: exact estimates make the errors obey e' = A·e (V' = −Σe²); the adaptive
 //! paper run identifies the bench; the report equals a recomputation from the CSV it wrote.
 
+use controller::Ehs;
 use controller::step::{Controller, Estimator};
 use sim::plant::Plant;
 use sim::report::{Report, ReportConfig};
@@ -8,18 +9,18 @@ use sim::scenario::Scenario;
 
 #[test]
 fn exact_estimates_errors_decay_as_the_lyapunov_identity_predicts() {
-    let sc = Scenario::load("paper-adaptive").expect("bundled");
+    let sc = Scenario::<Ehs>::load("paper-adaptive").expect("bundled");
     let mut cfg = sc.plant.clone();
-    cfg.load = sim::plant::Schedule::constant();
+    cfg.factors.clear();
     let truth = cfg.truth_at(0.0);
     let g = sc.controller.gains;
-    let mut ctrl = Controller::new(Estimator::Fixed(truth), cfg.known, g, -10.0, 10.0).expect("controller");
+    let mut ctrl = Controller::<Ehs>::new(Estimator::Fixed(truth), cfg.known, g, -10.0, 10.0).expect("controller");
     // Start 0.05 rad off the reference. The identity is for the continuous-time law; the e3/e4
     // mode (≈1060 rad/s) makes a 0.1 ms zero-order hold deviate ≈10 % per sample, so this test
     // samples at 2 µs (ωh ≈ 0.002).
     let mut x0 = sc.x0;
     x0.x1 += 0.05;
-    let mut plant = Plant::new(&cfg, x0, controller::plant_rhs).expect("plant");
+    let mut plant = Plant::<Ehs, _>::new(&cfg, x0, controller::plant_rhs::<Ehs>).expect("plant");
     let sine = sim::signals::Sine::paper();
     let h = 2e-6;
     let w = [1.0 / g.rho1, 1.0 / g.rho2, 1.0 / g.rho3, 1.0 / g.rho4];
@@ -59,37 +60,37 @@ fn exact_estimates_errors_decay_as_the_lyapunov_identity_predicts() {
 
 #[test]
 fn adaptive_paper_run_identifies_within_five_percent_by_two_seconds() {
-    let mut sc = Scenario::load("paper-adaptive").expect("bundled");
+    let mut sc = Scenario::<Ehs>::load("paper-adaptive").expect("bundled");
     sc.duration = 2.5;
     let res = sim::run::run(&sc, |_| {}).expect("run");
     let at2 = res.samples.iter().filter(|s| s.t >= 2.0).collect::<Vec<_>>();
     assert!(!at2.is_empty());
     for s in at2 {
-        let (hat, truth) = (s.hat.to_array(), s.truth.to_array());
+        let (hat, truth) = (&s.hat, &s.truth);
         for i in 0..6 {
             let rel = (hat[i] - truth[i]).abs() / truth[i].abs();
             assert!(rel <= 0.05, "t = {}: parameter {i}: {} vs {} ({rel:.3})", s.t, hat[i], truth[i]);
         }
     }
-    let rep = Report::compute(&res.samples, None, &ReportConfig::default()).expect("report");
+    let rep = Report::compute(&res.layout, &res.samples, None, &ReportConfig::default()).expect("report");
     let all = rep.convergence_time.all().expect("all six converge");
     assert!(all <= 1.0, "all six within 5 % only after {all} s");
 }
 
 #[test]
 fn report_equals_recomputation_from_csv() {
-    let mut sc = Scenario::load("paper-adaptive").expect("bundled");
+    let mut sc = Scenario::<Ehs>::load("paper-adaptive").expect("bundled");
     sc.duration = 1.5;
     let res = sim::run::run(&sc, |_| {}).expect("run");
     let dir = std::env::temp_dir().join(format!("ehs-report-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("tmp dir");
     let csv = dir.join("timeseries.csv");
-    sim::record::write_csv(&csv, &res.samples).expect("write");
-    let back = sim::record::read_csv(&csv).expect("read");
+    sim::record::write_csv(&csv, &res.layout, &res.samples).expect("write");
+    let back = sim::record::read_csv(&csv, &res.layout).expect("read");
     let cfg = ReportConfig::default();
     let step = Some(1.0);
-    let a = Report::compute(&res.samples, step, &cfg).expect("report");
-    let b = Report::compute(&back, step, &cfg).expect("report from csv");
+    let a = Report::compute(&res.layout, &res.samples, step, &cfg).expect("report");
+    let b = Report::compute(&res.layout, &back, step, &cfg).expect("report from csv");
     assert_eq!(a, b);
     assert_eq!(back.len(), res.samples.len());
     let _ = std::fs::remove_dir_all(&dir);

@@ -1,13 +1,16 @@
 //! Plant: RK4 order, time-varying truth, load step timing, sensors.
 
 use approx::assert_relative_eq;
-use controller::{Known, Params, Reference, State};
+use controller::{Ehs, Gains, Known, Params, Reference, State};
+
+/// Any positive gains: at e = 0 the state on the reference does not depend on them.
+const GAINS: Gains = Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 };
 use sim::plant::{NoiseConfig, Plant, PlantConfig, PlantError, Schedule, TIME_EPS, state_on_reference};
 
 /// law.md eq. (10), written here independently of the generated plant function.
 fn eq10(x: &State, p: &Params, k: &Known, u: f64) -> State {
     let sigm = (k.a * x.x4 / 2.0).tanh();
-    let g = (k.ps - x.x3 * sigm).sqrt();
+    let g = (k.Ps - x.x3 * sigm).sqrt();
     State {
         x1: x.x2,
         x2: p.wa * x.x3 - p.wb * x.x2 - p.wc,
@@ -19,7 +22,7 @@ fn eq10(x: &State, p: &Params, k: &Known, u: f64) -> State {
 fn bench_params() -> (Params, Known) {
     (
         Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.6315e5, pb: 14.0, pc: 420.0 },
-        Known { ra: 50.0, rb: 1.325, ps: 70.0, a: 1e4 },
+        Known { ra: 50.0, rb: 1.325, Ps: 70.0, a: 1e4 },
     )
 }
 
@@ -44,9 +47,9 @@ fn error_at(h: f64) -> f64 {
     p.wa = 30.0;
     p.pb = 14.0;
     k.ra = 50.0;
-    let cfg = PlantConfig::constant(p, k);
+    let cfg = PlantConfig::<Ehs>::constant(p, k);
     let x0 = State { x1: 1.0, ..State::default() };
-    let mut plant = Plant::new(&cfg, x0, linear).expect("config");
+    let mut plant = Plant::<Ehs, _>::new(&cfg, x0, linear).expect("config");
     let n = (1.0 / h).round() as usize;
     for _ in 0..n {
         plant.step(0.7, h).expect("step");
@@ -74,7 +77,7 @@ fn equilibrium_of_eq10_holds() {
     let (mut p, k) = bench_params();
     p.pb = 0.0;
     let x0 = State { x1: 0.3, x2: 0.0, x3: p.wc / p.wa, x4: 0.0 };
-    let mut plant = Plant::new(&PlantConfig::constant(p, k), x0, eq10).expect("config");
+    let mut plant = Plant::<Ehs, _>::new(&PlantConfig::<Ehs>::constant(p, k), x0, eq10).expect("config");
     for _ in 0..1000 {
         plant.step(0.0, 1e-4).expect("step");
     }
@@ -87,7 +90,7 @@ fn equilibrium_of_eq10_holds() {
 #[test]
 fn eq10_open_loop_moves_and_stays_finite() {
     let (p, k) = bench_params();
-    let mut plant = Plant::new(&PlantConfig::constant(p, k), State::default(), eq10).expect("config");
+    let mut plant = Plant::<Ehs, _>::new(&PlantConfig::<Ehs>::constant(p, k), State::default(), eq10).expect("config");
     for _ in 0..10_000 {
         plant.step(0.2, 1e-4).expect("step");
     }
@@ -104,10 +107,10 @@ fn load_only(_x: &State, p: &Params, _k: &Known, _u: f64) -> State {
 #[test]
 fn load_step_takes_effect_at_the_right_sample() {
     let (p, k) = bench_params();
-    let mut cfg = PlantConfig::constant(p, k);
-    cfg.load = Schedule::Steps(vec![(12.24, 10.0)]);
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+    cfg.scale("wc", Schedule::Steps(vec![(12.24, 10.0)])).unwrap();
     let h = 1e-4;
-    let mut plant = Plant::new(&cfg, State::default(), load_only).expect("config");
+    let mut plant = Plant::<Ehs, _>::new(&cfg, State::default(), load_only).expect("config");
     let n_step = 122_400u64; // 12.24 s / 1e-4 s
     let mut prev = plant.state().x2;
     let mut incs = Vec::new();
@@ -134,7 +137,8 @@ fn load_step_takes_effect_at_the_right_sample() {
 #[test]
 fn time_accumulates_without_drift() {
     let (p, k) = bench_params();
-    let mut plant = Plant::new(&PlantConfig::constant(p, k), State::default(), load_only).expect("config");
+    let mut plant =
+        Plant::<Ehs, _>::new(&PlantConfig::<Ehs>::constant(p, k), State::default(), load_only).expect("config");
     for _ in 0..200_000 {
         plant.step(0.0, 1e-4).expect("step");
     }
@@ -144,11 +148,15 @@ fn time_accumulates_without_drift() {
 #[test]
 fn truth_follows_schedules_and_friction_coupling() {
     let (p, k) = bench_params();
-    let mut cfg = PlantConfig::constant(p, k);
-    cfg.load = Schedule::Steps(vec![(1.0, 10.0)]);
-    cfg.beta = Schedule::Linear(vec![(0.0, 1.0), (10.0, 0.5)]);
-    cfg.supply = Schedule::Linear(vec![(2.0, 1.0), (3.0, 0.8)]);
-    cfg.friction_load_coupling = 0.05;
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+    let load = Schedule::Steps(vec![(1.0, 10.0)]);
+    let beta = Schedule::Linear(vec![(0.0, 1.0), (10.0, 0.5)]);
+    cfg.scale("wc", load.clone()).unwrap();
+    cfg.scale("wb", load.affine(0.05)).unwrap();
+    for n in ["pa", "pb", "pc"] {
+        cfg.scale(n, beta.clone()).unwrap();
+    }
+    cfg.scale("Ps", Schedule::Linear(vec![(2.0, 1.0), (3.0, 0.8)])).unwrap();
     let t0 = cfg.truth_at(0.5);
     assert_relative_eq!(t0.wc, 2.0);
     assert_relative_eq!(t0.wb, 2.0);
@@ -160,24 +168,24 @@ fn truth_follows_schedules_and_friction_coupling() {
     assert_relative_eq!(t1.pa, p.pa * 0.75, max_relative = 1e-12);
     assert_relative_eq!(t1.pb, 14.0 * 0.75, max_relative = 1e-12);
     assert_relative_eq!(t1.pc, 420.0 * 0.75, max_relative = 1e-12);
-    assert_relative_eq!(cfg.known_at(2.5).ps, 70.0 * 0.9, max_relative = 1e-12);
-    assert_relative_eq!(cfg.known_at(9.0).ps, 56.0, max_relative = 1e-12);
+    assert_relative_eq!(cfg.known_at(2.5).Ps, 70.0 * 0.9, max_relative = 1e-12);
+    assert_relative_eq!(cfg.known_at(9.0).Ps, 56.0, max_relative = 1e-12);
     assert_eq!(cfg.known_at(9.0).ra, 50.0);
-    assert_eq!(cfg.beta.min(), 0.5);
-    assert_eq!(cfg.load.max(), 10.0);
+    assert_eq!(beta.min(), 0.5);
+    assert_eq!(load.max(), 10.0);
 }
 
 #[test]
 fn plant_uses_its_own_supply_pressure() {
     // rhs that reports Ps through x3'
-    let rhs = |_x: &State, _p: &Params, k: &Known, _u: f64| State { x3: k.ps, ..State::default() };
+    let rhs = |_x: &State, _p: &Params, k: &Known, _u: f64| State { x3: k.Ps, ..State::default() };
     let (p, k) = bench_params();
-    let mut cfg = PlantConfig::constant(p, k);
-    cfg.supply = Schedule::Steps(vec![(0.0, 0.8)]);
-    let mut plant = Plant::new(&cfg, State::default(), rhs).expect("config");
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+    cfg.scale("Ps", Schedule::Steps(vec![(0.0, 0.8)])).unwrap();
+    let mut plant = Plant::<Ehs, _>::new(&cfg, State::default(), rhs).expect("config");
     plant.step(0.0, 0.01).expect("step");
     assert_relative_eq!(plant.state().x3, 56.0 * 0.01, max_relative = 1e-12);
-    assert_relative_eq!(plant.known().ps, 56.0);
+    assert_relative_eq!(plant.known().Ps, 56.0);
 }
 
 #[test]
@@ -198,8 +206,8 @@ fn schedule_values() {
 
 fn noisy_config(seed: u64) -> PlantConfig {
     let (p, k) = bench_params();
-    let mut cfg = PlantConfig::constant(p, k);
-    cfg.noise = NoiseConfig { sigma: [1e-4, 0.05, 0.05, 2.65e-5], quantum: [0.0; 4], seed };
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+    cfg.noise = NoiseConfig { sigma: vec![1e-4, 0.05, 0.05, 2.65e-5], quantum: vec![0.0; 4], seed };
     cfg
 }
 
@@ -208,7 +216,7 @@ fn noise_statistics() {
     let cfg = noisy_config(42);
     let x0 = State { x1: 1.0, x2: -2.0, x3: 10.0, x4: 0.01 };
     let zero = |_x: &State, _p: &Params, _k: &Known, _u: f64| State::default();
-    let mut plant = Plant::new(&cfg, x0, zero).expect("config");
+    let mut plant = Plant::<Ehs, _>::new(&cfg, x0, zero).expect("config");
     let n = 40_000;
     let mut sum = [0.0; 4];
     let mut sq = [0.0; 4];
@@ -240,11 +248,11 @@ fn noise_statistics() {
 #[test]
 fn quantisation() {
     let (p, k) = bench_params();
-    let mut cfg = PlantConfig::constant(p, k);
-    cfg.noise.quantum = [0.0, 0.0, 0.1, 0.0];
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+    cfg.noise.quantum = vec![0.0, 0.0, 0.1, 0.0];
     let zero = |_x: &State, _p: &Params, _k: &Known, _u: f64| State::default();
     let x0 = State { x1: 0.123456, x2: 0.0, x3: 12.345, x4: 0.0 };
-    let mut plant = Plant::new(&cfg, x0, zero).expect("config");
+    let mut plant = Plant::<Ehs, _>::new(&cfg, x0, zero).expect("config");
     let y = plant.measure();
     assert_eq!(y.x1, 0.123456);
     assert_relative_eq!(y.x3, 12.3, epsilon = 1e-12);
@@ -253,9 +261,9 @@ fn quantisation() {
 #[test]
 fn noise_is_deterministic_by_seed() {
     let zero = |_x: &State, _p: &Params, _k: &Known, _u: f64| State::default();
-    let mut a = Plant::new(&noisy_config(7), State::default(), zero).expect("config");
-    let mut b = Plant::new(&noisy_config(7), State::default(), zero).expect("config");
-    let mut c = Plant::new(&noisy_config(8), State::default(), zero).expect("config");
+    let mut a = Plant::<Ehs, _>::new(&noisy_config(7), State::default(), zero).expect("config");
+    let mut b = Plant::<Ehs, _>::new(&noisy_config(7), State::default(), zero).expect("config");
+    let mut c = Plant::<Ehs, _>::new(&noisy_config(8), State::default(), zero).expect("config");
     let (va, vb, vc): (Vec<State>, Vec<State>, Vec<State>) = (0..100)
         .map(|_| (a.measure(), b.measure(), c.measure()))
         .fold((vec![], vec![], vec![]), |mut acc, (x, y, z)| {
@@ -271,16 +279,16 @@ fn noise_is_deterministic_by_seed() {
 #[test]
 fn errors_are_reported() {
     let (p, k) = bench_params();
-    let mut cfg = PlantConfig::constant(p, k);
-    cfg.noise.sigma[1] = -1.0;
-    assert!(matches!(Plant::new(&cfg, State::default(), eq10), Err(PlantError::Config(_))));
-    let cfg = PlantConfig::constant(p, k);
-    let mut plant = Plant::new(&cfg, State::default(), eq10).expect("config");
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+    cfg.noise.sigma = vec![0.0, -1.0];
+    assert!(matches!(Plant::<Ehs, _>::new(&cfg, State::default(), eq10), Err(PlantError::Config(_))));
+    let cfg = PlantConfig::<Ehs>::constant(p, k);
+    let mut plant = Plant::<Ehs, _>::new(&cfg, State::default(), eq10).expect("config");
     assert!(matches!(plant.step(0.0, 0.0), Err(PlantError::BadStep { .. })));
     assert!(matches!(plant.step(f64::NAN, 1e-4), Err(PlantError::BadInput { .. })));
     // x3 beyond Ps with the valve open makes g imaginary
     let x0 = State { x1: 0.0, x2: 0.0, x3: 200.0, x4: 0.1 };
-    let mut plant = Plant::new(&cfg, x0, eq10).expect("config");
+    let mut plant = Plant::<Ehs, _>::new(&cfg, x0, eq10).expect("config");
     let e = plant.step(0.0, 1e-4).unwrap_err();
     assert!(matches!(e, PlantError::NonFinite { .. }), "{e}");
     assert_eq!(plant.state(), x0);
@@ -296,7 +304,7 @@ fn state_on_reference_follows_the_reference() {
         let (s, c) = (w * t).sin_cos();
         let r =
             Reference { r0: a * s, r1: a * w * c, r2: -a * w * w * s, r3: -a * w * w * w * c, r4: a * w.powi(4) * s };
-        let x = state_on_reference(&r, &p, &k).expect("reachable");
+        let x = state_on_reference::<Ehs>(&r, &p, &k, &GAINS).expect("reachable");
         let f = eq10(&x, &p, &k, 0.0);
         assert_relative_eq!(x.x1, r.r0);
         assert_relative_eq!(f.x1, r.r1, max_relative = 1e-12);
@@ -306,12 +314,12 @@ fn state_on_reference_follows_the_reference() {
         assert_relative_eq!(f.x3, x3dot, epsilon = 1e-9 * p.pc * a * w);
     }
     // at rest: hold the load
-    let x = state_on_reference(&Reference::default(), &p, &k).expect("reachable");
+    let x = state_on_reference::<Ehs>(&Reference::default(), &p, &k, &GAINS).expect("reachable");
     assert_relative_eq!(x.x3, p.wc / p.wa, max_relative = 1e-12);
     assert_eq!(x.x2, 0.0);
     // unreachable: needs P_L beyond Ps
     let r = Reference { r2: 1e5, ..Reference::default() };
-    assert!(state_on_reference(&r, &p, &k).is_err());
+    assert!(state_on_reference::<Ehs>(&r, &p, &k, &GAINS).is_err());
 }
 
 #[test]
@@ -322,13 +330,13 @@ fn stiff_steps_near_supply_pressure_are_split() {
     p.wa = 0.0; // the motor does not move: x2 = 0
     p.wc = 0.0;
     let x0 = State { x1: 0.0, x2: 0.0, x3: 60.0, x4: 0.265 };
-    let mut cfg = PlantConfig::constant(p, k);
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
     cfg.max_halvings = 0;
-    let mut bare = Plant::new(&cfg, x0, eq10).expect("config");
+    let mut bare = Plant::<Ehs, _>::new(&cfg, x0, eq10).expect("config");
     let failed = (0..2000).any(|_| bare.step(10.0, 1e-4).is_err());
     assert!(failed, "without splitting the stiff step should fail");
     cfg.max_halvings = 16;
-    let mut plant = Plant::new(&cfg, x0, eq10).expect("config");
+    let mut plant = Plant::<Ehs, _>::new(&cfg, x0, eq10).expect("config");
     for _ in 0..2000 {
         plant.step(10.0, 1e-4).expect("split steps succeed");
     }
@@ -346,12 +354,12 @@ fn pressure_limit_keeps_an_overrunning_motor_finite() {
     p.wb = 0.0;
     p.wc = 0.0;
     let x0 = State { x1: 0.0, x2: 100.0, x3: -60.0, x4: -0.01 };
-    let mut cfg = PlantConfig::constant(p, k);
-    let mut bare = Plant::new(&cfg, x0, eq10).expect("config");
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+    let mut bare = Plant::<Ehs, _>::new(&cfg, x0, eq10).expect("config");
     let err = (0..1000).find_map(|_| bare.step(-10.0, 1e-4).err());
     assert!(matches!(err, Some(PlantError::NonFinite { .. })), "{err:?}");
-    cfg.pressure_limit = true;
-    let mut plant = Plant::new(&cfg, x0, eq10).expect("config");
+    cfg.limit("x3", "Ps").unwrap();
+    let mut plant = Plant::<Ehs, _>::new(&cfg, x0, eq10).expect("config");
     for _ in 0..1000 {
         plant.step(-10.0, 1e-4).expect("limited plant stays finite");
         assert!(plant.state().x3 >= -70.0);

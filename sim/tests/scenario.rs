@@ -2,21 +2,21 @@
 //! conversion and the sampling criterion give law.md's numbers.
 
 use approx::assert_relative_eq;
-use controller::Gains;
+use controller::{Ehs, Gains};
 use sim::scenario::{
     BENCH_TOML, ControllerMode, ReferenceSpec, Scenario, ScenarioError, bundled_names, model_params, sampling_criterion,
 };
 use sim::signals::Waveform;
 
 fn load(name: &str) -> Scenario {
-    match Scenario::load(name) {
+    match Scenario::<Ehs>::load(name) {
         Ok(s) => s,
         Err(e) => panic!("{name}: {e}"),
     }
 }
 
 fn parse(text: &str) -> Result<Scenario, ScenarioError> {
-    Scenario::from_toml_str(text, "test.toml", None)
+    Scenario::<Ehs>::from_toml_str(text, "test.toml", None)
 }
 
 const HEAD: &str = "name = \"t\"\ndescription = \"d\"\nduration = 1.0\n";
@@ -41,7 +41,7 @@ fn every_bundled_scenario_loads() {
 #[test]
 fn physical_to_model_conversion() {
     let s = load("paper-adaptive");
-    let (p, k) = model_params(&s.physical);
+    let (p, k) = model_params(&s.physical.expect("the paper bench has [physical]"));
     assert_relative_eq!(p.pa, 4.63e5, max_relative = 1e-3);
     assert_relative_eq!(p.pa, 2.0 * 7000.0 * 0.61 / (20.0 * 8.5e-7f64.sqrt()), max_relative = 1e-12);
     assert_relative_eq!(p.pb, 14.0, max_relative = 1e-12);
@@ -51,7 +51,7 @@ fn physical_to_model_conversion() {
     assert_relative_eq!(p.wc, 2.0, max_relative = 1e-12);
     assert_relative_eq!(k.ra, 50.0, max_relative = 1e-12);
     assert_relative_eq!(k.rb, 1.325, max_relative = 1e-12);
-    assert_eq!(k.ps, 70.0);
+    assert_eq!(k.Ps, 70.0);
     assert_eq!(k.a, 1e4);
     assert_eq!(s.nominal, p);
     assert_eq!(s.controller.known, k);
@@ -67,7 +67,7 @@ fn paper_adaptive_is_the_papers_experiment() {
     assert_eq!(s.steps(), 200_000);
     assert_eq!(s.controller.mode, ControllerMode::Adaptive);
     assert_eq!(s.controller.gains, Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 });
-    assert_eq!(s.controller.paper_gains, Gains { rho1: 50.0, rho2: 150.0, rho3: 40.0, rho4: 0.001 });
+    assert_eq!(s.controller.paper_gains, Some(Gains { rho1: 50.0, rho2: 150.0, rho3: 40.0, rho4: 0.001 }));
     assert_eq!((s.controller.u_min, s.controller.u_max), (-10.0, 10.0));
     match &s.reference {
         ReferenceSpec::Sine(sine) => {
@@ -106,7 +106,7 @@ fn overrides_take_effect() {
     }
 
     let pg = load("paper-gains");
-    assert_eq!(pg.controller.gains, pg.controller.paper_gains);
+    assert_eq!(Some(pg.controller.gains), pg.controller.paper_gains);
 
     let b = load("beta-drop");
     assert_relative_eq!(b.plant.truth_at(10.0).pa, 0.75 * b.nominal.pa, max_relative = 1e-12);
@@ -114,19 +114,20 @@ fn overrides_take_effect() {
     assert_eq!(b.plant.truth_at(15.0).wc, 2.0, "load step removed");
 
     let sd = load("supply-drop");
-    assert_relative_eq!(sd.plant.known_at(6.0).ps, 56.0, max_relative = 1e-12);
-    assert_eq!(sd.controller.known.ps, 70.0, "the controller keeps the nominal Ps");
+    assert_relative_eq!(sd.plant.known_at(6.0).Ps, 56.0, max_relative = 1e-12);
+    assert_eq!(sd.controller.known.Ps, 70.0, "the controller keeps the nominal Ps");
 
     // an inline scenario overriding bench numbers
     let text = format!(
-        "{HEAD}[physical]\nbulk_modulus = 3500.0\n[sim]\noutput_interval = 5e-4\n[reference]\nkind = \"steps\"\nsteps = [[0.1, 1.0]]\nprefilter_omega = 40.0\n[friction]\nload_coupling = 0.0\n[identifier]\ninitial_factors = [1.0, 1.0, 1.0, 0.5, 0.5, 0.5]\n"
+        "{HEAD}[physical]\nbulk_modulus = 3500.0\n[sim]\noutput_interval = 5e-4\n[reference]\nkind = \"steps\"\nsteps = [[0.1, 1.0]]\nprefilter_omega = 40.0\n[friction]\nload_coupling = 0.0\n[identifier]\ninitial_factors = {{ pa = 0.5, pb = 0.5, pc = 0.5 }}\n"
     );
     let s = parse(&text).expect("parse");
     assert_relative_eq!(s.nominal.pa, 4.6315e5 / 2.0, max_relative = 1e-3);
     assert_relative_eq!(s.nominal.pb, 7.0, max_relative = 1e-12);
     assert_eq!(s.nominal.wa, 30.0, "untouched numbers stay the bench's");
     assert_eq!(s.output_every(), 5);
-    assert_eq!(s.plant.friction_load_coupling, 0.0);
+    assert!(s.plant.factors.iter().all(|f| f.name != "wb"), "no friction coupling: no schedule on wb");
+    assert_eq!(s.plant.factor_at("wc", 13.0), 10.0, "the load step still acts on wc");
     assert_relative_eq!(s.identifier.initial.pa, 0.5 * s.nominal.pa, max_relative = 1e-12);
     match &s.reference {
         ReferenceSpec::Filtered { waveform: Waveform::Steps { initial, steps }, omega } => {
@@ -145,17 +146,17 @@ fn initial_state_on_the_reference_or_given() {
     assert_relative_eq!(s.x0.x2, x2, max_relative = 1e-12);
     assert_relative_eq!(s.x0.x3, (2.0 * x2 + 2.0) / 30.0, max_relative = 1e-12);
     assert!(s.x0.x4 > 0.0 && s.x0.x4 < 0.265, "x4(0) = {}", s.x0.x4);
-    assert!(s.plant.pressure_limit);
+    assert_eq!(s.plant.clamps, vec![sim::plant::Clamp { state: 2, bound: 2 }], "|x3| ≤ Ps");
     assert_eq!(s.plant.max_halvings, 16);
     let t = parse(&format!(
-        "{HEAD}[sim]\nstart_on_reference = false\ninitial_state = [0.1, 0.0, 1.0, 0.0]\npressure_limit = false\n"
+        "{HEAD}[sim]\nstart_on_reference = false\ninitial_state = {{ x1 = 0.1, x3 = 1.0 }}\nstate_limits = {{}}\n"
     ))
     .expect("parse");
     assert_eq!(t.x0.to_array(), [0.1, 0.0, 1.0, 0.0]);
-    assert!(!t.plant.pressure_limit);
-    match parse(&format!("{HEAD}[sim]\nstart_on_reference = false\ninitial_state = [0.0, 0.0, 90.0, 0.0]\n")) {
+    assert!(t.plant.clamps.is_empty());
+    match parse(&format!("{HEAD}[sim]\nstart_on_reference = false\ninitial_state = {{ x3 = 90.0 }}\n")) {
         Err(ScenarioError::Invalid { line, key, .. }) => {
-            assert_eq!((line, key.as_str()), (6, "sim.initial_state"))
+            assert_eq!((line, key.as_str()), (6, "sim.initial_state.x3"))
         }
         other => panic!("{other:?}"),
     }
@@ -164,23 +165,22 @@ fn initial_state_on_the_reference_or_given() {
 #[test]
 fn sampling_criterion_numbers() {
     let s = load("paper-adaptive");
-    let c = s.sampling_check();
+    let c = s.sampling_check().expect("the paper model has rho3, rho4, pa, Ps");
     assert_relative_eq!(c.pa_g, 3.875e6, max_relative = 1e-3);
     assert!((c.margin - 36.0).abs() < 1.0, "default margin {}", c.margin);
     assert!(c.warning.is_none());
     assert_relative_eq!(c.omega_n, 1060.0, max_relative = 0.01);
     assert_relative_eq!(c.damping, 0.94, max_relative = 0.01);
-    let p = s.sampling_check_for(&s.controller.paper_gains);
+    let p = s.sampling_check_for(&s.controller.paper_gains.expect("paper gains")).expect("paper model");
     assert!((1.0 / p.margin - 469.0).abs() < 5.0, "paper violation {}", 1.0 / p.margin);
     assert_relative_eq!(p.omega_n, 19_400.0, max_relative = 0.01);
     assert!(p.damping < 0.0011);
     let w = p.warning.expect("paper gains warn");
     assert!(w.contains("469"), "{w}");
     // the paper-gains scenario warns by itself
-    assert!(load("paper-gains").sampling_check().warning.is_some());
+    assert!(load("paper-gains").sampling_check().expect("paper model").warning.is_some());
     // the bare function
-    let g = Gains { rho1: 1.0, rho2: 1.0, rho3: 1.0, rho4: 1.0 };
-    let c = sampling_criterion(&g, 10.0, 0.01);
+    let c = sampling_criterion(1.0, 1.0, 10.0, 0.01);
     assert_relative_eq!(c.margin, 4.0 / (100.0 * 0.01));
 }
 
@@ -303,25 +303,25 @@ fn files_by_path_and_unknown_names() {
     }
     // a bad file names itself
     let bad = dir.join("bad.toml");
-    std::fs::write(&bad, format!("{HEAD}[noise]\nsigma = [0.0, 0.0, 0.0, \"x\"]\n")).expect("write");
-    let e = Scenario::load(bad.to_str().expect("utf-8")).unwrap_err();
+    std::fs::write(&bad, format!("{HEAD}[noise]\nsigma = {{ x1 = \"x\" }}\n")).expect("write");
+    let e = Scenario::<Ehs>::load(bad.to_str().expect("utf-8")).unwrap_err();
     let shown = e.to_string();
     assert!(shown.starts_with(&format!("{}:5:", bad.display())), "{shown}");
     assert!(shown.contains("noise.sigma"), "{shown}");
     // a CSV with a bad line: the error names the CSV file and line
     std::fs::write(dir.join("ref.csv"), "t,value\n0,0\n0.5,x\n").expect("write csv");
-    let e = Scenario::load(p).unwrap_err();
+    let e = Scenario::<Ehs>::load(p).unwrap_err();
     let shown = e.to_string();
     assert!(shown.contains("ref.csv:3:"), "{shown}");
     std::fs::remove_dir_all(&dir).ok();
 
-    match Scenario::load("no-such-scenario") {
+    match Scenario::<Ehs>::load("no-such-scenario") {
         Err(e @ ScenarioError::Unknown { .. }) => {
             assert!(e.to_string().contains("paper-adaptive"), "{e}")
         }
         other => panic!("{other:?}"),
     }
-    assert!(matches!(Scenario::load("missing/dir/x.toml"), Err(ScenarioError::Io { .. })));
+    assert!(matches!(Scenario::<Ehs>::load("missing/dir/x.toml"), Err(ScenarioError::Io { .. })));
 }
 
 #[test]

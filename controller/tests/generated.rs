@@ -1,0 +1,20 @@
+//! What `build.rs` compiled is the reviewed snapshot of each model
+//! (`codegen/tests/fixtures/<model>/expected.rs`, kept current by `codegen`'s snapshot test).
+
+#[test]
+fn compiled_code_is_the_reviewed_snapshot() {
+    let cases = [
+        (include_str!(concat!(env!("OUT_DIR"), "/ehs.rs")), "ehs"),
+        (include_str!(concat!(env!("OUT_DIR"), "/second_order.rs")), "second_order"),
+        (include_str!(concat!(env!("OUT_DIR"), "/third_order.rs")), "third_order"),
+        (include_str!(concat!(env!("OUT_DIR"), "/ehs_reordered.rs")), "ehs_reordered"),
+    ];
+    for (compiled, name) in cases {
+        let path = format!("{}/../codegen/tests/fixtures/{name}/expected.rs", env!("CARGO_MANIFEST_DIR"));
+        let snap = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        assert!(
+            snap == compiled,
+            "{name}: build.rs output differs from {path}: run UPDATE_SNAPSHOTS=1 cargo test -p codegen --test snapshots"
+        );
+    }
+}
