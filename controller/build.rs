@@ -6,6 +6,8 @@ fn main() {
         "models/second_order.model",
         "models/third_order.model",
         "tests/fixtures/ehs_reordered.model",
+        "tests/fixtures/second_order_plus.model",
+        "tests/fixtures/ehs_coulomb.model",
     ];
     if let Err(e) = codegen::Config::new().models(models).compile() {
         eprintln!("error: {e}");

@@ -279,6 +279,11 @@ impl Config {
             None => PathBuf::from(std::env::var_os("OUT_DIR").ok_or(Error::NoOutDir)?),
         };
         let mut written = Vec::new();
+        if self.cargo {
+            // Without this line cargo watches only the listed models, and a model added to
+            // build.rs would not be generated until one of them changes.
+            println!("cargo:rerun-if-changed=build.rs");
+        }
         for path in &self.models {
             if self.cargo {
                 println!("cargo:rerun-if-changed={}", path.display());

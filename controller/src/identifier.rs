@@ -346,7 +346,8 @@ impl SvfCoeffs {
         m[(1, 1)] = -2.0 * zeta * wh;
         m[(1, 2)] = wh;
         m[(2, 3)] = 1.0;
-        let e = expm4(&m);
+        // nalgebra's Padé scaling-and-squaring exponential, once at construction.
+        let e = m.exp();
         Self {
             phi: Matrix2::new(e[(0, 0)], e[(0, 1)], e[(1, 0)], e[(1, 1)]),
             gamma0: Vector2::new(e[(0, 2)], e[(1, 2)]),
@@ -354,29 +355,6 @@ impl SvfCoeffs {
             omega,
         }
     }
-}
-
-/// Matrix exponential by scaling and squaring with a 18-term Taylor series (norm ≤ 0.5 after
-/// scaling: truncation < 1e-20). Used once at construction.
-fn expm4(m: &SMatrix<f64, 4, 4>) -> SMatrix<f64, 4, 4> {
-    let norm = m.abs().row_sum().max();
-    let mut squarings = 0u32;
-    let mut scale = 1.0;
-    while norm * scale > 0.5 && squarings < 64 {
-        scale *= 0.5;
-        squarings += 1;
-    }
-    let a = m * scale;
-    let mut term = SMatrix::<f64, 4, 4>::identity();
-    let mut sum = term;
-    for k in 1..=18 {
-        term = term * a / f64::from(k);
-        sum += term;
-    }
-    for _ in 0..squarings {
-        sum = sum * sum;
-    }
-    sum
 }
 
 /// One filter channel: scaled state and the previous input sample.

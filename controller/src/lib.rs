@@ -31,6 +31,18 @@ pub mod models {
     pub mod ehs_reordered {
         include!(concat!(env!("OUT_DIR"), "/ehs_reordered.rs"));
     }
+    /// Test fixture: [`second_order`] with one more estimated parameter
+    /// (`tests/fixtures/second_order_plus.model`).
+    #[doc(hidden)]
+    pub mod second_order_plus {
+        include!(concat!(env!("OUT_DIR"), "/second_order_plus.rs"));
+    }
+    /// Test fixture: the paper model with a Coulomb-like load `wc·tanh(x2/0.5)`
+    /// (`tests/fixtures/ehs_coulomb.model`).
+    #[doc(hidden)]
+    pub mod ehs_coulomb {
+        include!(concat!(env!("OUT_DIR"), "/ehs_coulomb.rs"));
+    }
 }
 
 pub use law::{Evaluation, LawStatus, evaluate, plant_rhs};

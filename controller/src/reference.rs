@@ -40,6 +40,7 @@
 //! so is the stray ρ in its "2 p̂a C_d ρ g(·)³": ∂g/∂x4 = −x3 sigm'(x4)/(2g) has no density in it.
 //! The second derivative of sigm does not occur: u needs only first partials of α3.
 
+use crate::model::Vector as _;
 use crate::{Gains, Known, LawOutput, Params, Reference, State};
 
 /// Below this value of |a·z| (= 2|y|, y = a·z/2) `sigm` uses `exp_m1`, above it `exp`; either
@@ -165,4 +166,70 @@ pub fn law(x: &State, th: &Params, k: &Known, g: &Gains, r: &Reference) -> LawOu
     let u = num / d;
 
     LawOutput { u, alpha: [alpha1, alpha2, alpha3], e: [e1, e2, e3, e4], d, d0: rb, domain_ok: g2 >= 0.0 }
+}
+
+/// The published plant, eq. (10) of law.md, written by hand.
+pub fn plant(x: &State, th: &Params, k: &Known, u: f64) -> State {
+    let (s, _) = sigm(k.a, x.x4);
+    let g = (k.Ps - x.x3 * s).sqrt();
+    State {
+        x1: x.x2,
+        x2: th.wa * x.x3 - th.wb * x.x2 - th.wc,
+        x3: th.pa * x.x4 * g - th.pb * x.x3 - th.pc * x.x2,
+        x4: -k.ra * x.x4 + k.rb * u,
+    }
+}
+
+/// Whether model `M` (for the paper: `controller/models/ehs.model` as compiled) still is the
+/// published model this module describes: the same names and the same right-hand side, by name
+/// (to 1e-12 relative on 200 fixed points). The equivalence tests call it first, so that an edit
+/// of the model file fails them with this explanation instead of a bare numeric mismatch.
+pub fn describes<M: crate::model::Model>() -> Result<(), String> {
+    use crate::model::Vector;
+    let edit = format!(
+        "{} no longer is the published model (law.md eq. 10): the hand-written reference \
+         (controller/src/reference.rs) describes the published model and needs the same edit (so do the \
+         identifier's regression in controller/src/identifier.rs and the physical conversion in \
+         sim/src/scenario.rs)",
+        M::SOURCE
+    );
+    let same = |a: &[&str], b: &[&str]| a.len() == b.len() && a.iter().all(|n| b.contains(n));
+    if !(same(M::State::NAMES, &State::NAMES)
+        && same(M::Params::NAMES, &Params::NAMES)
+        && same(M::Known::NAMES, &Known::NAMES)
+        && M::INPUT == "u")
+    {
+        return Err(format!("{edit}: its names differ"));
+    }
+    // A fixed linear congruential sequence: no dependency, the same points every run.
+    let mut seed: u64 = 0x2545_F491_4F6C_DD1D;
+    let mut next = |lo: f64, hi: f64| {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        lo + (hi - lo) * ((seed >> 11) as f64 / (1u64 << 53) as f64)
+    };
+    fn to<V: Vector, W: Vector>(v: &V) -> W {
+        W::from_fn(|i| v.by_name(W::NAMES[i]).unwrap_or(f64::NAN))
+    }
+    for _ in 0..200 {
+        let x = State { x1: next(-6.0, 6.0), x2: next(-80.0, 80.0), x3: next(-60.0, 60.0), x4: next(-0.3, 0.3) };
+        let th = Params {
+            wa: next(10.0, 50.0),
+            wb: next(0.5, 5.0),
+            wc: next(-20.0, 40.0),
+            pa: next(1e5, 1e6),
+            pb: next(1.0, 30.0),
+            pc: next(100.0, 800.0),
+        };
+        let k = Known { ra: next(10.0, 100.0), rb: next(0.5, 3.0), Ps: next(65.0, 100.0), a: next(1e2, 1e4) };
+        let u = next(-10.0, 10.0);
+        let want = plant(&x, &th, &k, u);
+        let got: State = to(&M::plant(to(&x), to(&th), to(&k), u));
+        for (i, name) in State::NAMES.iter().enumerate() {
+            let (w, g) = (want.get(i), got.get(i));
+            if !((w - g).abs() <= 1e-12 * w.abs().max(1.0)) {
+                return Err(format!("{edit}: d{name}/dt = {g} from the model file, {w} from eq. (10) at {x:?}"));
+            }
+        }
+    }
+    Ok(())
 }

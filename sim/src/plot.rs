@@ -662,7 +662,7 @@ pub fn write_figures_with(
             emit(
                 "fig7_estimates.png",
                 format!("{run_name}: parameter estimates vs truth (cf. paper Figs. 6–7)"),
-                (3, 2),
+                (layout.params.len().div_ceil(2).max(1), 2),
                 estimate_panels(layout, s, full, mp, step),
             )?;
             emit(

@@ -24,8 +24,17 @@ use serde::Deserialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-/// The bench defaults, documented key by key.
+/// The bench defaults of the paper model, documented key by key.
 pub const BENCH_TOML: &str = include_str!("../scenarios/bench.toml");
+
+/// The bench file of each model (by `Model::NAME`): the numbers a scenario of that model
+/// starts from. A model without one needs scenarios that give every value themselves.
+pub const BENCHES: &[(&str, &str)] = &[("ehs", BENCH_TOML), ("ehs_reordered", BENCH_TOML)];
+
+/// The bench text of model `name`, if it has one.
+pub fn bench_for(name: &str) -> Option<&'static str> {
+    BENCHES.iter().find(|(n, _)| *n == name).map(|b| b.1)
+}
 
 /// Scenarios bundled in the binary: (name, file text).
 pub const BUNDLED: &[(&str, &str)] = &[
@@ -639,12 +648,13 @@ impl<M: Model> Scenario<M> {
     /// Parses scenario text over the bench defaults; relative paths inside it resolve against
     /// `base_dir` (the current directory if `None`).
     pub fn from_toml_str(text: &str, file: &str, base_dir: Option<&Path>) -> Result<Self, ScenarioError> {
-        let bench: Tables = toml::from_str(BENCH_TOML).map_err(|e| toml_error(&e, BENCH_LABEL, BENCH_TOML))?;
+        let bench_text = bench_for(M::NAME).unwrap_or("");
+        let bench: Tables = toml::from_str(bench_text).map_err(|e| toml_error(&e, BENCH_LABEL, bench_text))?;
         let sf: ScenarioFile = toml::from_str(text).map_err(|e| toml_error(&e, file, text))?;
         let (name, description, duration, over) = sf.split();
         let mut t = bench;
         t.merge_deep(over);
-        let r = Resolver { file, text, base_dir };
+        let r = Resolver { file, text, bench: bench_text, base_dir };
         r.resolve::<M>(name, description, duration, t)
     }
 
@@ -700,6 +710,8 @@ fn make_generator(
 struct Resolver<'a> {
     file: &'a str,
     text: &'a str,
+    /// The model's bench text (values not in the scenario come from there).
+    bench: &'a str,
     base_dir: Option<&'a Path>,
 }
 
@@ -721,9 +733,9 @@ impl Resolver<'_> {
         };
         // where the value was written, else where its table is
         let (file, line, col) = at(self.text, self.file, true)
-            .or_else(|| at(BENCH_TOML, BENCH_LABEL, true))
+            .or_else(|| at(self.bench, BENCH_LABEL, true))
             .or_else(|| at(self.text, self.file, false))
-            .or_else(|| at(BENCH_TOML, BENCH_LABEL, false))
+            .or_else(|| at(self.bench, BENCH_LABEL, false))
             .unwrap_or_else(|| (self.file.to_string(), 0, 0));
         ScenarioError::Invalid { file, line, col, key: key.to_string(), message: message.into() }
     }
@@ -740,8 +752,9 @@ impl Resolver<'_> {
         if v.is_finite() { Ok(v) } else { Err(self.invalid(key, format!("{v} must be finite"))) }
     }
 
+    /// A truth schedule table; absent (a bench without it) means constant 1.
     fn schedule(&self, s: &Option<ScheduleT>, table: &str) -> Result<Schedule, ScenarioError> {
-        let s = s.clone().unwrap_or_default();
+        let Some(s) = s.clone() else { return Ok(Schedule::constant()) };
         let kind = self.req(&s.kind, &format!("{table}.kind"))?;
         let points = self.req(&s.points, &format!("{table}.points"))?;
         let sch = match kind {
@@ -896,8 +909,12 @@ impl Resolver<'_> {
         // The paper bench's tables: load on wc (and, through the friction coupling, wb), the
         // bulk modulus on pa, pb, pc, the supply on Ps.
         let load = self.schedule(&t.load, "load")?;
-        let fr = t.friction.clone().unwrap_or_default();
-        let k = self.finite(self.req(&fr.load_coupling, "friction.load_coupling")?, "friction.load_coupling")?;
+        let k = match &t.friction {
+            Some(fr) => {
+                self.finite(self.req(&fr.load_coupling, "friction.load_coupling")?, "friction.load_coupling")?
+            }
+            None => 0.0,
+        };
         let worst_wb = (1.0 + k * (load.min() - 1.0)).min(1.0 + k * (load.max() - 1.0));
         if worst_wb <= 0.0 {
             return Err(self.invalid("friction.load_coupling", format!("{k} makes the friction wb ≤ 0 at some load")));
