@@ -2,6 +2,7 @@
 
 pub mod identifier;
 pub mod law;
+pub mod limits;
 pub mod reference;
 pub mod step;
 pub mod types;
