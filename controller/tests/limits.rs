@@ -221,6 +221,17 @@ fn check(qp: &mut OneStepQp<N>, case: &Case, tally: &mut Tally) {
         assert_eq!(p.state_excess[k], if e > tol { e } else { 0.0 }, "state {k}\n{}", ctx());
     }
 
+    // The rule's u is always exactly one of finitely many points: the target or an end of some
+    // limit's interval. Exact, so it catches offsets far below the Clarabel bound.
+    let mut candidates = vec![p.target, l.u_min(), l.u_max()];
+    if let (Some(du), true) = (l.du_max(), s.u_prev.is_finite()) {
+        candidates.extend([s.u_prev - du, s.u_prev + du]);
+    }
+    for (b, a) in l.state_bounds().iter().zip(&s.next) {
+        candidates.extend([(b.lo - a.c) / a.g, (b.hi - a.c) / a.g]);
+    }
+    assert!(candidates.contains(&p.u), "u is not a target or interval end\n{}", ctx());
+
     // Against Clarabel.
     let q = qp.solve(l, s).expect("QP updates are accepted");
     assert_eq!(q.status, SolverStatus::Solved, "{}\nqp {q:?}", ctx());
