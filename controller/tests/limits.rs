@@ -188,6 +188,7 @@ struct Tally {
     active: [usize; 2 + N],
     unconstrained: usize,
     diffs: Vec<f64>,
+    worst: String,
     max_ratio: f64,
     max_bound: f64,
     max_iter: u32,
@@ -252,6 +253,9 @@ fn check(qp: &mut OneStepQp<N>, case: &Case, tally: &mut Tally) {
     for (i, l) in [Limit::InputRange, Limit::Slew].into_iter().chain((0..N).map(Limit::State)).enumerate() {
         tally.active[i] += p.active.contains(l) as usize;
     }
+    if tally.diffs.iter().all(|&d| d < diff) {
+        tally.worst = format!("{}\nqp {q:?}", ctx());
+    }
     tally.diffs.push(diff);
     tally.max_ratio = tally.max_ratio.max(diff / q.error_bound);
     tally.max_bound = tally.max_bound.max(q.error_bound);
@@ -274,6 +278,7 @@ fn projection_matches_clarabel() {
         active: [0; 2 + N],
         unconstrained: 0,
         diffs: Vec::new(),
+        worst: String::new(),
         max_ratio: 0.0,
         max_bound: 0.0,
         max_iter: 0,
@@ -315,6 +320,7 @@ fn projection_matches_clarabel() {
         t.max_bound,
         t.max_iter
     );
+    println!("largest difference at:\n{}", t.worst);
     // The mix must exercise both sides and every limit.
     assert!(t.cases >= 10_000);
     assert!(t.feasible >= 2_000 && t.infeasible >= 2_000, "feasible {} infeasible {}", t.feasible, t.infeasible);

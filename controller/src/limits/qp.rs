@@ -8,50 +8,60 @@
 //! interval ends or walks the priority list; it states the rule as one optimisation problem).
 //!
 //! # Encoding
-//! Variables `x = (u, σ_s, σ_0 … σ_{N−1})`, every σ a violation measured in command units.
+//! In `u` (what the rule means; every σ is a violation measured in command units):
 //!
 //! ```text
-//!   minimise   (u − t)² + M_s·σ_s + Σ_k M_k·σ_k          (Clarabel: ½xᵀPx + qᵀx, P = diag(2,0…), q_u = −2t)
+//!   minimise   (u − t)² + M_s·σ_s + Σ_k M_k·σ_k
 //!   subject to u ≤ u_max,  −u ≤ −u_min                     (hard)
 //!              u − σ_s ≤ u_prev + du_max,  −u − σ_s ≤ du_max − u_prev,  σ_s ≥ 0
 //!              s_k·u − σ_k ≤ (hi_k − c_k)/|g_k|,  −s_k·u − σ_k ≤ (c_k − lo_k)/|g_k|,  σ_k ≥ 0,   s_k = sign(g_k)
 //! ```
 //!
-//! (the state rows are `lo ≤ c + g·u ≤ hi` divided by `|g|`, so σ_k = distance in `u`; a limit that
-//! is not configured, skipped, or has `g = 0` gets `s_k = 0` and right-hand sides `R`, i.e. only
-//! `σ_k ≥ 0`). `t` is the rule's target (`u_law`, or its fallback) clamped to
-//! `[u_min − w, u_max + w]`, `w = u_max − u_min` — the last stage of the rule projects onto a
-//! sub-interval of the range, where the clamped target gives the same point. (Clamping to the range
-//! itself would put the unconstrained minimum exactly on a bound whenever `u_law` is outside: a
-//! degenerate vertex where strict complementarity fails and an interior-point method converges only
-//! like √gap.) Every right-hand side is clamped to `[−R, R]`,
-//! `R = max(|u_min|, |u_max|) + (u_max − u_min)`: over the input range this changes each σ by a
-//! constant, so the minimiser is unchanged, and the data stay O(R) even for `g ≈ 0`.
+//! The state rows are `lo ≤ c + g·u ≤ hi` divided by `|g|`, so σ_k is the distance in `u`; a limit
+//! that is not configured, skipped, or has `g = 0` gets `s_k = 0` and right-hand sides `R`, i.e.
+//! only `σ_k ≥ 0`.
 //!
-//! **Exact penalties.** On the range, `(u − t)²` has slope at most `Q = 2·max(t − u_min, u_max − t)`
-//! and each σ is convex with slope ±1 outside its interval. With the levels in priority order
-//! (slew, state 0, …, state N−1), `M_last = Q + μ` and `M_j = Σ_{i>j} M_i + Q + μ`
-//! (`μ = w`): away from the set a level allows given the levels before it, moving
-//! toward that set lowers the objective at a rate ≥ μ whatever the later levels do, so the
-//! minimiser meets every level lexicographically — the rule of [`super`] — and then minimises
-//! `(u − t)²`, i.e. it is the projection's `u*` exactly (no approximation, no "large M").
+//! * `t` is the rule's target (`u_law`, or its fallback) clamped to `[u_min − w, u_max + w]`,
+//!   `w = u_max − u_min`: the rule's last stage projects onto a sub-interval of the range, where the
+//!   clamped target gives the same point. (Clamping to the range itself would put the
+//!   unconstrained minimum exactly on a bound whenever `u_law` is outside — a degenerate vertex
+//!   where strict complementarity fails and an interior-point method converges only like √gap.)
+//! * Every right-hand side is clamped to `[−R, R]`, `R = max(|u_min|, |u_max|) + w`: over the input
+//!   range this changes each σ by a constant, so the minimiser is unchanged, and the data stay
+//!   O(R) even for `g ≈ 0`.
+//! * Clarabel solves it in `v = u − t`: `x = (v, σ_s, σ_0 … σ_{N−1})`, `½xᵀPx + qᵀx` with
+//!   `P = diag(2, 0 …)`, `q = (0, M_s, M_0 …)`, and each row's right-hand side `rhs − s·t`. The
+//!   objective is then `v² + Σ M σ ≥ 0` instead of `(u − t)² − t² + …`, whose cancellation left the
+//!   duality gap stuck near 3e-12 in some cases.
+//!
+//! **Exact penalties.** On the range, `(u − t)²` has slope at most `Q = 2·max(t − u_min, u_max − t)
+//! ≤ 4w` and each σ is convex with slope ±1 outside its interval. With the levels in priority order
+//! (slew, state 0, …, state N−1), `M_last = Q + μ` and `M_j = Σ_{i>j} M_i + Q + μ` (`μ = w`): away
+//! from the set a level allows given the levels before it, moving toward that set lowers the
+//! objective at a rate ≥ μ whatever the later levels do, so the minimiser meets every level
+//! lexicographically — the rule of [`super`] — and then minimises `(u − t)²`: it is the
+//! projection's `u*` exactly (no approximation, no "large M").
 //!
 //! # How close Clarabel's answer is to `u*`
 //! Clarabel stops with `Solved` when `gap < tol_gap_abs` or `gap/max(1, min(|f|,|d|)) <
 //! tol_gap_rel`, `‖r_p‖₂ < tol_feas·max(1, ‖b‖∞ + ‖x‖₂ + ‖s‖₂)` and `‖r_d‖₂ < tol_feas·max(1, ‖q‖∞ +
 //! ‖x‖₂ + ‖z‖₂)` (clarabel 0.11 `DefaultInfo::update`/`is_solved`, unscaled data). Write ρ, δ, γ
-//! for those three right-hand sides. Then, with `û` Clarabel's `u` and `ũ` it clamped to the range
-//! (`|û − ũ| ≤ ρ`):
+//! for those three right-hand sides (computed per solve from the returned x, s, z). With `û`
+//! Clarabel's `u` and `ũ` it clamped to the range (`|û − ũ| ≤ ρ`):
 //!
 //! * weak duality with an inexact dual (`z ≥ 0`): `f* ≥ d + r_dᵀx*`, so `f(x̂) − f* ≤ γ + δ·‖x*‖₂`,
-//!   `‖x*‖₂ ≤ R·√(1 + 4(N+1))` (|u*| ≤ R, σ* ≤ 2R after the clamping);
-//! * the reduced objective `F(u) = (u − t)² + Σ M_j σ_j(u)` at `ũ` exceeds `f(x̂)` by at most
-//!   `ρ(Q + ρ) + 2ρ·ΣM` (each σ̂ is within 2ρ of the exact σ(ũ));
+//!   with `‖x*‖₂ ≤ 2R·√(N+2)` (|v*| ≤ 2R, σ* ≤ 2R after the clamping);
+//! * the reduced objective `F(u) = (u − t)² + Σ M_j σ_j(u)` (σ_j(u) the exact distances) at `ũ`
+//!   exceeds `f(x̂)` by at most `ρ(Q + ρ) + 2ρ·ΣM`, because each row holds to within ρ, so
+//!   `σ̂_j ≥ σ_j(ũ) − 2ρ`;
 //! * `F` is 2-strongly convex and `u*` minimises it on the range, so `(ũ − u*)² ≤ F(ũ) − F*`.
 //!
-//! Hence `|û − u*| ≤ ρ + √(γ + δ·R√(1+4(N+1)) + ρ(Q + ρ) + 2ρ·ΣM)`, computed per solve in
-//! [`QpSolution::error_bound`]. With the tolerances of [`OneStepQp::settings`] (all 1e-12) and
-//! `|u| ≲ 10` it is a few 1e-4; Clarabel's actual errors are orders of magnitude smaller.
+//! Hence `|û − u*| ≤ ρ + √(γ + 2δR√(N+2) + ρ(Q + ρ) + 2ρ·ΣM) + 8·ε_mach·R` (the last term: the
+//! shift's roundings), computed per solve as [`QpSolution::error_bound`]. With the tolerances of
+//! [`OneStepQp::settings`] (1e-12) and `|u| ≲ 20` it is ≲ 1.5e-3, dominated by `2ρ·ΣM` under the
+//! square root. The square root is real, not slack in the proof: where the target sits exactly on
+//! an active bound (a degenerate vertex) Clarabel's `u` is off by ~√gap (seen: 5.7e-7); elsewhere
+//! its error is at rounding level (median 1e-14 in `tests/limits.rs`).
 
 use clarabel::algebra::CscMatrix;
 /// Clarabel's solve status, re-exported so callers need no direct `clarabel` dependency.
