@@ -7,6 +7,7 @@
 
 pub mod identifier;
 pub mod law;
+pub mod limits;
 pub mod model;
 pub mod reference;
 pub mod step;
