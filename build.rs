@@ -7,7 +7,10 @@ fn main() {
     let src = std::fs::read_to_string(model).expect("the paper model is readable");
     match codegen::Derived::from_source_sweeps(model, &src, &[codegen::backstep::Sweep::Forward]) {
         Ok(d) => {
-            codegen::write_if_changed(&out.join("ehs_forward.rs"), &d.code(model)).expect("write forward-mode law");
+            let iface =
+                codegen::emit::Interface { type_name: "EhsForward".into(), traits: None, math: codegen::Math::Std };
+            codegen::write_if_changed(&out.join("ehs_forward.rs"), &d.code_for(model, &iface))
+                .expect("write forward-mode law");
         }
         Err(e) => {
             eprintln!("error: {e}");

@@ -2,8 +2,8 @@
 //! interpreter, on the same points; and derivation + emission of the paper model.
 //! Run: `cargo bench --bench law`.
 
-use controller::law::generated;
-use controller::{Gains, Known, Params, Reference, State};
+use controller::models::ehs as generated;
+use controller::{Gains, Known, Params, Reference, State, Vector};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
@@ -33,7 +33,8 @@ fn points() -> Vec<Point> {
 
 const MODEL: &str = include_str!("../controller/models/ehs.model");
 
-/// The paper's law with the sweep the generator rejected (root `build.rs`).
+/// The paper's law with the sweep the generator rejected (root `build.rs`): its own plain
+/// structs (no traits), converted from the controller's field by field in the model's order.
 #[allow(dead_code, clippy::all)]
 mod forward {
     include!(concat!(env!("OUT_DIR"), "/ehs_forward.rs"));
@@ -59,23 +60,33 @@ fn bench(c: &mut Criterion) {
     g.throughput(criterion::Throughput::Elements(pts.len() as u64));
     // Each variant sums u over the points; the state goes through black_box.
     g.bench_function("generated (raw)", |b| {
-        b.iter(|| {
-            over(&pts, |x, (_, th, k, gn, r)| {
-                generated::law(x.to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u
-            })
-        })
+        b.iter(|| over(&pts, |x, (_, th, k, gn, r)| generated::law(x, *th, *k, *gn, *r).u))
     });
     g.bench_function("generated, forward-mode sweep (not chosen)", |b| {
         b.iter(|| {
             over(&pts, |x, (_, th, k, gn, r)| {
-                forward::law(x.to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u
+                forward::law(
+                    forward::State::from_array(x.to_array()),
+                    forward::Params::from_array(th.to_array()),
+                    forward::Known::from_array(k.to_array()),
+                    forward::Gains::from_array(gn.to_array()),
+                    forward::Reference::from_array(r.to_array()),
+                )
+                .u
             })
         })
     });
     g.bench_function("generated no_std (law-core, libm)", |b| {
         b.iter(|| {
             over(&pts, |x, (_, th, k, gn, r)| {
-                law_core::law(x.to_array(), th.to_array(), k.to_array(), gn.to_array(), r.to_array()).u
+                law_core::law(
+                    law_core::State::from_array(x.to_array()),
+                    law_core::Params::from_array(th.to_array()),
+                    law_core::Known::from_array(k.to_array()),
+                    law_core::Gains::from_array(gn.to_array()),
+                    law_core::Reference::from_array(r.to_array()),
+                )
+                .u
             })
         })
     });
@@ -91,12 +102,18 @@ fn bench(c: &mut Criterion) {
     let syms: Vec<Vec<f64>> = pts
         .iter()
         .map(|(x, th, k, gn, r)| {
-            let mut v: Vec<f64> = x.to_array().to_vec();
-            v.push(0.0); // u
-            v.extend(th.to_array());
-            v.extend(k.to_array());
-            v.extend(gn.to_array());
-            v.extend(r.to_array());
+            // The arena's symbols by name (the input u is 0 for the law).
+            let mut v = vec![0.0; d.arena.symbols().len()];
+            fn put<V: Vector>(d: &codegen::Derived, v: &mut [f64], x: &V) {
+                for (i, name) in V::NAMES.iter().enumerate() {
+                    v[d.arena.symbol_index(name).expect("symbol")] = x.get(i);
+                }
+            }
+            put(&d, &mut v, x);
+            put(&d, &mut v, th);
+            put(&d, &mut v, k);
+            put(&d, &mut v, gn);
+            put(&d, &mut v, r);
             v
         })
         .collect();

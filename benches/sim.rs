@@ -3,6 +3,7 @@
 //! a control step must cost ≤ 1 µs (1 %), a simulated second ≤ 5 ms (≥ 200× real time).
 //! Run: `cargo bench --bench sim`.
 
+use controller::{Ehs, Vector};
 use criterion::{Criterion, criterion_group, criterion_main};
 use sim::scenario::Scenario;
 use std::hint::black_box;
@@ -10,14 +11,14 @@ use std::hint::black_box;
 fn bench(c: &mut Criterion) {
     // criterion's charts use plotters' sans-serif family: register the embedded font.
     sim::plot::ensure_font().expect("embedded font registers");
-    let sc = Scenario::load("paper-adaptive").expect("bundled scenario");
+    let sc = Scenario::<Ehs>::load("paper-adaptive").expect("bundled scenario");
     let h = sc.sample_time;
 
     // Warm a controller up on a real trajectory, then time steps on the recorded measurements.
     let mut short = sc.clone();
     short.duration = 0.5;
     let run = sim::run::run(&short, |_| {}).expect("warm-up run");
-    let ys: Vec<controller::State> = run.samples.iter().map(|s| s.x).collect();
+    let ys: Vec<controller::State> = run.samples.iter().map(|s| controller::State::from_fn(|i| s.x[i])).collect();
     let sine = sim::signals::Sine::paper();
     let refs: Vec<controller::Reference> = run.samples.iter().map(|s| sine.at(s.t)).collect();
     let base = sim::run::build_controller(&sc).expect("controller");
@@ -30,7 +31,7 @@ fn bench(c: &mut Criterion) {
         })
     });
 
-    let mut plant = sim::plant::Plant::new(&sc.plant, sc.x0, controller::plant_rhs).expect("plant");
+    let mut plant = sim::plant::Plant::<Ehs, _>::new(&sc.plant, sc.x0, controller::plant_rhs::<Ehs>).expect("plant");
     c.bench_function("plant RK4 step", |b| {
         b.iter(|| {
             plant.step(black_box(0.1), h).expect("step");

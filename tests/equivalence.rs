@@ -76,6 +76,10 @@ fn perturbed(p: &Point, rng: &mut StdRng) -> Point {
 
 #[test]
 fn generated_law_equals_hand_written_reference() {
+    // The reference describes the published model: an edited model file fails here, saying so.
+    if let Err(e) = controller::reference::describes::<controller::Ehs>() {
+        panic!("{e}");
+    }
     let mut rng = StdRng::seed_from_u64(2026);
     let (mut compared, mut well, mut skipped) = (0usize, 0usize, 0usize);
     let mut worst_well = 0.0f64;

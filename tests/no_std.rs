@@ -1,5 +1,5 @@
 //! `law-core` (the paper's law generated with `libm` math, compiled `#![no_std]`) against the
-//! std build of the same generated law (`controller::law::generated`).
+//! std build of the same generated law (`controller::models::ehs`).
 //!
 //! Both run the same straight-line program; only exp may round differently (sqrt, |·| and
 //! copysign are exact in both libraries). So most points agree to the bit, and where they do not
@@ -40,14 +40,38 @@ fn random_inputs(rng: &mut StdRng) -> Inputs {
     (x, th, k, g, r)
 }
 
-fn outputs_std(i: &Inputs) -> [f64; 9] {
-    let v = controller::law::generated::law(i.0, i.1, i.2, i.3, i.4);
-    [v.u, v.alpha[0], v.alpha[1], v.alpha[2], v.e[0], v.e[1], v.e[2], v.e[3], v.d]
+/// The std law (`controller::models::ehs`) on the inputs, in the model's field order.
+fn law_std(i: &Inputs) -> controller::LawOutput {
+    use controller::models::ehs::{Gains, Known, Params, Reference, State, law};
+    law(
+        State::from_array(i.0),
+        Params::from_array(i.1),
+        Known::from_array(i.2),
+        Gains::from_array(i.3),
+        Reference::from_array(i.4),
+    )
 }
 
-fn outputs_core(i: &Inputs) -> [f64; 9] {
-    let v = law_core::law(i.0, i.1, i.2, i.3, i.4);
-    [v.u, v.alpha[0], v.alpha[1], v.alpha[2], v.e[0], v.e[1], v.e[2], v.e[3], v.d]
+/// The no_std law (`law_core`) on the inputs, in the model's field order.
+fn law_core(i: &Inputs) -> law_core::LawOutput {
+    use law_core::{Gains, Known, Params, Reference, State, law};
+    law(
+        State::from_array(i.0),
+        Params::from_array(i.1),
+        Known::from_array(i.2),
+        Gains::from_array(i.3),
+        Reference::from_array(i.4),
+    )
+}
+
+fn outputs_std(i: &Inputs) -> [f64; 10] {
+    let v = law_std(i);
+    [v.u, v.alpha[0], v.alpha[1], v.alpha[2], v.e[0], v.e[1], v.e[2], v.e[3], v.d, v.d0]
+}
+
+fn outputs_core(i: &Inputs) -> [f64; 10] {
+    let v = law_core(i);
+    [v.u, v.alpha[0], v.alpha[1], v.alpha[2], v.e[0], v.e[1], v.e[2], v.e[3], v.d, v.d0]
 }
 
 #[test]
@@ -62,12 +86,13 @@ fn no_std_law_matches_the_std_law() {
         }
         let b = outputs_core(&inp);
         compared += 1;
+        assert_eq!(law_std(&inp).domain_ok, law_core(&inp).domain_ok, "domain_ok at {inp:?}");
         if a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()) {
             identical += 1;
             continue;
         }
         // The spread one ulp of x4 causes (E moves by ≈ |a·x4| ulps).
-        let mut spread = [0.0f64; 9];
+        let mut spread = [0.0f64; 10];
         for dir in [-1i64, 1] {
             let mut moved = inp;
             moved.0[3] = f64::from_bits((moved.0[3].to_bits() as i64 + dir) as u64);
@@ -75,7 +100,7 @@ fn no_std_law_matches_the_std_law() {
                 *s = s.max((m - v).abs());
             }
         }
-        for j in 0..9 {
+        for j in 0..10 {
             let diff = (a[j] - b[j]).abs();
             let rel = diff / a[j].abs().max(f64::MIN_POSITIVE);
             assert!(
@@ -95,7 +120,7 @@ fn no_std_law_matches_the_std_law() {
     inp.0[2] = 1e9;
     inp.0[3] = 0.2;
     assert!(outputs_std(&inp)[0].is_nan() && outputs_core(&inp)[0].is_nan());
-    assert!(!law_core::law(inp.0, inp.1, inp.2, inp.3, inp.4).domain_ok);
+    assert!(!law_core(&inp).domain_ok && !law_std(&inp).domain_ok);
 }
 
 #[test]
@@ -104,8 +129,21 @@ fn no_std_plant_matches_the_std_plant() {
     for _ in 0..1000 {
         let inp = random_inputs(&mut rng);
         let u = rng.random_range(-10.0..10.0);
-        let a = controller::law::generated::plant(inp.0, inp.1, inp.2, u);
-        let b = law_core::plant(inp.0, inp.1, inp.2, u);
+        let (x, th, k) = (inp.0, inp.1, inp.2);
+        let a = controller::models::ehs::plant(
+            controller::State::from_array(x),
+            controller::Params::from_array(th),
+            controller::Known::from_array(k),
+            u,
+        )
+        .to_array();
+        let b = law_core::plant(
+            law_core::State::from_array(x),
+            law_core::Params::from_array(th),
+            law_core::Known::from_array(k),
+            u,
+        )
+        .to_array();
         for j in 0..4 {
             let same =
                 if a[j].is_nan() { b[j].is_nan() } else { (a[j] - b[j]).abs() <= 4.0 * f64::EPSILON * a[j].abs() };

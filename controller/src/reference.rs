@@ -40,7 +40,6 @@
 //! so is the stray ρ in its "2 p̂a C_d ρ g(·)³": ∂g/∂x4 = −x3 sigm'(x4)/(2g) has no density in it.
 //! The second derivative of sigm does not occur: u needs only first partials of α3.
 
-use crate::model::Vector as _;
 use crate::{Gains, Known, LawOutput, Params, Reference, State};
 
 /// Below this value of |a·z| (= 2|y|, y = a·z/2) `sigm` uses `exp_m1`, above it `exp`; either

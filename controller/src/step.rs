@@ -2,13 +2,85 @@
 //!
 //! Order within a period: the identifier consumes the new measurement (and the command applied
 //! over the last period), the law is evaluated with the updated estimates, and the command is
-//! limited to the valve range. A law evaluation that is not [`LawStatus::Ok`] never reaches the
-//! valve: the valve is sent to neutral (0 V, spool centred: no flow; clamped into the range if
-//! the range excludes 0) and the status says why. No allocation, no panic.
+//! limited ([`LimitMode`]): by default projected onto the interval that the input range, the
+//! optional slew limit and the optional state bounds allow ([`crate::limits`]).
+//!
+//! A law evaluation that is not [`LawStatus::Ok`] never reaches the valve: the command becomes
+//! neutral (0, for the paper's valve the centred spool: no flow, the motor ports held) and goes
+//! through the same limits, so a slew limit still ramps it and a state bound still holds. Neutral
+//! rather than holding the last command: a failed evaluation means the state is at or past the
+//! edge of the law's domain (g → 0 near |P_L| = Ps, D → 0), and holding the last opening keeps
+//! pushing it there. No allocation, no panic.
+//!
+//! # State bounds
+//! A bound on the last state x_n (the one u reaches within a sample) is imposed on its next
+//! value, x_n⁺ = c + g·u from the exact zero-order-hold solution of f_n linearised in (x_n, u)
+//! about the measurement (exact for the paper's linear valve equation). A bound on x_(n−1),
+//! which u reaches only through x_n, is imposed as a barrier on its predicted rate:
+//! lo ≤ x_(n−1) + ẋ_(n−1)⁺/k ≤ hi, with ẋ_(n−1)⁺ = f_(n−1) + ∂f_(n−1)/∂x_n·(x_n⁺ − x_n): the state may
+//! approach its bound at most with rate k·(distance left), so it slows down before it gets
+//! there. Bounds on lower states need a longer look ahead (the horizon filter) and are refused at
+//! construction. The partial derivatives are central differences of the generated plant at
+//! the current estimates.
 
 use crate::identifier::{Identifier, IdentifierStatus};
 use crate::law::{Evaluation, LawStatus, evaluate};
+use crate::limits::{Affine, LimitSet, Limits, LimitsError, Projection, Sample, StateBound};
 use crate::model::{LawValues, Model, Vector};
+
+/// Most state bounds a controller takes.
+pub const MAX_BOUNDS: usize = 4;
+
+/// How the law's command is limited before it reaches the valve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LimitMode {
+    /// Sent as computed (finite values only; a simulation mode, not for a real valve).
+    None,
+    /// Clamped to the input range only.
+    Clip,
+    /// The closed-form projection onto the input range, slew limit and state bounds (default).
+    Projection,
+}
+
+/// A bound lo ≤ x ≤ hi on one state (index in the model's `State`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StateLimit {
+    pub state: usize,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+/// Everything that limits the command.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LimitConfig {
+    pub mode: LimitMode,
+    /// Input range.
+    pub u_min: f64,
+    pub u_max: f64,
+    /// |u_k − u_(k−1)| ≤ slew per sample (None: no slew limit).
+    pub slew: Option<f64>,
+    /// State bounds in priority order (at most [`MAX_BOUNDS`]; only x_n and x_(n−1)).
+    pub states: Vec<StateLimit>,
+    /// k of the barrier on x_(n−1) \[1/s\].
+    pub barrier_rate: f64,
+    /// Sample period h \[s\].
+    pub h: f64,
+}
+
+impl LimitConfig {
+    /// The input range alone, projected (equal to a clamp).
+    pub fn range(u_min: f64, u_max: f64) -> LimitConfig {
+        LimitConfig {
+            mode: LimitMode::Projection,
+            u_min,
+            u_max,
+            slew: None,
+            states: Vec::new(),
+            barrier_rate: 1.0,
+            h: 1.0,
+        }
+    }
+}
 
 /// Where θ̂ comes from.
 #[derive(Clone, Debug)]
@@ -26,6 +98,12 @@ pub enum ControllerError {
     BadLimits { u_min: f64, u_max: f64 },
     /// A gain is not finite and positive.
     BadGain { name: &'static str, value: f64 },
+    /// The limits themselves are inconsistent.
+    Limits(LimitsError),
+    /// A state bound the projection cannot impose (not x_n or x_(n−1), or too many).
+    BadStateLimit { state: &'static str, reason: &'static str },
+    /// The barrier rate or the sample period is not finite and positive.
+    BadRate { name: &'static str, value: f64 },
 }
 
 impl core::fmt::Display for ControllerError {
@@ -35,6 +113,9 @@ impl core::fmt::Display for ControllerError {
                 write!(f, "valve limits [{u_min}, {u_max}] V: need finite u_min < u_max")
             }
             ControllerError::BadGain { name, value } => write!(f, "gain {name} = {value}: must be finite and > 0"),
+            ControllerError::Limits(e) => write!(f, "limits: {e}"),
+            ControllerError::BadStateLimit { state, reason } => write!(f, "bound on state `{state}`: {reason}"),
+            ControllerError::BadRate { name, value } => write!(f, "{name} = {value}: must be finite and > 0"),
         }
     }
 }
@@ -51,8 +132,12 @@ pub struct StepOutput<M: Model = crate::Ehs> {
     pub estimates: M::Params,
     /// The identifier's status this period (None for fixed estimates).
     pub identifier: Option<IdentifierStatus>,
-    /// The command was clipped to the valve range.
+    /// A limit changed the command (the input range, the slew limit or a state bound).
     pub clipped: bool,
+    /// The limits that held the command where it is (empty for modes None and Clip).
+    pub active: LimitSet,
+    /// The limits violated because they had no common point (the least-violation rule acted).
+    pub violated: LimitSet,
 }
 
 impl<M: Model> Clone for StepOutput<M> {
@@ -63,6 +148,8 @@ impl<M: Model> Clone for StepOutput<M> {
             estimates: self.estimates,
             identifier: self.identifier,
             clipped: self.clipped,
+            active: self.active,
+            violated: self.violated,
         }
     }
 }
@@ -75,22 +162,30 @@ impl<M: Model> core::fmt::Debug for StepOutput<M> {
             .field("estimates", &self.estimates)
             .field("identifier", &self.identifier)
             .field("clipped", &self.clipped)
+            .field("active", &self.active)
+            .field("violated", &self.violated)
             .finish()
     }
 }
 
-/// The backstepping controller: estimator + generated law + valve range.
+/// The backstepping controller: estimator + generated law + limits.
 #[derive(Clone, Debug)]
 pub struct Controller<M: Model = crate::Ehs> {
     estimator: Estimator<M>,
     known: M::Known,
     gains: M::Gains,
-    u_min: f64,
-    u_max: f64,
+    mode: LimitMode,
+    limits: Limits<MAX_BOUNDS>,
+    /// (state index, is the last state) per bound; unused slots have g = 0 and infinite bounds.
+    bounds: [(usize, bool); MAX_BOUNDS],
+    n_bounds: usize,
+    barrier_rate: f64,
+    h: f64,
     u_last: f64,
 }
 
 impl<M: Model> Controller<M> {
+    /// A controller whose command is projected onto [u_min, u_max] (nothing else limits it).
     pub fn new(
         estimator: Estimator<M>,
         known: M::Known,
@@ -101,13 +196,64 @@ impl<M: Model> Controller<M> {
         if !(u_min.is_finite() && u_max.is_finite() && u_min < u_max) {
             return Err(ControllerError::BadLimits { u_min, u_max });
         }
+        Self::with_limits(estimator, known, gains, &LimitConfig::range(u_min, u_max))
+    }
+
+    /// A controller with explicit limits (see the module doc).
+    pub fn with_limits(
+        estimator: Estimator<M>,
+        known: M::Known,
+        gains: M::Gains,
+        limits: &LimitConfig,
+    ) -> Result<Self, ControllerError> {
+        let (u_min, u_max) = (limits.u_min, limits.u_max);
+        if !(u_min.is_finite() && u_max.is_finite() && u_min < u_max) {
+            return Err(ControllerError::BadLimits { u_min, u_max });
+        }
         for (i, name) in M::Gains::NAMES.iter().enumerate() {
             let value = gains.get(i);
             if !(value.is_finite() && value > 0.0) {
                 return Err(ControllerError::BadGain { name, value });
             }
         }
-        Ok(Controller { estimator, known, gains, u_min, u_max, u_last: 0.0 })
+        let n = M::ORDER;
+        if limits.states.len() > MAX_BOUNDS {
+            return Err(ControllerError::BadStateLimit { state: "", reason: "more than MAX_BOUNDS (4) state bounds" });
+        }
+        let free = StateBound { lo: f64::NEG_INFINITY, hi: f64::INFINITY };
+        let mut sb = [free; MAX_BOUNDS];
+        let mut bounds = [(0usize, true); MAX_BOUNDS];
+        for (k, l) in limits.states.iter().enumerate() {
+            let name = M::State::NAMES.get(l.state).copied().unwrap_or("?");
+            if l.state + 1 != n && l.state + 2 != n {
+                return Err(ControllerError::BadStateLimit {
+                    state: name,
+                    reason: "the projection bounds only the last two states of the chain (u reaches the others later)",
+                });
+            }
+            sb[k] = StateBound { lo: l.lo, hi: l.hi };
+            bounds[k] = (l.state, l.state + 1 == n);
+        }
+        if !limits.states.is_empty() {
+            for (name, value) in [("barrier_rate", limits.barrier_rate), ("sample period h", limits.h)] {
+                if !(value.is_finite() && value > 0.0) {
+                    return Err(ControllerError::BadRate { name, value });
+                }
+            }
+        }
+        let proj = Limits::new(u_min, u_max, limits.slew, sb).map_err(ControllerError::Limits)?;
+        Ok(Controller {
+            estimator,
+            known,
+            gains,
+            mode: limits.mode,
+            limits: proj,
+            bounds,
+            n_bounds: limits.states.len(),
+            barrier_rate: limits.barrier_rate,
+            h: limits.h,
+            u_last: f64::NAN,
+        })
     }
 
     /// Current estimates θ̂.
@@ -123,22 +269,68 @@ impl<M: Model> Controller<M> {
         &self.estimator
     }
 
+    /// x⁺ = c + g·u for each bound (see the module doc); unused slots have g = 0.
+    fn next_values(&self, y: &M::State, th: &M::Params) -> [Affine; MAX_BOUNDS] {
+        let mut out = [Affine { c: 0.0, g: 0.0 }; MAX_BOUNDS];
+        if self.n_bounds == 0 {
+            return out;
+        }
+        let n = M::ORDER;
+        let last = n - 1;
+        let f = |x: &M::State, u: f64| M::plant(*x, *th, self.known, u);
+        let f0 = f(y, 0.0);
+        let xn = y.get(last);
+        let d = 1e-6 * xn.abs().max(1e-3);
+        let shifted = |dx: f64| {
+            let mut x = *y;
+            x.set(last, xn + dx);
+            f(&x, 0.0)
+        };
+        let (fp, fm) = (shifted(d), shifted(-d));
+        // f_n ≈ f0 − a·(x_n − x_n0) + b·u about the measurement; exact ZOH over h.
+        let a = -(fp.get(last) - fm.get(last)) / (2.0 * d);
+        let b = f(y, 1.0).get(last) - f0.get(last);
+        let z = -a * self.h;
+        let tau = if z == 0.0 { self.h } else { self.h * z.exp_m1() / z };
+        let next_n = Affine { c: xn + tau * f0.get(last), g: tau * b };
+        for (k, &(i, is_last)) in self.bounds.iter().take(self.n_bounds).enumerate() {
+            out[k] = if is_last {
+                next_n
+            } else {
+                // barrier on x_(n−1): z = x + ẋ⁺/k with ẋ⁺ = f + J·(x_n⁺ − x_n)
+                let j = (fp.get(i) - fm.get(i)) / (2.0 * d);
+                let k_b = self.barrier_rate;
+                Affine { c: y.get(i) + (f0.get(i) + j * (next_n.c - xn)) / k_b, g: j * next_n.g / k_b }
+            };
+        }
+        out
+    }
+
     /// One control period with measurement `y` and reference `r`.
     pub fn step(&mut self, y: &M::State, r: &M::Reference) -> StepOutput<M> {
         let identifier = match &mut self.estimator {
-            Estimator::Adaptive(id) => Some(id.update(y, self.u_last)),
+            Estimator::Adaptive(id) => Some(id.update(y, if self.u_last.is_finite() { self.u_last } else { 0.0 })),
             Estimator::Fixed(_) => None,
         };
         let estimates = self.estimates();
         let law = evaluate::<M>(y, &estimates, &self.known, &self.gains, r);
-        let (u, clipped) = if law.status == LawStatus::Ok {
-            let raw = law.out.u();
-            let c = raw.clamp(self.u_min, self.u_max);
-            (c, c != raw)
-        } else {
-            (0.0f64.clamp(self.u_min, self.u_max), false)
+        let ok = law.status == LawStatus::Ok;
+        // Neutral when the law is not usable (module doc).
+        let wanted = if ok { law.out.u() } else { 0.0 };
+        let (u, active, violated) = match self.mode {
+            LimitMode::None => (wanted, LimitSet::NONE, LimitSet::NONE),
+            LimitMode::Clip => {
+                let c = wanted.clamp(self.limits.u_min(), self.limits.u_max());
+                (c, if c != wanted { LimitSet::INPUT_RANGE } else { LimitSet::NONE }, LimitSet::NONE)
+            }
+            LimitMode::Projection => {
+                let next = self.next_values(y, &estimates);
+                let p: Projection<MAX_BOUNDS> =
+                    self.limits.project(&Sample { u_law: wanted, u_prev: self.u_last, next });
+                (p.u, p.active, p.violated)
+            }
         };
         self.u_last = u;
-        StepOutput { u, law, estimates, identifier, clipped }
+        StepOutput { u, law, estimates, identifier, clipped: u != wanted, active, violated }
     }
 }

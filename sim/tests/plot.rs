@@ -4,12 +4,27 @@
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-use controller::{Params, State};
+use controller::{Ehs, Params, State, Vector};
 use sim::plot::{self, FigureOptions, FigureSet, PlotError};
-use sim::record::Sample;
+use sim::record::{Layout, Sample};
 
 fn nominal() -> Params {
     Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 }
+}
+
+/// The paper model's record layout.
+fn layout() -> Layout {
+    Layout::of::<Ehs>()
+}
+
+/// A typed value as the record's vector (the model's order).
+fn v<V: Vector>(x: &V) -> Vec<f64> {
+    (0..V::N).map(|i| x.get(i)).collect()
+}
+
+/// Index of a parameter in `Sample::hat` / `Sample::truth`.
+fn ix(name: &str) -> usize {
+    Params::index_of(name).unwrap()
 }
 
 /// A plausible adaptive run: 20 s at 1 ms, 2 Hz reference, load step at 12.24 s, estimates
@@ -40,14 +55,14 @@ fn adaptive_run() -> Vec<Sample> {
             }
             Sample {
                 t,
-                x: State { x1: x1d + e1, x2: 0.0, x3: 0.0, x4: 0.0 },
+                x: v(&State { x1: x1d + e1, x2: 0.0, x3: 0.0, x4: 0.0 }),
                 x1d,
                 e1,
                 u,
                 u_law: u * 1.02,
                 d: 1.5,
-                hat,
-                truth,
+                hat: v(&hat),
+                truth: v(&truth),
             }
         })
         .collect()
@@ -69,14 +84,14 @@ fn non_adaptive_run() -> Vec<Sample> {
             }
             Sample {
                 t,
-                x: State { x1, ..Default::default() },
+                x: v(&State { x1, ..Default::default() }),
                 x1d,
                 e1: x1 - x1d,
                 u: u_law.clamp(-10.0, 10.0),
                 u_law,
                 d: 1.5,
-                hat: nominal(),
-                truth,
+                hat: v(&nominal()),
+                truth: v(&truth),
             }
         })
         .collect()
@@ -103,7 +118,7 @@ fn check_png(path: &Path, width: u32, height: u32) {
 fn adaptive_figures_are_written_as_png() {
     let dir = out_dir("adaptive");
     let s = adaptive_run();
-    let files = plot::write_figures(&dir, "paper bench, adaptive", &s, Some(12.24)).unwrap();
+    let files = plot::write_figures(&dir, "paper bench, adaptive", &layout(), &s, Some(12.24)).unwrap();
     let names: Vec<String> = files.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(
         names,
@@ -119,7 +134,8 @@ fn adaptive_figures_are_written_as_png() {
 fn non_adaptive_figures_are_written_as_png() {
     let dir = out_dir("non_adaptive");
     let files =
-        plot::write_non_adaptive_figures(&dir, "non-adaptive, paper gains", &non_adaptive_run(), Some(5.0)).unwrap();
+        plot::write_non_adaptive_figures(&dir, "non-adaptive, paper gains", &layout(), &non_adaptive_run(), Some(5.0))
+            .unwrap();
     let names: Vec<_> = files.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(names, ["fig8_position.png", "fig9_control.png"]);
     for f in &files {
@@ -132,7 +148,7 @@ fn options_size_and_no_step() {
     let dir = out_dir("small_no_step");
     let s: Vec<Sample> = adaptive_run().into_iter().take(3000).collect();
     let opts = FigureOptions { width: 800, height: 500, max_points: 600, ..Default::default() };
-    let files = plot::write_figures_with(&dir, "no step", &s, None, FigureSet::Adaptive, &opts).unwrap();
+    let files = plot::write_figures_with(&dir, "no step", &layout(), &s, None, FigureSet::Adaptive, &opts).unwrap();
     assert_eq!(files.len(), 5);
     for f in &files {
         let bytes = std::fs::read(f).unwrap();
@@ -144,9 +160,9 @@ fn options_size_and_no_step() {
 #[test]
 fn degenerate_data_does_not_panic() {
     let p = nominal();
-    let one = [Sample { t: 1.0, hat: p, truth: p, ..Default::default() }];
+    let one = [Sample { t: 1.0, x: v(&State::default()), hat: v(&p), truth: v(&p), ..Default::default() }];
     let dir = out_dir("degenerate");
-    assert_eq!(plot::write_figures(&dir, "one sample", &one, Some(1.0)).unwrap().len(), 5);
+    assert_eq!(plot::write_figures(&dir, "one sample", &layout(), &one, Some(1.0)).unwrap().len(), 5);
 
     // NaNs, infinities, zero truths, a diverging estimate.
     let mut s = adaptive_run();
@@ -156,44 +172,45 @@ fn degenerate_data_does_not_panic() {
             x.e1 = f64::NAN;
             x.u = f64::INFINITY;
         }
-        x.truth.pb = 0.0;
-        x.hat.wa = 1e300 * x.t;
+        x.truth[ix("pb")] = 0.0;
+        x.hat[ix("wa")] = 1e300 * x.t;
     }
     s[100].t = f64::NAN;
-    let files = plot::write_figures(&dir, "bad data", &s, Some(f64::NAN)).unwrap();
+    let files = plot::write_figures(&dir, "bad data", &layout(), &s, Some(f64::NAN)).unwrap();
     assert_eq!(files.len(), 5);
-    plot::write_non_adaptive_figures(&dir, "bad data", &s, Some(0.5)).unwrap();
+    plot::write_non_adaptive_figures(&dir, "bad data", &layout(), &s, Some(0.5)).unwrap();
 
     // Every estimate 10× its truth (ratios all above the ratio figure's cap), constant signals,
     // a step outside the run.
     let mut s = adaptive_run();
     s.truncate(500);
     for x in &mut s {
-        x.hat = Params::from_array(x.truth.to_array().map(|v| 10.0 * v));
+        x.hat = x.truth.iter().map(|v| 10.0 * v).collect();
         x.e1 = 0.0;
         x.u = 3.0;
     }
-    assert_eq!(plot::write_figures(&dir, "flat", &s, Some(100.0)).unwrap().len(), 5);
+    assert_eq!(plot::write_figures(&dir, "flat", &layout(), &s, Some(100.0)).unwrap().len(), 5);
 }
 
 #[test]
 fn errors_are_reported() {
     let dir = out_dir("errors");
-    assert!(matches!(plot::write_figures(&dir, "empty", &[], None), Err(PlotError::NoData)));
+    let l = layout();
+    assert!(matches!(plot::write_figures(&dir, "empty", &l, &[], None), Err(PlotError::NoData)));
     let nan_only = [Sample { t: f64::NAN, ..Default::default() }];
-    assert!(matches!(plot::write_figures(&dir, "nan", &nan_only, None), Err(PlotError::NoData)));
+    assert!(matches!(plot::write_figures(&dir, "nan", &l, &nan_only, None), Err(PlotError::NoData)));
 
     // The directory is a file.
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("not-a-dir");
     std::fs::write(&file, b"x").unwrap();
     let s: Vec<Sample> = adaptive_run().into_iter().take(100).collect();
-    let e = plot::write_figures(&file, "x", &s, None).unwrap_err();
+    let e = plot::write_figures(&file, "x", &l, &s, None).unwrap_err();
     assert!(matches!(e, PlotError::Io { .. }), "{e}");
     assert!(e.to_string().contains("not-a-dir"), "{e}");
 
     let bad = FigureOptions { width: 10, ..Default::default() };
-    let e = plot::write_figures_with(&dir, "x", &s, None, FigureSet::Adaptive, &bad).unwrap_err();
+    let e = plot::write_figures_with(&dir, "x", &l, &s, None, FigureSet::Adaptive, &bad).unwrap_err();
     assert!(matches!(e, PlotError::BadOptions(_)), "{e}");
 }
 

@@ -4,8 +4,8 @@
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
-use controller::{Params, State};
-use sim::record::{self, CSV_COLUMNS, RecordError, Sample};
+use controller::{Ehs, Params, State, Vector};
+use sim::record::{self, Layout, RecordError, Sample};
 use sim::report::{self, Report, ReportConfig, ReportError};
 
 const H: f64 = 1e-3;
@@ -14,13 +14,39 @@ fn nominal() -> Params {
     Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 }
 }
 
+/// The paper model's record layout.
+fn layout() -> Layout {
+    Layout::of::<Ehs>()
+}
+
+/// A typed value as the record's vector (the model's order).
+fn v<V: Vector>(x: &V) -> Vec<f64> {
+    (0..V::N).map(|i| x.get(i)).collect()
+}
+
+/// Index of a parameter in `Sample::hat` / `Sample::truth`.
+fn ix(name: &str) -> usize {
+    Params::index_of(name).unwrap()
+}
+
+fn compute(s: &[Sample], step: Option<f64>, cfg: &ReportConfig) -> Result<Report, ReportError> {
+    Report::compute(&layout(), s, step, cfg)
+}
+
 /// Samples at t = k·H for k = 0..=n, built by `f`, which starts from a default sample whose
 /// estimates equal the nominal truth.
 fn run(n: usize, f: impl Fn(f64, &mut Sample)) -> Vec<Sample> {
     (0..=n)
         .map(|k| {
             let t = k as f64 * H;
-            let mut s = Sample { t, hat: nominal(), truth: nominal(), d: 1.5, ..Default::default() };
+            let mut s = Sample {
+                t,
+                x: v(&State::default()),
+                hat: v(&nominal()),
+                truth: v(&nominal()),
+                d: 1.5,
+                ..Default::default()
+            };
             f(t, &mut s);
             s
         })
@@ -47,20 +73,24 @@ fn convergence_times_hand_computed() {
     // pc: exactly on the band edge (1.05×) counts as inside → 0.
     let s = run(2000, |t, s| {
         let p = nominal();
-        s.hat.wa = p.wa * (1.0 + 0.5 * (-t / 0.1).exp());
-        s.hat.wc = if t < 0.1 - 1e-12 || (0.3 - 1e-12..0.4 - 1e-12).contains(&t) { 3.0 } else { 2.05 };
-        s.hat.pa = 2.0 * p.pa;
-        s.hat.pb = if t < 1.5 { p.pb } else { 1.1 * p.pb };
-        s.hat.pc = 441.0; // 1.05 × 420
+        s.hat[ix("wa")] = p.wa * (1.0 + 0.5 * (-t / 0.1).exp());
+        s.hat[ix("wc")] = if t < 0.1 - 1e-12 || (0.3 - 1e-12..0.4 - 1e-12).contains(&t) { 3.0 } else { 2.05 };
+        s.hat[ix("pa")] = 2.0 * p.pa;
+        s.hat[ix("pb")] = if t < 1.5 { p.pb } else { 1.1 * p.pb };
+        s.hat[ix("pc")] = 441.0; // 1.05 × 420
     });
-    let r = Report::compute(&s, None, &ReportConfig::default()).unwrap();
+    let r = compute(&s, None, &ReportConfig::default()).unwrap();
     let c = r.convergence_time;
-    assert!(close(c.wa, 0.231, 1e-12), "{:?}", c.wa);
-    assert_eq!(c.wb, Some(0.0));
-    assert!(close(c.wc, 0.4, 1e-12), "{:?}", c.wc);
-    assert_eq!(c.pa, None);
-    assert_eq!(c.pb, None);
-    assert_eq!(c.pc, Some(0.0));
+    // One entry per estimated parameter, by the model's names in its order.
+    let names: Vec<&str> = c.0.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, Params::NAMES);
+    assert!(close(c.get("wa"), 0.231, 1e-12), "{:?}", c.get("wa"));
+    assert_eq!(c.get("wb"), Some(0.0));
+    assert!(close(c.get("wc"), 0.4, 1e-12), "{:?}", c.get("wc"));
+    assert_eq!(c.get("pa"), None);
+    assert_eq!(c.get("pb"), None);
+    assert_eq!(c.get("pc"), Some(0.0));
+    assert_eq!(c.at(ix("wb")), Some(0.0));
     assert_eq!(c.all(), None);
     assert_eq!(r.reconvergence_after_step, None);
 }
@@ -73,18 +103,18 @@ fn convergence_stops_at_the_step_and_reconvergence_follows_the_new_truth() {
     let ts = 2.0;
     let s = run(4000, |t, s| {
         if t >= ts - 1e-12 {
-            s.truth.wc = 20.0;
-            s.hat.wc = 20.0 - 18.0 * (-(t - ts) / 0.1).exp();
+            s.truth[ix("wc")] = 20.0;
+            s.hat[ix("wc")] = 20.0 - 18.0 * (-(t - ts) / 0.1).exp();
         } else {
-            s.hat.wc = 2.0 * (1.0 + 0.5 * (-t / 0.2).exp());
+            s.hat[ix("wc")] = 2.0 * (1.0 + 0.5 * (-t / 0.2).exp());
         }
     });
-    let r = Report::compute(&s, Some(ts), &ReportConfig::default()).unwrap();
-    assert!(close(r.convergence_time.wc, 0.461, 1e-9), "{:?}", r.convergence_time.wc);
+    let r = compute(&s, Some(ts), &ReportConfig::default()).unwrap();
+    assert!(close(r.convergence_time.get("wc"), 0.461, 1e-9), "{:?}", r.convergence_time.get("wc"));
     assert!(close(r.convergence_time.all(), 0.461, 1e-9));
     let re = r.reconvergence_after_step.unwrap();
-    assert!(close(re.wc, 0.290, 1e-9), "{:?}", re.wc);
-    assert_eq!(re.wa, Some(0.0));
+    assert!(close(re.get("wc"), 0.290, 1e-9), "{:?}", re.get("wc"));
+    assert_eq!(re.get("wa"), Some(0.0));
 }
 
 /// e1: a fast initial transient 0.2·e^(−t/0.02), steady 1 mrad sine at 2 Hz, and after the step
@@ -95,7 +125,7 @@ fn step_run() -> Vec<Sample> {
         let sine = 1e-3 * (4.0 * PI * t).sin();
         s.e1 = if t < ts - 1e-12 { 0.2 * (-t / 0.02).exp() + sine } else { 0.05 * (-(t - ts) / 0.1).exp() };
         s.x1d = 2.0 * PI * (4.0 * PI * t).sin();
-        s.x = State { x1: s.x1d + s.e1, ..Default::default() };
+        s.x = v(&State { x1: s.x1d + s.e1, ..Default::default() });
         s.u = 0.3 * (4.0 * PI * t).sin() + 0.01;
         if (t - 3.01).abs() < 1e-9 {
             s.u = -0.8;
@@ -109,7 +139,7 @@ fn step_run() -> Vec<Sample> {
 fn error_and_control_metrics_hand_computed() {
     let ts = 3.0;
     let s = step_run();
-    let r = Report::compute(&s, Some(ts), &ReportConfig::default()).unwrap();
+    let r = compute(&s, Some(ts), &ReportConfig::default()).unwrap();
     assert_eq!(r.n_samples, 5001);
     assert_eq!((r.t_start, r.t_end, r.step_time), (0.0, 5.0, Some(3.0)));
     // Overall max is the initial transient's start.
@@ -158,28 +188,28 @@ fn recovery_needs_the_hold_and_the_log_to_cover_it() {
             0.0001
         };
     });
-    let r = Report::compute(&s, Some(ts), &cfg).unwrap();
+    let r = compute(&s, Some(ts), &cfg).unwrap();
     assert!(close(r.recovery_threshold, 0.001, 1e-15));
     assert!(close(r.recovery_time, 0.6, 1e-9), "{:?}", r.recovery_time);
 
     // The same signal cut 0.4 s after it settles: the 0.5 s hold is not covered → None.
-    let cut: Vec<Sample> = s.iter().copied().filter(|x| x.t <= ts + 1.0 + 1e-9).collect();
-    let r = Report::compute(&cut, Some(ts), &cfg).unwrap();
+    let cut: Vec<Sample> = s.iter().filter(|x| x.t <= ts + 1.0 + 1e-9).cloned().collect();
+    let r = compute(&cut, Some(ts), &cfg).unwrap();
     assert_eq!(r.recovery_time, None);
     // Exactly covered (log ends at 0.6 + 0.5 s after the step) → recovered.
-    let cut: Vec<Sample> = s.iter().copied().filter(|x| x.t <= ts + 1.1 + 1e-9).collect();
-    let r = Report::compute(&cut, Some(ts), &cfg).unwrap();
+    let cut: Vec<Sample> = s.iter().filter(|x| x.t <= ts + 1.1 + 1e-9).cloned().collect();
+    let r = compute(&cut, Some(ts), &cfg).unwrap();
     assert!(close(r.recovery_time, 0.6, 1e-9), "{:?}", r.recovery_time);
 
     // Never recovers: the error grows after the step.
     let s = run(3000, |t, s| s.e1 = if t < ts { 1e-3 } else { 1e-3 + (t - ts) });
-    let r = Report::compute(&s, Some(ts), &cfg).unwrap();
+    let r = compute(&s, Some(ts), &cfg).unwrap();
     assert_eq!(r.recovery_time, None);
     assert!(close(r.max_abs_e1_after_step, 1.001, 1e-9));
 
     // A step that does nothing visible: |e1| never exceeds the pre-step maximum → 0.
     let s = run(3000, |_, s| s.e1 = 1e-3);
-    let r = Report::compute(&s, Some(ts), &cfg).unwrap();
+    let r = compute(&s, Some(ts), &cfg).unwrap();
     assert_eq!(r.recovery_time, Some(0.0));
 }
 
@@ -189,7 +219,7 @@ fn no_step_fills_only_the_whole_run_metrics() {
         s.e1 = 2e-3 * (4.0 * PI * t).sin();
         s.u = if t < 1.5 { 10.0 } else { -10.0 };
     });
-    let r = Report::compute(&s, None, &ReportConfig::default()).unwrap();
+    let r = compute(&s, None, &ReportConfig::default()).unwrap();
     assert_eq!(r.step_time, None);
     assert_eq!(r.reconvergence_after_step, None);
     for v in [
@@ -218,32 +248,32 @@ fn saturation_fraction_counts_samples_at_the_limit() {
         let k = (t / H).round() as i64;
         s.u = if k < 1000 { if k % 2 == 0 { 10.0 } else { -10.0 } } else { 0.5 };
     });
-    let r = Report::compute(&s, None, &ReportConfig::default()).unwrap();
+    let r = compute(&s, None, &ReportConfig::default()).unwrap();
     assert_eq!(r.saturation_fraction, 1000.0 / 2001.0);
     let cfg = ReportConfig { u_limit: 0.5, ..Default::default() };
-    assert_eq!(Report::compute(&s, None, &cfg).unwrap().saturation_fraction, 1.0);
+    assert_eq!(compute(&s, None, &cfg).unwrap().saturation_fraction, 1.0);
 }
 
 #[test]
 fn edge_cases_are_errors_not_panics() {
     let cfg = ReportConfig::default();
-    assert!(matches!(Report::compute(&[], None, &cfg), Err(ReportError::Empty)));
-    assert!(matches!(Report::compute(&[], Some(1.0), &cfg), Err(ReportError::Empty)));
+    assert!(matches!(compute(&[], None, &cfg), Err(ReportError::Empty)));
+    assert!(matches!(compute(&[], Some(1.0), &cfg), Err(ReportError::Empty)));
 
     let mut s = run(100, |_, _| {});
     s[50].t = f64::NAN;
-    let e = Report::compute(&s, None, &cfg).unwrap_err();
+    let e = compute(&s, None, &cfg).unwrap_err();
     assert!(matches!(e, ReportError::NonFiniteTime { index: 50, .. }), "{e}");
 
     let mut s = run(100, |_, _| {});
     s[60].t = 0.01;
-    let e = Report::compute(&s, None, &cfg).unwrap_err();
+    let e = compute(&s, None, &cfg).unwrap_err();
     assert!(matches!(e, ReportError::TimeDecreasing { index: 60, .. }), "{e}");
     assert!(e.to_string().contains("sample 60"), "{e}");
 
     let s = run(100, |_, _| {});
     for ts in [f64::NAN, -1.0, 0.2, f64::INFINITY] {
-        let e = Report::compute(&s, Some(ts), &cfg).unwrap_err();
+        let e = compute(&s, Some(ts), &cfg).unwrap_err();
         assert!(matches!(e, ReportError::StepOutsideRun { .. }), "{e}");
     }
     for bad in [
@@ -252,19 +282,20 @@ fn edge_cases_are_errors_not_panics() {
         ReportConfig { hold: f64::NAN, ..cfg },
         ReportConfig { u_limit: 0.0, ..cfg },
     ] {
-        let e = Report::compute(&s, None, &bad).unwrap_err();
+        let e = compute(&s, None, &bad).unwrap_err();
         assert!(matches!(e, ReportError::BadConfig { .. }), "{e}");
     }
 
     // One sample; a step at the very first or very last sample.
     let one = run(0, |_, s| s.e1 = 0.1);
-    let r = Report::compute(&one, None, &cfg).unwrap();
+    let r = compute(&one, None, &cfg).unwrap();
     assert_eq!((r.max_abs_e1, r.rms_e1_before_step), (Some(0.1), None));
-    let r = Report::compute(&one, Some(0.0), &cfg).unwrap();
-    assert_eq!(r.convergence_time.wa, None); // nothing before the step
+    let r = compute(&one, Some(0.0), &cfg).unwrap();
+    assert_eq!(r.convergence_time.get("wa"), None); // nothing before the step
+    assert_eq!(r.convergence_time.0.len(), Params::N);
     assert_eq!(r.max_abs_e1_after_step, Some(0.1));
     assert_eq!(r.recovery_time, None); // no log to hold the 0.5 s
-    let r = Report::compute(&s, Some(0.1), &cfg).unwrap();
+    let r = compute(&s, Some(0.1), &cfg).unwrap();
     assert_eq!(r.max_abs_e1_after_step, Some(0.0));
 }
 
@@ -272,20 +303,20 @@ fn edge_cases_are_errors_not_panics() {
 fn non_finite_values_are_flagged_not_fatal() {
     let s = run(2000, |t, s| {
         s.e1 = if t > 1.5 { f64::NAN } else { 1e-3 };
-        s.hat.wa = if t > 1.5 { f64::INFINITY } else { s.hat.wa };
+        s.hat[ix("wa")] = if t > 1.5 { f64::INFINITY } else { s.hat[ix("wa")] };
     });
-    let r = Report::compute(&s, None, &ReportConfig::default()).unwrap();
+    let r = compute(&s, None, &ReportConfig::default()).unwrap();
     assert_eq!(r.nonfinite_samples, 500);
     assert!(close(r.first_nonfinite_t, 1.501, 1e-12));
     assert_eq!(r.max_abs_e1, Some(1e-3));
-    assert_eq!(r.convergence_time.wa, None, "an infinite estimate is out of the band");
+    assert_eq!(r.convergence_time.0[ix("wa")], ("wa".to_string(), None), "an infinite estimate is out of the band");
     let v: serde_json::Value = serde_json::from_str(&r.to_json().unwrap()).unwrap();
     assert!((v["first_nonfinite_t"].as_f64().unwrap() - 1.501).abs() < 1e-12);
 }
 
 #[test]
 fn report_json_has_every_metric() {
-    let r = Report::compute(&step_run(), Some(3.0), &ReportConfig::default()).unwrap();
+    let r = compute(&step_run(), Some(3.0), &ReportConfig::default()).unwrap();
     let path = tmp("report.json");
     r.write_json(&path).unwrap();
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
@@ -312,8 +343,8 @@ fn report_json_has_every_metric() {
 
 #[test]
 fn table_sets_runs_beside_the_paper() {
-    let a = Report::compute(&step_run(), Some(3.0), &ReportConfig::default()).unwrap();
-    let b = Report::compute(&run(2000, |_, s| s.u = 10.0), None, &ReportConfig::default()).unwrap();
+    let a = compute(&step_run(), Some(3.0), &ReportConfig::default()).unwrap();
+    let b = compute(&run(2000, |_, s| s.u = 10.0), None, &ReportConfig::default()).unwrap();
     let t = report::table(&[("adaptive", &a), ("non-adaptive", &b)]);
     println!("{t}");
     let lines: Vec<&str> = t.lines().take_while(|l| l.starts_with('|')).collect();
@@ -351,12 +382,12 @@ fn fmt_num_is_compact() {
 #[test]
 fn csv_header_is_exact() {
     let path = tmp("header.csv");
-    record::write_csv(&path, &step_run()[..3]).unwrap();
+    record::write_csv(&path, &layout(), &step_run()[..3]).unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
     let header = text.lines().next().unwrap();
     assert!(header.starts_with("t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc"));
     assert_eq!(header, "t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc,u_law,d");
-    assert_eq!(header, CSV_COLUMNS.join(","));
+    assert_eq!(header, layout().columns().join(","));
     assert_eq!(text.lines().count(), 4);
     assert!(
         text.lines()
@@ -390,22 +421,26 @@ fn csv_round_trip_is_bit_exact_and_the_report_identical() {
         for (j, x) in row.iter_mut().enumerate().skip(1) {
             *x = v * (1.0 + j as f64 * 1e-3);
         }
-        s[i] = Sample::from_row(&row);
+        s[i] = Sample::from_row(&row, State::N, Params::N);
     }
+    let l = layout();
+    let cols = l.columns();
+    assert_eq!(cols.len(), 22);
     let path = tmp("roundtrip.csv");
-    record::write_csv(&path, &s).unwrap();
-    let back = record::read_csv(&path).unwrap();
+    record::write_csv(&path, &l, &s).unwrap();
+    let back = record::read_csv(&path, &l).unwrap();
     assert_eq!(back.len(), s.len());
     for (a, b) in s.iter().zip(&back) {
         let (ra, rb) = (a.to_row(), b.to_row());
+        assert_eq!((ra.len(), rb.len()), (22, 22));
         for k in 0..22 {
-            assert_eq!(ra[k].to_bits(), rb[k].to_bits(), "column {} of t = {}", CSV_COLUMNS[k], a.t);
+            assert_eq!(ra[k].to_bits(), rb[k].to_bits(), "column {} of t = {}", cols[k], a.t);
         }
     }
     let cfg = ReportConfig::default();
-    let r1 = Report::compute(&step_run(), Some(3.0), &cfg).unwrap();
-    record::write_csv(&path, &step_run()).unwrap();
-    let r2 = Report::compute(&record::read_csv(&path).unwrap(), Some(3.0), &cfg).unwrap();
+    let r1 = compute(&step_run(), Some(3.0), &cfg).unwrap();
+    record::write_csv(&path, &l, &step_run()).unwrap();
+    let r2 = compute(&record::read_csv(&path, &l).unwrap(), Some(3.0), &cfg).unwrap();
     assert_eq!(r1, r2);
     assert_eq!(r1.to_json().unwrap(), r2.to_json().unwrap());
 }
@@ -417,8 +452,8 @@ fn csv_non_finite_values_survive() {
     s[1].u = f64::INFINITY;
     s[2].d = f64::NEG_INFINITY;
     let mut buf = Vec::new();
-    record::write_csv_to(&mut buf, &s).unwrap();
-    let back = record::read_csv_from(buf.as_slice()).unwrap();
+    record::write_csv_to(&mut buf, &layout(), &s).unwrap();
+    let back = record::read_csv_from(buf.as_slice(), &layout()).unwrap();
     assert!(back[0].e1.is_nan());
     assert_eq!(back[1].u, f64::INFINITY);
     assert_eq!(back[2].d, f64::NEG_INFINITY);
@@ -427,7 +462,8 @@ fn csv_non_finite_values_survive() {
 #[test]
 fn csv_errors_name_row_and_column() {
     let mut buf = Vec::new();
-    record::write_csv_to(&mut buf, &run(3, |_, _| {})).unwrap();
+    let l = layout();
+    record::write_csv_to(&mut buf, &l, &run(3, |_, _| {})).unwrap();
     let text = String::from_utf8(buf).unwrap();
     // Break row 3 (line 4), column x3.
     let mut lines: Vec<String> = text.lines().map(String::from).collect();
@@ -435,10 +471,10 @@ fn csv_errors_name_row_and_column() {
     fields[3] = "1.2.3";
     lines[3] = fields.join(",");
     let bad = lines.join("\n");
-    let e = record::read_csv_from(bad.as_bytes()).unwrap_err();
+    let e = record::read_csv_from(bad.as_bytes(), &l).unwrap_err();
     match &e {
         RecordError::Parse { row, line, column, column_index, value, .. } => {
-            assert_eq!((*row, *line, *column, *column_index, value.as_str()), (3, 4, "x3", 4, "1.2.3"));
+            assert_eq!((*row, *line, column.as_str(), *column_index, value.as_str()), (3, 4, "x3", 4, "1.2.3"));
         }
         other => panic!("{other}"),
     }
@@ -447,7 +483,7 @@ fn csv_errors_name_row_and_column() {
     // A short row.
     let mut short = lines.clone();
     short[2] = "0.001,1,2".into();
-    let e = record::read_csv_from(short.join("\n").as_bytes()).unwrap_err();
+    let e = record::read_csv_from(short.join("\n").as_bytes(), &l).unwrap_err();
     assert!(matches!(e, RecordError::FieldCount { row: 2, line: 3, expected: 22, found: 3, .. }), "{e}");
 
     // An empty field.
@@ -455,24 +491,24 @@ fn csv_errors_name_row_and_column() {
     let mut fields: Vec<&str> = empty[1].split(',').collect();
     fields[1] = "";
     empty[1] = fields.join(",");
-    let e = record::read_csv_from(empty.join("\n").as_bytes()).unwrap_err();
-    assert!(matches!(e, RecordError::Parse { row: 1, column: "x1", .. }), "{e}");
+    let e = record::read_csv_from(empty.join("\n").as_bytes(), &l).unwrap_err();
+    assert!(matches!(&e, RecordError::Parse { row: 1, column, .. } if column == "x1"), "{e}");
 
     // Missing and duplicated columns.
-    let e = record::read_csv_from(text.replacen("u_law", "ulaw", 1).as_bytes()).unwrap_err();
-    assert!(matches!(e, RecordError::MissingColumn { column: "u_law", .. }), "{e}");
-    let e = record::read_csv_from(text.replacen(",d\n", ",t\n", 1).as_bytes()).unwrap_err();
-    assert!(matches!(e, RecordError::DuplicateColumn { column: "t", .. }), "{e}");
-    let e = record::read_csv_from(&b""[..]).unwrap_err();
-    assert!(matches!(e, RecordError::MissingColumn { column: "t", .. }), "{e}");
+    let e = record::read_csv_from(text.replacen("u_law", "ulaw", 1).as_bytes(), &l).unwrap_err();
+    assert!(matches!(&e, RecordError::MissingColumn { column, .. } if column == "u_law"), "{e}");
+    let e = record::read_csv_from(text.replacen(",d\n", ",t\n", 1).as_bytes(), &l).unwrap_err();
+    assert!(matches!(&e, RecordError::DuplicateColumn { column, .. } if column == "t"), "{e}");
+    let e = record::read_csv_from(&b""[..], &l).unwrap_err();
+    assert!(matches!(&e, RecordError::MissingColumn { column, .. } if column == "t"), "{e}");
 
     // A file that is not there, and a file that is not UTF-8.
-    let e = record::read_csv("/nonexistent-dir/timeseries.csv").unwrap_err();
+    let e = record::read_csv("/nonexistent-dir/timeseries.csv", &l).unwrap_err();
     assert!(matches!(e, RecordError::Io { .. }) && e.to_string().starts_with("/nonexistent-dir/timeseries.csv"), "{e}");
     let mut binary = text.clone().into_bytes();
     binary.extend_from_slice(b"\xff\xfe,1\n");
-    assert!(record::read_csv_from(binary.as_slice()).is_err());
-    let e = record::write_csv("/nonexistent-dir/timeseries.csv", &[]).unwrap_err();
+    assert!(record::read_csv_from(binary.as_slice(), &l).is_err());
+    let e = record::write_csv("/nonexistent-dir/timeseries.csv", &l, &[]).unwrap_err();
     assert!(matches!(e, RecordError::Io { .. }), "{e}");
 }
 
@@ -480,7 +516,8 @@ fn csv_errors_name_row_and_column() {
 fn csv_reader_accepts_reordered_and_extra_columns() {
     let s = step_run();
     let mut buf = Vec::new();
-    record::write_csv_to(&mut buf, &s[..5]).unwrap();
+    let l = layout();
+    record::write_csv_to(&mut buf, &l, &s[..5]).unwrap();
     let text = String::from_utf8(buf).unwrap();
     // Move the first column to the end and add an extra one; pad with spaces; CRLF endings.
     let moved: Vec<String> = text
@@ -491,8 +528,8 @@ fn csv_reader_accepts_reordered_and_extra_columns() {
             format!("{rest}, {first} ,{}", if i == 0 { "note" } else { "x" })
         })
         .collect();
-    let back = record::read_csv_from(moved.join("\r\n").as_bytes()).unwrap();
+    let back = record::read_csv_from(moved.join("\r\n").as_bytes(), &l).unwrap();
     assert_eq!(back, s[..5].to_vec());
-    assert!(record::read_csv_from(text.as_bytes()).unwrap().len() == 5);
-    assert!(record::read_csv_from(format!("{text}\n\n").as_bytes()).unwrap().len() == 5);
+    assert!(record::read_csv_from(text.as_bytes(), &l).unwrap().len() == 5);
+    assert!(record::read_csv_from(format!("{text}\n\n").as_bytes(), &l).unwrap().len() == 5);
 }
