@@ -46,8 +46,10 @@ impl std::error::Error for RunError {}
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct RunStats {
     pub steps: u64,
-    /// Control periods whose command was clipped to the valve range.
+    /// Control periods whose command a limit changed (input range, slew or a state bound).
     pub clipped: u64,
+    /// Control periods where the limits had no common point (least-violation rule).
+    pub infeasible: u64,
     /// Periods where the law was not usable (command held), by reason.
     pub singular_d: u64,
     pub sqrt_domain: u64,
@@ -94,7 +96,7 @@ pub fn build_controller<M: Model>(sc: &Scenario<M>) -> Result<Controller<M>, Run
         )),
         ControllerMode::Fixed => Estimator::Fixed(c.estimates),
     };
-    Controller::new(estimator, c.known, c.gains, c.u_min, c.u_max).map_err(RunError::Controller)
+    Controller::with_limits(estimator, c.known, c.gains, &c.limits).map_err(RunError::Controller)
 }
 
 fn values<V: Vector>(v: &V) -> Vec<f64> {
@@ -129,6 +131,7 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
             LawStatus::NonFiniteInput | LawStatus::NonFiniteOutput => stats.non_finite += 1,
         }
         stats.clipped += u64::from(out.clipped);
+        stats.infeasible += u64::from(!out.violated.is_empty());
         if n % every == 0 {
             let x = plant.state();
             let r0 = r.get(0);

@@ -18,6 +18,7 @@
 
 use crate::plant::{Clamp, Factor, NoiseConfig, PlantConfig, PlantError, Schedule, Target, state_on_reference};
 use crate::signals::{Base, Dither, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
+use controller::step::{LimitConfig, LimitMode, MAX_BOUNDS, StateLimit};
 use controller::{Ehs, Known, Model, Params, Vector};
 use indexmap::IndexMap;
 use serde::Deserialize;
@@ -44,6 +45,7 @@ pub const BUNDLED: &[(&str, &str)] = &[
     ("paper-gains", include_str!("../scenarios/paper-gains.toml")),
     ("beta-drop", include_str!("../scenarios/beta-drop.toml")),
     ("supply-drop", include_str!("../scenarios/supply-drop.toml")),
+    ("valve-limits", include_str!("../scenarios/valve-limits.toml")),
 ];
 
 /// Names of the bundled scenarios, in the order of [`BUNDLED`].
@@ -328,6 +330,26 @@ table!(ControllerT {
     u_max: f64,
 });
 
+#[derive(Deserialize, Clone, Copy, Debug, PartialEq)]
+#[serde(rename_all = "lowercase")]
+enum LimitModeT {
+    None,
+    Clip,
+    Projection,
+}
+impl MergeField for LimitModeT {}
+impl MergeField for Named<Vec<f64>> {
+    fn merge_into(a: &mut Option<Self>, b: Option<Self>) {
+        match (a.as_mut(), b) {
+            (Some(a), Some(b)) => a.0.extend(b.0),
+            (None, b) => *a = b,
+            (_, None) => {}
+        }
+    }
+}
+
+table!(LimitsT { mode: LimitModeT, slew: f64, states: Named<Vec<f64>>, barrier_rate: f64 });
+
 table!(IdentifierT {
     p0: f64,
     lambda: f64,
@@ -351,6 +373,7 @@ table!(Tables {
     reference: ReferenceT,
     dither: DitherT,
     controller: ControllerT,
+    limits: LimitsT,
     identifier: IdentifierT,
 });
 
@@ -375,6 +398,7 @@ impl Tables {
         m(&mut self.reference, o.reference, ReferenceT::merge);
         m(&mut self.dither, o.dither, DitherT::merge);
         m(&mut self.controller, o.controller, ControllerT::merge);
+        m(&mut self.limits, o.limits, LimitsT::merge);
         m(&mut self.identifier, o.identifier, IdentifierT::merge);
     }
 }
@@ -399,6 +423,7 @@ struct ScenarioFile {
     reference: Option<ReferenceT>,
     dither: Option<DitherT>,
     controller: Option<ControllerT>,
+    limits: Option<LimitsT>,
     identifier: Option<IdentifierT>,
 }
 
@@ -418,6 +443,7 @@ impl ScenarioFile {
             reference: self.reference,
             dither: self.dither,
             controller: self.controller,
+            limits: self.limits,
             identifier: self.identifier,
         };
         (self.name, self.description, self.duration, t)
@@ -503,7 +529,7 @@ pub enum ControllerMode {
 }
 
 /// Controller settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ControllerSpec<M: Model = Ehs> {
     pub mode: ControllerMode,
     /// ρ in use.
@@ -519,6 +545,8 @@ pub struct ControllerSpec<M: Model = Ehs> {
     /// Input limits (for the paper: valve command \[V\]).
     pub u_min: f64,
     pub u_max: f64,
+    /// Everything that limits the command (`[limits]`, with u_min/u_max above).
+    pub limits: LimitConfig,
 }
 
 /// Identifier settings (the RLS of eq. 16; θ normalised by its nominal values).
@@ -1044,6 +1072,48 @@ impl Resolver<'_> {
         if u_min >= u_max {
             return Err(self.invalid("controller.u_max", format!("u_max = {u_max} V must exceed u_min = {u_min} V")));
         }
+        let li = t.limits.clone().unwrap_or_default();
+        let lmode = match li.mode.unwrap_or(LimitModeT::Projection) {
+            LimitModeT::None => LimitMode::None,
+            LimitModeT::Clip => LimitMode::Clip,
+            LimitModeT::Projection => LimitMode::Projection,
+        };
+        let slew = match li.slew {
+            None | Some(0.0) => None,
+            Some(v) => Some(self.positive(v, "limits.slew")?),
+        };
+        let barrier_rate = self.positive(li.barrier_rate.unwrap_or(1.0 / (20.0 * h)), "limits.barrier_rate")?;
+        let mut states = Vec::new();
+        for (name, b) in li.states.clone().unwrap_or_default().0 {
+            let key = format!("limits.states.{name}");
+            let Some(i) = M::State::index_of(&name) else {
+                return Err(self.invalid(
+                    &key,
+                    format!("`{name}` is not a state of the model (it has: {})", M::State::NAMES.join(", ")),
+                ));
+            };
+            let [lo, hi] = b[..] else {
+                return Err(self.invalid(&key, format!("give [lo, hi], not {} values", b.len())));
+            };
+            if lo.is_nan() || hi.is_nan() || lo >= hi {
+                return Err(self.invalid(&key, format!("[{lo}, {hi}] must have lo < hi")));
+            }
+            if i + 2 < M::ORDER {
+                return Err(self.invalid(
+                    &key,
+                    format!(
+                        "`{name}` is reached by the input only after {} samples: the projection bounds only the last two states ({})",
+                        M::ORDER - i,
+                        M::State::NAMES[M::ORDER.saturating_sub(2)..].join(", ")
+                    ),
+                ));
+            }
+            states.push(StateLimit { state: i, lo, hi });
+        }
+        if states.len() > MAX_BOUNDS {
+            return Err(self.invalid("limits.states", format!("at most {MAX_BOUNDS} state bounds")));
+        }
+        let limits = LimitConfig { mode: lmode, u_min, u_max, slew, states, barrier_rate, h };
         let controller = ControllerSpec {
             mode,
             gains,
@@ -1053,6 +1123,7 @@ impl Resolver<'_> {
             known,
             u_min,
             u_max,
+            limits,
         };
 
         // initial state
