@@ -8,7 +8,7 @@
 //! generator depend on plotters. A leaf crate whose only dependencies are `csv` and `ryu` (both
 //! already in the lock file) is the one place both tools can share without either.
 //!
-//! Speed: [`RowReader`] reads into one reused [`csv::ByteRecord`] and parses only the required
+//! Speed: [`RowReader`] reads into one reused [`csv::StringRecord`] and parses only the required
 //! cells; [`RowWriter`] formats with `ryu` (shortest round-trip) into one reused 1 MiB buffer.
 //! Nothing is allocated per row. Both keep the text rules of the `csv::StringRecord` +
 //! `Trim::All` readers they replace: cells are trimmed of Unicode whitespace, parsed with
@@ -63,7 +63,7 @@ const READ_BUFFER: usize = 1 << 18;
 /// except that the whole row must be UTF-8, as with `csv::StringRecord`.
 pub struct RowReader<R: Read> {
     rd: csv::Reader<R>,
-    rec: csv::ByteRecord,
+    rec: csv::StringRecord,
     /// Field index of each required column.
     fields: Vec<usize>,
     names: Vec<String>,
@@ -74,8 +74,9 @@ impl<R: Read> RowReader<R> {
     /// Reads the header of `input` and locates the `required` columns (first problem in
     /// `required` order is reported).
     pub fn new(input: R, required: &[&str]) -> Result<Self, ReadError> {
-        // No csv trimming: `ByteRecord::trim` allocates a new record per row. Cells are trimmed
-        // as `str`s below, which is what `Trim::All` did to `StringRecord`s.
+        // No csv trimming: `StringRecord::trim` allocates a new record per row. Cells are trimmed
+        // as `str`s below, which is what `Trim::All` did. Without it, `read_record` into a reused
+        // record allocates nothing; its UTF-8 check is one `is_ascii` pass over the row.
         let mut rd = csv::ReaderBuilder::new().buffer_capacity(READ_BUFFER).from_reader(input);
         let header = rd.headers().map_err(|e| ReadError::Header(e.to_string()))?;
         let header: Vec<&str> = header.iter().map(str::trim).collect();
@@ -89,7 +90,7 @@ impl<R: Read> RowReader<R> {
             fields.push(first);
         }
         let names = required.iter().map(|s| s.to_string()).collect();
-        Ok(RowReader { rd, rec: csv::ByteRecord::new(), fields, names, row: 0 })
+        Ok(RowReader { rd, rec: csv::StringRecord::new(), fields, names, row: 0 })
     }
 
     /// Number of required columns (the length `read` expects).
@@ -107,19 +108,14 @@ impl<R: Read> RowReader<R> {
     pub fn read(&mut self, out: &mut [f64]) -> Result<bool, ReadError> {
         assert_eq!(out.len(), self.fields.len(), "one value per required column");
         let row = self.row + 1;
-        match self.rd.read_byte_record(&mut self.rec) {
+        match self.rd.read_record(&mut self.rec) {
             Ok(false) => return Ok(false),
             Ok(true) => {}
             Err(e) => return Err(ReadError::Record { row, message: e.to_string() }),
         }
         self.row = row;
-        if !self.rec.as_slice().is_ascii() {
-            self.check_utf8()?;
-        }
         for (k, (&i, v)) in self.fields.iter().zip(out.iter_mut()).enumerate() {
-            let cell = self.rec.get(i).unwrap_or(b"");
-            // The row is UTF-8 (checked above), so this only fails in theory.
-            let text = std::str::from_utf8(cell).unwrap_or("").trim();
+            let text = self.rec.get(i).unwrap_or("").trim();
             match text.parse::<f64>() {
                 Ok(x) => *v = x,
                 Err(_) => {
@@ -133,27 +129,6 @@ impl<R: Read> RowReader<R> {
             }
         }
         Ok(true)
-    }
-
-    /// The row has non-ASCII bytes: every field must be UTF-8, as `StringRecord` demands, and
-    /// the error reads as csv's own.
-    #[cold]
-    fn check_utf8(&self) -> Result<(), ReadError> {
-        if let Err(e) = csv::StringRecord::from_byte_record(self.rec.clone()) {
-            let err = e.utf8_error();
-            let message = match self.rec.position() {
-                Some(p) => format!(
-                    "CSV parse error: record {} (line {}, field: {}, byte: {}): {err}",
-                    p.record(),
-                    p.line(),
-                    err.field(),
-                    p.byte()
-                ),
-                None => format!("CSV parse error: field {}: {err}", err.field()),
-            };
-            return Err(ReadError::Record { row: self.row, message });
-        }
-        Ok(())
     }
 }
 
