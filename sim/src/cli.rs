@@ -49,16 +49,18 @@ macro_rules! say {
 
 fn law(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
     let file = std::fs::File::open(input).map_err(|e| format!("{}: {e}", input.display()))?;
-    let res = match output {
+    let in_err = |e: crate::lawcsv::LawCsvError| format!("{}: {e}", input.display());
+    match output {
+        // Written beside the target and renamed over it at the end: an error leaves it untouched.
         Some(p) => {
-            let out = std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?;
-            crate::lawcsv::run(file, std::io::BufWriter::new(out))
+            let mut out = rowcsv::OutputFile::create(p, input)?;
+            crate::lawcsv::run(file, &mut out).map_err(in_err)?;
+            out.commit().map_err(|e| format!("{}: {e}", p.display()))
         }
-        None => crate::lawcsv::run(file, std::io::BufWriter::new(std::io::stdout().lock())),
-    };
-    match res {
-        Ok(_) | Err(crate::lawcsv::LawCsvError::Closed) => Ok(()),
-        Err(e) => Err(format!("{}: {e}", input.display())),
+        None => match crate::lawcsv::run(file, std::io::stdout().lock()) {
+            Ok(_) | Err(crate::lawcsv::LawCsvError::Closed) => Ok(()),
+            Err(e) => Err(in_err(e)),
+        },
     }
 }
 
