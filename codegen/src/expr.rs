@@ -653,6 +653,43 @@ impl Arena {
         v
     }
 
+    /// The nodes that `roots` are computed from, roots included, in ascending order (children
+    /// precede parents in the arena, so this is an evaluation order for [`eval_into`](Self::eval_into)).
+    pub fn reachable(&self, roots: &[Id]) -> Vec<Id> {
+        let mut seen = vec![false; self.len()];
+        let mut stack: Vec<Id> = roots.to_vec();
+        while let Some(id) = stack.pop() {
+            if std::mem::replace(&mut seen[id.index()], true) {
+                continue;
+            }
+            match self.node(id) {
+                Node::Const(_) | Node::Sym(_) => {}
+                Node::Sum(xs) | Node::Prod(xs) => stack.extend_from_slice(xs),
+                Node::Pow(b, _) => stack.push(*b),
+                Node::Call(_, z) => stack.push(*z),
+            }
+        }
+        (0..self.len()).filter(|&i| seen[i]).map(|i| Id(i as u32)).collect()
+    }
+
+    /// Evaluates the nodes `order` (ascending and closed under children, as from
+    /// [`reachable`](Self::reachable)) into `v[node]`, leaving the other entries of `v` alone:
+    /// the allocation-free form of [`eval_all`](Self::eval_all) for many points, with the same
+    /// arithmetic per node and so the same bits. `v.len()` must exceed the largest node.
+    pub fn eval_into(&self, order: &[Id], symbols: &[f64], v: &mut [f64]) {
+        for &id in order {
+            let x = match &self.nodes[id.index()] {
+                Node::Const(b) => f64::from_bits(*b),
+                Node::Sym(k) => symbols.get(*k as usize).copied().unwrap_or(f64::NAN),
+                Node::Sum(ts) => ts.iter().map(|t| v[t.index()]).sum(),
+                Node::Prod(fs) => fs.iter().map(|f| v[f.index()]).product(),
+                Node::Pow(b, k) => v[b.index()].powi(*k),
+                Node::Call(f, z) => (f.table().eval)(v[z.index()]),
+            };
+            v[id.index()] = x;
+        }
+    }
+
     /// Value of one expression.
     pub fn eval(&self, e: Id, symbols: &[f64]) -> f64 {
         self.eval_all(e, symbols)[e.index()]
