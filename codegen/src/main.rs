@@ -6,6 +6,8 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod eval_csv;
+
 #[derive(Parser)]
 #[command(name = "codegen", about = "Backstepping law generator: model file -> straight-line Rust")]
 struct Cli {
@@ -46,54 +48,27 @@ fn stdout(text: &str) -> Result<(), String> {
 }
 
 fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
-    let mut rd = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_path(input)
-        .map_err(|e| format!("{}: {e}", input.display()))?;
-    let headers = rd.headers().map_err(|e| format!("{}: {e}", input.display()))?.clone();
-    let symbols: Vec<String> = d.arena.symbols().to_vec();
-    let input_sym = d.model.input.name.clone();
-    // Column index of every symbol the law needs (the input is solved for, not read).
-    let mut cols = Vec::new();
-    for s in &symbols {
-        if *s == input_sym {
-            cols.push(None);
-            continue;
-        }
-        let i =
-            headers.iter().position(|h| h == s).ok_or_else(|| format!("{}: missing column `{s}`", input.display()))?;
-        cols.push(Some(i));
-    }
-    let outputs = codegen::law_outputs(&d.law);
-    let mut out: Box<dyn std::io::Write> = match output {
-        Some(p) => Box::new(std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?),
-        None => Box::new(std::io::stdout().lock()),
-    };
-    let names: Vec<&str> = outputs.iter().map(|o| o.0.as_str()).collect();
-    let closed =
-        |e: std::io::Error| if e.kind() == std::io::ErrorKind::BrokenPipe { None } else { Some(e.to_string()) };
-    if let Err(e) = writeln!(out, "{}", names.join(",")) {
-        return closed(e).map_or(Ok(()), Err);
-    }
-    let last = outputs.iter().map(|o| o.1).max().unwrap_or(codegen::Id(0));
-    for (row, rec) in rd.records().enumerate() {
-        let rec = rec.map_err(|e| format!("{}: row {}: {e}", input.display(), row + 1))?;
-        let mut vals = vec![0.0; symbols.len()];
-        for (k, c) in cols.iter().enumerate() {
-            if let Some(i) = c {
-                let cell = rec.get(*i).unwrap_or("");
-                vals[k] = cell.parse::<f64>().map_err(|_| {
-                    format!("{}: row {}, column `{}`: `{cell}` is not a number", input.display(), row + 1, symbols[k])
-                })?;
+    let file = std::fs::File::open(input).map_err(|e| format!("{}: {e}", input.display()))?;
+    let in_err = |e: &dyn std::fmt::Display| format!("{}: {e}", input.display());
+    let ev = eval_csv::EvalCsv::new(d, file).map_err(|e| in_err(&e))?;
+    let res = match output {
+        // Written beside the target and renamed over it at the end: an error leaves it untouched.
+        Some(p) => {
+            let mut out = rowcsv::OutputFile::create(p, input)?;
+            match ev.run(&mut out) {
+                Ok(_) => return out.commit().map_err(|e| format!("{}: {e}", p.display())),
+                Err(e) => Err(e),
             }
         }
-        let v = d.arena.eval_all(last, &vals);
-        let line: Vec<String> = outputs.iter().map(|o| format!("{:.16e}", v[o.1.index()])).collect();
-        if let Err(e) = writeln!(out, "{}", line.join(",")) {
-            return closed(e).map_or(Ok(()), Err);
-        }
+        None => ev.run(std::io::stdout().lock()),
+    };
+    match res {
+        Ok(_) => Ok(()),
+        // A closed pipe (`codegen eval … | head`) is not an error.
+        Err(eval_csv::EvalError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe && output.is_none() => Ok(()),
+        Err(eval_csv::EvalError::Write(e)) => Err(e.to_string()),
+        Err(eval_csv::EvalError::Read(e)) => Err(in_err(&e)),
     }
-    Ok(())
 }
 
 fn main() -> ExitCode {
