@@ -115,7 +115,7 @@ impl<R: Read> RowReader<R> {
         }
         self.row = row;
         for (k, (&i, v)) in self.fields.iter().zip(out.iter_mut()).enumerate() {
-            let text = self.rec.get(i).unwrap_or("").trim();
+            let text = trim(self.rec.get(i).unwrap_or(""));
             match text.parse::<f64>() {
                 Ok(x) => *v = x,
                 Err(_) => {
@@ -129,6 +129,17 @@ impl<R: Read> RowReader<R> {
             }
         }
         Ok(true)
+    }
+}
+
+/// `str::trim`, with a fast path for the usual cell that starts and ends with a printable ASCII
+/// character (never whitespace, so the result is the same).
+#[inline]
+fn trim(s: &str) -> &str {
+    let b = s.as_bytes();
+    match (b.first(), b.last()) {
+        (Some(f), Some(l)) if f.is_ascii_graphic() && l.is_ascii_graphic() => s,
+        _ => s.trim(),
     }
 }
 
