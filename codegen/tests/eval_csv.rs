@@ -299,3 +299,33 @@ fn the_output_may_not_be_the_input_and_errors_leave_it_untouched() {
     assert_eq!(files(&d), expect, "no temporary file left");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn an_uncreatable_output_is_named_and_a_closed_pipe_is_not_an_error() {
+    use std::io::BufRead;
+    let d = dir("pipe");
+    let input = d.join("rows.csv");
+    std::fs::write(&input, random_rows(20_000, 4)).unwrap();
+    let nowhere = d.join("no-such-dir").join("out.csv");
+    let o = eval(&input, Some(&nowhere));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-dir"));
+
+    let model = common::models_dir().join("ehs.model");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_codegen"))
+        .arg("eval")
+        .arg(&model)
+        .arg("--input")
+        .arg(&input)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut first).unwrap();
+    assert!(first.starts_with("alpha1,"));
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -110,3 +110,42 @@ fn a_successful_run_replaces_the_output_and_keeps_a_symlink() {
     assert!(files(&d).iter().all(|f| !f.ends_with(".tmp")), "{:?}", files(&d));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn unreadable_input_and_uncreatable_output_are_named() {
+    let d = dir("paths");
+    let input = d.join("rows.csv");
+    let o = ehs(&[&d.join("absent.csv")]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.starts_with(&format!("ehs: {}: ", d.join("absent.csv").display())), "{err}");
+    std::fs::write(&input, format!("{HEADER}\n{ROW}\n")).unwrap();
+    let nowhere = d.join("no-such-dir").join("out.csv");
+    let o = ehs(&[&input, &nowhere]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no-such-dir"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_reader_that_stops_early_is_not_an_error() {
+    use std::io::BufRead;
+    let d = dir("pipe");
+    let input = d.join("rows.csv");
+    std::fs::write(&input, format!("{HEADER}\n") + &format!("{ROW}\n").repeat(50_000)).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ehs"))
+        .args(["law", "--input"])
+        .arg(&input)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut first).unwrap();
+    assert!(first.starts_with("alpha1,"));
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+    let _ = std::fs::remove_dir_all(&d);
+}
