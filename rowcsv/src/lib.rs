@@ -296,11 +296,11 @@ impl OutputFile {
     pub fn commit(mut self) -> io::Result<()> {
         let file = self.file.take().expect("open until commit");
         drop(file);
-        if let Some((tmp, target)) = self.rename.take() {
-            if let Err(e) = std::fs::rename(&tmp, &target) {
-                let _ = std::fs::remove_file(&tmp);
-                return Err(e);
-            }
+        if let Some((tmp, target)) = self.rename.take()
+            && let Err(e) = std::fs::rename(&tmp, &target)
+        {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
         }
         Ok(())
     }
