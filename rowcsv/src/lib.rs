@@ -254,8 +254,11 @@ pub struct OutputFile {
 impl OutputFile {
     /// Creates the output `path` for a run reading `input`; refuses when `path` is the input
     /// itself (same path, symlink or hard link to it), which would be replaced by the output.
+    /// Only a regular input file is protected: `--input /dev/stdin --output /dev/stdout` on one
+    /// terminal is the same device twice, and nothing to lose.
     pub fn create(path: &Path, input: &Path) -> Result<OutputFile, String> {
-        if same_file(path, input) {
+        let regular_input = std::fs::metadata(input).is_ok_and(|m| m.is_file());
+        if regular_input && same_file(path, input) {
             return Err(format!(
                 "{}: is the input file {}; refusing to overwrite the input (write the output elsewhere)",
                 path.display(),
@@ -405,6 +408,8 @@ mod tests {
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 2, "no temporary left");
         assert!(OutputFile::create(&input, &input).is_err());
         assert!(OutputFile::create(&dir.join(".").join("in.csv"), &input).is_err());
+        #[cfg(unix)]
+        OutputFile::create(Path::new("/dev/null"), Path::new("/dev/null")).unwrap().commit().unwrap();
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
