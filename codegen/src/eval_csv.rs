@@ -34,29 +34,37 @@ impl<'d, R: Read> EvalCsv<'d, R> {
         Ok(EvalCsv { d, rd, slots, outputs: codegen::law_outputs(&d.law) })
     }
 
-    /// Writes the header (`alpha1.., e1.., d, u`) and one row per input row; returns the rows.
-    pub fn run(mut self, output: impl Write) -> Result<usize, EvalError> {
+    /// Writes the header (`alpha1.., e1.., d, u`) and one row per input row (parsed on a second
+    /// thread); returns the rows.
+    pub fn run(self, output: impl Write) -> Result<usize, EvalError>
+    where
+        R: Send,
+    {
         let mut out = rowcsv::RowWriter::new(output);
         let names: Vec<&str> = self.outputs.iter().map(|o| o.0.as_str()).collect();
         out.header(&names).map_err(EvalError::Write)?;
         let roots: Vec<Id> = self.outputs.iter().map(|o| o.1).collect();
         let order = self.d.arena.reachable(&roots);
-        let mut cells = vec![0.0; self.rd.width()];
         let mut vals = vec![0.0; self.d.arena.symbols().len()];
         let mut nodes = vec![0.0; self.d.arena.len()];
         let mut line = vec![0.0; self.outputs.len()];
-        let mut rows = 0;
-        while self.rd.read(&mut cells).map_err(EvalError::Read)? {
-            for (&k, &c) in self.slots.iter().zip(&cells) {
-                vals[k] = c;
-            }
-            self.d.arena.eval_into(&order, &vals, &mut nodes);
-            for (l, o) in line.iter_mut().zip(&self.outputs) {
-                *l = nodes[o.1.index()];
-            }
-            out.row(&line, &[]).map_err(EvalError::Write)?;
-            rows += 1;
-        }
+        let (d, slots, outputs) = (self.d, &self.slots, &self.outputs);
+        let rows = self
+            .rd
+            .each_row(|cells| {
+                for (&k, &c) in slots.iter().zip(cells) {
+                    vals[k] = c;
+                }
+                d.arena.eval_into(&order, &vals, &mut nodes);
+                for (l, o) in line.iter_mut().zip(outputs) {
+                    *l = nodes[o.1.index()];
+                }
+                out.row(&line, &[])
+            })
+            .map_err(|e| match e {
+                rowcsv::Stop::Read(e) => EvalError::Read(e),
+                rowcsv::Stop::Caller(e) => EvalError::Write(e),
+            })?;
         out.finish().map_err(EvalError::Write)?;
         Ok(rows)
     }

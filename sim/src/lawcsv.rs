@@ -112,23 +112,26 @@ impl From<rowcsv::ReadError> for LawCsvError {
     }
 }
 
-/// Reads rows from `input`, writes one output row per input row to `output` (buffered here).
-pub fn run(input: impl Read, output: impl Write) -> Result<usize, LawCsvError> {
-    let mut rd = rowcsv::RowReader::new(input, &INPUT_COLUMNS)?;
+/// Reads rows from `input` (parsed on a second thread), writes one output row per input row to
+/// `output` (buffered here).
+pub fn run(input: impl Read + Send, output: impl Write) -> Result<usize, LawCsvError> {
+    let rd = rowcsv::RowReader::new(input, &INPUT_COLUMNS)?;
     let io = |e: std::io::Error| {
         if e.kind() == std::io::ErrorKind::BrokenPipe { LawCsvError::Closed } else { LawCsvError::Io(e.to_string()) }
     };
     let mut out = rowcsv::RowWriter::new(output);
     out.header(&OUTPUT_COLUMNS).map_err(io)?;
-    let mut v = [0.0f64; N_IN];
-    let mut rows = 0;
-    while rd.read(&mut v)? {
-        let ev = evaluate(&v);
-        let o = ev.out;
-        let nums = [o.alpha[0], o.alpha[1], o.alpha[2], o.e[0], o.e[1], o.e[2], o.e[3], o.u, o.d];
-        out.row(&nums, &[ev.status.as_str()]).map_err(io)?;
-        rows += 1;
-    }
+    let rows = rd
+        .each_row(|v| {
+            let ev = evaluate(v.try_into().expect("one value per input column"));
+            let o = ev.out;
+            let nums = [o.alpha[0], o.alpha[1], o.alpha[2], o.e[0], o.e[1], o.e[2], o.e[3], o.u, o.d];
+            out.row(&nums, &[ev.status.as_str()])
+        })
+        .map_err(|e| match e {
+            rowcsv::Stop::Read(e) => LawCsvError::from(e),
+            rowcsv::Stop::Caller(e) => io(e),
+        })?;
     out.finish().map_err(io)?;
     Ok(rows)
 }
