@@ -9,10 +9,13 @@
 //! already in the lock file) is the one place both tools can share without either.
 //!
 //! Speed: [`RowReader`] reads into one reused [`csv::StringRecord`] and parses only the required
-//! cells; [`RowWriter`] formats with `ryu` (shortest round-trip) into one reused 1 MiB buffer.
-//! Nothing is allocated per row. Both keep the text rules of the `csv::StringRecord` +
-//! `Trim::All` readers they replace: cells are trimmed of Unicode whitespace, parsed with
-//! `str::parse::<f64>`, and a row that is not UTF-8 is reported with csv's own message.
+//! cells; [`RowReader::each_row`] does that on a second thread, so parsing (most of the cost)
+//! overlaps the caller's work; [`RowWriter`] formats with `ryu` (shortest round-trip, 2.5× std's
+//! `Display` in `benches/csv.rs`) into one reused 1 MiB buffer. Nothing is allocated per row.
+//! The reader keeps the text rules of the `csv::StringRecord` + `Trim::All` readers it replaces:
+//! cells are trimmed of Unicode whitespace, parsed with `str::parse::<f64>` (`fast-float2` was
+//! 1.4× faster on these cells, about 10 % of a run: not worth a second grammar), and a row that
+//! is not UTF-8 is reported with csv's own message.
 
 use std::fmt;
 use std::io::{self, Read, Write};
