@@ -1,10 +1,11 @@
 //! `ehs law`: evaluates the compiled generated law row by row from a CSV of named columns.
 //!
-//! Input columns (any order, extra columns ignored, each once) are the model's names from its
-//! generated interface ([`input_columns`]; for the paper: `x1..x4, wa, wb, wc, pa, pb, pc, ra, rb,
-//! Ps, a, rho1..rho4, r0..r4`). Output ([`output_columns`]): `alpha1.., e1.., u, D, status`, one
-//! row per input row, numbers with 17 significant digits; raw values are printed even when
-//! `status` is not `ok`.
+//! Input columns (any order, extra columns ignored, none twice) are the model's names from its
+//! generated interface ([`input_columns`]: states, estimates, known constants, gains, r0..rn; for
+//! the paper model `x1..x4, wa, wb, wc, pa, pb, pc, ra, rb, Ps, a, rho1..rho4, r0..r4`). Output
+//! ([`output_columns`]): `alpha1.., e1.., u, D, status`, one row per input row, numbers in
+//! shortest round-trip form (they parse back to the exact f64); raw values are printed even when
+//! `status` is not `ok`. Reading and writing are `rowcsv`'s (shared with `codegen eval`).
 
 use controller::{LawStatus, Model, Vector};
 use std::fmt;
@@ -29,13 +30,33 @@ pub fn output_columns<M: Model>() -> Vec<&'static str> {
     c
 }
 
+/// The one place that turns a row (in [`input_columns`] order) into the law's typed arguments,
+/// by the generated structs' own field order.
+fn evaluate_row<M: Model>(v: &[f64]) -> (M::Output, LawStatus) {
+    let at = |off: usize, i: usize| v.get(off + i).copied().unwrap_or(f64::NAN);
+    let x = M::State::from_fn(|i| at(0, i));
+    let mut off = M::State::N;
+    let th = M::Params::from_fn(|i| at(off, i));
+    off += M::Params::N;
+    let k = M::Known::from_fn(|i| at(off, i));
+    off += M::Known::N;
+    let g = M::Gains::from_fn(|i| at(off, i));
+    off += M::Gains::N;
+    let r = M::Reference::from_fn(|i| at(off, i));
+    let ev = controller::evaluate::<M>(&x, &th, &k, &g, &r);
+    (ev.out, ev.status)
+}
+
 /// Why a law CSV could not be processed.
 #[derive(Debug)]
 pub enum LawCsvError {
     /// A required column is absent from the header.
     MissingColumn(&'static str),
-    /// A required column appears more than once in the header.
-    DuplicateColumn(&'static str),
+    /// A required column appears twice in the header (1-based field positions).
+    DuplicateColumn {
+        column: &'static str,
+        fields: (usize, usize),
+    },
     /// A cell is not a number (row is 1-based, counting data rows).
     BadNumber {
         row: usize,
@@ -53,7 +74,9 @@ impl fmt::Display for LawCsvError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             LawCsvError::MissingColumn(c) => write!(f, "missing column `{c}`"),
-            LawCsvError::DuplicateColumn(c) => write!(f, "column `{c}` appears more than once in the header"),
+            LawCsvError::DuplicateColumn { column, fields } => {
+                write!(f, "column `{column}` appears twice in the header (fields {} and {})", fields.0, fields.1)
+            }
             LawCsvError::BadNumber { row, column, text } => {
                 write!(f, "row {row}, column `{column}`: `{text}` is not a number")
             }
@@ -66,55 +89,46 @@ impl fmt::Display for LawCsvError {
 
 impl std::error::Error for LawCsvError {}
 
-/// One row's inputs, read by name into model `M`'s structs (`v` in [`input_columns`] order).
-fn evaluate_row<M: Model>(v: &[f64]) -> (M::Output, LawStatus) {
-    let x = M::State::from_fn(|i| v[i]);
-    let mut at = M::State::N;
-    let th = M::Params::from_fn(|i| v[at + i]);
-    at += M::Params::N;
-    let k = M::Known::from_fn(|i| v[at + i]);
-    at += M::Known::N;
-    let g = M::Gains::from_fn(|i| v[at + i]);
-    at += M::Gains::N;
-    let r = M::Reference::from_fn(|i| v[at + i]);
-    let ev = controller::evaluate::<M>(&x, &th, &k, &g, &r);
-    (ev.out, ev.status)
-}
-
-/// Reads rows from `input`, writes one output row per input row to `output` (model `M`).
-pub fn run<M: Model>(input: impl Read, mut output: impl Write) -> Result<usize, LawCsvError> {
-    let cols = input_columns::<M>();
-    let mut rd = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(input);
-    let headers = rd.headers().map_err(|e| LawCsvError::Csv(e.to_string()))?.clone();
-    let mut idx = vec![0usize; cols.len()];
-    for (k, name) in cols.iter().enumerate() {
-        let mut hits = headers.iter().enumerate().filter(|(_, h)| h == name).map(|(i, _)| i);
-        idx[k] = hits.next().ok_or(LawCsvError::MissingColumn(name))?;
-        if hits.next().is_some() {
-            return Err(LawCsvError::DuplicateColumn(name));
+impl LawCsvError {
+    /// `rowcsv`'s error, its column index resolved against `cols`.
+    fn from_read(e: rowcsv::ReadError, cols: &[&'static str]) -> Self {
+        use rowcsv::ReadError as R;
+        let name = |i: usize| cols.get(i).copied().unwrap_or("?");
+        match e {
+            R::Header(e) => LawCsvError::Csv(e),
+            R::MissingColumn { column, .. } => LawCsvError::MissingColumn(name(column)),
+            R::DuplicateColumn { column, fields, .. } => {
+                LawCsvError::DuplicateColumn { column: name(column), fields: (fields.0 + 1, fields.1 + 1) }
+            }
+            R::Record { row, message } => LawCsvError::Csv(format!("row {row}: {message}")),
+            R::BadNumber { row, column, text, .. } => LawCsvError::BadNumber { row, column: name(column), text },
         }
     }
+}
+
+/// Reads rows from `input` (parsed on a second thread), writes one output row per input row to
+/// `output` (buffered here), for model `M`.
+pub fn run<M: Model>(input: impl Read + Send, output: impl Write) -> Result<usize, LawCsvError> {
+    let cols = input_columns::<M>();
+    let rd = rowcsv::RowReader::new(input, &cols).map_err(|e| LawCsvError::from_read(e, &cols))?;
     let io = |e: std::io::Error| {
         if e.kind() == std::io::ErrorKind::BrokenPipe { LawCsvError::Closed } else { LawCsvError::Io(e.to_string()) }
     };
-    writeln!(output, "{}", output_columns::<M>().join(",")).map_err(io)?;
-    let mut rows = 0;
-    let mut v = vec![0.0f64; cols.len()];
-    for (r, rec) in rd.records().enumerate() {
-        let rec = rec.map_err(|e| LawCsvError::Csv(format!("row {}: {e}", r + 1)))?;
-        for k in 0..cols.len() {
-            let cell = rec.get(idx[k]).unwrap_or("");
-            v[k] = cell.parse::<f64>().map_err(|_| LawCsvError::BadNumber {
-                row: r + 1,
-                column: cols[k],
-                text: cell.to_string(),
-            })?;
-        }
-        let (o, status) = evaluate_row::<M>(&v);
-        let cells: Vec<String> = (0..M::Output::N).map(|i| format!("{:.16e}", o.get(i))).collect();
-        writeln!(output, "{},{}", cells.join(","), status.as_str()).map_err(io)?;
-        rows += 1;
-    }
-    output.flush().map_err(io)?;
+    let mut out = rowcsv::RowWriter::new(output);
+    out.header(&output_columns::<M>()).map_err(io)?;
+    let mut nums = vec![0.0; M::Output::N];
+    let rows = rd
+        .each_row(|v| {
+            let (o, status) = evaluate_row::<M>(v);
+            for (i, n) in nums.iter_mut().enumerate() {
+                *n = o.get(i);
+            }
+            out.row(&nums, &[status.as_str()])
+        })
+        .map_err(|e| match e {
+            rowcsv::Stop::Read(e) => LawCsvError::from_read(e, &cols),
+            rowcsv::Stop::Caller(e) => io(e),
+        })?;
+    out.finish().map_err(io)?;
     Ok(rows)
 }
