@@ -113,6 +113,16 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
         }
     }
     .map_err(|e| e.to_string())?;
+    let mut figs = figs;
+    let lim = &sc.controller.limits;
+    if !lim.states.is_empty() {
+        let bounds: Vec<(String, f64, f64)> =
+            lim.states.iter().map(|b| (res.layout.states[b.state].clone(), b.lo, b.hi)).collect();
+        figs.push(
+            crate::plot::write_limit_figure(dir, &sc.name, &res.layout, &res.samples, (lim.u_min, lim.u_max), &bounds)
+                .map_err(|e| e.to_string())?,
+        );
+    }
     say!("{}: {} samples -> {}", sc.name, res.samples.len(), dir.display());
     say!("  {}\n  {}", csv.display(), json_path.display());
     for f in figs {

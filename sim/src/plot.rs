@@ -690,6 +690,80 @@ pub fn write_figures_with(
     Ok(written)
 }
 
+/// `limits.png`: the command and each bounded state over the whole run with their bounds (dashed),
+/// so a reader sees that every sample respects them. `bounds` are (state name, lo, hi).
+pub fn write_limit_figure(
+    dir: &Path,
+    run_name: &str,
+    layout: &Layout,
+    samples: &[Sample],
+    u_range: (f64, f64),
+    bounds: &[(String, f64, f64)],
+) -> Result<PathBuf, PlotError> {
+    let opts = FigureOptions::default();
+    let samples: Vec<Sample> = samples.iter().filter(|s| s.t.is_finite()).cloned().collect();
+    let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
+        return Err(PlotError::NoData);
+    };
+    let full = (first.t, last.t.max(first.t + 1e-9));
+    ensure_font()?;
+    std::fs::create_dir_all(dir).map_err(|e| PlotError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
+    let mp = opts.max_points;
+    let s = samples.as_slice();
+    let bound_lines = |lo: f64, hi: f64| vec![(hi, "bound".to_string()), (lo, String::new())];
+    let mut panels = vec![Panel {
+        title: "Command".into(),
+        view: None,
+        y_label: "u (sent) and u_law".into(),
+        x_range: full,
+        y_range: None,
+        fit_from: None,
+        lines: vec![
+            Line {
+                label: "u_law".into(),
+                points: series(s, full, mp, |s| s.u_law),
+                color: ORANGE_,
+                width: 1,
+                dashed: false,
+            },
+            Line {
+                label: "u (sent)".into(),
+                points: series(s, full, mp, |s| s.u),
+                color: BLUE_,
+                width: 2,
+                dashed: false,
+            },
+        ],
+        hlines: bound_lines(u_range.0, u_range.1),
+        step: None,
+    }];
+    for (name, lo, hi) in bounds {
+        let Some(k) = layout.states.iter().position(|n| n == name) else { continue };
+        let (_, label) = doc_labels(name, layout.state_docs.get(k).map_or("", |d| d.as_str()));
+        panels.push(Panel {
+            title: format!("State {name} within [{}, {}]", short(*lo), short(*hi)),
+            view: None,
+            y_label: label,
+            x_range: full,
+            y_range: None,
+            fit_from: None,
+            lines: vec![Line {
+                label: name.clone(),
+                points: series(s, full, mp, |x| x.x.get(k).copied().unwrap_or(f64::NAN)),
+                color: GREEN_,
+                width: 2,
+                dashed: false,
+            }],
+            hlines: bound_lines(*lo, *hi),
+            step: None,
+        });
+    }
+    let path = dir.join("limits.png");
+    let n = panels.len();
+    figure(&path, &opts, &format!("{run_name}: command and bounded states with their limits"), (n, 1), &panels)?;
+    Ok(path)
+}
+
 /// A panel title and y label from a model name and its `///` doc in the model file:
 /// `wa = Dm/J, pressure to acceleration [rad/(s²·bar)]` gives the title `wa = Dm/J` (the doc up
 /// to its first comma or bracket) and the label `wa [rad/(s²·bar)]` (its last bracket).
