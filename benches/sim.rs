@@ -31,6 +31,21 @@ fn bench(c: &mut Criterion) {
         })
     });
 
+    // The same steps with the valve-limits scenario's spool and pressure bounds (projection with
+    // two state bounds: the numerical partials of the plant and the barrier on x3 included).
+    let bounded = Scenario::<Ehs>::load("valve-limits").expect("bundled scenario");
+    let mut sc_b = sc.clone();
+    sc_b.controller.limits = bounded.controller.limits.clone();
+    let base_b = sim::run::build_controller(&sc_b).expect("controller");
+    c.bench_function("control step with spool and pressure bounds (projection)", |b| {
+        let mut ctrl = base_b.clone();
+        let mut i = 0usize;
+        b.iter(|| {
+            i = (i + 1) % ys.len();
+            ctrl.step(black_box(&ys[i]), &refs[i]).u
+        })
+    });
+
     let mut plant = sim::plant::Plant::<Ehs, _>::new(&sc.plant, sc.x0, controller::plant_rhs::<Ehs>).expect("plant");
     c.bench_function("plant RK4 step", |b| {
         b.iter(|| {
