@@ -31,8 +31,13 @@ fn state() -> impl Strategy<Value = State> {
 }
 
 fn reference() -> impl Strategy<Value = Reference> {
-    (value(10.0), value(100.0), value(1e3), value(1e4), value(1e5))
-        .prop_map(|(r0, r1, r2, r3, r4)| Reference { r0, r1, r2, r3, r4 })
+    (value(10.0), value(100.0), value(1e3), value(1e4), value(1e5)).prop_map(|(r0, r1, r2, r3, r4)| Reference {
+        r0,
+        r1,
+        r2,
+        r3,
+        r4,
+    })
 }
 
 fn limits(bounded: bool) -> LimitConfig {

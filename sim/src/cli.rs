@@ -64,6 +64,24 @@ fn law(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
     }
 }
 
+/// Removes what an earlier run left in `dir` (its time series, report and figures: the files
+/// `ehs run` writes, nothing else), so a second run into the same folder never shows the first
+/// one's figures beside its own results.
+fn remove_previous_outputs(dir: &std::path::Path) -> Result<(), String> {
+    let Ok(entries) = std::fs::read_dir(dir) else { return Ok(()) };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        let ours = name == "timeseries.csv"
+            || name == "report.json"
+            || name == "limits.png"
+            || (name.starts_with("fig") && name.ends_with(".png"));
+        if ours && e.path().is_file() {
+            std::fs::remove_file(e.path()).map_err(|err| format!("{}: {err}", e.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
 /// Runs one scenario into `dir` and returns its report.
 fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::Report), String> {
     use crate::scenario::{ControllerMode, Scenario};
@@ -73,6 +91,7 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
         eprintln!("warning: {}: {w}", sc.name);
     }
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    remove_previous_outputs(dir)?;
     let label = sc.name.clone();
     let started = std::time::Instant::now();
     // A live percentage only on a terminal; logs (CI, redirects) get the final line alone.
