@@ -54,11 +54,9 @@ fn columns(layout: &Layout, res: &sim::run::RunResult) -> Vec<(String, Vec<u64>)
 
 #[test]
 fn paper_adaptive_run_is_bit_identical_for_the_reordered_model() {
-    // 2 s with the load step moved inside it, so the identifier's reset path runs too.
-    let text = "name = \"reorder\"\ndescription = \"paper-adaptive, 2 s, load step at 1 s\"\nduration = 2.0\n\
-                [load]\nkind = \"steps\"\npoints = [[1.0, 10.0]]\n";
-    let a = Scenario::<Ehs>::from_toml_str(text, "reorder.toml", None).expect("paper scenario");
-    let b = Scenario::<EhsReordered>::from_toml_str(text, "reorder.toml", None).expect("reordered scenario");
+    // The bundled paper-adaptive scenario as it is (20 s, load step at 12.24 s).
+    let a = Scenario::<Ehs>::load("paper-adaptive").expect("paper scenario");
+    let b = Scenario::<EhsReordered>::load("paper-adaptive").expect("reordered scenario");
     let ra = sim::run::run(&a, |_| {}).expect("paper run");
     let rb = sim::run::run(&b, |_| {}).expect("reordered run");
     assert_ne!(ra.layout.params, rb.layout.params, "the copy lists its parameters in another order");
