@@ -125,6 +125,8 @@ pub enum Node {
 pub enum ExprError {
     /// Constant folding produced NaN or ±∞ (e.g. `1/0`, `sqrt(-1)`).
     NonFiniteConstant(String),
+    /// Nested integer powers whose exponents multiply beyond ±2³¹ (`powi(powi(x, 65536), 65536)`).
+    ExponentOverflow { outer: i32, inner: i32 },
 }
 
 impl fmt::Display for ExprError {
@@ -132,6 +134,9 @@ impl fmt::Display for ExprError {
         match self {
             ExprError::NonFiniteConstant(what) => {
                 write!(f, "constant expression {what} is not a finite number")
+            }
+            ExprError::ExponentOverflow { outer, inner } => {
+                write!(f, "the exponents {inner} and {outer} multiply beyond the range of powi (±2147483647)")
             }
         }
     }
@@ -489,7 +494,15 @@ impl Arena {
         }
         match self.node(base).clone() {
             Node::Const(b) => self.num(f64::from_bits(b).powi(k)),
-            Node::Pow(b, j) => self.pow(b, j * k),
+            Node::Pow(b, j) => match j.checked_mul(k) {
+                Some(m) => self.pow(b, m),
+                None => {
+                    if self.error.is_none() {
+                        self.error = Some(ExprError::ExponentOverflow { outer: k, inner: j });
+                    }
+                    self.num(0.0)
+                }
+            },
             Node::Prod(fs) => {
                 let ps: Vec<Id> = fs.iter().map(|&f| self.pow(f, k)).collect();
                 self.mul(&ps)

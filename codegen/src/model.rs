@@ -322,6 +322,9 @@ impl Model {
                     format!("name `{name}`: the prefix `in_` is reserved for the generated functions' parameters"),
                 ));
             }
+            if name.starts_with("r#") {
+                return Err(err(id.span(), format!("`{name}` is a raw identifier: write a plain name")));
+            }
             if RESERVED.contains(&name.as_str()) {
                 return Err(err(
                     id.span(),
