@@ -49,6 +49,28 @@ pub struct Regression {
     /// others need no regressor), in state order, parameters in declaration order. States and
     /// input vary; known constants are parameters. No estimate is read.
     pub program: Program,
+    /// The regressors as one dense vector, block by block: for each equation of a block (state
+    /// order), `phi0_{state}` then `phi_{state}_{param}` for every parameter of the block
+    /// (declaration order), 0 where that parameter does not enter the equation. Each block thus
+    /// holds its equations × (1 + its parameters) values, and the layout follows from the
+    /// blocks alone. Names are unique.
+    pub fields: Vec<Field>,
+}
+
+/// One value of the dense regressor vector ([`Regression::fields`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Field {
+    /// `phi0_{state}` or `phi_{state}_{param}`.
+    pub name: String,
+    /// Index into [`Regression::blocks`].
+    pub block: usize,
+    /// Equation (state) index.
+    pub equation: usize,
+    /// Parameter index (into the model's `estimated`); `None` for φ_i0.
+    pub param: Option<usize>,
+    /// Index into the program's outputs; `None` when the parameter does not enter the
+    /// equation (the value is the constant 0).
+    pub output: Option<usize>,
 }
 
 /// Derives the regression form of the lowered model `low` (lowered into `ar` from `model`).
@@ -130,9 +152,49 @@ pub fn derive(ar: &mut Arena, model: &Model, low: &Lowered) -> Result<Regression
             ));
         }
     }
+    let fields = dense_fields(model, &equations, &blocks, &outputs);
+    // The dense names add pairs that do not enter: they may collide where the outputs did not.
+    for (k, f) in fields.iter().enumerate() {
+        if fields[..k].iter().any(|g| g.name == f.name) {
+            return Err(err(
+                f.equation,
+                format!("regressor name `{}` is given twice: rename a state or an estimated parameter", f.name),
+            ));
+        }
+    }
     let varying: Vec<Id> = low.states.iter().chain([&low.input]).copied().collect();
     let program = schedule::schedule_opts(ar, &outputs, &varying, schedule::Options::default());
-    Ok(Regression { equations, blocks, program })
+    Ok(Regression { equations, blocks, program, fields })
+}
+
+/// The dense layout of [`Regression::fields`]; `outputs` are the program's, by name.
+fn dense_fields(model: &Model, equations: &[Regressors], blocks: &[Block], outputs: &[(String, Id)]) -> Vec<Field> {
+    let output = |name: &str| outputs.iter().position(|o| o.0 == name);
+    let mut fields = Vec::new();
+    for (b, block) in blocks.iter().enumerate() {
+        for &i in &block.equations {
+            let state = &model.states[i].name;
+            fields.push(Field {
+                name: format!("phi0_{state}"),
+                block: b,
+                equation: i,
+                param: None,
+                output: output(&format!("phi_{state}_0")),
+            });
+            for &j in &block.params {
+                let param = &model.estimated[j].name;
+                let enters = equations[i].terms.iter().any(|t| t.0 == j);
+                fields.push(Field {
+                    name: format!("phi_{state}_{param}"),
+                    block: b,
+                    equation: i,
+                    param: Some(j),
+                    output: if enters { output(&format!("phi_{state}_{param}")) } else { None },
+                });
+            }
+        }
+    }
+    fields
 }
 
 /// Connected components of equations linked by shared parameters; sets each equation's block.
@@ -372,6 +434,75 @@ mod tests {
         assert_eq!(blocks, [Some(0), Some(0), Some(1), Some(0)]);
         let params: Vec<Vec<usize>> = r.equations.iter().map(|e| e.terms.iter().map(|t| t.0).collect()).collect();
         assert_eq!(params, [vec![0], vec![0, 1], vec![2], vec![1]]);
+    }
+
+    /// The dense layout: block by block, φ0 first, every parameter of the block for every one
+    /// of its equations (0, no output, where the parameter does not enter).
+    #[test]
+    fn dense_fields_follow_the_blocks() {
+        let names = |r: &Regression| -> Vec<(String, usize, bool)> {
+            r.fields.iter().map(|f| (f.name.clone(), f.block, f.output.is_some())).collect()
+        };
+        let own = |v: &[(&str, usize, bool)]| -> Vec<(String, usize, bool)> {
+            v.iter().map(|&(n, b, o)| (n.to_string(), b, o)).collect()
+        };
+        let (_, _, r) = regression_of("ehs.model", &ehs_src()).unwrap();
+        assert_eq!(
+            names(&r),
+            own(&[
+                ("phi0_x2", 0, true),
+                ("phi_x2_wa", 0, true),
+                ("phi_x2_wb", 0, true),
+                ("phi_x2_wc", 0, true),
+                ("phi0_x3", 1, true),
+                ("phi_x3_pa", 1, true),
+                ("phi_x3_pb", 1, true),
+                ("phi_x3_pc", 1, true),
+            ])
+        );
+        for f in &r.fields {
+            let want = match f.param {
+                Some(j) => {
+                    format!("phi_{}_{}", ["x1", "x2", "x3", "x4"][f.equation], ["wa", "wb", "wc", "pa", "pb", "pc"][j])
+                }
+                None => format!("phi_{}_0", ["x1", "x2", "x3", "x4"][f.equation]),
+            };
+            assert_eq!(r.program.outputs[f.output.unwrap()].0, want);
+        }
+        let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/coupled_blocks.model"))
+            .unwrap();
+        let (_, _, r) = regression_of("coupled_blocks.model", &src).unwrap();
+        // Block {x1, x2, x4; p, q} before {x3; s}; p does not enter ẋ4, q not ẋ1.
+        assert_eq!(
+            names(&r),
+            own(&[
+                ("phi0_x1", 0, true),
+                ("phi_x1_p", 0, true),
+                ("phi_x1_q", 0, false),
+                ("phi0_x2", 0, true),
+                ("phi_x2_p", 0, true),
+                ("phi_x2_q", 0, true),
+                ("phi0_x4", 0, true),
+                ("phi_x4_p", 0, false),
+                ("phi_x4_q", 0, true),
+                ("phi0_x3", 1, true),
+                ("phi_x3_s", 1, true),
+            ])
+        );
+    }
+
+    /// A name only the dense layout forms (a parameter that does not enter that equation) is
+    /// checked as well: `phi_a_b_c` from (a_b, c), where c enters, and (a, b_c), where b_c does
+    /// not.
+    #[test]
+    fn colliding_dense_names_are_rejected() {
+        let src = "states a_b, a;\ninput u;\nestimated c, b_c;\nknown;\ngains g1, g2;\n\
+                   dot a_b = a + c * a_b + b_c * a_b;\ndot a = c * a + u;\n";
+        let Err(err) = regression_of("names.model", src) else { panic!("accepted") };
+        assert_eq!(
+            err.to_string(),
+            "names.model:7:5: regressor name `phi_a_b_c` is given twice: rename a state or an estimated parameter"
+        );
     }
 
     /// Both ways the symbolic zero test would be wrong: ∂φ/∂wa of sqrt(wa²)·x3 simplifies to
