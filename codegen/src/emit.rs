@@ -3,7 +3,8 @@
 //! `sin`, `cos`, `tanh`, `abs`, `copysign` appear (tanh and sech² are emitted through one `exp`); no allocation, no panics, no loops.
 
 use crate::expr::Func;
-use crate::model::Model;
+use crate::model::{Decl, Model};
+use crate::regression::Regression;
 use crate::schedule::{Op, Operand, Program};
 use proc_macro2::{Ident, Literal, Span, TokenStream};
 use quote::{format_ident, quote};
@@ -154,6 +155,10 @@ pub struct Interface {
     pub math: Math,
 }
 
+/// The types every generated file defines (besides the model's own).
+pub const GENERATED_TYPES: &[&str] =
+    &["State", "Params", "Known", "Gains", "Reference", "LawOutput", "Regressors", "Block", "Jacobian", "Lyapunov"];
+
 /// `second_order` → `SecondOrder`.
 pub fn camel_case(stem: &str) -> String {
     let mut out = String::new();
@@ -206,8 +211,11 @@ impl VecType {
         let names = &self.names;
         let docs = &self.docs;
         let idx: Vec<usize> = (0..n).collect();
+        // Without fields, `set`'s value, `from_fn`'s closure and `from_array`'s array go unread.
+        let allow_empty = (n == 0).then(|| quote!(#[allow(unused_variables, unused_mut)]));
         let imp = traits.map(|t| {
             quote! {
+                #allow_empty
                 impl #t::Vector for #ty {
                     const N: usize = #n;
                     const NAMES: &'static [&'static str] = &#ty::NAMES;
@@ -235,6 +243,7 @@ impl VecType {
                 #(#[doc = #field_docs] pub #fields: f64,)*
             }
             #[allow(non_snake_case)]
+            #allow_empty
             impl #ty {
                 /// Number of fields.
                 pub const N: usize = #n;
@@ -258,16 +267,46 @@ impl VecType {
     }
 }
 
-/// The whole generated file for a model: named types, `law` and `plant`, and (with
-/// `Interface::traits`) the `Vector` and `Model` implementations.
-pub fn emit(
-    model: &Model,
-    source_label: &str,
-    symbols: &[String],
-    law: &Program,
-    plant: &Program,
-    iface: &Interface,
-) -> String {
+/// The scheduled programs of one model, as [`emit`] prints them.
+pub struct Programs<'a> {
+    /// Outputs `alpha1.., e1.., d, u, d0` ([`crate::program_outputs`]).
+    pub law: &'a Program,
+    /// Outputs `f1..fn`.
+    pub plant: &'a Program,
+    /// The regression form, or the one-line error (`file:line:col: …`) that says why the
+    /// model is not linear in its estimates.
+    pub regression: Result<&'a Regression, String>,
+    /// Outputs `dfdx_{i}_{j}`, `dfdu_{i}` ([`crate::linearise`]).
+    pub jacobian: &'a Program,
+    /// Outputs `v`, `v_dot` ([`crate::lyapunov`]).
+    pub monitor: &'a Program,
+}
+
+/// A value in a struct or array literal: an operand, a negative literal without parentheses.
+fn value(n: &Names, prog: &Program, o: &Operand) -> TokenStream {
+    match *o {
+        Operand::Const(c) if c < 0.0 => {
+            let l = Literal::f64_unsuffixed(c.abs());
+            quote!(-#l)
+        }
+        _ => operand(n, prog, o),
+    }
+}
+
+/// `// name: ops …, divisions …, sqrt …, transcendental …; critical path ≈ … cycles`
+fn stats_line(name: &str, prog: &Program) -> String {
+    let s = prog.stats();
+    format!(
+        "// {name}: ops {}, divisions {}, sqrt {}, transcendental {}; critical path ≈ {} cycles\n",
+        s.ops, s.divisions, s.sqrt, s.transcendental, s.critical_path
+    )
+}
+
+/// The whole generated file for a model: named types, `law`, `plant`, `regressors` (or
+/// `REGRESSION_ERROR`), `jacobian` and `lyapunov`, and (with `Interface::traits`) the
+/// `Vector`, `LawValues`, `JacobianValues` and `Model` implementations.
+pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Programs, iface: &Interface) -> String {
+    let (law, plant) = (programs.law, programs.plant);
     let math = iface.math;
     let n = Names::new(symbols);
     let order = model.order();
@@ -370,6 +409,36 @@ pub fn emit(
         .unwrap_or_else(|| iface.type_name.clone());
     let doc_ty =
         format!(" The model `{model_name}` (`{source_label}`) as a type: generic code takes it as `M: Model`.");
+    let derived = derived_items(&n, model, source_label, programs, iface, traits.as_ref(), &types);
+    let derived_impls = traits.as_ref().map(|t| {
+        // Not linear in its estimates: no regressors function, the empty struct.
+        let regressors = match programs.regression {
+            Ok(_) => quote!(
+                fn regressors(x: State, k: Known, u: f64) -> Regressors {
+                    regressors(x, k, u)
+                }
+            ),
+            Err(_) => quote!(
+                fn regressors(_x: State, _k: Known, _u: f64) -> Regressors {
+                    Regressors {}
+                }
+            ),
+        };
+        quote! {
+            type Regressors = Regressors;
+            type Jacobian = Jacobian;
+            const BLOCKS: &'static [#t::RegressionBlock] = BLOCKS;
+            const REGRESSION_ERROR: Option<&'static str> = REGRESSION_ERROR;
+            #[inline]
+            #regressors
+            #[inline]
+            fn jacobian(x: State, th: Params, k: Known, u: f64) -> Jacobian { jacobian(x, th, k, u) }
+            #[inline]
+            fn lyapunov(x: State, th: Params, k: Known, g: Gains, r: Reference, u: f64) -> Lyapunov {
+                lyapunov(x, th, k, g, r, u)
+            }
+        }
+    });
     let trait_impls = traits.as_ref().map(|t| {
         quote! {
             impl #t::Vector for LawOutput {
@@ -426,6 +495,7 @@ pub fn emit(
                 fn law(x: State, th: Params, k: Known, g: Gains, r: Reference) -> LawOutput { law(x, th, k, g, r) }
                 #[inline]
                 fn plant(x: State, th: Params, k: Known, u: f64) -> State { plant(x, th, k, u) }
+                #derived_impls
             }
         }
     });
@@ -487,6 +557,8 @@ pub fn emit(
             State { #(#state_fields: #f),* }
         }
 
+        #derived
+
         #trait_impls
     };
     let file: syn::File = match syn::parse2(tokens) {
@@ -495,17 +567,273 @@ pub fn emit(
         // generator bug, reported in the output so the build error points at it.
         Err(e) => return format!("compile_error!({:?});\n", format!("codegen produced unparsable code: {e}")),
     };
-    let stats = law.stats();
+    let regressors = match &programs.regression {
+        Ok(r) => stats_line("regressors", &r.program),
+        Err(_) => "// regressors: none, the model is not linear in its estimates (REGRESSION_ERROR)\n".to_string(),
+    };
     format!(
         "// @generated by codegen from {source_label}. Do not edit: edit the model file and rebuild.\n\
-         // law: ops {}, divisions {}, sqrt {}, transcendental {}; critical path ≈ {} cycles\n\n{}",
-        stats.ops,
-        stats.divisions,
-        stats.sqrt,
-        stats.transcendental,
-        stats.critical_path,
+         {}{regressors}{}{}\n{}",
+        stats_line("law", law),
+        stats_line("jacobian", programs.jacobian),
+        stats_line("lyapunov", programs.monitor),
         prettyplease::unparse(&file)
     )
+}
+
+/// The items derived beyond the law: `Regressors`, `Block`, `BLOCKS`, `REGRESSION_ERROR`,
+/// `regressors`, `Jacobian`, `jacobian`, `Lyapunov`, `lyapunov` (and, with traits, the
+/// `Vector` impl of `Regressors` and the `JacobianValues` impl of `Jacobian`). `types` are
+/// State, Params, Known, Gains, Reference.
+fn derived_items(
+    n: &Names,
+    model: &Model,
+    source_label: &str,
+    programs: &Programs,
+    iface: &Interface,
+    traits: Option<&TokenStream>,
+    types: &[VecType],
+) -> TokenStream {
+    let math = iface.math;
+    let order = model.order();
+    let input_name = &model.input.name;
+    let input = Ident::new(input_name, Span::call_site());
+    let destructure = |t: &VecType, param: &str| {
+        let ty = &t.ty;
+        let f = t.fields();
+        let param = Ident::new(param, Span::call_site());
+        quote!(let #ty { #(#f),* } = #param;)
+    };
+    let d_x = destructure(&types[0], "in_x");
+    let d_th = destructure(&types[1], "in_theta");
+    let d_k = destructure(&types[2], "in_known");
+    let d_g = destructure(&types[3], "in_rho");
+    let d_r = destructure(&types[4], "in_r");
+    let out = |name: &str, prog: &Program| -> TokenStream {
+        prog.outputs.iter().find(|(k, _)| k == name).map(|(_, o)| value(n, prog, o)).unwrap_or_else(|| quote!(f64::NAN))
+    };
+    let state = |i: usize| model.states[i].name.as_str();
+    let param = |j: usize| model.estimated[j].name.as_str();
+
+    // Regression.
+    let (reg_decls, reg_doc) = match &programs.regression {
+        Ok(r) => (
+            r.fields
+                .iter()
+                .map(|f| Decl {
+                    name: f.name.clone(),
+                    loc: Default::default(),
+                    doc: match (f.param, f.output) {
+                        (None, _) => {
+                            format!("φ0 of `dot {}`: its right-hand side with every estimate at 0", state(f.equation))
+                        }
+                        (Some(j), Some(_)) => {
+                            format!("φ of `{}` in `dot {}` (∂f/∂{})", param(j), state(f.equation), param(j))
+                        }
+                        (Some(j), None) => format!(
+                            "φ of `{}` in `dot {}`: always 0, `{}` enters only other equations of the block",
+                            param(j),
+                            state(f.equation),
+                            param(j)
+                        ),
+                    },
+                })
+                .collect::<Vec<Decl>>(),
+            format!(
+                " Regressors of `{source_label}`: each equation of a block is dx_i/dt = φ0_i + Σ θ_j·φ_ij, \
+                 θ_j over the block's parameters. Block by block ([`BLOCKS`]), state by state: `phi0_<state>`, \
+                 then `phi_<state>_<param>` for each parameter of the block (0 where it does not enter the \
+                 equation). Equations in no block carry no estimate and have no regressor."
+            ),
+        ),
+        Err(_) => {
+            (Vec::new(), format!(" Empty: `{source_label}` is not linear in its estimates (see [`REGRESSION_ERROR`])."))
+        }
+    };
+    let reg_type = VecType::new("Regressors", reg_doc, &reg_decls).tokens(traits);
+    let blocks: Vec<TokenStream> = match &programs.regression {
+        Ok(r) => r
+            .blocks
+            .iter()
+            .map(|b| {
+                let states: Vec<&str> = b.equations.iter().map(|&i| state(i)).collect();
+                let params: Vec<&str> = b.params.iter().map(|&j| param(j)).collect();
+                quote!(Block { states: &[#(#states),*], params: &[#(#params),*] })
+            })
+            .collect(),
+        Err(_) => Vec::new(),
+    };
+    let regression_error = match &programs.regression {
+        Ok(_) => quote!(None),
+        Err(e) => quote!(Some(#e)),
+    };
+    let regressors_fn = programs.regression.as_ref().ok().map(|r| {
+        let prog = &r.program;
+        let body = body(n, prog, math);
+        let fields: Vec<Ident> = r.fields.iter().map(|f| Ident::new(&f.name, Span::call_site())).collect();
+        let vals: Vec<TokenStream> = r
+            .fields
+            .iter()
+            .map(|f| match f.output {
+                Some(k) => value(n, prog, &prog.outputs[k].1),
+                None => quote!(0.0),
+            })
+            .collect();
+        let doc = format!(
+            " The regressors of `{source_label}` at (x, known, {input_name}): no estimate is read, so \
+             dx/dt = φ0 + Σ θ·φ holds for any θ."
+        );
+        quote! {
+            #[doc = #doc]
+            #[inline]
+            #[allow(non_snake_case, unused_variables, clippy::all)]
+            pub fn regressors(in_x: State, in_known: Known, in_u: f64) -> Regressors {
+                #d_x
+                #d_k
+                let #input = in_u;
+                #body
+                Regressors { #(#fields: #vals),* }
+            }
+        }
+    });
+    let (block_ty, lyapunov_ty) = match traits {
+        Some(t) => (
+            quote! {
+                /// Equations coupled by shared parameters: one least-squares estimator for all of them.
+                pub type Block = #t::RegressionBlock;
+            },
+            quote! {
+                /// V = Σ eᵢ²/(2ρᵢ) and its derivative V̇ predicted along the model.
+                pub type Lyapunov = #t::Lyapunov;
+            },
+        ),
+        None => (
+            quote! {
+                /// Equations coupled by shared parameters: one least-squares estimator for all of them.
+                #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+                pub struct Block {
+                    /// The states whose equations the block holds, in chain order.
+                    pub states: &'static [&'static str],
+                    /// The estimated parameters that enter them, in declaration order.
+                    pub params: &'static [&'static str],
+                }
+            },
+            quote! {
+                /// V = Σ eᵢ²/(2ρᵢ) and its derivative V̇ predicted along the model.
+                #[derive(Clone, Copy, Debug, Default, PartialEq)]
+                pub struct Lyapunov {
+                    /// V = Σ eᵢ²/(2ρᵢ).
+                    pub v: f64,
+                    /// dV/dt along the model at the given input, the estimates held constant.
+                    pub v_dot: f64,
+                }
+            },
+        ),
+    };
+    let doc_blocks = format!(
+        " The regression blocks of `{source_label}`, ordered by their first state: [`Regressors`] holds \
+         them in this order."
+    );
+    let doc_error = match &programs.regression {
+        Ok(_) => format!(" `None`: `{source_label}` is linear in its estimates (see [`regressors`])."),
+        Err(_) => format!(
+            " Why `{source_label}` has no regressors: it is not linear in an estimate. The law and the plant \
+             do not need them; an identifier must refuse the model with this message."
+        ),
+    };
+
+    // Jacobian.
+    let jac = programs.jacobian;
+    let jac_body = body(n, jac, math);
+    let rows: Vec<TokenStream> = (1..=order)
+        .map(|i| {
+            let row: Vec<TokenStream> = (1..=order).map(|j| out(&format!("dfdx_{i}_{j}"), jac)).collect();
+            quote!([#(#row),*])
+        })
+        .collect();
+    let dfdu: Vec<TokenStream> = (1..=order).map(|i| out(&format!("dfdu_{i}"), jac)).collect();
+    let doc_jac = format!(
+        " The Jacobians of `{source_label}`'s right-hand side f(x, θ, {input_name}), states in chain order \
+         ([`State::NAMES`])."
+    );
+    let doc_dfdu = format!(" `dfdu[i]` = ∂f_i/∂{input_name} (0 but for the last equation).");
+    let doc_jac_fn = format!(" ∂f/∂x and ∂f/∂{input_name} of [`plant`] at (x, θ, known, {input_name}).");
+    let jac_impl = traits.map(|t| {
+        quote! {
+            impl #t::JacobianValues for Jacobian {
+                #[inline]
+                fn dfdx(&self, i: usize, j: usize) -> f64 {
+                    match self.dfdx.get(i) { Some(row) => match row.get(j) { Some(v) => *v, None => f64::NAN }, None => f64::NAN }
+                }
+                #[inline]
+                fn dfdu(&self, i: usize) -> f64 { match self.dfdu.get(i) { Some(v) => *v, None => f64::NAN } }
+            }
+        }
+    });
+
+    // Lyapunov monitor.
+    let mon = programs.monitor;
+    let mon_body = body(n, mon, math);
+    let (v, v_dot) = (out("v", mon), out("v_dot", mon));
+    let doc_mon = format!(
+        " The Lyapunov monitor of `{source_label}`: V = Σ eᵢ²/(2ρᵢ) of the law's errors, and V̇ = Σ ∂V/∂xᵢ·fᵢ(x, θ, \
+         {input_name}) + Σ ∂V/∂r_k·r_(k+1), the derivative the model predicts at the input `{input_name}` with \
+         the estimates θ held constant. At the law's {input_name} and with exact estimates V̇ = −Σ eᵢ²; at any \
+         other it differs by (eₙ/ρₙ)·D·({input_name} − law's {input_name})."
+    );
+
+    quote! {
+        #reg_type
+
+        #block_ty
+
+        #[doc = #doc_blocks]
+        pub const BLOCKS: &[Block] = &[#(#blocks),*];
+
+        #[doc = #doc_error]
+        pub const REGRESSION_ERROR: Option<&str> = #regression_error;
+
+        #regressors_fn
+
+        #[doc = #doc_jac]
+        #[derive(Clone, Copy, Debug, Default, PartialEq)]
+        pub struct Jacobian {
+            /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).
+            pub dfdx: [[f64; #order]; #order],
+            #[doc = #doc_dfdu]
+            pub dfdu: [f64; #order],
+        }
+
+        #jac_impl
+
+        #[doc = #doc_jac_fn]
+        #[inline]
+        #[allow(non_snake_case, unused_variables, clippy::all)]
+        pub fn jacobian(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> Jacobian {
+            #d_x
+            #d_th
+            #d_k
+            let #input = in_u;
+            #jac_body
+            Jacobian { dfdx: [#(#rows),*], dfdu: [#(#dfdu),*] }
+        }
+
+        #lyapunov_ty
+
+        #[doc = #doc_mon]
+        #[inline]
+        #[allow(non_snake_case, unused_variables, clippy::all)]
+        pub fn lyapunov(in_x: State, in_theta: Params, in_known: Known, in_rho: Gains, in_r: Reference, in_u: f64) -> Lyapunov {
+            #d_x
+            #d_th
+            #d_k
+            #d_g
+            #d_r
+            let #input = in_u;
+            #mon_body
+            Lyapunov { v: #v, v_dot: #v_dot }
+        }
+    }
 }
 
 /// Function names usable in model files, for documentation and error messages.

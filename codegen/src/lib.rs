@@ -14,7 +14,7 @@ pub mod expand;
 pub mod expr;
 pub mod model;
 pub mod schedule;
-// Derived from the model beyond the law; not emitted yet.
+// Derived from the model beyond the law, emitted beside it.
 pub mod linearise;
 pub mod lyapunov;
 pub mod regression;
@@ -59,7 +59,7 @@ impl From<ModelError> for Error {
     }
 }
 
-/// A derived model: the arena, the parsed model and its law, plus both scheduled programs.
+/// A derived model: the arena, the parsed model and its law, plus every scheduled program.
 pub struct Derived {
     pub arena: Arena,
     pub model: Model,
@@ -68,6 +68,14 @@ pub struct Derived {
     pub law_program: Program,
     /// Outputs `f1..fn`.
     pub plant_program: Program,
+    /// f = φ0 + Σ θ·φ and its blocks, or why the model is not linear in its estimates (the
+    /// law and the plant do not need it: such a model still generates, with the error as
+    /// `REGRESSION_ERROR` in place of the regressors).
+    pub regression: Result<regression::Regression, ModelError>,
+    /// ∂f/∂x and ∂f/∂u.
+    pub jacobian: linearise::Jacobian,
+    /// V and V̇ along the model at a given input.
+    pub monitor: lyapunov::Monitor,
 }
 
 impl Derived {
@@ -107,7 +115,21 @@ impl Derived {
         let plant_outputs: Vec<(String, Id)> =
             law.lowered.rhs.iter().enumerate().map(|(i, &f)| (format!("f{}", i + 1), f)).collect();
         let plant_program = schedule::schedule_opts(&mut arena, &plant_outputs, &varying, opts);
-        Ok(Derived { arena, model, law, law_program, plant_program })
+        // After the law's and the plant's programs, which they thus cannot change.
+        let regression = regression::derive(&mut arena, &model, &law.lowered);
+        // The regression reports its own folding errors; one left by a rejected model is moot.
+        let _ = arena.take_error();
+        let jacobian = linearise::derive(&mut arena, &law.lowered);
+        let monitor = lyapunov::derive(&mut arena, &law);
+        // A constant that folds to ±∞ or NaN in a derivative could not be emitted.
+        if let Some(e) = arena.take_error() {
+            return Err(ModelError {
+                file: model.file.clone(),
+                loc: Loc::default(),
+                message: format!("deriving the Jacobians and the Lyapunov monitor: {e}"),
+            });
+        }
+        Ok(Derived { arena, model, law, law_program, plant_program, regression, jacobian, monitor })
     }
 
     /// The generated Rust source (std math, traits at `crate::model`, type named after the file).
@@ -123,17 +145,27 @@ impl Derived {
 
     /// The generated Rust source for an explicit [`emit::Interface`].
     pub fn code_for(&self, label: &str, iface: &emit::Interface) -> String {
-        emit::emit(&self.model, label, self.arena.symbols(), &self.law_program, &self.plant_program, iface)
+        let programs = emit::Programs {
+            law: &self.law_program,
+            plant: &self.plant_program,
+            regression: self.regression.as_ref().map_err(|e| e.to_string()),
+            jacobian: &self.jacobian.program,
+            monitor: &self.monitor.program,
+        };
+        emit::emit(&self.model, label, self.arena.symbols(), &programs, iface)
     }
 }
 
 /// Where generated code finds the `Vector`, `LawValues` and `Model` traits unless configured.
 pub const DEFAULT_TRAITS: &str = "crate::model";
 
-/// The model type's name from a model path: `models/second_order.model` → `SecondOrder`.
+/// The model type's name from a model path: `models/second_order.model` → `SecondOrder`. A
+/// name the generated file already gives a type gets `Model` appended (`jacobian.model` →
+/// `JacobianModel`, not a second `Jacobian`).
 pub fn type_name_of(label: &str) -> String {
     let stem = Path::new(label).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    emit::camel_case(&stem)
+    let name = emit::camel_case(&stem);
+    if emit::GENERATED_TYPES.contains(&name.as_str()) { name + "Model" } else { name }
 }
 
 /// Programs compare by estimated cycles, then by operations.

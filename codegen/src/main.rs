@@ -28,7 +28,8 @@ enum Cmd {
         #[arg(long)]
         output: Option<PathBuf>,
     },
-    /// Operation counts of the emitted law: ops, divisions, sqrt, transcendental.
+    /// Operation counts of the emitted law (ops, divisions, sqrt, transcendental, critical
+    /// path), then one line each for the regressors, the Jacobians and the Lyapunov monitor.
     Stats { model: PathBuf },
 }
 
@@ -106,9 +107,26 @@ fn main() -> ExitCode {
                 codegen::backstep::Sweep::Forward => "forward",
                 codegen::backstep::Sweep::LateByPartials => "late-by-partials",
             };
+            let line = |name: &str, p: &codegen::Program| {
+                let s = p.stats();
+                format!(
+                    "{name}: ops {}, divisions {}, sqrt {}, transcendental {}, critical-path {}\n",
+                    s.ops, s.divisions, s.sqrt, s.transcendental, s.critical_path
+                )
+            };
+            let regressors = match &d.regression {
+                Ok(r) => line("regressors", &r.program),
+                Err(e) => format!("regressors: none, not linear in the estimates: {e}\n"),
+            };
             stdout(&format!(
-                "ops: {}\ndivisions: {}\nsqrt: {}\ntranscendental: {}\ncritical-path: {} (estimated cycles, codegen::schedule::latency)\nsweep: {sweep}\n",
-                s.ops, s.divisions, s.sqrt, s.transcendental, s.critical_path
+                "ops: {}\ndivisions: {}\nsqrt: {}\ntranscendental: {}\ncritical-path: {} (estimated cycles, codegen::schedule::latency)\nsweep: {sweep}\n{regressors}{}{}",
+                s.ops,
+                s.divisions,
+                s.sqrt,
+                s.transcendental,
+                s.critical_path,
+                line("jacobian", &d.jacobian.program),
+                line("lyapunov", &d.monitor.program)
             ))
         }),
         Cmd::Eval { model, input, output } => load(model).and_then(|d| eval(&d, input, output.as_ref())),

@@ -47,5 +47,5 @@ pub mod models {
 }
 
 pub use law::{Evaluation, LawStatus, evaluate, plant_rhs};
-pub use model::{LawValues, Model, Vector};
+pub use model::{JacobianValues, LawValues, Model, Vector};
 pub use models::ehs::{Ehs, Gains, Known, LawOutput, Params, Reference, State};

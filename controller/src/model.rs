@@ -6,6 +6,11 @@
 //! [`Vector`] (its fields as a positional vector *inside* generic code, with the model's names).
 //! Nothing outside generated code relies on a position: consumers look names up with
 //! [`Vector::index_of`] once and keep the index.
+//!
+//! Beside the law and the plant, every model carries what codegen derives from its equations:
+//! the regression form f_i = φ_i0 + Σ θ_j·φ_ij with its blocks ([`Model::regressors`],
+//! [`Model::BLOCKS`], [`Model::REGRESSION_ERROR`]), the Jacobians ∂f/∂x, ∂f/∂u
+//! ([`Model::jacobian`]) and the Lyapunov monitor V, V̇ ([`Model::lyapunov`]).
 
 use core::fmt::Debug;
 
@@ -63,7 +68,48 @@ pub trait LawValues: Vector {
     fn e(&self, i: usize) -> f64;
 }
 
-/// A model generated from a model file: its named types and its two functions.
+/// Equations coupled by shared parameters: one least-squares estimator for all of them. The
+/// generated `BLOCKS` constant lists them; a generated file names this type `Block`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RegressionBlock {
+    /// The states whose equations the block holds, in chain order.
+    pub states: &'static [&'static str],
+    /// The estimated parameters that enter them, in declaration order.
+    pub params: &'static [&'static str],
+}
+
+impl RegressionBlock {
+    /// Number of regressor values of the block: per state, φ0 and one φ per parameter.
+    pub const fn len(&self) -> usize {
+        self.states.len() * (1 + self.params.len())
+    }
+
+    /// The block has no equation.
+    pub const fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+}
+
+/// The Lyapunov monitor's values: V = Σ eᵢ²/(2ρᵢ) and its derivative predicted along the model.
+/// A generated file names this type `Lyapunov`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Lyapunov {
+    /// V = Σ eᵢ²/(2ρᵢ).
+    pub v: f64,
+    /// dV/dt along the model at the given input, the estimates held constant.
+    pub v_dot: f64,
+}
+
+/// What a generated `jacobian` returns: ∂f/∂x (n×n) and ∂f/∂u (n), states in chain order.
+pub trait JacobianValues: Copy + Default + PartialEq + Debug + Send + Sync + 'static {
+    /// ∂f_(i+1)/∂x_(j+1) (0-based; NaN when i or j ≥ n).
+    fn dfdx(&self, i: usize, j: usize) -> f64;
+    /// ∂f_(i+1)/∂u (0-based; NaN when i ≥ n).
+    fn dfdu(&self, i: usize) -> f64;
+}
+
+/// A model generated from a model file: its named types, its law and plant, and what codegen
+/// derives beside them (regressors, Jacobians, Lyapunov monitor).
 pub trait Model: Copy + Default + Debug + Send + Sync + 'static {
     /// The model file's stem (`ehs`).
     const NAME: &'static str;
@@ -83,4 +129,58 @@ pub trait Model: Copy + Default + Debug + Send + Sync + 'static {
     fn law(x: Self::State, th: Self::Params, k: Self::Known, g: Self::Gains, r: Self::Reference) -> Self::Output;
     /// The plant's right-hand side dx/dt = f(x, θ, u).
     fn plant(x: Self::State, th: Self::Params, k: Self::Known, u: f64) -> Self::State;
+
+    /// The regressors, one named `f64` per value (`phi0_<state>`, `phi_<state>_<param>`), laid
+    /// out block by block in [`Self::BLOCKS`] order: for each state of a block, φ0 then one φ
+    /// per parameter of the block (0 where the parameter does not enter that equation). Block
+    /// `b` thus starts at the sum of [`RegressionBlock::len`] over the blocks before it. Empty
+    /// (`N = 0`) when the model is not linear in its estimates ([`Self::REGRESSION_ERROR`]).
+    type Regressors: Vector;
+    /// What [`Self::jacobian`] returns.
+    type Jacobian: JacobianValues;
+    /// The regression blocks, ordered by their first state; empty when the model is not linear
+    /// in its estimates (or has none).
+    const BLOCKS: &'static [RegressionBlock];
+    /// `None` when the model is linear in its estimates; otherwise why not (`file:line:col:
+    /// equation for `x` is not linear in the estimated parameter `p` …`): the law and the plant
+    /// do not need the regression, an identifier must refuse the model with this message.
+    const REGRESSION_ERROR: Option<&'static str>;
+    /// The regressors at (x, known, u): f_i(x, θ, u) = φ_i0 + Σ_j θ_j·φ_ij for every θ, for the
+    /// equations of every block (the others carry no estimate). Reads no estimate.
+    fn regressors(x: Self::State, k: Self::Known, u: f64) -> Self::Regressors;
+    /// ∂f/∂x and ∂f/∂u at (x, θ, known, u).
+    fn jacobian(x: Self::State, th: Self::Params, k: Self::Known, u: f64) -> Self::Jacobian;
+    /// V = Σ eᵢ²/(2ρᵢ) of the law's errors and V̇ predicted along the model at the input `u`,
+    /// the estimates `th` held constant. At the law's u and with exact estimates V̇ = −Σ eᵢ².
+    fn lyapunov(
+        x: Self::State,
+        th: Self::Params,
+        k: Self::Known,
+        g: Self::Gains,
+        r: Self::Reference,
+        u: f64,
+    ) -> Lyapunov;
+
+    /// [`Self::regressors`] into `out` in [`Vector::NAMES`] order of [`Self::Regressors`]
+    /// (length `Self::Regressors::N`; a shorter slice takes the first values, a longer one
+    /// keeps the rest).
+    fn regressors_into(x: Self::State, k: Self::Known, u: f64, out: &mut [f64]) {
+        let phi = Self::regressors(x, k, u);
+        for (i, o) in out.iter_mut().enumerate().take(<Self::Regressors as Vector>::N) {
+            *o = phi.get(i);
+        }
+    }
+
+    /// [`Self::jacobian`] into row-major `dfdx` (n·n: `dfdx[i·n + j]` = ∂f_i/∂x_j) and `dfdu`
+    /// (n); shorter slices take the first values.
+    fn jacobian_into(x: Self::State, th: Self::Params, k: Self::Known, u: f64, dfdx: &mut [f64], dfdu: &mut [f64]) {
+        let n = Self::ORDER;
+        let jac = Self::jacobian(x, th, k, u);
+        for (ij, o) in dfdx.iter_mut().enumerate().take(n * n) {
+            *o = jac.dfdx(ij / n, ij % n);
+        }
+        for (i, o) in dfdu.iter_mut().enumerate().take(n) {
+            *o = jac.dfdu(i);
+        }
+    }
 }

@@ -15,3 +15,5 @@ mod generated {
 }
 
 pub use generated::{Ehs, Gains, INPUT, Known, LawOutput, Params, Reference, State, law, plant};
+// What codegen derives beside the law: regressors with their blocks, Jacobians, Lyapunov monitor.
+pub use generated::{BLOCKS, Block, Jacobian, Lyapunov, REGRESSION_ERROR, Regressors, jacobian, lyapunov, regressors};
