@@ -8,6 +8,7 @@ fn main() {
         "tests/fixtures/ehs_reordered.model",
         "tests/fixtures/second_order_plus.model",
         "tests/fixtures/ehs_coulomb.model",
+        "tests/fixtures/ehs_wa_squared.model",
     ];
     if let Err(e) = codegen::Config::new().models(models).compile() {
         eprintln!("error: {e}");

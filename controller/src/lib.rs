@@ -44,6 +44,13 @@ pub mod models {
     pub mod ehs_coulomb {
         include!(concat!(env!("OUT_DIR"), "/ehs_coulomb.rs"));
     }
+    /// Test fixture: the paper model with the pressure gain written `wa * wa`, not linear in
+    /// `wa`: law and plant, but `REGRESSION_ERROR` instead of regressors
+    /// (`tests/fixtures/ehs_wa_squared.model`).
+    #[doc(hidden)]
+    pub mod ehs_wa_squared {
+        include!(concat!(env!("OUT_DIR"), "/ehs_wa_squared.rs"));
+    }
 }
 
 pub use law::{Evaluation, LawStatus, evaluate, plant_rhs};
