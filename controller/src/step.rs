@@ -20,13 +20,13 @@
 //! lo ≤ x_(n−1) + ẋ_(n−1)⁺/k ≤ hi, with ẋ_(n−1)⁺ = f_(n−1) + ∂f_(n−1)/∂x_n·(x_n⁺ − x_n): the state may
 //! approach its bound at most with rate k·(distance left), so it slows down before it gets
 //! there. Bounds on lower states need a longer look ahead (the horizon filter) and are refused at
-//! construction. The partial derivatives are central differences of the generated plant at
-//! the current estimates.
+//! construction. The partial derivatives are the generated Jacobian (∂f/∂x, ∂f/∂u) at the
+//! measurement and the current estimates.
 
 use crate::identifier::{Identifier, IdentifierStatus};
 use crate::law::{Evaluation, LawStatus, evaluate};
 use crate::limits::{Affine, LimitSet, Limits, LimitsError, Projection, Sample, StateBound};
-use crate::model::{LawValues, Model, Vector};
+use crate::model::{JacobianValues, LawValues, Model, Vector};
 
 /// Most state bounds a controller takes.
 pub const MAX_BOUNDS: usize = 4;
@@ -275,21 +275,14 @@ impl<M: Model> Controller<M> {
         if self.n_bounds == 0 {
             return out;
         }
-        let n = M::ORDER;
-        let last = n - 1;
-        let f = |x: &M::State, u: f64| M::plant(*x, *th, self.known, u);
-        let f0 = f(y, 0.0);
+        let last = M::ORDER - 1;
+        let f0 = M::plant(*y, *th, self.known, 0.0);
+        // The generated Jacobian at the measurement (u enters f_n affinely).
+        let jac = M::jacobian(*y, *th, self.known, 0.0);
         let xn = y.get(last);
-        let d = 1e-6 * xn.abs().max(1e-3);
-        let shifted = |dx: f64| {
-            let mut x = *y;
-            x.set(last, xn + dx);
-            f(&x, 0.0)
-        };
-        let (fp, fm) = (shifted(d), shifted(-d));
         // f_n ≈ f0 − a·(x_n − x_n0) + b·u about the measurement; exact ZOH over h.
-        let a = -(fp.get(last) - fm.get(last)) / (2.0 * d);
-        let b = f(y, 1.0).get(last) - f0.get(last);
+        let a = -jac.dfdx(last, last);
+        let b = jac.dfdu(last);
         let z = -a * self.h;
         let tau = if z == 0.0 { self.h } else { self.h * z.exp_m1() / z };
         let next_n = Affine { c: xn + tau * f0.get(last), g: tau * b };
@@ -298,7 +291,7 @@ impl<M: Model> Controller<M> {
                 next_n
             } else {
                 // barrier on x_(n−1): z = x + ẋ⁺/k with ẋ⁺ = f + J·(x_n⁺ − x_n)
-                let j = (fp.get(i) - fm.get(i)) / (2.0 * d);
+                let j = jac.dfdx(i, last);
                 let k_b = self.barrier_rate;
                 Affine { c: y.get(i) + (f0.get(i) + j * (next_n.c - xn)) / k_b, g: j * next_n.g / k_b }
             };
