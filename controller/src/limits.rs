@@ -43,6 +43,7 @@
 
 use core::fmt;
 
+pub mod horizon;
 pub mod qp;
 
 /// Most state bounds one [`Limits`] can hold (the width of [`LimitSet`]).
