@@ -743,3 +743,38 @@ fn solve_allocates_only_what_clarabel_does() {
     }
     assert_eq!(allocs() - before, 0);
 }
+
+#[test]
+fn time_limit_is_per_solve_over_a_long_run() {
+    // Clarabel 0.11 counts its setup and its post-process time accumulated over every solve inside
+    // `time_limit` and `solve_time`; the filter zeroes them before each solve, so the reported
+    // time does not grow over a run, and a per-solve limit means per solve.
+    let d = discretise(
+        &DMatrix::from_element(1, 1, -50.0),
+        &DVector::from_element(1, 1.325),
+        &DVector::zeros(1),
+        &DVector::zeros(1),
+        0.0,
+        1e-3,
+    )
+    .unwrap();
+    let limits = Limits::new(-10.0, 10.0, Some(2.0), [StateBound { lo: -0.1, hi: 0.1 }]).unwrap();
+    let s = HorizonSettings { horizon: 3, time_limit: 0.05, ..HorizonSettings::default() };
+    let mut f = HorizonFilter::new(1, limits, [0], s).unwrap();
+    let mut times = Vec::new();
+    for i in 0..20_000 {
+        let u_law = if i % 2 == 0 { 9.0 } else { -9.0 };
+        match f.solve(&HorizonInput { x: &[0.05], model: &d, u_law: &[u_law], u_prev: 0.0 }) {
+            HorizonStatus::Solved(s) => times.push(s.solve_time),
+            other => panic!("solve {i}: {other:?}"),
+        }
+    }
+    let median = |t: &[f64]| {
+        let mut t = t.to_vec();
+        t.sort_by(f64::total_cmp);
+        t[t.len() / 2]
+    };
+    let (early, late) = (median(&times[..2_000]), median(&times[18_000..]));
+    println!("solve_time median: first 2000 solves {early:e} s, last 2000 {late:e} s");
+    assert!(late < 2.0 * early + 50e-6, "the reported time grows over the run: {early:e} → {late:e}");
+}

@@ -148,8 +148,10 @@ pub struct HorizonSettings {
     pub static_regularization: f64,
     /// Clarabel `max_iter` (default 50; a solve that needs more falls back).
     pub max_iter: u32,
-    /// Clarabel `time_limit` in seconds, checked once per iteration (default `f64::INFINITY`:
-    /// no limit, results independent of timing). A solve that runs out falls back (`MaxTime`).
+    /// Clarabel `time_limit` in seconds for one solve, checked once per iteration (default
+    /// `f64::INFINITY`: no limit, results independent of timing). A solve that runs out falls back
+    /// (`MaxTime`). Per solve: the filter zeroes Clarabel 0.11's setup and post-process timers,
+    /// which its limit would otherwise count, accumulated over the run.
     pub time_limit: f64,
     /// Clarabel `equilibrate_enable` (Ruiz scaling, computed once at construction). Default true.
     pub equilibrate: bool,
@@ -436,7 +438,7 @@ pub struct HorizonSolution<const M: usize> {
     pub iterations: u32,
     /// `J + Σ M σ` at Clarabel's answer (constant `r‖d‖²` included).
     pub objective: f64,
-    /// Clarabel's solve time \[s\] (0 without a solve).
+    /// Clarabel's time for this solve \[s\] (0 without a solve).
     pub solve_time: f64,
     /// Bound on `‖u_plan − u*‖₂` from the termination criteria (module doc); 0 without a solve.
     pub error_bound: f64,
@@ -919,6 +921,15 @@ impl<const M: usize> HorizonFilter<M> {
             || self.solver.update_b(&self.b).is_err()
         {
             return self.fallback(FallbackReason::Update);
+        }
+        // Clarabel 0.11 measures `time_limit` and `solution.solve_time` as the sum of its root
+        // timers, and resets only "solve" per solve: "setup" (from `new`) stays and "post-process"
+        // accumulates over every solve, so with a reused solver the limit is eventually spent
+        // before the first iteration (seen after ~10⁴ solves). Zero both first (no allocation:
+        // the keys exist after the first solve).
+        if let Some(timers) = self.solver.timers.as_mut() {
+            timers.reset_timer("setup");
+            timers.reset_timer("post-process");
         }
         self.solver.solve();
 
