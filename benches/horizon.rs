@@ -216,64 +216,31 @@ fn bench(c: &mut Criterion) {
 
     // N = 5: the settings tried.
     let base = HorizonSettings { horizon: 5, ..HorizonSettings::default() };
+    let tol = |t: f64, s: HorizonSettings| HorizonSettings { tol_gap_abs: t, tol_gap_rel: t, tol_feas: t, ..s };
     let variants: Vec<(&str, HorizonSettings)> = vec![
-        ("default (tol 1e-8, equilibration, refinement, max_iter 50)", base.clone()),
+        ("default: tol 1e-8, equilibration off, refinement off", base.clone()),
         (
-            "tol 1e-12, static reg 1e-12 (qp.rs)",
+            "Clarabel's own: equilibration on, refinement on",
+            HorizonSettings { equilibrate: true, iterative_refinement: true, ..base.clone() },
+        ),
+        ("equilibration on", HorizonSettings { equilibrate: true, ..base.clone() }),
+        ("refinement on", HorizonSettings { iterative_refinement: true, ..base.clone() }),
+        (
+            "qp.rs: tol 1e-12, static reg 1e-12, eq. + refinement on",
             HorizonSettings {
-                tol_gap_abs: 1e-12,
-                tol_gap_rel: 1e-12,
-                tol_feas: 1e-12,
                 static_regularization: 1e-12,
-                ..base.clone()
+                equilibrate: true,
+                iterative_refinement: true,
+                ..tol(1e-12, base.clone())
             },
         ),
-        ("tol 1e-6", HorizonSettings { tol_gap_abs: 1e-6, tol_gap_rel: 1e-6, tol_feas: 1e-6, ..base.clone() }),
-        ("tol 1e-5", HorizonSettings { tol_gap_abs: 1e-5, tol_gap_rel: 1e-5, tol_feas: 1e-5, ..base.clone() }),
-        (
-            "tol 1e-6, equilibration off",
-            HorizonSettings {
-                tol_gap_abs: 1e-6,
-                tol_gap_rel: 1e-6,
-                tol_feas: 1e-6,
-                equilibrate: false,
-                ..base.clone()
-            },
-        ),
-        (
-            "tol 1e-6, iterative refinement off",
-            HorizonSettings {
-                tol_gap_abs: 1e-6,
-                tol_gap_rel: 1e-6,
-                tol_feas: 1e-6,
-                iterative_refinement: false,
-                ..base.clone()
-            },
-        ),
-        ("tol 1e-8, equilibration off", HorizonSettings { equilibrate: false, ..base.clone() }),
-        (
-            "tol 1e-8, equilibration off, refinement off",
-            HorizonSettings { equilibrate: false, iterative_refinement: false, ..base.clone() },
-        ),
-        (
-            "tol 1e-6, equilibration off, refinement off",
-            HorizonSettings {
-                tol_gap_abs: 1e-6,
-                tol_gap_rel: 1e-6,
-                tol_feas: 1e-6,
-                equilibrate: false,
-                iterative_refinement: false,
-                ..base.clone()
-            },
-        ),
-        ("tol 1e-8, iterative refinement off", HorizonSettings { iterative_refinement: false, ..base.clone() }),
-        ("tol 1e-8, max_iter 12", HorizonSettings { max_iter: 12, ..base.clone() }),
-        ("tol 1e-8, time_limit 80 µs", HorizonSettings { time_limit: 80e-6, ..base.clone() }),
-        (
-            "tol 1e-8, eq. off, refinement off, time_limit 80 µs",
-            HorizonSettings { equilibrate: false, iterative_refinement: false, time_limit: 80e-6, ..base.clone() },
-        ),
-        ("tol 1e-8, move weight r = 0.01 (no law-plan shortcut)", HorizonSettings { r: 0.01, ..base.clone() }),
+        ("tol 1e-6", tol(1e-6, base.clone())),
+        ("tol 1e-5", tol(1e-5, base.clone())),
+        ("tol 1e-6, static reg 1e-7", HorizonSettings { static_regularization: 1e-7, ..tol(1e-6, base.clone()) }),
+        ("max_iter 12", HorizonSettings { max_iter: 12, ..base.clone() }),
+        ("time_limit 80 µs", HorizonSettings { time_limit: 80e-6, ..base.clone() }),
+        ("tol 1e-6, time_limit 80 µs", HorizonSettings { time_limit: 80e-6, ..tol(1e-6, base.clone()) }),
+        ("move weight r = 0.01 (the law's plan never taken as is)", HorizonSettings { r: 0.01, ..base.clone() }),
     ];
     println!(
         "\nN = 5, settings tried ({} single solves each; direct solver: QDLDL, the only one in \

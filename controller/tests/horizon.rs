@@ -46,8 +46,8 @@ fn allocs() -> usize {
     ALLOCS.with(|c| c.get())
 }
 
-/// The settings of `limits/qp.rs` (tolerances 1e-12, static regularisation 1e-12), for the
-/// comparisons where the bound should be small.
+/// The settings of `limits/qp.rs` (tolerances 1e-12, static regularisation 1e-12, Clarabel's
+/// equilibration and iterative refinement), for the comparisons where the bound should be small.
 fn tight(horizon: usize, r: f64) -> HorizonSettings {
     HorizonSettings {
         horizon,
@@ -56,6 +56,8 @@ fn tight(horizon: usize, r: f64) -> HorizonSettings {
         tol_gap_rel: 1e-12,
         tol_feas: 1e-12,
         static_regularization: 1e-12,
+        equilibrate: true,
+        iterative_refinement: true,
         ..HorizonSettings::default()
     }
 }

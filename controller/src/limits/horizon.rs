@@ -135,7 +135,8 @@ pub struct HorizonSettings {
     /// 1 is exact for `N = 1` and for non-obtuse active rows; raise it if a limit that can be met is
     /// reported violated. Default 1.
     pub penalty_factor: f64,
-    /// Clarabel `tol_gap_abs` (default 1e-8, Clarabel's own).
+    /// Clarabel `tol_gap_abs` (default 1e-8, Clarabel's own; looser is faster but weakens
+    /// [`HorizonSolution::error_bound`] like its square root).
     pub tol_gap_abs: f64,
     /// Clarabel `tol_gap_rel` (default 1e-8).
     pub tol_gap_rel: f64,
@@ -153,9 +154,13 @@ pub struct HorizonSettings {
     /// (`MaxTime`). Per solve: the filter zeroes Clarabel 0.11's setup and post-process timers,
     /// which its limit would otherwise count, accumulated over the run.
     pub time_limit: f64,
-    /// Clarabel `equilibrate_enable` (Ruiz scaling, computed once at construction). Default true.
+    /// Clarabel `equilibrate_enable` (Ruiz scaling, computed once at construction from
+    /// representative data and re-applied by every update). Default false: the rows are
+    /// normalised already, and on the valve bench it saved iterations (see `benches/horizon.rs`).
     pub equilibrate: bool,
-    /// Clarabel `iterative_refinement_enable` for each KKT solve. Default true.
+    /// Clarabel `iterative_refinement_enable` for each KKT solve. Default false: it halves the
+    /// time per solve on the valve bench with no fallback at these tolerances; with 1e-12
+    /// tolerances keep it on (without it some solves stop `AlmostSolved`).
     pub iterative_refinement: bool,
 }
 
@@ -172,8 +177,8 @@ impl Default for HorizonSettings {
             static_regularization: 1e-8,
             max_iter: 50,
             time_limit: f64::INFINITY,
-            equilibrate: true,
-            iterative_refinement: true,
+            equilibrate: false,
+            iterative_refinement: false,
         }
     }
 }
