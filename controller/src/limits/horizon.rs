@@ -58,9 +58,10 @@
 //! `−σ ≤ 0` (one slack serves both sides: they cannot both be violated). The sparsity pattern is
 //! fixed at construction (the state rows keep all `k + 1` entries, explicit zeros included), so
 //! each sample is `update_q`, `update_A` (only the state-row values change), `update_b` and, rarely,
-//! `update_P` — never a rebuild. Clarabel's equilibration is computed once, at construction, from
-//! representative values (unit-norm state rows, the weights of a mid-range target), and re-applied
-//! by every update; the row normalisation keeps the data it scales O(1).
+//! `update_P` — never a rebuild. The row normalisation keeps the matrix data O(1), so Clarabel's
+//! equilibration is off by default; when enabled it is computed once, at construction, from
+//! representative values (unit-norm state rows, the weights of a mid-range target) and re-applied
+//! by every update.
 //!
 //! **Penalties** (the priority idea of [`super`]: input range hard, then slew, state 0, state 1, …).
 //! With `Q` a bound on `‖∇J‖₁` over the input box (`J` the quadratic part,
@@ -92,6 +93,15 @@
 //! `‖û − u*‖₂ ≤ ρ + √(γ + δ‖x*‖₂ + ρQ + (1 + 4r)ρ² + ρW) + 8ε·R·√N`. For `N = 1`, `r = 0` it is
 //! exactly the bound of [`super::qp`]. [`HorizonSolution::error_bound`] is that number; it bounds
 //! `|u_0 − u*_0|` too.
+//!
+//! # Speed
+//! Clarabel solves the QP from scratch each sample (an interior-point method has no warm start;
+//! "warm" here means the solver, its KKT pattern and ordering are reused). On the valve of
+//! `benches/horizon.rs` (n = 4, two boxes, slew) the defaults take 10–12 iterations; the numeric
+//! KKT refactorisation and solves are about two thirds of the time. Iterative refinement and
+//! equilibration are off by default (refinement roughly doubled the time there, with no fallback
+//! saved). Clarabel 0.11 counts its setup and accumulated post-process timers inside `time_limit`
+//! and `solve_time`; the filter zeroes them before each solve, so both are per solve.
 //!
 //! # When the law's own plan is allowed
 //! With `r = 0`, if the target sequence `t` itself meets every limit at every step (range, slew,
