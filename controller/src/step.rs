@@ -25,8 +25,10 @@
 
 use crate::identifier::{Identifier, IdentifierStatus};
 use crate::law::{Evaluation, LawStatus, evaluate};
+use crate::limits::horizon::{HorizonFilter, HorizonInput, HorizonSettings, HorizonStatus, discretise};
 use crate::limits::{Affine, LimitSet, Limits, LimitsError, Projection, Sample, StateBound};
 use crate::model::{JacobianValues, LawValues, Model, Vector};
+use nalgebra::{DMatrix, DVector};
 
 /// Most state bounds a controller takes.
 pub const MAX_BOUNDS: usize = 4;
@@ -40,6 +42,12 @@ pub enum LimitMode {
     Clip,
     /// The closed-form projection onto the input range, slew limit and state bounds (default).
     Projection,
+    /// The horizon filter ([`crate::limits::horizon`]): an N-step QP on the model's
+    /// linearisation about the measurement, solved with Clarabel every sample; any state may be
+    /// bounded. A solve that does not end `Solved` never reaches the valve: that sample falls back
+    /// to the projection and is counted ([`StepOutput::horizon_fallback`]). Optional: it allocates
+    /// (the exponential of the discretisation, and Clarabel's own timer map) and costs tens of µs.
+    Horizon,
 }
 
 /// A bound lo ≤ x ≤ hi on one state (index in the model's `State`).
@@ -63,6 +71,8 @@ pub struct LimitConfig {
     pub states: Vec<StateLimit>,
     /// k of the barrier on x_(n−1) \[1/s\].
     pub barrier_rate: f64,
+    /// The horizon filter's settings (mode `Horizon` only).
+    pub horizon: HorizonSettings,
     /// Sample period h \[s\].
     pub h: f64,
 }
@@ -77,6 +87,7 @@ impl LimitConfig {
             slew: None,
             states: Vec::new(),
             barrier_rate: 1.0,
+            horizon: HorizonSettings::default(),
             h: 1.0,
         }
     }
@@ -104,6 +115,8 @@ pub enum ControllerError {
     BadStateLimit { state: &'static str, reason: &'static str },
     /// The barrier rate or the sample period is not finite and positive.
     BadRate { name: &'static str, value: f64 },
+    /// The horizon filter refused its settings.
+    Horizon(String),
 }
 
 impl core::fmt::Display for ControllerError {
@@ -116,6 +129,7 @@ impl core::fmt::Display for ControllerError {
             ControllerError::Limits(e) => write!(f, "limits: {e}"),
             ControllerError::BadStateLimit { state, reason } => write!(f, "bound on state `{state}`: {reason}"),
             ControllerError::BadRate { name, value } => write!(f, "{name} = {value}: must be finite and > 0"),
+            ControllerError::Horizon(e) => write!(f, "horizon filter: {e}"),
         }
     }
 }
@@ -138,6 +152,9 @@ pub struct StepOutput<M: Model = crate::Ehs> {
     pub active: LimitSet,
     /// The limits violated because they had no common point (the least-violation rule acted).
     pub violated: LimitSet,
+    /// Mode `Horizon`: this sample's solve did not end `Solved` (or the linearisation failed)
+    /// and the projection was used instead.
+    pub horizon_fallback: bool,
 }
 
 impl<M: Model> Clone for StepOutput<M> {
@@ -150,6 +167,7 @@ impl<M: Model> Clone for StepOutput<M> {
             clipped: self.clipped,
             active: self.active,
             violated: self.violated,
+            horizon_fallback: self.horizon_fallback,
         }
     }
 }
@@ -164,6 +182,7 @@ impl<M: Model> core::fmt::Debug for StepOutput<M> {
             .field("clipped", &self.clipped)
             .field("active", &self.active)
             .field("violated", &self.violated)
+            .field("horizon_fallback", &self.horizon_fallback)
             .finish()
     }
 }
@@ -182,6 +201,74 @@ pub struct Controller<M: Model = crate::Ehs> {
     barrier_rate: f64,
     h: f64,
     u_last: f64,
+    horizon: Option<HorizonSlot>,
+}
+
+/// The horizon filter with what rebuilds it (a Clarabel solver is not `Clone`: a clone of the
+/// controller gets a fresh solver for the same problem, which answers alike since no solve
+/// depends on the previous one) and its per-sample buffers.
+struct HorizonSlot {
+    filter: Option<Box<HorizonFilter<MAX_BOUNDS>>>,
+    n: usize,
+    limits: Limits<MAX_BOUNDS>,
+    bounded: [usize; MAX_BOUNDS],
+    settings: HorizonSettings,
+    dfdx: DMatrix<f64>,
+    dfdu: DVector<f64>,
+    f0: DVector<f64>,
+    x0: DVector<f64>,
+    x: Vec<f64>,
+}
+
+impl HorizonSlot {
+    fn new(
+        n: usize,
+        limits: Limits<MAX_BOUNDS>,
+        bounded: [usize; MAX_BOUNDS],
+        settings: HorizonSettings,
+    ) -> Result<Self, String> {
+        let filter = HorizonFilter::new(n, limits, bounded, settings.clone()).map_err(|e| e.to_string())?;
+        Ok(HorizonSlot {
+            filter: Some(Box::new(filter)),
+            n,
+            limits,
+            bounded,
+            settings,
+            dfdx: DMatrix::zeros(n, n),
+            dfdu: DVector::zeros(n),
+            f0: DVector::zeros(n),
+            x0: DVector::zeros(n),
+            x: vec![0.0; n],
+        })
+    }
+}
+
+impl Clone for HorizonSlot {
+    fn clone(&self) -> Self {
+        HorizonSlot {
+            filter: HorizonFilter::new(self.n, self.limits, self.bounded, self.settings.clone()).ok().map(Box::new),
+            n: self.n,
+            limits: self.limits,
+            bounded: self.bounded,
+            settings: self.settings.clone(),
+            dfdx: self.dfdx.clone(),
+            dfdu: self.dfdu.clone(),
+            f0: self.f0.clone(),
+            x0: self.x0.clone(),
+            x: self.x.clone(),
+        }
+    }
+}
+
+impl core::fmt::Debug for HorizonSlot {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("HorizonSlot")
+            .field("n", &self.n)
+            .field("horizon", &self.settings.horizon)
+            .field("solves", &self.filter.as_ref().map(|h| h.solves()))
+            .field("fallbacks", &self.filter.as_ref().map(|h| h.fallbacks()))
+            .finish()
+    }
 }
 
 impl<M: Model> Controller<M> {
@@ -225,7 +312,10 @@ impl<M: Model> Controller<M> {
         let mut bounds = [(0usize, true); MAX_BOUNDS];
         for (k, l) in limits.states.iter().enumerate() {
             let name = M::State::NAMES.get(l.state).copied().unwrap_or("?");
-            if l.state + 1 != n && l.state + 2 != n {
+            if l.state >= n {
+                return Err(ControllerError::BadStateLimit { state: name, reason: "no such state" });
+            }
+            if limits.mode != LimitMode::Horizon && l.state + 1 != n && l.state + 2 != n {
                 return Err(ControllerError::BadStateLimit {
                     state: name,
                     reason: "the projection bounds only the last two states of the chain (u reaches the others later)",
@@ -242,6 +332,15 @@ impl<M: Model> Controller<M> {
             }
         }
         let proj = Limits::new(u_min, u_max, limits.slew, sb).map_err(ControllerError::Limits)?;
+        let horizon = if limits.mode == LimitMode::Horizon {
+            let mut bounded = [0usize; MAX_BOUNDS];
+            for (k, l) in limits.states.iter().enumerate() {
+                bounded[k] = l.state;
+            }
+            Some(HorizonSlot::new(n, proj, bounded, limits.horizon.clone()).map_err(ControllerError::Horizon)?)
+        } else {
+            None
+        };
         Ok(Controller {
             estimator,
             known,
@@ -253,6 +352,7 @@ impl<M: Model> Controller<M> {
             barrier_rate: limits.barrier_rate,
             h: limits.h,
             u_last: f64::NAN,
+            horizon,
         })
     }
 
@@ -310,20 +410,72 @@ impl<M: Model> Controller<M> {
         let ok = law.status == LawStatus::Ok;
         // Neutral when the law is not usable (module doc).
         let wanted = if ok { law.out.u() } else { 0.0 };
+        let mut fallback = false;
         let (u, active, violated) = match self.mode {
             LimitMode::None => (wanted, LimitSet::NONE, LimitSet::NONE),
             LimitMode::Clip => {
                 let c = wanted.clamp(self.limits.u_min(), self.limits.u_max());
                 (c, if c != wanted { LimitSet::INPUT_RANGE } else { LimitSet::NONE }, LimitSet::NONE)
             }
-            LimitMode::Projection => {
-                let next = self.next_values(y, &estimates);
-                let p: Projection<MAX_BOUNDS> =
-                    self.limits.project(&Sample { u_law: wanted, u_prev: self.u_last, next });
-                (p.u, p.active, p.violated)
-            }
+            LimitMode::Projection => self.project(y, &estimates, wanted),
+            LimitMode::Horizon => match self.horizon_move(y, &estimates, wanted, ok) {
+                Some(m) => m,
+                None => {
+                    fallback = ok;
+                    self.project(y, &estimates, wanted)
+                }
+            },
         };
         self.u_last = u;
-        StepOutput { u, law, estimates, identifier, clipped: u != wanted, active, violated }
+        StepOutput { u, law, estimates, identifier, clipped: u != wanted, active, violated, horizon_fallback: fallback }
+    }
+
+    fn project(&self, y: &M::State, th: &M::Params, wanted: f64) -> (f64, LimitSet, LimitSet) {
+        let next = self.next_values(y, th);
+        let p: Projection<MAX_BOUNDS> = self.limits.project(&Sample { u_law: wanted, u_prev: self.u_last, next });
+        (p.u, p.active, p.violated)
+    }
+
+    /// The horizon filter's first move, or None (then the projection acts): a failed law (the
+    /// neutral command is projected), a linearisation that cannot be discretised, or a solve
+    /// that did not end `Solved`.
+    fn horizon_move(
+        &mut self,
+        y: &M::State,
+        th: &M::Params,
+        wanted: f64,
+        ok: bool,
+    ) -> Option<(f64, LimitSet, LimitSet)> {
+        let slot = self.horizon.as_mut()?;
+        if !ok {
+            return None;
+        }
+        let n = slot.n;
+        let u0 = if self.u_last.is_finite() { self.u_last } else { wanted };
+        let jac = M::jacobian(*y, *th, self.known, u0);
+        let f = M::plant(*y, *th, self.known, u0);
+        for i in 0..n {
+            for j in 0..n {
+                slot.dfdx[(i, j)] = jac.dfdx(i, j);
+            }
+            slot.dfdu[i] = jac.dfdu(i);
+            slot.f0[i] = f.get(i);
+            slot.x0[i] = y.get(i);
+            slot.x[i] = y.get(i);
+        }
+        let model = discretise(&slot.dfdx, &slot.dfdu, &slot.f0, &slot.x0, u0, self.h).ok()?;
+        let filter = slot.filter.as_mut()?;
+        match filter.solve(&HorizonInput { x: &slot.x, model: &model, u_law: &[wanted], u_prev: self.u_last }) {
+            HorizonStatus::Solved(sol) => {
+                let active = if sol.u0 != wanted { LimitSet::INPUT_RANGE.union(sol.violated) } else { sol.violated };
+                Some((sol.u0, active, sol.violated))
+            }
+            HorizonStatus::Fallback { .. } => None,
+        }
+    }
+
+    /// Mode `Horizon`: (solves, samples that fell back to the projection) so far.
+    pub fn horizon_counts(&self) -> Option<(u64, u64)> {
+        self.horizon.as_ref().and_then(|h| h.filter.as_ref()).map(|f| (f.solves(), f.fallbacks()))
     }
 }

@@ -50,6 +50,10 @@ pub struct RunStats {
     pub clipped: u64,
     /// Control periods where the limits had no common point (least-violation rule).
     pub infeasible: u64,
+    /// Mode `horizon`: samples whose Clarabel solve did not end `Solved` (the projection acted
+    /// instead; none of them reached the valve), and the solves made.
+    pub horizon_fallbacks: u64,
+    pub horizon_solves: u64,
     /// Periods where the law was not usable (command held), by reason.
     pub singular_d: u64,
     pub sqrt_domain: u64,
@@ -132,6 +136,7 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
         }
         stats.clipped += u64::from(out.clipped);
         stats.infeasible += u64::from(!out.violated.is_empty());
+        stats.horizon_fallbacks += u64::from(out.horizon_fallback);
         if n % every == 0 {
             let x = plant.state();
             let r0 = r.get(0);
@@ -155,6 +160,9 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
         if n % tick == 0 {
             progress(n as f64 / steps as f64);
         }
+    }
+    if let Some((solves, _)) = ctrl.horizon_counts() {
+        stats.horizon_solves = solves;
     }
     if let Estimator::Adaptive(id) = ctrl.estimator() {
         stats.resets = id.resets();

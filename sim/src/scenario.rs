@@ -18,6 +18,7 @@
 
 use crate::plant::{Clamp, Factor, NoiseConfig, PlantConfig, PlantError, Schedule, Target, state_on_reference};
 use crate::signals::{Base, Dither, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
+use controller::limits::horizon::HorizonSettings;
 use controller::step::{LimitConfig, LimitMode, MAX_BOUNDS, StateLimit};
 use controller::{Ehs, Known, Model, Params, Vector};
 use indexmap::IndexMap;
@@ -336,6 +337,7 @@ enum LimitModeT {
     None,
     Clip,
     Projection,
+    Horizon,
 }
 impl MergeField for LimitModeT {}
 impl MergeField for Named<Vec<f64>> {
@@ -348,7 +350,7 @@ impl MergeField for Named<Vec<f64>> {
     }
 }
 
-table!(LimitsT { mode: LimitModeT, slew: f64, states: Named<Vec<f64>>, barrier_rate: f64 });
+table!(LimitsT { mode: LimitModeT, slew: f64, states: Named<Vec<f64>>, barrier_rate: f64, horizon: u32, rate_weight: f64 });
 
 table!(IdentifierT {
     p0: f64,
@@ -1077,6 +1079,7 @@ impl Resolver<'_> {
             LimitModeT::None => LimitMode::None,
             LimitModeT::Clip => LimitMode::Clip,
             LimitModeT::Projection => LimitMode::Projection,
+            LimitModeT::Horizon => LimitMode::Horizon,
         };
         let slew = match li.slew {
             None | Some(0.0) => None,
@@ -1098,7 +1101,7 @@ impl Resolver<'_> {
             if lo.is_nan() || hi.is_nan() || lo >= hi {
                 return Err(self.invalid(&key, format!("[{lo}, {hi}] must have lo < hi")));
             }
-            if i + 2 < M::ORDER {
+            if i + 2 < M::ORDER && lmode != LimitMode::Horizon {
                 return Err(self.invalid(
                     &key,
                     format!(
@@ -1113,7 +1116,16 @@ impl Resolver<'_> {
         if states.len() > MAX_BOUNDS {
             return Err(self.invalid("limits.states", format!("at most {MAX_BOUNDS} state bounds")));
         }
-        let limits = LimitConfig { mode: lmode, u_min, u_max, slew, states, barrier_rate, h };
+        let n_h = li.horizon.unwrap_or(5);
+        if !(1..=50).contains(&n_h) {
+            return Err(self.invalid("limits.horizon", format!("{n_h} must be in 1..=50 samples")));
+        }
+        let r = li.rate_weight.unwrap_or(0.0);
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(self.invalid("limits.rate_weight", format!("{r} must be finite and ≥ 0")));
+        }
+        let horizon = HorizonSettings { horizon: n_h as usize, r, ..HorizonSettings::default() };
+        let limits = LimitConfig { mode: lmode, u_min, u_max, slew, states, barrier_rate, horizon, h };
         let controller = ControllerSpec {
             mode,
             gains,

@@ -34,3 +34,22 @@ fn valve_limits_hold_in_every_sample_and_tracking_recovers() {
     let worst = res.samples.iter().map(|s| s.e1.abs()).fold(0.0, f64::max);
     assert!(worst > 0.1, "max |e1| = {worst}: the scenario should exceed the valve");
 }
+
+#[test]
+fn the_horizon_filter_holds_the_same_limits_and_never_sends_an_unsolved_move() {
+    let mut sc = Scenario::<Ehs>::load("valve-limits").expect("bundled");
+    sc.controller.limits.mode = controller::step::LimitMode::Horizon;
+    let lim = sc.controller.limits.clone();
+    let res = sim::run::run(&sc, |_| {}).expect("run");
+    assert_eq!(res.stats.horizon_solves, res.stats.steps + 1, "one filter call per sample");
+    assert_eq!(res.stats.horizon_fallbacks, 0, "every Clarabel solve ended Solved");
+    for s in &res.samples {
+        assert!(s.u >= lim.u_min && s.u <= lim.u_max, "t = {}: u = {}", s.t, s.u);
+        for b in &lim.states {
+            let x = s.x[b.state];
+            assert!(x >= b.lo && x <= b.hi, "t = {}: {} = {x}", s.t, res.layout.states[b.state]);
+        }
+    }
+    let last = res.samples.iter().filter(|s| s.t >= sc.duration - 1.0).map(|s| s.e1.abs()).fold(0.0, f64::max);
+    assert!(last <= 1e-3, "max |e1| over the last second = {last}");
+}
