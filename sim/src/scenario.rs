@@ -26,6 +26,12 @@ use serde::Deserialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+/// Most control steps a run may take (≈ 0.5 µs each: about 8 minutes of computing).
+pub const MAX_STEPS: f64 = 1e9;
+
+/// Most samples a run may log (each ≈ 250 bytes in memory for the paper model).
+pub const MAX_LOGGED_SAMPLES: f64 = 2e7;
+
 /// The bench defaults of the paper model, documented key by key.
 pub const BENCH_TOML: &str = include_str!("../scenarios/bench.toml");
 
@@ -891,6 +897,30 @@ impl Resolver<'_> {
         }
         if duration < h {
             return Err(self.invalid("duration", format!("{duration} s is shorter than one sample ({h} s)")));
+        }
+        // Resources, estimated before any work: steps to integrate and samples to keep in memory
+        // (and write to timeseries.csv, ≈ 400 bytes a row for the paper model).
+        let steps = duration / h;
+        if steps > MAX_STEPS {
+            return Err(self.invalid(
+                "duration",
+                format!(
+                    "{duration} s at sim.sample_time = {h} s is {steps:.3e} steps: more than the limit of {MAX_STEPS:.0e} \
+                     (about {:.0} s of computing); shorten the run or lengthen the sample time",
+                    MAX_STEPS * 5e-7
+                ),
+            ));
+        }
+        let logged = duration / out;
+        if logged > MAX_LOGGED_SAMPLES {
+            return Err(self.invalid(
+                "sim.output_interval",
+                format!(
+                    "{duration} s logged every {out} s is {logged:.3e} samples: more than the limit of \
+                     {MAX_LOGGED_SAMPLES:.0e} (≈ {:.1} GB in memory); log less often",
+                    MAX_LOGGED_SAMPLES * 250.0 / 1e9
+                ),
+            ));
         }
         let x0_given: M::State = self.named(&sim.initial_state, "sim.initial_state", "a state", Some(0.0), finite)?;
         let start_on_reference = self.req(&sim.start_on_reference, "sim.start_on_reference")?;

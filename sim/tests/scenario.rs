@@ -345,3 +345,16 @@ fn bench_file_documents_every_number() {
         }
     }
 }
+
+#[test]
+fn runs_too_long_or_too_finely_logged_are_refused_before_any_work() {
+    let head = "name = \"long\"\ndescription = \"d\"\n";
+    let e = Scenario::<Ehs>::from_toml_str(&format!("{head}duration = 1.0e9\n"), "long.toml", None).unwrap_err();
+    let shown = e.to_string();
+    assert!(shown.contains("long.toml:3:") && shown.contains("duration") && shown.contains("steps"), "{shown}");
+    let fine = format!("{head}duration = 4000.0\n[sim]\noutput_interval = 1.0e-4\n");
+    let shown = Scenario::<Ehs>::from_toml_str(&fine, "fine.toml", None).unwrap_err().to_string();
+    assert!(shown.contains("sim.output_interval") && shown.contains("log less often"), "{shown}");
+    // The paper's 20 s at 1 ms logging is far inside both limits.
+    Scenario::<Ehs>::from_toml_str(&format!("{head}duration = 20.0\n"), "ok.toml", None).expect("ordinary run");
+}
