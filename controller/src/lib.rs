@@ -9,6 +9,7 @@ pub mod identifier;
 pub mod law;
 pub mod limits;
 pub mod model;
+pub mod monitor;
 pub mod reference;
 pub mod step;
 

@@ -28,6 +28,7 @@ use crate::law::{Evaluation, LawStatus, evaluate};
 use crate::limits::horizon::{HorizonFilter, HorizonInput, HorizonSettings, HorizonStatus, discretise};
 use crate::limits::{Affine, LimitSet, Limits, LimitsError, Projection, Sample, StateBound};
 use crate::model::{JacobianValues, LawValues, Model, Vector};
+use crate::monitor::{LyapunovMonitor, MonitorSettings, MonitorStatus};
 use nalgebra::{DMatrix, DVector};
 
 /// Most state bounds a controller takes.
@@ -155,6 +156,8 @@ pub struct StepOutput<M: Model = crate::Ehs> {
     /// Mode `Horizon`: this sample's solve did not end `Solved` (or the linearisation failed)
     /// and the projection was used instead.
     pub horizon_fallback: bool,
+    /// The Lyapunov monitor's verdict on the period just ended ([`crate::monitor`]).
+    pub monitor: MonitorStatus,
 }
 
 impl<M: Model> Clone for StepOutput<M> {
@@ -168,6 +171,7 @@ impl<M: Model> Clone for StepOutput<M> {
             active: self.active,
             violated: self.violated,
             horizon_fallback: self.horizon_fallback,
+            monitor: self.monitor,
         }
     }
 }
@@ -183,6 +187,7 @@ impl<M: Model> core::fmt::Debug for StepOutput<M> {
             .field("active", &self.active)
             .field("violated", &self.violated)
             .field("horizon_fallback", &self.horizon_fallback)
+            .field("monitor", &self.monitor)
             .finish()
     }
 }
@@ -202,6 +207,7 @@ pub struct Controller<M: Model = crate::Ehs> {
     h: f64,
     u_last: f64,
     horizon: Option<HorizonSlot>,
+    monitor: LyapunovMonitor,
 }
 
 /// The horizon filter with what rebuilds it (a Clarabel solver is not `Clone`: a clone of the
@@ -353,6 +359,7 @@ impl<M: Model> Controller<M> {
             h: limits.h,
             u_last: f64::NAN,
             horizon,
+            monitor: LyapunovMonitor::new(MonitorSettings::default(), limits.h),
         })
     }
 
@@ -426,8 +433,27 @@ impl<M: Model> Controller<M> {
                 }
             },
         };
+        let monitor = if ok {
+            let u_before = if self.u_last.is_finite() { self.u_last } else { u };
+            let end = M::lyapunov(*y, estimates, self.known, self.gains, *r, u_before);
+            let next = M::lyapunov(*y, estimates, self.known, self.gains, *r, u);
+            let sum_e2: f64 = (0..M::ORDER).map(|i| law.out.e(i) * law.out.e(i)).sum();
+            self.monitor.update(end.v, end.v_dot, sum_e2, next.v_dot)
+        } else {
+            self.monitor.update(f64::NAN, f64::NAN, f64::NAN, f64::NAN)
+        };
         self.u_last = u;
-        StepOutput { u, law, estimates, identifier, clipped: u != wanted, active, violated, horizon_fallback: fallback }
+        StepOutput {
+            u,
+            law,
+            estimates,
+            identifier,
+            clipped: u != wanted,
+            active,
+            violated,
+            horizon_fallback: fallback,
+            monitor,
+        }
     }
 
     fn project(&self, y: &M::State, th: &M::Params, wanted: f64) -> (f64, LimitSet, LimitSet) {

@@ -43,7 +43,7 @@ impl fmt::Display for RunError {
 impl std::error::Error for RunError {}
 
 /// Counters a run keeps besides its samples.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct RunStats {
     pub steps: u64,
     /// Control periods whose command a limit changed (input range, slew or a state bound).
@@ -54,6 +54,10 @@ pub struct RunStats {
     /// instead; none of them reached the valve), and the solves made.
     pub horizon_fallbacks: u64,
     pub horizon_solves: u64,
+    /// Lyapunov monitor: periods flagged "model mismatch", and the flags' (start, end) times \[s\]
+    /// (at most 16 intervals kept).
+    pub monitor_flagged: u64,
+    pub monitor_intervals: Vec<(f64, f64)>,
     /// Periods where the law was not usable (command held), by reason.
     pub singular_d: u64,
     pub sqrt_domain: u64,
@@ -137,6 +141,15 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
         stats.clipped += u64::from(out.clipped);
         stats.infeasible += u64::from(!out.violated.is_empty());
         stats.horizon_fallbacks += u64::from(out.horizon_fallback);
+        if out.monitor.flagged {
+            stats.monitor_flagged += 1;
+            let n_iv = stats.monitor_intervals.len();
+            match stats.monitor_intervals.last_mut() {
+                Some(iv) if (t - iv.1 - h).abs() < 0.5 * h => iv.1 = t,
+                _ if n_iv < 16 => stats.monitor_intervals.push((t, t)),
+                _ => {}
+            }
+        }
         if n % every == 0 {
             let x = plant.state();
             let r0 = r.get(0);
