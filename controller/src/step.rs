@@ -436,9 +436,12 @@ impl<M: Model> Controller<M> {
         let monitor = if ok {
             let u_before = if self.u_last.is_finite() { self.u_last } else { u };
             let end = M::lyapunov(*y, estimates, self.known, self.gains, *r, u_before);
-            let next = M::lyapunov(*y, estimates, self.known, self.gains, *r, u);
+            // V̇ is affine in u with slope (e_n/ρ_n)·D (checked in controller/tests/derived_emitted.rs).
+            let n = M::ORDER - 1;
+            let slope = law.out.e(n) / self.gains.get(n) * law.out.d();
+            let next_v_dot = end.v_dot + slope * (u - u_before);
             let sum_e2: f64 = (0..M::ORDER).map(|i| law.out.e(i) * law.out.e(i)).sum();
-            self.monitor.update(end.v, end.v_dot, sum_e2, next.v_dot)
+            self.monitor.update(end.v, end.v_dot, sum_e2, next_v_dot)
         } else {
             self.monitor.update(f64::NAN, f64::NAN, f64::NAN, f64::NAN)
         };
