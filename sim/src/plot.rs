@@ -665,6 +665,38 @@ pub fn write_figures_with(
                 (layout.params.len().div_ceil(2).max(1), 2),
                 estimate_panels(layout, s, full, mp, step),
             )?;
+            let monitor = |range: (f64, f64), what: &str| Panel {
+                title: "Lyapunov monitor: measured − predicted change of V, normalised".into(),
+                view: Some(what.into()),
+                y_label: "residual / its level [-]".into(),
+                x_range: range,
+                y_range: None,
+                fit_from: None,
+                lines: vec![
+                    Line {
+                        label: "normalised residual".into(),
+                        points: series(s, range, mp, |s| s.monitor),
+                        color: BLUE_,
+                        width: 1,
+                        dashed: false,
+                    },
+                    Line {
+                        label: "model mismatch flagged (×10)".into(),
+                        points: series(s, range, mp, |s| 10.0 * s.mismatch),
+                        color: RED_,
+                        width: 2,
+                        dashed: false,
+                    },
+                ],
+                hlines: vec![(10.0, "threshold √100".into()), (-10.0, String::new())],
+                step,
+            };
+            emit(
+                "fig10_monitor.png",
+                format!("{run_name}: Lyapunov monitor"),
+                (2, 1),
+                vec![monitor(full, "whole run"), monitor(zoom, zoom_what)],
+            )?;
             emit(
                 "fig7b_estimates_ratio.png",
                 format!("{run_name}: estimates normalised by the truth"),

@@ -6,10 +6,10 @@
 //! # File format
 //! A header line, then one line per sample. The columns come from the model's names
 //! ([`Layout::columns`]): `t`, each state, `x1d`, `e1`, `u`, `<p>_hat` for each estimated
-//! parameter, `<p>` (its truth), `u_law`, `d`. For the paper model:
+//! parameter, `<p>` (its truth), `u_law`, `d`, `monitor`, `mismatch`. For the paper model:
 //!
 //! ```text
-//! t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc,u_law,d
+//! t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc,u_law,d,monitor,mismatch
 //! ```
 //!
 //! Units are those of `shared/design/law.md` (s, rad, rad/s, bar, cm², V; θ in its own units).
@@ -54,14 +54,15 @@ impl Layout {
     }
 
     /// The columns of `timeseries.csv`, in the order they are written: `t`, each state, `x1d`,
-    /// `e1`, `u`, `<p>_hat` and `<p>` for each estimated parameter, `u_law`, `d`.
+    /// `e1`, `u`, `<p>_hat` and `<p>` for each estimated parameter, `u_law`, `d`, `monitor`,
+    /// `mismatch` (the Lyapunov monitor's normalised residual and its flag).
     pub fn columns(&self) -> Vec<String> {
         let mut c = vec!["t".to_string()];
         c.extend(self.states.iter().cloned());
         c.extend(["x1d", "e1", "u"].map(String::from));
         c.extend(self.params.iter().map(|p| format!("{p}_hat")));
         c.extend(self.params.iter().cloned());
-        c.extend(["u_law", "d"].map(String::from));
+        c.extend(["u_law", "d", "monitor", "mismatch"].map(String::from));
         c
     }
 }
@@ -87,6 +88,10 @@ pub struct Sample {
     pub hat: Vec<f64>,
     /// True parameters θ in force at t.
     pub truth: Vec<f64>,
+    /// The Lyapunov monitor's normalised residual (its flag goes up above √threshold).
+    pub monitor: f64,
+    /// 1 while the monitor flags "model mismatch", else 0.
+    pub mismatch: f64,
 }
 
 impl Sample {
@@ -98,7 +103,7 @@ impl Sample {
         r.extend([self.x1d, self.e1, self.u]);
         r.extend(&self.hat);
         r.extend(&self.truth);
-        r.extend([self.u_law, self.d]);
+        r.extend([self.u_law, self.d, self.monitor, self.mismatch]);
         r
     }
 
@@ -116,6 +121,8 @@ impl Sample {
             truth: sl(4 + n + p, p),
             u_law: at(4 + n + 2 * p),
             d: at(5 + n + 2 * p),
+            monitor: at(6 + n + 2 * p),
+            mismatch: at(7 + n + 2 * p),
         }
     }
 

@@ -163,6 +163,8 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
                 d: out.law.out.d(),
                 hat: values(&out.estimates),
                 truth: values(&plant.truth(t)),
+                monitor: out.monitor.normalised,
+                mismatch: f64::from(u8::from(out.monitor.flagged)),
             });
         }
         if n == steps {

@@ -80,7 +80,7 @@ fn a_new_estimated_parameter_reaches_every_table_and_figure_by_name() {
     let csv = dir.join("timeseries.csv");
     sim::record::write_csv(&csv, &res.layout, &res.samples).expect("write");
     let header = std::fs::read_to_string(&csv).expect("read").lines().next().unwrap_or_default().to_string();
-    assert_eq!(header, "t,q,w,x1d,e1,u,k_hat,c_hat,bias_hat,k,c,bias,u_law,d");
+    assert_eq!(header, "t,q,w,x1d,e1,u,k_hat,c_hat,bias_hat,k,c,bias,u_law,d,monitor,mismatch");
     let back = sim::record::read_csv(&csv, &res.layout).expect("read back");
     assert_eq!(back, res.samples);
 

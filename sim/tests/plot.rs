@@ -63,6 +63,7 @@ fn adaptive_run() -> Vec<Sample> {
                 d: 1.5,
                 hat: v(&hat),
                 truth: v(&truth),
+                ..Default::default()
             }
         })
         .collect()
@@ -92,6 +93,7 @@ fn non_adaptive_run() -> Vec<Sample> {
                 d: 1.5,
                 hat: v(&nominal()),
                 truth: v(&truth),
+                ..Default::default()
             }
         })
         .collect()

@@ -64,7 +64,7 @@ fn paper_adaptive_run_is_bit_identical_for_the_reordered_model() {
     assert_eq!(ra.stats.resets, rb.stats.resets);
     assert!(ra.stats.resets > 0, "the load step resets the identifier");
     let (ca, cb) = (columns(&ra.layout, &ra), columns(&rb.layout, &rb));
-    assert_eq!(ca.len(), 22);
+    assert_eq!(ca.len(), 24);
     for ((na, va), (nb, vb)) in ca.iter().zip(&cb) {
         assert_eq!(na, nb);
         assert!(va == vb, "column `{na}` differs");

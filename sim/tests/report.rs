@@ -386,7 +386,10 @@ fn csv_header_is_exact() {
     let text = std::fs::read_to_string(&path).unwrap();
     let header = text.lines().next().unwrap();
     assert!(header.starts_with("t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc"));
-    assert_eq!(header, "t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc,u_law,d");
+    assert_eq!(
+        header,
+        "t,x1,x2,x3,x4,x1d,e1,u,wa_hat,wb_hat,wc_hat,pa_hat,pb_hat,pc_hat,wa,wb,wc,pa,pb,pc,u_law,d,monitor,mismatch"
+    );
     assert_eq!(header, layout().columns().join(","));
     assert_eq!(text.lines().count(), 4);
     assert!(
@@ -425,15 +428,15 @@ fn csv_round_trip_is_bit_exact_and_the_report_identical() {
     }
     let l = layout();
     let cols = l.columns();
-    assert_eq!(cols.len(), 22);
+    assert_eq!(cols.len(), 24);
     let path = tmp("roundtrip.csv");
     record::write_csv(&path, &l, &s).unwrap();
     let back = record::read_csv(&path, &l).unwrap();
     assert_eq!(back.len(), s.len());
     for (a, b) in s.iter().zip(&back) {
         let (ra, rb) = (a.to_row(), b.to_row());
-        assert_eq!((ra.len(), rb.len()), (22, 22));
-        for k in 0..22 {
+        assert_eq!((ra.len(), rb.len()), (24, 24));
+        for k in 0..24 {
             assert_eq!(ra[k].to_bits(), rb[k].to_bits(), "column {} of t = {}", cols[k], a.t);
         }
     }
@@ -484,7 +487,7 @@ fn csv_errors_name_row_and_column() {
     let mut short = lines.clone();
     short[2] = "0.001,1,2".into();
     let e = record::read_csv_from(short.join("\n").as_bytes(), &l).unwrap_err();
-    assert!(matches!(e, RecordError::FieldCount { row: 2, line: 3, expected: 22, found: 3, .. }), "{e}");
+    assert!(matches!(e, RecordError::FieldCount { row: 2, line: 3, expected: 24, found: 3, .. }), "{e}");
 
     // An empty field.
     let mut empty = lines.clone();
@@ -497,7 +500,7 @@ fn csv_errors_name_row_and_column() {
     // Missing and duplicated columns.
     let e = record::read_csv_from(text.replacen("u_law", "ulaw", 1).as_bytes(), &l).unwrap_err();
     assert!(matches!(&e, RecordError::MissingColumn { column, .. } if column == "u_law"), "{e}");
-    let e = record::read_csv_from(text.replacen(",d\n", ",t\n", 1).as_bytes(), &l).unwrap_err();
+    let e = record::read_csv_from(text.replacen(",mismatch\n", ",t\n", 1).as_bytes(), &l).unwrap_err();
     assert!(matches!(&e, RecordError::DuplicateColumn { column, .. } if column == "t"), "{e}");
     let e = record::read_csv_from(&b""[..], &l).unwrap_err();
     assert!(matches!(&e, RecordError::MissingColumn { column, .. } if column == "t"), "{e}");
