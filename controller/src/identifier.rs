@@ -148,7 +148,7 @@ use crate::model::{Model, Vector};
 use crate::{Params, State};
 
 /// Winsorisation of the error level: samples above 9·L (3σ of a Gaussian m) count as 9·L.
-const WINSOR: f64 = 9.0;
+pub(crate) const WINSOR: f64 = 9.0;
 
 /// The six parameters of the published model's regression (paper eqs. 11–13), in the order of
 /// the two blocks. The regression below is written by hand for those equations: a model `M` is
@@ -328,7 +328,7 @@ pub enum IdentifierStatus {
 /// Discrete state-variable filter coefficients (shared by the channels), on the scaled state
 /// w = (F\[v\], s·F\[v\]/ω).
 #[derive(Clone, Copy, Debug)]
-struct SvfCoeffs {
+pub(crate) struct SvfCoeffs {
     phi: Matrix2<f64>,
     gamma0: Vector2<f64>,
     gamma1: Vector2<f64>,
@@ -338,7 +338,7 @@ struct SvfCoeffs {
 impl SvfCoeffs {
     /// Exact discretisation of ω²/(s² + 2ζωs + ω²) for a linearly interpolated input:
     /// w⁺ = Φw + Γ0·v_n + Γ1·(v_{n+1} − v_n), from exp(\[\[A h, B h, 0\], \[0, 0, 1\], \[0, 0, 0\]\]).
-    fn new(omega: f64, zeta: f64, h: f64) -> Self {
+    pub(crate) fn new(omega: f64, zeta: f64, h: f64) -> Self {
         let wh = omega * h;
         let mut m = SMatrix::<f64, 4, 4>::zeros();
         m[(0, 1)] = wh;
@@ -359,25 +359,25 @@ impl SvfCoeffs {
 
 /// One filter channel: scaled state and the previous input sample.
 #[derive(Clone, Copy, Debug, Default)]
-struct Channel {
+pub(crate) struct Channel {
     w: Vector2<f64>,
-    last: f64,
+    pub(crate) last: f64,
 }
 
 impl Channel {
-    fn start(v: f64) -> Self {
+    pub(crate) fn start(v: f64) -> Self {
         Self { w: Vector2::new(v, 0.0), last: v }
     }
     #[inline(always)]
-    fn step(&self, c: &SvfCoeffs, v: f64) -> Self {
+    pub(crate) fn step(&self, c: &SvfCoeffs, v: f64) -> Self {
         Self { w: c.phi * self.w + c.gamma0 * self.last + c.gamma1 * (v - self.last), last: v }
     }
     /// F\[v\]
-    fn value(&self) -> f64 {
+    pub(crate) fn value(&self) -> f64 {
         self.w[0]
     }
     /// s·F\[v\]
-    fn derivative(&self, c: &SvfCoeffs) -> f64 {
+    pub(crate) fn derivative(&self, c: &SvfCoeffs) -> f64 {
         self.w[1] * c.omega
     }
 }
@@ -1027,7 +1027,7 @@ fn sqrt_positive2(v: [f64; 2]) -> Option<[f64; 2]> {
 }
 
 /// Whole samples in a duration (rounded up).
-fn samples(t: f64, h: f64) -> u64 {
+pub(crate) fn samples(t: f64, h: f64) -> u64 {
     let n = (t / h - 1e-9).ceil();
     if n.is_finite() && n > 0.0 { n as u64 } else { 0 }
 }

@@ -5,6 +5,7 @@
 //! crate root ([`Ehs`], [`State`], [`Params`], …) because the hand-written parts (the reference
 //! law, the identifier's regression) describe that model.
 
+pub mod adaptive;
 pub mod identifier;
 pub mod law;
 pub mod limits;

@@ -1,0 +1,817 @@
+//! A generic identifier for any generated model that is linear in its estimates, fed by the
+//! generated regressors ([`Model::regressors`], [`Model::BLOCKS`]).
+//!
+//! For each equation of a regression block, `dx_i/dt = φ0_i + Σ_j θ_j·φ_ij` (codegen). Every
+//! regressor value φ (one channel per value of `M::Regressors`) and every block state x_i goes
+//! through the same state-variable filter F as in [`crate::identifier`] (same coefficients,
+//! first-order-hold discretisation, `settle_time` after a (re)start), so by linearity
+//!
+//! ```text
+//!   y_i = s·F[x_i] − F[φ0_i] = Σ_j θ_j·F[φ_ij]
+//! ```
+//!
+//! holds once the filters' start-up transient has decayed; s·F\[x_i\] is the filter's derivative
+//! channel. Each block runs an information-form RLS on the normalised parameters ϑ = θ/θ_nom,
+//! exactly the recursion of [`crate::identifier`] (forgetting schedule α_n = α_max − λ(α_max −
+//! α_{n−1}), trace cap, reset detector with delayed, prior-scaled covariance reset, projection of
+//! the published estimate onto the box); a block with several states stacks their equations:
+//! `Q⁺ = μ·Q + h·Σ_i φ_iφ_iᵀ` (one rank-1 term per equation), `ϑ⁺ = ϑ + h·(Q⁺)⁻¹·Σ_i φ_i·e_i`.
+//!
+//! Differences from the hand-written identifier: a filter per regressor signal (not per
+//! measured state, so F\[−1\] is filtered too, and F\[x4·g\] uses the generated g); the trace cap
+//! is given per parameter (a block of p parameters is capped at p·`trace_cap`); no plausibility
+//! limits on the measurement (only non-finite values are skipped). With several equations in a
+//! block, each equation has its own error detector and any of them triggers the block's reset.
+//!
+//! Storage: blocks of up to [`MAX_PARAMS`] parameters and [`MAX_EQUATIONS`] equations in fixed
+//! arrays with a runtime size; the filter channels and the regressor buffer are allocated once in
+//! [`GenericIdentifier::new`]. [`GenericIdentifier::update`] does not allocate and does not panic.
+
+use core::fmt;
+use core::marker::PhantomData;
+
+use crate::identifier::{Channel, IdentifierSettings, IdentifierStatus, SkipReason, SvfCoeffs, WINSOR, samples};
+use crate::model::{Model, Vector};
+
+/// Largest number of estimated parameters in one block.
+pub const MAX_PARAMS: usize = 8;
+/// Largest number of equations (states) in one block.
+pub const MAX_EQUATIONS: usize = 4;
+
+/// Scalar tuning of the generic identifier: the fields of [`IdentifierSettings`] that do not name
+/// a parameter. Same meaning and defaults, except `trace_cap`, which is per parameter here.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdaptiveSettings {
+    /// λ of the forgetting schedule, per sample; in (0, 1\].
+    pub lambda: f64,
+    /// α(0) \[s⁻¹\], ≥ 0.
+    pub alpha0: f64,
+    /// α_max \[s⁻¹\], ≥ 0.
+    pub alpha_max: f64,
+    /// P0 = p0·I on the normalised parameters.
+    pub p0: f64,
+    /// Cap on trace(P) per parameter: a block of p parameters is capped at p·`trace_cap`; ≥ p0.
+    pub trace_cap: f64,
+    /// SVF natural frequency ω \[rad/s\]; ω·h ≤ 0.5.
+    pub svf_bandwidth: f64,
+    /// SVF damping ζ > 0.
+    pub svf_damping: f64,
+    /// No update for this long after a filter (re)start \[s\].
+    pub settle_time: f64,
+    /// Enable covariance resetting.
+    pub reset_enabled: bool,
+    /// Detection threshold on (low-passed error)² over its running level; > 1.
+    pub reset_threshold: f64,
+    /// Time constant of the error low-pass \[s\].
+    pub detect_time_constant: f64,
+    /// Time constant of the running levels \[s\].
+    pub level_time_constant: f64,
+    /// Floor of the error level relative to the RMS of the equation's output y; ≥ 0.
+    pub reset_floor: f64,
+    /// Detector disarmed for this long after start-up and after each reset \[s\].
+    pub reset_holdoff: f64,
+    /// Delay between detection and reset \[s\].
+    pub reset_delay: f64,
+    /// Largest covariance a reset may set (normalised), ≥ p0.
+    pub p_reset_max: f64,
+}
+
+impl AdaptiveSettings {
+    /// The scalar settings of the hand-written identifier (its trace cap, which is per 3×3 block,
+    /// divided by 3).
+    pub fn from_identifier(s: &IdentifierSettings) -> Self {
+        Self {
+            lambda: s.lambda,
+            alpha0: s.alpha0,
+            alpha_max: s.alpha_max,
+            p0: s.p0,
+            trace_cap: s.trace_cap / 3.0,
+            svf_bandwidth: s.svf_bandwidth,
+            svf_damping: s.svf_damping,
+            settle_time: s.settle_time,
+            reset_enabled: s.reset_enabled,
+            reset_threshold: s.reset_threshold,
+            detect_time_constant: s.detect_time_constant,
+            level_time_constant: s.level_time_constant,
+            reset_floor: s.reset_floor,
+            reset_holdoff: s.reset_holdoff,
+            reset_delay: s.reset_delay,
+            p_reset_max: s.p_reset_max,
+        }
+    }
+}
+
+impl Default for AdaptiveSettings {
+    /// [`IdentifierSettings::default`]'s scalar values (λ = 0.99, α: 0 → 1 s⁻¹, P0 = 5000·I, SVF
+    /// 500 rad/s ζ = 1, cap 5000 per parameter = trace(P0)).
+    fn default() -> Self {
+        Self::from_identifier(&IdentifierSettings::default())
+    }
+}
+
+/// Settings of one estimated parameter, given by name to [`GenericIdentifier::new`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParamSetting {
+    /// Normalisation scale θ_nom (> 0, finite).
+    pub nominal: f64,
+    /// Lower end of the projection box, in multiples of `nominal`.
+    pub lower: f64,
+    /// Upper end of the projection box, in multiples of `nominal`.
+    pub upper: f64,
+    /// Prior standard deviation of a jump, in multiples of `nominal` (sets the covariance after a
+    /// reset); within a block either all zero (reset to P0) or all > 0.
+    pub reset_std: f64,
+}
+
+impl ParamSetting {
+    /// `nominal` with the box \[0.1, 10\]× and reset prior 1×.
+    pub fn new(nominal: f64) -> Self {
+        Self { nominal, lower: 0.1, upper: 10.0, reset_std: 1.0 }
+    }
+}
+
+/// Why [`GenericIdentifier::new`] refused its arguments.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AdaptiveError {
+    /// The model is not linear in its estimates: the generator's message.
+    NotLinear { message: &'static str },
+    /// An estimated parameter enters no regression block.
+    ParameterInNoBlock { name: &'static str },
+    /// A block is larger than the fixed capacity.
+    BlockTooLarge { block: usize, params: usize, states: usize },
+    /// The generated regressor layout does not match `BLOCKS` (a generator bug).
+    LayoutMismatch { expected: String },
+    /// A parameter setting names no estimated parameter of the model.
+    UnknownParameter { name: String },
+    /// An estimated parameter has no setting (or more than one).
+    MissingParameter { name: &'static str },
+    /// The setting of one parameter is out of range.
+    InvalidParameter { name: &'static str, reason: &'static str },
+    /// A scalar setting is out of range.
+    InvalidSetting { field: &'static str, reason: &'static str },
+    /// The sample period is not positive and finite.
+    NonPositiveStep { h: f64 },
+    /// An initial estimate is outside its box (physical units) or not finite.
+    InitialOutOfBounds { name: &'static str, value: f64, lower: f64, upper: f64 },
+}
+
+impl fmt::Display for AdaptiveError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NotLinear { message } => write!(f, "the model has no regression form: {message}"),
+            Self::ParameterInNoBlock { name } => {
+                write!(f, "estimated parameter `{name}` enters no regression block: nothing identifies it")
+            }
+            Self::BlockTooLarge { block, params, states } => write!(
+                f,
+                "regression block {block} has {params} parameters and {states} equations \
+                 (capacity {MAX_PARAMS} and {MAX_EQUATIONS})"
+            ),
+            Self::LayoutMismatch { expected } => {
+                write!(f, "the generated regressors do not follow BLOCKS: expected `{expected}`")
+            }
+            Self::UnknownParameter { name } => {
+                write!(f, "parameter setting `{name}`: the model estimates no such parameter")
+            }
+            Self::MissingParameter { name } => {
+                write!(f, "estimated parameter `{name}` needs exactly one setting (nominal, box, reset prior)")
+            }
+            Self::InvalidParameter { name, reason } => write!(f, "setting of `{name}`: {reason}"),
+            Self::InvalidSetting { field, reason } => write!(f, "setting `{field}`: {reason}"),
+            Self::NonPositiveStep { h } => write!(f, "sample period h = {h} must be > 0 and finite"),
+            Self::InitialOutOfBounds { name, value, lower, upper } => {
+                write!(f, "initial `{name}` = {value} is not inside the bounds [{lower}, {upper}]")
+            }
+        }
+    }
+}
+
+impl std::error::Error for AdaptiveError {}
+
+/// Per-sample constants shared by the blocks.
+#[derive(Clone, Copy, Debug)]
+struct Consts {
+    h: f64,
+    p0: f64,
+    p_reset_max: f64,
+    detect_tau: f64,
+    reset_enabled: bool,
+    threshold: f64,
+    c_detect: f64,
+    c_level: f64,
+    floor2: f64,
+    holdoff: u64,
+    delay: u64,
+}
+
+/// The filter channels of one equation.
+#[derive(Clone, Copy, Debug, Default)]
+struct Equation {
+    /// Channel of the equation's state x_i.
+    state: usize,
+    /// Channel of φ0_i.
+    phi0: usize,
+    /// Channel of φ_ij for each parameter j of the block.
+    phi: [usize; MAX_PARAMS],
+}
+
+/// Error detector of one equation.
+#[derive(Clone, Copy, Debug, Default)]
+struct Detector {
+    /// Low-passed a-priori error m.
+    m: f64,
+    /// Running mean of m² (winsorised once armed).
+    level: f64,
+    /// Running mean of y².
+    y_ms: f64,
+    /// m² of this sample.
+    m2: f64,
+    /// Last a-priori error.
+    last_error: f64,
+}
+
+type Mat = [[f64; MAX_PARAMS]; MAX_PARAMS];
+
+/// One RLS block in information form, fixed capacity, runtime size `p` × `neq`.
+#[derive(Clone, Copy, Debug)]
+struct Block {
+    p: usize,
+    neq: usize,
+    /// Index in `M::Params` of each parameter.
+    params: [usize; MAX_PARAMS],
+    eqs: [Equation; MAX_EQUATIONS],
+    det: [Detector; MAX_EQUATIONS],
+    nominal: [f64; MAX_PARAMS],
+    lower: [f64; MAX_PARAMS],
+    upper: [f64; MAX_PARAMS],
+    prior_var: [f64; MAX_PARAMS],
+    theta: [f64; MAX_PARAMS],
+    output: [f64; MAX_PARAMS],
+    q: Mat,
+    trace_p: f64,
+    trace_cap: f64,
+    since_reset: u64,
+    n_level: u64,
+    pending: Option<(u64, f64)>,
+    resets: u32,
+    last_reset_p: [f64; MAX_PARAMS],
+    /// Proposed (θ, Q, trace P) of this sample, committed only when every block's is finite.
+    new_theta: [f64; MAX_PARAMS],
+    new_q: Mat,
+    new_trace: f64,
+}
+
+impl Block {
+    /// Detectors of all equations, then the (delayed) reset; returns whether it reset and the
+    /// trace of P before the RLS step. Writes the a-priori errors into `det[i].last_error`.
+    fn detect(
+        &mut self,
+        k: &Consts,
+        phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS],
+        y: &[f64; MAX_EQUATIONS],
+    ) -> (bool, f64) {
+        let p = self.p;
+        self.n_level = self.n_level.saturating_add(1);
+        let c_level = k.c_level.max(1.0 / self.n_level as f64);
+        let armed = k.reset_enabled && self.since_reset >= k.holdoff && self.pending.is_none();
+        for i in 0..self.neq {
+            let d = &mut self.det[i];
+            let mut pred = 0.0;
+            for j in 0..p {
+                pred += phi[i][j] * self.theta[j];
+            }
+            let e = y[i] - pred;
+            d.last_error = e;
+            d.m += k.c_detect * (e - d.m);
+            d.y_ms += c_level * (y[i] * y[i] - d.y_ms);
+            d.m2 = d.m * d.m;
+            let reference = d.level.max(k.floor2 * d.y_ms);
+            if armed && d.m2 > k.threshold * reference {
+                if self.pending.is_none() {
+                    self.pending = Some((k.delay, d.level));
+                }
+                d.level = d.level.max(d.m2);
+            }
+        }
+        let reset = match self.pending {
+            Some((0, pre_level)) => {
+                self.pending = None;
+                Some(pre_level)
+            }
+            Some((n, pre_level)) => {
+                self.pending = Some((n - 1, pre_level));
+                None
+            }
+            None => None,
+        };
+        if let Some(pre_level) = reset {
+            let s_noise = 2.0 * k.detect_tau * pre_level;
+            let v_max = self.prior_var[..p].iter().fold(0.0f64, |a, b| a.max(*b));
+            for j in 0..p {
+                let v = if v_max > 0.0 {
+                    let scale = if s_noise > 0.0 { v_max / s_noise } else { k.p_reset_max };
+                    self.prior_var[j] * (scale.clamp(k.p0, k.p_reset_max) / v_max)
+                } else {
+                    k.p0
+                };
+                self.last_reset_p[j] = v;
+            }
+            self.q = [[0.0; MAX_PARAMS]; MAX_PARAMS];
+            for j in 0..p {
+                self.q[j][j] = 1.0 / self.last_reset_p[j];
+            }
+            for d in &mut self.det[..self.neq] {
+                d.level = d.level.max(d.m2);
+            }
+            self.since_reset = 0;
+            self.resets = self.resets.saturating_add(1);
+            (true, self.last_reset_p[..p].iter().sum())
+        } else {
+            for d in &mut self.det[..self.neq] {
+                let sample = if armed { d.m2.min(WINSOR * d.level) } else { d.m2 };
+                d.level += c_level * (sample - d.level);
+            }
+            self.since_reset = self.since_reset.saturating_add(1);
+            (false, self.trace_p)
+        }
+    }
+
+    /// Q⁺ = μQ + hΣφφᵀ, ϑ⁺ = ϑ + h(Q⁺)⁻¹Σφe with the trace cap, into the `new_*` fields; false
+    /// if Q⁺ is not positive definite or anything is non-finite.
+    fn propose(&mut self, h: f64, mu: f64, phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS], previous_trace: f64) -> bool {
+        let p = self.p;
+        let mut qn: Mat = [[0.0; MAX_PARAMS]; MAX_PARAMS];
+        let mut g = [0.0; MAX_PARAMS];
+        for r in 0..p {
+            for c in 0..=r {
+                let mut v = self.q[r][c] * mu;
+                for f in &phi[..self.neq] {
+                    v += f[r] * f[c] * h;
+                }
+                qn[r][c] = v;
+                qn[c][r] = v;
+            }
+            for (f, d) in phi[..self.neq].iter().zip(&self.det) {
+                g[r] += f[r] * d.last_error;
+            }
+        }
+        // Cholesky Q⁺ = L·Lᵀ, then L⁻¹ (lower triangular): trace P = ‖L⁻¹‖²_F, (Q⁺)⁻¹g = L⁻ᵀL⁻¹g.
+        let mut l: Mat = [[0.0; MAX_PARAMS]; MAX_PARAMS];
+        for r in 0..p {
+            for c in 0..=r {
+                let mut s = qn[r][c];
+                for k in 0..c {
+                    s -= l[r][k] * l[c][k];
+                }
+                if r == c {
+                    if !(s > 0.0) {
+                        return false;
+                    }
+                    l[r][r] = s.sqrt();
+                } else {
+                    l[r][c] = s / l[c][c];
+                }
+            }
+        }
+        let mut li: Mat = [[0.0; MAX_PARAMS]; MAX_PARAMS];
+        for c in 0..p {
+            li[c][c] = 1.0 / l[c][c];
+            for r in c + 1..p {
+                let mut s = 0.0;
+                for k in c..r {
+                    s -= l[r][k] * li[k][c];
+                }
+                li[r][c] = s / l[r][r];
+            }
+        }
+        let mut trace = 0.0;
+        let mut z = [0.0; MAX_PARAMS];
+        for r in 0..p {
+            for c in 0..=r {
+                trace += li[r][c] * li[r][c];
+                z[r] += li[r][c] * g[c];
+            }
+        }
+        let mut gain = [0.0; MAX_PARAMS];
+        for c in 0..p {
+            let mut s = 0.0;
+            for r in c..p {
+                s += li[r][c] * z[r];
+            }
+            gain[c] = s * h;
+        }
+        let cap = self.trace_cap.max(previous_trace);
+        let mut trace_p = trace;
+        if trace > cap {
+            let s = trace / cap;
+            for row in &mut qn[..p] {
+                for v in &mut row[..p] {
+                    *v *= s;
+                }
+            }
+            for v in &mut gain[..p] {
+                *v /= s;
+            }
+            trace_p = cap;
+        }
+        let mut finite = trace_p.is_finite();
+        for j in 0..p {
+            self.new_theta[j] = self.theta[j] + gain[j];
+            finite &= self.new_theta[j].is_finite();
+            finite &= qn[j][..p].iter().all(|v| v.is_finite());
+        }
+        finite &= self.det[..self.neq].iter().all(|d| d.m.is_finite() && d.level.is_finite() && d.y_ms.is_finite());
+        self.new_q = qn;
+        self.new_trace = trace_p;
+        finite
+    }
+
+    fn commit(&mut self) {
+        self.theta = self.new_theta;
+        self.q = self.new_q;
+        self.trace_p = self.new_trace;
+        for j in 0..self.p {
+            self.output[j] = self.theta[j].max(self.lower[j]).min(self.upper[j]);
+        }
+    }
+}
+
+/// Information-form RLS identifier of every regression block of `M` (module documentation).
+#[derive(Clone, Debug)]
+pub struct GenericIdentifier<M: Model> {
+    settings: AdaptiveSettings,
+    known: M::Known,
+    h: f64,
+    svf: SvfCoeffs,
+    consts: Consts,
+    settle_samples: u64,
+    /// Regressor values of this sample (`M::Regressors::N`).
+    phi: Vec<f64>,
+    /// Regressor values at the previous measurement with this sample's `u_prev`: the start of the
+    /// interval over which the held input was applied.
+    phi_start: Vec<f64>,
+    /// Previous (valid) measurement.
+    prev_state: M::State,
+    /// One channel per regressor value, then one per block state.
+    channels: Vec<Channel>,
+    /// Next channel states of this sample (committed when all are finite).
+    next: Vec<Channel>,
+    /// State index of each block-state channel (after the regressor channels).
+    state_index: Vec<usize>,
+    started: bool,
+    settle_left: u64,
+    alpha: f64,
+    blocks: Vec<Block>,
+    updates: u64,
+    skipped: u64,
+    model: PhantomData<M>,
+}
+
+fn check(field: &'static str, ok: bool, reason: &'static str) -> Result<(), AdaptiveError> {
+    if ok { Ok(()) } else { Err(AdaptiveError::InvalidSetting { field, reason }) }
+}
+
+impl<M: Model> GenericIdentifier<M> {
+    /// Binds the model's regression blocks, validates the settings and starts with P = P0 in
+    /// every block, α = α(0), filters unstarted. `params` holds one setting per estimated
+    /// parameter, by name; `initial` is θ̂(0) in physical units (inside the boxes); `h` the
+    /// sample period \[s\].
+    pub fn new(
+        settings: AdaptiveSettings,
+        params: &[(&str, ParamSetting)],
+        known: M::Known,
+        initial: M::Params,
+        h: f64,
+    ) -> Result<Self, AdaptiveError> {
+        if let Some(message) = M::REGRESSION_ERROR {
+            return Err(AdaptiveError::NotLinear { message });
+        }
+        for name in M::Params::NAMES {
+            if !M::BLOCKS.iter().any(|b| b.params.contains(name)) {
+                return Err(AdaptiveError::ParameterInNoBlock { name });
+            }
+        }
+        if let Some((name, _)) = params.iter().find(|(n, _)| M::Params::index_of(n).is_none()) {
+            return Err(AdaptiveError::UnknownParameter { name: name.to_string() });
+        }
+        let mut per_param = Vec::with_capacity(M::Params::N);
+        for name in M::Params::NAMES {
+            let mut found = params.iter().filter(|(n, _)| n == name);
+            match (found.next(), found.next()) {
+                (Some((_, s)), None) => per_param.push(*s),
+                _ => return Err(AdaptiveError::MissingParameter { name }),
+            }
+        }
+        if !(h.is_finite() && h > 0.0) {
+            return Err(AdaptiveError::NonPositiveStep { h });
+        }
+        let s = &settings;
+        let fin_pos = |v: f64| v.is_finite() && v > 0.0;
+        let fin_nn = |v: f64| v.is_finite() && v >= 0.0;
+        check("lambda", s.lambda.is_finite() && s.lambda > 0.0 && s.lambda <= 1.0, "must be in (0, 1]")?;
+        check("alpha0", fin_nn(s.alpha0) && s.alpha0 * h < 0.5, "must be ≥ 0 with alpha0·h < 0.5")?;
+        check("alpha_max", fin_nn(s.alpha_max) && s.alpha_max * h < 0.5, "must be ≥ 0 with alpha_max·h < 0.5")?;
+        check("p0", fin_pos(s.p0), "must be > 0 and finite")?;
+        check("trace_cap", s.trace_cap.is_finite() && s.trace_cap >= s.p0, "must be finite and ≥ p0 (per parameter)")?;
+        check("p_reset_max", s.p_reset_max.is_finite() && s.p_reset_max >= s.p0, "must be finite and ≥ p0")?;
+        check("svf_bandwidth", fin_pos(s.svf_bandwidth) && s.svf_bandwidth * h <= 0.5, "must be > 0 with ω·h ≤ 0.5")?;
+        check("svf_damping", fin_pos(s.svf_damping), "must be > 0 and finite")?;
+        check("settle_time", fin_nn(s.settle_time), "must be ≥ 0 and finite")?;
+        check("reset_threshold", s.reset_threshold.is_finite() && s.reset_threshold > 1.0, "must be > 1 and finite")?;
+        check("detect_time_constant", fin_pos(s.detect_time_constant), "must be > 0 and finite")?;
+        check("level_time_constant", fin_pos(s.level_time_constant), "must be > 0 and finite")?;
+        check("reset_floor", fin_nn(s.reset_floor), "must be ≥ 0 and finite")?;
+        check("reset_holdoff", fin_nn(s.reset_holdoff), "must be ≥ 0 and finite")?;
+        check("reset_delay", fin_nn(s.reset_delay), "must be ≥ 0 and finite")?;
+        for (j, (name, ps)) in M::Params::NAMES.iter().zip(&per_param).enumerate() {
+            let bad = |reason| Err(AdaptiveError::InvalidParameter { name, reason });
+            if !fin_pos(ps.nominal) {
+                return bad("nominal must be > 0 and finite (normalisation scale)");
+            }
+            if !(ps.lower.is_finite() && ps.upper.is_finite() && ps.lower < ps.upper) {
+                return bad("box [lower, upper] (× nominal) is empty or not finite");
+            }
+            if !fin_nn(ps.reset_std) {
+                return bad("reset_std must be ≥ 0 and finite");
+            }
+            let (lo, hi, v) = (ps.lower * ps.nominal, ps.upper * ps.nominal, initial.get(j));
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err(AdaptiveError::InitialOutOfBounds { name, value: v, lower: lo, upper: hi });
+            }
+        }
+
+        let n_reg = <M::Regressors as Vector>::N;
+        let mut state_index = Vec::new();
+        let mut blocks = Vec::with_capacity(M::BLOCKS.len());
+        let mut offset = 0;
+        for (bi, rb) in M::BLOCKS.iter().enumerate() {
+            let (p, neq) = (rb.params.len(), rb.states.len());
+            if p > MAX_PARAMS || neq > MAX_EQUATIONS || p == 0 {
+                return Err(AdaptiveError::BlockTooLarge { block: bi, params: p, states: neq });
+            }
+            let mut block = Block {
+                p,
+                neq,
+                params: [0; MAX_PARAMS],
+                eqs: [Equation::default(); MAX_EQUATIONS],
+                det: [Detector::default(); MAX_EQUATIONS],
+                nominal: [1.0; MAX_PARAMS],
+                lower: [0.0; MAX_PARAMS],
+                upper: [0.0; MAX_PARAMS],
+                prior_var: [0.0; MAX_PARAMS],
+                theta: [0.0; MAX_PARAMS],
+                output: [0.0; MAX_PARAMS],
+                q: [[0.0; MAX_PARAMS]; MAX_PARAMS],
+                trace_p: p as f64 * s.p0,
+                trace_cap: p as f64 * s.trace_cap,
+                since_reset: 0,
+                n_level: 0,
+                pending: None,
+                resets: 0,
+                last_reset_p: [s.p0; MAX_PARAMS],
+                new_theta: [0.0; MAX_PARAMS],
+                new_q: [[0.0; MAX_PARAMS]; MAX_PARAMS],
+                new_trace: 0.0,
+            };
+            for (j, name) in rb.params.iter().enumerate() {
+                let Some(pi) = M::Params::index_of(name) else {
+                    return Err(AdaptiveError::UnknownParameter { name: name.to_string() });
+                };
+                let ps = per_param[pi];
+                block.params[j] = pi;
+                block.nominal[j] = ps.nominal;
+                block.lower[j] = ps.lower;
+                block.upper[j] = ps.upper;
+                block.prior_var[j] = ps.reset_std * ps.reset_std;
+                block.theta[j] = initial.get(pi) / ps.nominal;
+                block.output[j] = block.theta[j];
+                block.q[j][j] = 1.0 / s.p0;
+            }
+            let prior = &block.prior_var[..p];
+            if !(prior.iter().all(|v| *v == 0.0) || prior.iter().all(|v| *v > 0.0)) {
+                return Err(AdaptiveError::InvalidParameter {
+                    name: rb.params[0],
+                    reason: "reset_std of a block's parameters must be all zero (reset to P0) or all > 0",
+                });
+            }
+            for (i, state) in rb.states.iter().enumerate() {
+                let Some(xi) = M::State::index_of(state) else {
+                    return Err(AdaptiveError::LayoutMismatch { expected: format!("state {state}") });
+                };
+                let names = <M::Regressors as Vector>::NAMES;
+                let expect = |at: usize, name: String| -> Result<usize, AdaptiveError> {
+                    if names.get(at) == Some(&name.as_str()) {
+                        Ok(at)
+                    } else {
+                        Err(AdaptiveError::LayoutMismatch { expected: name })
+                    }
+                };
+                let base = offset + i * (1 + p);
+                block.eqs[i].phi0 = expect(base, format!("phi0_{state}"))?;
+                for (j, param) in rb.params.iter().enumerate() {
+                    block.eqs[i].phi[j] = expect(base + 1 + j, format!("phi_{state}_{param}"))?;
+                }
+                block.eqs[i].state = n_reg + state_index.len();
+                state_index.push(xi);
+            }
+            offset += rb.len();
+            blocks.push(block);
+        }
+        if offset != n_reg {
+            return Err(AdaptiveError::LayoutMismatch { expected: format!("{offset} regressor values, not {n_reg}") });
+        }
+        let n_ch = n_reg + state_index.len();
+        let consts = Consts {
+            h,
+            p0: s.p0,
+            p_reset_max: s.p_reset_max,
+            detect_tau: s.detect_time_constant,
+            reset_enabled: s.reset_enabled,
+            threshold: s.reset_threshold,
+            c_detect: 1.0 - (-h / s.detect_time_constant).exp(),
+            c_level: 1.0 - (-h / s.level_time_constant).exp(),
+            floor2: s.reset_floor * s.reset_floor,
+            holdoff: samples(s.reset_holdoff, h),
+            delay: samples(s.reset_delay, h),
+        };
+        Ok(Self {
+            settings,
+            known,
+            h,
+            svf: SvfCoeffs::new(s.svf_bandwidth, s.svf_damping, h),
+            consts,
+            settle_samples: samples(s.settle_time, h),
+            phi: vec![0.0; n_reg],
+            phi_start: vec![0.0; n_reg],
+            prev_state: M::State::default(),
+            channels: vec![Channel::default(); n_ch],
+            next: vec![Channel::default(); n_ch],
+            state_index,
+            started: false,
+            settle_left: 0,
+            alpha: s.alpha0,
+            blocks,
+            updates: 0,
+            skipped: 0,
+            model: PhantomData,
+        })
+    }
+
+    fn skip(&mut self, reason: SkipReason) -> IdentifierStatus {
+        self.started = false;
+        self.skipped = self.skipped.saturating_add(1);
+        IdentifierStatus::Skipped(reason)
+    }
+
+    /// One sample of period h: `measured` is the state read at this instant, `u_prev` the input
+    /// applied over the last sample (the regressors are evaluated at (measured, u_prev)).
+    pub fn update(&mut self, measured: &M::State, u_prev: f64) -> IdentifierStatus {
+        if !(measured.all_finite() && u_prev.is_finite()) {
+            return self.skip(SkipReason::NonFinite);
+        }
+        M::regressors_into(*measured, self.known, u_prev, &mut self.phi);
+        if !self.phi.iter().all(|v| v.is_finite()) {
+            return self.skip(SkipReason::OutOfDomain);
+        }
+        let n_reg = self.phi.len();
+        let prev = core::mem::replace(&mut self.prev_state, *measured);
+        let input = |phi: &[f64], si: &[usize], ch: usize| {
+            if ch < n_reg { phi[ch] } else { measured.get(si[ch - n_reg]) }
+        };
+        if !self.started {
+            for (ch, c) in self.channels.iter_mut().enumerate() {
+                *c = Channel::start(input(&self.phi, &self.state_index, ch));
+            }
+            self.started = true;
+            self.settle_left = self.settle_samples;
+            return IdentifierStatus::Settling;
+        }
+        // The input was held at u_prev over the whole interval: the interpolated regressor signal
+        // starts from φ(x_prev, u_prev), not from the previous sample's φ(x_prev, u_prev_prev).
+        M::regressors_into(prev, self.known, u_prev, &mut self.phi_start);
+        if !self.phi_start.iter().all(|v| v.is_finite()) {
+            return self.skip(SkipReason::OutOfDomain);
+        }
+        for (c, v) in self.channels.iter_mut().zip(&self.phi_start) {
+            c.last = *v;
+        }
+        let mut finite = true;
+        for (ch, (c, n)) in self.channels.iter().zip(self.next.iter_mut()).enumerate() {
+            *n = c.step(&self.svf, input(&self.phi, &self.state_index, ch));
+            finite &= n.value().is_finite() && n.derivative(&self.svf).is_finite();
+        }
+        if !finite {
+            return self.skip(SkipReason::NumericalFault);
+        }
+        core::mem::swap(&mut self.channels, &mut self.next);
+        if self.settle_left > 0 {
+            self.settle_left -= 1;
+            return IdentifierStatus::Settling;
+        }
+
+        let s = &self.settings;
+        let alpha = s.alpha_max - s.lambda * (s.alpha_max - self.alpha);
+        let mu = 1.0 - alpha * self.h;
+        let (k, ch, svf) = (&self.consts, &self.channels, &self.svf);
+        let mut any_reset = false;
+        let mut ok = true;
+        for b in &mut self.blocks {
+            let mut phi = [[0.0; MAX_PARAMS]; MAX_EQUATIONS];
+            let mut y = [0.0; MAX_EQUATIONS];
+            for i in 0..b.neq {
+                let eq = &b.eqs[i];
+                y[i] = ch[eq.state].derivative(svf) - ch[eq.phi0].value();
+                for j in 0..b.p {
+                    phi[i][j] = ch[eq.phi[j]].value() * b.nominal[j];
+                }
+            }
+            let (reset, previous_trace) = b.detect(k, &phi, &y);
+            any_reset |= reset;
+            ok &= b.propose(k.h, mu, &phi, previous_trace);
+        }
+        if !ok {
+            self.skipped = self.skipped.saturating_add(1);
+            return IdentifierStatus::Skipped(SkipReason::NumericalFault);
+        }
+        for b in &mut self.blocks {
+            b.commit();
+        }
+        self.alpha = alpha;
+        self.updates = self.updates.saturating_add(1);
+        if any_reset { IdentifierStatus::Reset } else { IdentifierStatus::Updated }
+    }
+
+    /// Current estimates θ̂ in physical units, by name.
+    pub fn estimates(&self) -> M::Params {
+        let mut out = M::Params::default();
+        for b in &self.blocks {
+            for j in 0..b.p {
+                out.set(b.params[j], b.output[j] * b.nominal[j]);
+            }
+        }
+        out
+    }
+
+    /// Current estimates θ̂/θ_nom, by name.
+    pub fn normalised_estimates(&self) -> M::Params {
+        let mut out = M::Params::default();
+        for b in &self.blocks {
+            for j in 0..b.p {
+                out.set(b.params[j], b.output[j]);
+            }
+        }
+        out
+    }
+
+    /// Projection box in physical units (lower, upper), by name.
+    pub fn bounds(&self) -> (M::Params, M::Params) {
+        let (mut lo, mut hi) = (M::Params::default(), M::Params::default());
+        for b in &self.blocks {
+            for j in 0..b.p {
+                lo.set(b.params[j], b.lower[j] * b.nominal[j]);
+                hi.set(b.params[j], b.upper[j] * b.nominal[j]);
+            }
+        }
+        (lo, hi)
+    }
+
+    /// Number of regression blocks (in [`Model::BLOCKS`] order).
+    pub fn block_count(&self) -> usize {
+        self.blocks.len()
+    }
+
+    /// Covariance resets of block `b` (0 beyond the last block).
+    pub fn resets_of(&self, b: usize) -> u32 {
+        self.blocks.get(b).map_or(0, |b| b.resets)
+    }
+
+    /// Covariance resets over all blocks.
+    pub fn resets(&self) -> u32 {
+        self.blocks.iter().fold(0u32, |a, b| a.saturating_add(b.resets))
+    }
+
+    /// trace(P) of block `b` (normalised units; NaN beyond the last block).
+    pub fn covariance_trace(&self, b: usize) -> f64 {
+        self.blocks.get(b).map_or(f64::NAN, |b| b.trace_p)
+    }
+
+    /// Last a-priori prediction error of equation `i` of block `b` (NaN if there is none).
+    pub fn prediction_error(&self, b: usize, i: usize) -> f64 {
+        self.blocks.get(b).filter(|b| i < b.neq).map_or(f64::NAN, |b| b.det[i].last_error)
+    }
+
+    /// Current forgetting rate α \[s⁻¹\].
+    pub fn forgetting_rate(&self) -> f64 {
+        self.alpha
+    }
+
+    /// Number of updates made and samples skipped so far.
+    pub fn counts(&self) -> (u64, u64) {
+        (self.updates, self.skipped)
+    }
+
+    /// The scalar settings in use.
+    pub fn settings(&self) -> &AdaptiveSettings {
+        &self.settings
+    }
+}

@@ -1,0 +1,314 @@
+//! Tests of the generic identifier (controller/src/adaptive.rs) on generated models.
+//!
+//! Each plant is the model's own `plant_rhs`, integrated by RK4 at h = 1e-4 s with a zero-order
+//! hold on the input; the identifier sees only the sampled state, noise-free.
+
+use controller::adaptive::{AdaptiveError, AdaptiveSettings, GenericIdentifier, ParamSetting};
+use controller::identifier::{Identifier, IdentifierSettings, IdentifierStatus, SkipReason};
+use controller::model::{Model, Vector};
+use controller::{Ehs, plant_rhs};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+const H: f64 = 1e-4;
+
+fn rk4<M: Model>(x: &M::State, u: f64, th: &M::Params, k: &M::Known) -> M::State {
+    let add = |a: &M::State, b: &M::State, s: f64| a.zip_with(b, |p, q| p + s * q);
+    let k1 = plant_rhs::<M>(x, th, k, u);
+    let k2 = plant_rhs::<M>(&add(x, &k1, H / 2.0), th, k, u);
+    let k3 = plant_rhs::<M>(&add(x, &k2, H / 2.0), th, k, u);
+    let k4 = plant_rhs::<M>(&add(x, &k3, H), th, k, u);
+    M::State::from_fn(|i| x.get(i) + H / 6.0 * (k1.get(i) + 2.0 * k2.get(i) + 2.0 * k3.get(i) + k4.get(i)))
+}
+
+fn gauss(rng: &mut StdRng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * core::f64::consts::PI * u2).cos()
+}
+
+/// The open-loop input of controller/tests/identifier.rs (five sinusoids plus a smooth dither),
+/// scaled by `gain`.
+struct Input {
+    rng: StdRng,
+    lag: [f64; 2],
+    gain: f64,
+}
+
+impl Input {
+    fn new(seed: u64, gain: f64) -> Self {
+        Self { rng: StdRng::seed_from_u64(seed), lag: [0.0; 2], gain }
+    }
+    fn at(&mut self, t: f64) -> f64 {
+        use core::f64::consts::PI;
+        let c = 1.0 - (-300.0 * H).exp();
+        let w = gauss(&mut self.rng) * 0.015 * (2.0 / c).sqrt() * 2.0;
+        self.lag[0] += c * (w - self.lag[0]);
+        self.lag[1] += c * (self.lag[0] - self.lag[1]);
+        self.gain
+            * (0.12 * (2.0 * PI * 2.0 * t).sin()
+                + 0.05 * (2.0 * PI * 4.7 * t + 1.0).sin()
+                + 0.03 * (2.0 * PI * 9.1 * t + 2.0).sin()
+                + 0.08 * (2.0 * PI * 37.0 * t + 0.5).sin()
+                + 0.05 * (2.0 * PI * 53.0 * t + 2.5).sin()
+                + self.lag[1])
+    }
+}
+
+fn pa_bench() -> f64 {
+    2.0 * 7000.0 * 0.61 / (20.0 * 8.5e-7_f64.sqrt())
+}
+
+/// Bench parameters (wa, wb, wc, pa, pb, pc), by name.
+fn bench<P: Vector>() -> P {
+    let v = [("wa", 30.0), ("wb", 2.0), ("wc", 2.0), ("pa", pa_bench()), ("pb", 14.0), ("pc", 420.0)];
+    let mut p = P::default();
+    for (n, x) in v {
+        p.set(P::index_of(n).unwrap(), x);
+    }
+    p
+}
+
+fn bench_known<K: Vector>() -> K {
+    let mut k = K::default();
+    for (n, x) in [("ra", 50.0), ("rb", 1.325), ("Ps", 70.0), ("a", 1e4)] {
+        k.set(K::index_of(n).unwrap(), x);
+    }
+    k
+}
+
+/// The defaults of `IdentifierSettings` per name: box and reset prior.
+fn ehs_param_settings() -> Vec<(&'static str, ParamSetting)> {
+    let s = IdentifierSettings::default();
+    let nom: controller::Params = bench();
+    controller::Params::NAMES
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            let ps = ParamSetting {
+                nominal: nom.get(i),
+                lower: s.lower.get(i),
+                upper: s.upper.get(i),
+                reset_std: s.reset_prior_std.get(i),
+            };
+            (*n, ps)
+        })
+        .collect()
+}
+
+/// ±30 % off, alternating signs.
+fn off_by_30<P: Vector>(p: &P) -> P {
+    P::from_fn(|i| p.get(i) * if i % 2 == 0 { 1.3 } else { 0.7 })
+}
+
+fn max_rel_err<P: Vector>(est: &P, truth: &P) -> f64 {
+    (0..P::N).map(|i| ((est.get(i) - truth.get(i)) / truth.get(i)).abs()).fold(0.0, f64::max)
+}
+
+/// Open loop for `t_end` s: (t, generic estimates, measured state, input applied over the last
+/// sample) per sample. `each` sees every sample before the generic identifier does.
+fn run<M: Model>(
+    id: &mut GenericIdentifier<M>,
+    th: &M::Params,
+    k: &M::Known,
+    x0: M::State,
+    mut input: Input,
+    t_end: f64,
+    mut each: impl FnMut(f64, &M::State, f64),
+) -> Vec<(f64, M::Params)> {
+    let n = (t_end / H).round() as usize;
+    let mut x = x0;
+    let mut u = 0.0;
+    let mut trace = Vec::with_capacity(n + 1);
+    for i in 0..=n {
+        let t = i as f64 * H;
+        each(t, &x, u);
+        let status = id.update(&x, u);
+        assert!(!matches!(status, IdentifierStatus::Skipped(_)), "t = {t}: {status:?}");
+        trace.push((t, id.estimates()));
+        u = input.at(t);
+        x = rk4::<M>(&x, u, th, k);
+    }
+    trace
+}
+
+/// First time from which `pred` holds to the end of the trace.
+fn settled<P: Copy>(trace: &[(f64, P)], pred: impl Fn(&P) -> bool) -> Option<f64> {
+    let mut from = Some(0.0);
+    for (t, p) in trace {
+        if !pred(p) {
+            from = None;
+        } else if from.is_none() {
+            from = Some(*t);
+        }
+    }
+    from
+}
+
+/// (1) Paper model: all six within 5 % in ≈ 0.1 s, and the same estimates as the hand-written
+/// identifier on the same data (up to the per-signal filtering).
+#[test]
+fn paper_model_converges_and_tracks_the_hand_written_identifier() {
+    let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
+    let init = off_by_30(&th);
+    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, init, H)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut old = Identifier::<Ehs>::new(IdentifierSettings::default(), k, th, init, H).unwrap();
+    let mut old_trace = Vec::new();
+    let trace = run(&mut id, &th, &k, controller::State::default(), Input::new(1, 1.0), 1.0, |t, x, u| {
+        old.update(x, u);
+        old_trace.push((t, old.estimates()));
+    });
+    let conv = settled(&trace, |p| max_rel_err(p, &th) < 0.05);
+    let old_conv = settled(&old_trace, |p| max_rel_err(p, &th) < 0.05);
+    let end = trace.last().unwrap().1;
+    let diff = trace
+        .iter()
+        .zip(&old_trace)
+        .filter(|((t, _), _)| *t >= 0.1)
+        .map(|((_, a), (_, b))| max_rel_err(a, b))
+        .fold(0.0, f64::max);
+    println!(
+        "generic: all six within 5 % from {conv:?} s (hand-written {old_conv:?} s); end error {:.2e}; \
+         max |generic − hand-written|/hand-written over t ≥ 0.1 s: {diff:.2e}; resets {} / {}",
+        max_rel_err(&end, &th),
+        id.resets(),
+        old.resets()
+    );
+    assert!(conv.is_some_and(|t| t <= 0.1), "not within 5 % by 0.1 s: {conv:?}");
+    assert!(max_rel_err(&end, &th) < 1e-4, "noise-free bias {}", max_rel_err(&end, &th));
+    assert!(diff < 1e-3, "generic and hand-written estimates differ by {diff:e}");
+}
+
+/// (2) The Coulomb-edited model, data from its own plant: the generic identifier fits
+/// wc·tanh(x2/0.5); the hand-written one (which binds by names and fits wc·1) cannot.
+#[test]
+fn coulomb_model_is_identified_from_its_plant() {
+    use controller::models::ehs_coulomb as m;
+    let (th, k): (m::Params, m::Known) = (bench(), bench_known());
+    let init = off_by_30(&th);
+    let params = ehs_param_settings();
+    let mut id = GenericIdentifier::<m::EhsCoulomb>::new(AdaptiveSettings::default(), &params, k, init, H)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut old = Identifier::<m::EhsCoulomb>::new(IdentifierSettings::default(), k, th, init, H).unwrap();
+    let trace = run(&mut id, &th, &k, m::State::default(), Input::new(2, 1.0), 1.0, |_, x, u| {
+        old.update(x, u);
+    });
+    let conv = settled(&trace, |p| max_rel_err(p, &th) < 0.05);
+    let end = trace.last().unwrap().1;
+    println!(
+        "coulomb: generic within 5 % from {conv:?} s, end error {:.2e}; hand-written end error {:.2e} (ŵc = {:.3}, truth 2)",
+        max_rel_err(&end, &th),
+        max_rel_err(&old.estimates(), &th),
+        old.estimates().wc
+    );
+    assert!(conv.is_some_and(|t| t <= 0.2), "generic not within 5 % by 0.2 s: {conv:?}");
+    assert!(max_rel_err(&end, &th) < 1e-3);
+}
+
+/// (3) A model with one block {w: k, c}; its φ0 = m·u carries the input, which the regressors
+/// evaluate with the held u at both ends of each sample interval.
+#[test]
+fn second_order_identifies_k_and_c() {
+    use controller::models::second_order as so;
+    let th = so::Params { k: 4.0, c: 0.5 };
+    let k = so::Known { m: 2.0 };
+    let init = so::Params { k: 5.2, c: 0.35 };
+    let params = [("k", ParamSetting::new(4.0)), ("c", ParamSetting::new(0.5))];
+    let mut id = GenericIdentifier::<so::SecondOrder>::new(AdaptiveSettings::default(), &params, k, init, H)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let trace = run(&mut id, &th, &k, so::State::default(), Input::new(3, 10.0), 2.0, |_, _, _| {});
+    let conv = settled(&trace, |p| max_rel_err(p, &th) < 0.05);
+    let end = trace.last().unwrap().1;
+    println!("second order: within 5 % from {conv:?} s, end {end:?}, error {:.2e}", max_rel_err(&end, &th));
+    assert!(conv.is_some_and(|t| t <= 1.0), "{conv:?}");
+    // Measured 1.1e-3 (ĉ; c·w is small beside m·u, so the O(h²) interpolation error of the
+    // x-dependent regressors weighs more than in the paper model).
+    assert!(max_rel_err(&end, &th) < 5e-3);
+}
+
+/// A NaN measurement is skipped, the filters restart (settling), and identification resumes.
+#[test]
+fn non_finite_measurement_restarts_the_filters() {
+    let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
+    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, th, H).unwrap();
+    let mut x = controller::State::default();
+    let mut input = Input::new(4, 1.0);
+    let mut u = 0.0;
+    let mut seen = Vec::new();
+    for i in 0..3000 {
+        let t = i as f64 * H;
+        let meas = if i == 1000 { controller::State { x3: f64::NAN, ..x } } else { x };
+        seen.push(id.update(&meas, u));
+        u = input.at(t);
+        x = rk4::<Ehs>(&x, u, &th, &k);
+    }
+    assert_eq!(seen[1000], IdentifierStatus::Skipped(SkipReason::NonFinite));
+    assert_eq!(seen[1001], IdentifierStatus::Settling);
+    assert!(matches!(seen[2999], IdentifierStatus::Updated | IdentifierStatus::Reset));
+    assert!(max_rel_err(&id.estimates(), &th) < 1e-3, "{:?}", id.estimates());
+    assert_eq!(id.counts().1, 1);
+}
+
+fn err<M: Model>(params: &[(&str, ParamSetting)], s: AdaptiveSettings) -> AdaptiveError {
+    match GenericIdentifier::<M>::new(s, params, M::Known::default(), M::Params::default(), H) {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e,
+    }
+}
+
+/// (4) Refusals: a model that is not linear in its estimates (with the generator's message), and
+/// bad settings by name.
+#[test]
+fn refusals_name_the_reason() {
+    use controller::models::ehs_wa_squared as sq;
+    let e = err::<sq::EhsWaSquared>(&[], AdaptiveSettings::default());
+    let msg = <sq::EhsWaSquared as Model>::REGRESSION_ERROR.unwrap();
+    assert!(matches!(e, AdaptiveError::NotLinear { .. }), "{e:?}");
+    assert!(e.to_string().contains(msg), "{e}");
+    println!("{e}");
+
+    use controller::models::second_order as so;
+    let good = || vec![("k", ParamSetting::new(4.0)), ("c", ParamSetting::new(0.5))];
+    let zero = so::Params { k: 4.0, c: 0.5 };
+    let new = |p: &[(&str, ParamSetting)], s: AdaptiveSettings| {
+        GenericIdentifier::<so::SecondOrder>::new(s, p, so::Known { m: 1.0 }, zero, H).err()
+    };
+    assert!(new(&good(), AdaptiveSettings::default()).is_none());
+    let mut extra = good();
+    extra.push(("d", ParamSetting::new(1.0)));
+    let e = new(&extra, AdaptiveSettings::default()).unwrap();
+    assert!(e.to_string().contains("`d`"), "{e}");
+    let e = new(&good()[..1], AdaptiveSettings::default()).unwrap();
+    assert_eq!(e, AdaptiveError::MissingParameter { name: "c" });
+    let mut bad = good();
+    bad[1].1.nominal = -1.0;
+    let e = new(&bad, AdaptiveSettings::default()).unwrap();
+    assert!(matches!(e, AdaptiveError::InvalidParameter { name: "c", .. }) && e.to_string().contains("`c`"), "{e}");
+    let mut bad = good();
+    bad[0].1.upper = 0.0;
+    assert!(matches!(new(&bad, AdaptiveSettings::default()), Some(AdaptiveError::InvalidParameter { name: "k", .. })));
+    let mut bad = good();
+    bad[0].1.reset_std = 0.0;
+    assert!(matches!(new(&bad, AdaptiveSettings::default()), Some(AdaptiveError::InvalidParameter { .. })));
+    let initial_out = GenericIdentifier::<so::SecondOrder>::new(
+        AdaptiveSettings::default(),
+        &good(),
+        so::Known { m: 1.0 },
+        so::Params { k: 100.0, c: 0.5 },
+        H,
+    )
+    .err();
+    assert!(matches!(initial_out, Some(AdaptiveError::InitialOutOfBounds { name: "k", .. })));
+    for (s, field) in [
+        (AdaptiveSettings { lambda: 0.0, ..Default::default() }, "lambda"),
+        (AdaptiveSettings { trace_cap: 1.0, ..Default::default() }, "trace_cap"),
+        (AdaptiveSettings { svf_bandwidth: 1e5, ..Default::default() }, "svf_bandwidth"),
+        (AdaptiveSettings { reset_threshold: 1.0, ..Default::default() }, "reset_threshold"),
+        (AdaptiveSettings { p_reset_max: 1.0, ..Default::default() }, "p_reset_max"),
+    ] {
+        let e = new(&good(), s).unwrap();
+        assert!(matches!(e, AdaptiveError::InvalidSetting { field: f, .. } if f == field), "{e:?}");
+        assert!(e.to_string().contains(&format!("`{field}`")), "{e}");
+    }
+}
