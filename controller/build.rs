@@ -9,6 +9,7 @@ fn main() {
         "tests/fixtures/second_order_plus.model",
         "tests/fixtures/ehs_coulomb.model",
         "tests/fixtures/ehs_wa_squared.model",
+        "tests/fixtures/coupled.model",
     ];
     if let Err(e) = codegen::Config::new().models(models).compile() {
         eprintln!("error: {e}");

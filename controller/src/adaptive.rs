@@ -27,6 +27,8 @@
 //! arrays with a runtime size; the filter channels and the regressor buffer are allocated once in
 //! [`GenericIdentifier::new`]. [`GenericIdentifier::update`] does not allocate and does not panic.
 
+#![allow(clippy::needless_range_loop)] // fixed-capacity arrays with a runtime size: index loops are clearer
+
 use core::fmt;
 use core::marker::PhantomData;
 
@@ -364,7 +366,7 @@ impl Block {
                     s -= l[r][k] * l[c][k];
                 }
                 if r == c {
-                    if !(s > 0.0) {
+                    if s.is_nan() || s <= 0.0 {
                         return false;
                     }
                     l[r][r] = s.sqrt();

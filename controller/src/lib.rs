@@ -52,6 +52,12 @@ pub mod models {
     pub mod ehs_wa_squared {
         include!(concat!(env!("OUT_DIR"), "/ehs_wa_squared.rs"));
     }
+    /// Test fixture: [`second_order`] with its damping in both equations, a regression block of
+    /// two states (`tests/fixtures/coupled.model`).
+    #[doc(hidden)]
+    pub mod coupled {
+        include!(concat!(env!("OUT_DIR"), "/coupled.rs"));
+    }
 }
 
 pub use law::{Evaluation, LawStatus, evaluate, plant_rhs};

@@ -312,3 +312,113 @@ fn refusals_name_the_reason() {
         assert!(e.to_string().contains(&format!("`{field}`")), "{e}");
     }
 }
+
+/// A block of two states (`c` enters both equations of tests/fixtures/coupled.model): the two
+/// equations are stacked into one information matrix.
+#[test]
+fn a_block_of_two_states_stacks_its_equations() {
+    use controller::models::coupled as cp;
+    assert_eq!(<cp::Coupled as Model>::BLOCKS.len(), 1);
+    assert_eq!(<cp::Coupled as Model>::BLOCKS[0].states, &["q", "w"]);
+    let th = cp::Params { c: 0.5, k: 4.0 };
+    let k = cp::Known { m: 2.0 };
+    let init = off_by_30(&th);
+    let params = [("c", ParamSetting::new(0.5)), ("k", ParamSetting::new(4.0))];
+    let mut id = GenericIdentifier::<cp::Coupled>::new(AdaptiveSettings::default(), &params, k, init, H)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let trace = run(&mut id, &th, &k, cp::State::default(), Input::new(5, 10.0), 2.0, |_, _, _| {});
+    let conv = settled(&trace, |p| max_rel_err(p, &th) < 0.05);
+    let end = trace.last().unwrap().1;
+    println!("coupled: within 5 % from {conv:?} s, end {end:?}, error {:.2e}", max_rel_err(&end, &th));
+    assert!(conv.is_some_and(|t| t <= 1.0), "{conv:?}");
+    assert!(max_rel_err(&end, &th) < 5e-3);
+    assert!(id.prediction_error(0, 1).is_finite() && id.prediction_error(0, 2).is_nan());
+}
+
+/// Two blocks of different sizes ({om: kt, bf}, {cur: ke}) on models/third_order.model.
+#[test]
+fn third_order_two_blocks() {
+    use controller::models::third_order as to;
+    let th = to::Params { kt: 2.0, bf: 0.8, ke: 0.5 };
+    let k = to::Known { s: 0.1, lind: 0.05 };
+    let init = off_by_30(&th);
+    let params = [("kt", ParamSetting::new(2.0)), ("bf", ParamSetting::new(0.8)), ("ke", ParamSetting::new(0.5))];
+    let mut id = GenericIdentifier::<to::ThirdOrder>::new(AdaptiveSettings::default(), &params, k, init, H)
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(id.block_count(), 2);
+    let trace = run(&mut id, &th, &k, to::State::default(), Input::new(6, 20.0), 2.0, |_, _, _| {});
+    let conv = settled(&trace, |p| max_rel_err(p, &th) < 0.05);
+    let end = trace.last().unwrap().1;
+    println!("third order: within 5 % from {conv:?} s, end {end:?}, error {:.2e}", max_rel_err(&end, &th));
+    assert!(conv.is_some_and(|t| t <= 1.0), "{conv:?}");
+    assert!(max_rel_err(&end, &th) < 5e-3);
+}
+
+/// The paper model with the load step wc 2 → 20 at 1.5 s: one reset, in block (wa, wb, wc), at
+/// the same sample as the hand-written identifier, and the same estimates throughout; the
+/// reordered model (every declaration permuted) gives the same estimates by name.
+#[test]
+fn load_step_reset_matches_the_hand_written_identifier() {
+    use controller::models::ehs_reordered as re;
+    let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
+    let init = off_by_30(&th);
+    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, init, H).unwrap();
+    let mut old = Identifier::<Ehs>::new(IdentifierSettings::default(), k, th, init, H).unwrap();
+    let (kr, initr): (re::Known, re::Params) = (bench_known(), off_by_30(&bench::<controller::Params>()).by_names());
+    let mut reo =
+        GenericIdentifier::<re::EhsReordered>::new(AdaptiveSettings::default(), &ehs_param_settings(), kr, initr, H)
+            .unwrap();
+    let (mut x, mut u) = (controller::State::default(), 0.0);
+    let mut input = Input::new(7, 1.0);
+    let (mut diff, mut diff_reo) = (0.0f64, 0.0f64);
+    let mut recovered = None;
+    let th_after = controller::Params { wc: 20.0, ..th };
+    for i in 0..=25_000 {
+        let t = i as f64 * H;
+        let (a, b) = (id.update(&x, u), old.update(&x, u));
+        let xr: re::State = x.by_names();
+        reo.update(&xr, u);
+        assert_eq!(a, b, "t = {t}");
+        let (e, eo) = (id.estimates(), old.estimates());
+        let er: controller::Params = reo.estimates().by_names();
+        if t >= 0.1 {
+            diff = diff.max(max_rel_err(&e, &eo));
+            diff_reo = diff_reo.max(max_rel_err(&er, &e));
+        }
+        if t >= 1.5 {
+            let ok = max_rel_err(&e, &th_after) < 0.05;
+            recovered = match (recovered, ok) {
+                (_, false) => None,
+                (None, true) => Some(t - 1.5),
+                (r, true) => r,
+            };
+        }
+        u = input.at(t);
+        let mut th_now = th;
+        if t >= 1.5 - 1e-12 {
+            th_now.wc = 20.0;
+        }
+        x = rk4::<Ehs>(&x, u, &th_now, &k);
+    }
+    println!(
+        "load step: resets {} + {} (hand-written {:?}); all six within 5 % of the new θ from +{:?} s on; \
+         max rel. diff to hand-written {diff:.2e}, reordered vs plain {diff_reo:.2e}",
+        id.resets_of(0),
+        id.resets_of(1),
+        old.resets_per_block(),
+        recovered
+    );
+    assert_eq!([id.resets_of(0), id.resets_of(1)], old.resets_per_block());
+    assert_eq!(old.resets_per_block(), [1, 0]);
+    assert!(recovered.is_some_and(|t| t <= 0.1), "{recovered:?}");
+    assert!(diff < 1e-6, "{diff:e}");
+    assert!(diff_reo < 1e-6, "{diff_reo:e}");
+}
+
+/// Field-by-field conversion between two models' structs with the same names.
+trait ByNames: Vector {
+    fn by_names<T: Vector>(&self) -> T {
+        T::from_fn(|i| self.by_name(T::NAMES[i]).unwrap())
+    }
+}
+impl<V: Vector> ByNames for V {}
