@@ -422,3 +422,60 @@ trait ByNames: Vector {
     }
 }
 impl<V: Vector> ByNames for V {}
+
+/// Counts the allocations of the current thread (const-initialised thread-local: no allocation of
+/// its own), so the per-sample path can be checked while other tests run in parallel.
+struct Counting;
+
+std::thread_local! {
+    static ALLOCATIONS: core::cell::Cell<usize> = const { core::cell::Cell::new(0) };
+}
+
+unsafe impl std::alloc::GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// `update` does not allocate: start, settling, updates, a reset, a skipped sample.
+#[test]
+fn update_does_not_allocate() {
+    let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
+    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, th, H).unwrap();
+    let mut x = controller::State::default();
+    let mut input = Input::new(8, 1.0);
+    let mut u = 0.0;
+    let mut statuses = [0usize; 4];
+    let probe = ALLOCATIONS.with(|c| c.get());
+    drop(std::hint::black_box(Box::new(1.0f64)));
+    assert_eq!(ALLOCATIONS.with(|c| c.get()), probe + 1, "the counter counts");
+    let before = ALLOCATIONS.with(|c| c.get());
+    for i in 0..12_000 {
+        let t = i as f64 * H;
+        let meas = if i == 5000 { controller::State { x2: f64::INFINITY, ..x } } else { x };
+        let slot = match id.update(&meas, u) {
+            IdentifierStatus::Updated => 0,
+            IdentifierStatus::Reset => 1,
+            IdentifierStatus::Settling => 2,
+            IdentifierStatus::Skipped(_) => 3,
+        };
+        statuses[slot] += 1;
+        u = input.at(t);
+        let mut th_now = th;
+        if t >= 0.8 {
+            th_now.wc = 20.0;
+        }
+        x = rk4::<Ehs>(&x, u, &th_now, &k);
+    }
+    let allocations = ALLOCATIONS.with(|c| c.get()) - before;
+    println!("statuses (updated, reset, settling, skipped) = {statuses:?}; allocations {allocations}");
+    assert!(statuses[1] >= 1 && statuses[3] == 1, "{statuses:?}");
+    assert_eq!(allocations, 0);
+}
