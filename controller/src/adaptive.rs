@@ -32,7 +32,10 @@
 use core::fmt;
 use core::marker::PhantomData;
 
-use crate::identifier::{Channel, IdentifierSettings, IdentifierStatus, SkipReason, SvfCoeffs, WINSOR, samples};
+use crate::identifier::{
+    Channel, ErrorDetector, IdentifierSettings, IdentifierStatus, RlsConsts, SkipReason, SvfCoeffs, count_down,
+    level_coefficient, reset_covariance, samples,
+};
 use crate::model::{Model, Vector};
 
 /// Largest number of estimated parameters in one block.
@@ -190,22 +193,6 @@ impl fmt::Display for AdaptiveError {
 
 impl std::error::Error for AdaptiveError {}
 
-/// Per-sample constants shared by the blocks.
-#[derive(Clone, Copy, Debug)]
-struct Consts {
-    h: f64,
-    p0: f64,
-    p_reset_max: f64,
-    detect_tau: f64,
-    reset_enabled: bool,
-    threshold: f64,
-    c_detect: f64,
-    c_level: f64,
-    floor2: f64,
-    holdoff: u64,
-    delay: u64,
-}
-
 /// The filter channels of one equation.
 #[derive(Clone, Copy, Debug, Default)]
 struct Equation {
@@ -215,21 +202,6 @@ struct Equation {
     phi0: usize,
     /// Channel of φ_ij for each parameter j of the block.
     phi: [usize; MAX_PARAMS],
-}
-
-/// Error detector of one equation.
-#[derive(Clone, Copy, Debug, Default)]
-struct Detector {
-    /// Low-passed a-priori error m.
-    m: f64,
-    /// Running mean of m² (winsorised once armed).
-    level: f64,
-    /// Running mean of y².
-    y_ms: f64,
-    /// m² of this sample.
-    m2: f64,
-    /// Last a-priori error.
-    last_error: f64,
 }
 
 type Mat = [[f64; MAX_PARAMS]; MAX_PARAMS];
@@ -242,7 +214,9 @@ struct Block {
     /// Index in `M::Params` of each parameter.
     params: [usize; MAX_PARAMS],
     eqs: [Equation; MAX_EQUATIONS],
-    det: [Detector; MAX_EQUATIONS],
+    det: [ErrorDetector; MAX_EQUATIONS],
+    /// Last a-priori error of each equation.
+    errors: [f64; MAX_EQUATIONS],
     nominal: [f64; MAX_PARAMS],
     lower: [f64; MAX_PARAMS],
     upper: [f64; MAX_PARAMS],
@@ -265,73 +239,47 @@ struct Block {
 
 impl Block {
     /// Detectors of all equations, then the (delayed) reset; returns whether it reset and the
-    /// trace of P before the RLS step. Writes the a-priori errors into `det[i].last_error`.
+    /// trace of P before the RLS step. Writes the a-priori errors into `errors`.
     fn detect(
         &mut self,
-        k: &Consts,
+        k: &RlsConsts,
         phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS],
         y: &[f64; MAX_EQUATIONS],
     ) -> (bool, f64) {
         let p = self.p;
         self.n_level = self.n_level.saturating_add(1);
-        let c_level = k.c_level.max(1.0 / self.n_level as f64);
+        let c_level = level_coefficient(k, self.n_level);
         let armed = k.reset_enabled && self.since_reset >= k.holdoff && self.pending.is_none();
         for i in 0..self.neq {
-            let d = &mut self.det[i];
             let mut pred = 0.0;
             for j in 0..p {
                 pred += phi[i][j] * self.theta[j];
             }
             let e = y[i] - pred;
-            d.last_error = e;
-            d.m += k.c_detect * (e - d.m);
-            d.y_ms += c_level * (y[i] * y[i] - d.y_ms);
-            d.m2 = d.m * d.m;
-            let reference = d.level.max(k.floor2 * d.y_ms);
-            if armed && d.m2 > k.threshold * reference {
-                if self.pending.is_none() {
-                    self.pending = Some((k.delay, d.level));
-                }
-                d.level = d.level.max(d.m2);
+            self.errors[i] = e;
+            // The first equation to detect a jump arms the block's reset (with its level).
+            if let Some(pre_level) = self.det[i].observe(k, e, y[i], c_level, armed)
+                && self.pending.is_none()
+            {
+                self.pending = Some((k.delay, pre_level));
             }
         }
-        let reset = match self.pending {
-            Some((0, pre_level)) => {
-                self.pending = None;
-                Some(pre_level)
-            }
-            Some((n, pre_level)) => {
-                self.pending = Some((n - 1, pre_level));
-                None
-            }
-            None => None,
-        };
+        let reset = count_down(&mut self.pending);
         if let Some(pre_level) = reset {
-            let s_noise = 2.0 * k.detect_tau * pre_level;
-            let v_max = self.prior_var[..p].iter().fold(0.0f64, |a, b| a.max(*b));
-            for j in 0..p {
-                let v = if v_max > 0.0 {
-                    let scale = if s_noise > 0.0 { v_max / s_noise } else { k.p_reset_max };
-                    self.prior_var[j] * (scale.clamp(k.p0, k.p_reset_max) / v_max)
-                } else {
-                    k.p0
-                };
-                self.last_reset_p[j] = v;
-            }
+            reset_covariance(k, pre_level, &self.prior_var[..p], &mut self.last_reset_p[..p]);
             self.q = [[0.0; MAX_PARAMS]; MAX_PARAMS];
             for j in 0..p {
                 self.q[j][j] = 1.0 / self.last_reset_p[j];
             }
             for d in &mut self.det[..self.neq] {
-                d.level = d.level.max(d.m2);
+                d.settle(true, armed, c_level);
             }
             self.since_reset = 0;
             self.resets = self.resets.saturating_add(1);
             (true, self.last_reset_p[..p].iter().sum())
         } else {
             for d in &mut self.det[..self.neq] {
-                let sample = if armed { d.m2.min(WINSOR * d.level) } else { d.m2 };
-                d.level += c_level * (sample - d.level);
+                d.settle(false, armed, c_level);
             }
             self.since_reset = self.since_reset.saturating_add(1);
             (false, self.trace_p)
@@ -353,8 +301,8 @@ impl Block {
                 qn[r][c] = v;
                 qn[c][r] = v;
             }
-            for (f, d) in phi[..self.neq].iter().zip(&self.det) {
-                g[r] += f[r] * d.last_error;
+            for (f, e) in phi[..self.neq].iter().zip(&self.errors) {
+                g[r] += f[r] * e;
             }
         }
         // Cholesky Q⁺ = L·Lᵀ, then L⁻¹ (lower triangular): trace P = ‖L⁻¹‖²_F, (Q⁺)⁻¹g = L⁻ᵀL⁻¹g.
@@ -422,7 +370,7 @@ impl Block {
             finite &= self.new_theta[j].is_finite();
             finite &= qn[j][..p].iter().all(|v| v.is_finite());
         }
-        finite &= self.det[..self.neq].iter().all(|d| d.m.is_finite() && d.level.is_finite() && d.y_ms.is_finite());
+        finite &= self.det[..self.neq].iter().all(ErrorDetector::is_finite);
         self.new_q = qn;
         self.new_trace = trace_p;
         finite
@@ -445,7 +393,8 @@ pub struct GenericIdentifier<M: Model> {
     known: M::Known,
     h: f64,
     svf: SvfCoeffs,
-    consts: Consts,
+    /// Shared constants (their `trace_cap` is unused: each block is capped at p·`trace_cap`).
+    consts: RlsConsts,
     settle_samples: u64,
     /// Regressor values of this sample (`M::Regressors::N`).
     phi: Vec<f64>,
@@ -556,7 +505,8 @@ impl<M: Model> GenericIdentifier<M> {
                 neq,
                 params: [0; MAX_PARAMS],
                 eqs: [Equation::default(); MAX_EQUATIONS],
-                det: [Detector::default(); MAX_EQUATIONS],
+                det: [ErrorDetector::default(); MAX_EQUATIONS],
+                errors: [0.0; MAX_EQUATIONS],
                 nominal: [1.0; MAX_PARAMS],
                 lower: [0.0; MAX_PARAMS],
                 upper: [0.0; MAX_PARAMS],
@@ -623,7 +573,8 @@ impl<M: Model> GenericIdentifier<M> {
             return Err(AdaptiveError::LayoutMismatch { expected: format!("{offset} regressor values, not {n_reg}") });
         }
         let n_ch = n_reg + state_index.len();
-        let consts = Consts {
+        let consts = RlsConsts {
+            trace_cap: s.trace_cap,
             h,
             p0: s.p0,
             p_reset_max: s.p_reset_max,
@@ -799,7 +750,7 @@ impl<M: Model> GenericIdentifier<M> {
 
     /// Last a-priori prediction error of equation `i` of block `b` (NaN if there is none).
     pub fn prediction_error(&self, b: usize, i: usize) -> f64 {
-        self.blocks.get(b).filter(|b| i < b.neq).map_or(f64::NAN, |b| b.det[i].last_error)
+        self.blocks.get(b).filter(|b| i < b.neq).map_or(f64::NAN, |b| b.errors[i])
     }
 
     /// Current forgetting rate α \[s⁻¹\].

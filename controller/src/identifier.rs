@@ -148,7 +148,7 @@ use crate::model::{Model, Vector};
 use crate::{Params, State};
 
 /// Winsorisation of the error level: samples above 9·L (3σ of a Gaussian m) count as 9·L.
-pub(crate) const WINSOR: f64 = 9.0;
+const WINSOR: f64 = 9.0;
 
 /// The six parameters of the published model's regression (paper eqs. 11–13), in the order of
 /// the two blocks. The regression below is written by hand for those equations: a model `M` is
@@ -393,12 +393,8 @@ struct Block {
     q: Matrix3<f64>,
     lower: Vector3<f64>,
     upper: Vector3<f64>,
-    /// Low-passed a-priori prediction error m \[output units\].
-    m: f64,
-    /// Running mean of m².
-    level: f64,
-    /// Running mean of y².
-    y_ms: f64,
+    /// Error detector of the block's equation.
+    det: ErrorDetector,
     /// Updates since start-up or the last reset (detector armed after the hold-off).
     since_reset: u64,
     /// Samples left until a detected jump triggers the reset, and the error level before it.
@@ -416,21 +412,112 @@ struct Block {
     trace_p: f64,
 }
 
-/// Per-sample constants of the block recursion.
+/// Per-sample constants of the block recursion (shared with [`crate::adaptive`], whose blocks
+/// carry their own trace cap).
 #[derive(Clone, Copy, Debug)]
-struct RlsConsts {
-    h: f64,
-    p0: f64,
-    p_reset_max: f64,
-    detect_tau: f64,
-    trace_cap: f64,
-    reset_enabled: bool,
-    threshold: f64,
-    c_detect: f64,
-    c_level: f64,
-    floor2: f64,
-    holdoff: u64,
-    delay: u64,
+pub(crate) struct RlsConsts {
+    pub(crate) h: f64,
+    pub(crate) p0: f64,
+    pub(crate) p_reset_max: f64,
+    pub(crate) detect_tau: f64,
+    pub(crate) trace_cap: f64,
+    pub(crate) reset_enabled: bool,
+    pub(crate) threshold: f64,
+    pub(crate) c_detect: f64,
+    pub(crate) c_level: f64,
+    pub(crate) floor2: f64,
+    pub(crate) holdoff: u64,
+    pub(crate) delay: u64,
+}
+
+/// The reset test of one equation (one per block here, one per equation in [`crate::adaptive`]):
+/// low-passed a-priori error m, running level L of m², running mean of y².
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct ErrorDetector {
+    /// Low-passed a-priori prediction error m \[output units\].
+    pub(crate) m: f64,
+    /// Running mean of m² (winsorised once armed).
+    pub(crate) level: f64,
+    /// Running mean of y².
+    pub(crate) y_ms: f64,
+    /// m² of the current sample.
+    pub(crate) m2: f64,
+}
+
+impl ErrorDetector {
+    /// Low-passes the a-priori error `e`, updates the mean of y² and tests for a jump; on a
+    /// detection (only when `armed`) returns the level before it and raises the level to m².
+    #[inline(always)]
+    pub(crate) fn observe(&mut self, k: &RlsConsts, e: f64, y: f64, c_level: f64, armed: bool) -> Option<f64> {
+        self.m += k.c_detect * (e - self.m);
+        self.y_ms += c_level * (y * y - self.y_ms);
+        self.m2 = self.m * self.m;
+        let reference = self.level.max(k.floor2 * self.y_ms);
+        if armed && self.m2 > k.threshold * reference {
+            let pre_level = self.level;
+            self.level = self.level.max(self.m2);
+            Some(pre_level)
+        } else {
+            None
+        }
+    }
+
+    /// The level update after the block's reset decision: at a reset L := max(L, m²), so the
+    /// reset cannot re-trigger itself; otherwise the running mean, winsorised at 9·L (3σ) when
+    /// armed so that the rising edge of a jump cannot inflate the level by more than a factor
+    /// e^{8·c·n} before it is detected; during the hold-off: plain.
+    #[inline(always)]
+    pub(crate) fn settle(&mut self, reset: bool, armed: bool, c_level: f64) {
+        if reset {
+            self.level = self.level.max(self.m2);
+        } else {
+            let sample = if armed { self.m2.min(WINSOR * self.level) } else { self.m2 };
+            self.level += c_level * (sample - self.level);
+        }
+    }
+
+    pub(crate) fn is_finite(&self) -> bool {
+        self.m.is_finite() && self.level.is_finite() && self.y_ms.is_finite()
+    }
+}
+
+/// Coefficient of the running means at the `n`-th sample: max(c, 1/n), i.e. a plain mean over the
+/// first 1/c samples, so they are not biased toward their zero initial value.
+#[inline(always)]
+pub(crate) fn level_coefficient(k: &RlsConsts, n: u64) -> f64 {
+    k.c_level.max(1.0 / n as f64)
+}
+
+/// Counts a pending reset down: the error level before the jump when it is due now.
+#[inline(always)]
+pub(crate) fn count_down(pending: &mut Option<(u64, f64)>) -> Option<f64> {
+    match *pending {
+        Some((0, pre_level)) => {
+            *pending = None;
+            Some(pre_level)
+        }
+        Some((n, pre_level)) => {
+            *pending = Some((n - 1, pre_level));
+            None
+        }
+        None => None,
+    }
+}
+
+/// Diagonal of P after a reset, into `out`: the prior of the jump P = diag(σ_i²)/S, S ≈ 2·τ·L the
+/// noise intensity of e before the jump (`pre_level` = L); the largest element is clamped to
+/// \[p0, p_reset_max\], the others keep their ratios. All σ zero: P0.
+pub(crate) fn reset_covariance(k: &RlsConsts, pre_level: f64, prior_var: &[f64], out: &mut [f64]) {
+    let s_noise = 2.0 * k.detect_tau * pre_level;
+    let v_max = prior_var.iter().fold(0.0f64, |a, b| a.max(*b));
+    for (o, v) in out.iter_mut().zip(prior_var) {
+        *o = if v_max > 0.0 {
+            let scale = if s_noise > 0.0 { v_max / s_noise } else { k.p_reset_max };
+            v * (scale.clamp(k.p0, k.p_reset_max) / v_max)
+        } else {
+            k.p0
+        };
+    }
 }
 
 impl Block {
@@ -441,9 +528,7 @@ impl Block {
             q: Matrix3::identity() / p0,
             lower,
             upper,
-            m: 0.0,
-            level: 0.0,
-            y_ms: 0.0,
+            det: ErrorDetector::default(),
             since_reset: 0,
             pending: None,
             prior_var: prior_std.component_mul(&prior_std),
@@ -465,51 +550,23 @@ impl Block {
         b.last_error = e;
 
         // Reset detector (on the a-priori error, before this sample's information is added).
-        b.m += k.c_detect * (e - b.m);
-        // Running means: EMA with coefficient max(c, 1/n), i.e. a plain mean over the first
-        // 1/c samples, so they are not biased toward their zero initial value.
         b.n_level = b.n_level.saturating_add(1);
-        let c_level = k.c_level.max(1.0 / b.n_level as f64);
-        b.y_ms += c_level * (y * y - b.y_ms);
-        let m2 = b.m * b.m;
+        let c_level = level_coefficient(k, b.n_level);
         let armed = k.reset_enabled && b.since_reset >= k.holdoff && b.pending.is_none();
-        let reference = b.level.max(k.floor2 * b.y_ms);
-        if armed && m2 > k.threshold * reference {
-            b.pending = Some((k.delay, b.level));
-            b.level = b.level.max(m2);
+        if let Some(pre_level) = b.det.observe(k, e, y, c_level, armed) {
+            b.pending = Some((k.delay, pre_level));
         }
-        let reset = match b.pending {
-            Some((0, pre_level)) => {
-                b.pending = None;
-                Some(pre_level)
-            }
-            Some((n, pre_level)) => {
-                b.pending = Some((n - 1, pre_level));
-                None
-            }
-            None => None,
-        };
+        let reset = count_down(&mut b.pending);
         if let Some(pre_level) = reset {
-            // Prior of the jump: P = diag(σ_i²)/S, S ≈ 2·τ·L the noise intensity of e; the
-            // largest element is clamped to [p0, p_reset_max], the others keep their ratios.
-            let s_noise = 2.0 * k.detect_tau * pre_level;
-            let v_max = b.prior_var.max();
-            let p = if v_max > 0.0 {
-                let scale = if s_noise > 0.0 { v_max / s_noise } else { k.p_reset_max };
-                b.prior_var * (scale.clamp(k.p0, k.p_reset_max) / v_max)
-            } else {
-                Vector3::repeat(k.p0)
-            };
+            let mut p = Vector3::zeros();
+            reset_covariance(k, pre_level, b.prior_var.as_slice(), p.as_mut_slice());
             b.last_reset_p = p;
             b.q = Matrix3::from_diagonal(&p.map(|v| 1.0 / v));
-            b.level = b.level.max(m2);
+            b.det.settle(true, armed, c_level);
             b.since_reset = 0;
             b.resets = b.resets.saturating_add(1);
         } else {
-            // Armed: winsorised at 9·L (3σ), so the rising edge of a jump cannot inflate the level
-            // by more than a factor e^{8·c·n} before it is detected; during the hold-off: plain.
-            let sample = if armed { m2.min(WINSOR * b.level) } else { m2 };
-            b.level += c_level * (sample - b.level);
+            b.det.settle(false, armed, c_level);
             b.since_reset = b.since_reset.saturating_add(1);
         }
 
@@ -604,11 +661,7 @@ fn rls_pair(
             trace_p = cap;
         }
         let theta = b.theta + gain * e;
-        let finite = theta.iter().all(|v| v.is_finite())
-            && qn.iter().all(|v| v.is_finite())
-            && b.m.is_finite()
-            && b.level.is_finite()
-            && b.y_ms.is_finite();
+        let finite = theta.iter().all(|v| v.is_finite()) && qn.iter().all(|v| v.is_finite()) && b.det.is_finite();
         finite.then_some((theta, qn, trace_p))
     };
     let [bw, bp] = blocks;
@@ -992,7 +1045,7 @@ impl<M: Model> Identifier<M> {
 
     /// Reset detector state of the two blocks: (low-passed error m, running level L of m²).
     pub fn detector(&self) -> [(f64, f64); 2] {
-        [(self.w.m, self.w.level), (self.p.m, self.p.level)]
+        [(self.w.det.m, self.w.det.level), (self.p.det.m, self.p.det.level)]
     }
 
     /// Last a-priori prediction errors (ẋ2 block \[rad/s²\], ẋ3 block \[bar/s\]).
