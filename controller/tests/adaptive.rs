@@ -479,3 +479,45 @@ fn update_does_not_allocate() {
     assert!(statuses[1] >= 1 && statuses[3] == 1, "{statuses:?}");
     assert_eq!(allocations, 0);
 }
+
+/// With bench sensor noise (law.md: 0.05 rad/s, 0.05 bar, 2.65e-5 cm²) over 3 s the generic and
+/// the hand-written identifier see the same data and make the same reset decisions.
+#[test]
+fn noisy_data_same_as_the_hand_written_identifier() {
+    let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
+    let init = off_by_30(&th);
+    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, init, H).unwrap();
+    let mut old = Identifier::<Ehs>::new(IdentifierSettings::default(), k, th, init, H).unwrap();
+    let mut rng = StdRng::seed_from_u64(9);
+    let (mut x, mut u) = (controller::State::default(), 0.0);
+    let mut input = Input::new(9, 1.0);
+    let mut diff = 0.0f64;
+    let mut worst = 0.0f64;
+    for i in 0..=30_000 {
+        let t = i as f64 * H;
+        let meas = controller::State {
+            x1: x.x1,
+            x2: x.x2 + 0.05 * gauss(&mut rng),
+            x3: x.x3 + 0.05 * gauss(&mut rng),
+            x4: x.x4 + 2.65e-5 * gauss(&mut rng),
+        };
+        id.update(&meas, u);
+        old.update(&meas, u);
+        if t >= 0.5 {
+            diff = diff.max(max_rel_err(&id.estimates(), &old.estimates()));
+            worst = worst.max(max_rel_err(&id.estimates(), &th));
+        }
+        u = input.at(t);
+        x = rk4::<Ehs>(&x, u, &th, &k);
+    }
+    println!(
+        "noisy: resets {} + {} (hand-written {:?}); max rel. diff to hand-written over t ≥ 0.5 s {diff:.2e}; \
+         worst error vs truth {worst:.2e}",
+        id.resets_of(0),
+        id.resets_of(1),
+        old.resets_per_block()
+    );
+    assert_eq!([id.resets_of(0), id.resets_of(1)], old.resets_per_block());
+    assert!(diff < 1e-6, "{diff:e}");
+    assert!(worst < 0.05, "{worst:e}");
+}
