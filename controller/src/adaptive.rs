@@ -21,7 +21,30 @@
 //! measured state, so F\[−1\] is filtered too, and F\[x4·g\] uses the generated g); the trace cap
 //! is given per parameter (a block of p parameters is capped at p·`trace_cap`); no plausibility
 //! limits on the measurement (only non-finite values are skipped). With several equations in a
-//! block, each equation has its own error detector and any of them triggers the block's reset.
+//! block, each equation has its own error detector and the first to detect a jump triggers the
+//! block's reset (its pre-jump level sets the reset covariance). Skipped samples (filters restart
+//! at the next valid one): a non-finite measured state or input ([`SkipReason::NonFinite`]), a
+//! non-finite regressor, e.g. a sqrt of a negative argument ([`SkipReason::OutOfDomain`]), a
+//! non-finite result ([`SkipReason::NumericalFault`], nothing committed).
+//!
+//! The input: `update(measured, u_prev)` takes the input held over the last sample interval. The
+//! first-order-hold filter interpolates each regressor signal linearly over the interval, so both
+//! of its ends are evaluated with that held input: φ(x_prev, u_prev) → φ(x, u_prev) (the
+//! regressors are computed twice per sample). Interpolating from the previous sample's
+//! φ(x_prev, u_prev_prev) instead puts a half-sample delay on every input term: measured 1.2 %
+//! bias of ĉ on `second_order` (0.1 % with the held input at both ends).
+//!
+//! # Measured (controller/tests/adaptive.rs, open loop, RK4 at 0.1 ms, noise-free unless said)
+//! * paper model, start ±30 % off: all six within 5 % from 67.5 ms (as [`crate::identifier`]);
+//!   estimates within 1.2e-13 (relative) of the hand-written identifier's after 0.1 s; with the
+//!   load step wc 2 → 20 at 1.5 s: the same single reset in block (wa, wb, wc), all six within 5 %
+//!   from +27 ms, within 7.4e-11 of the hand-written one; with bench sensor noise over 3 s: within
+//!   1.3e-14, no reset in either;
+//! * `ehs_coulomb` (wc·tanh(x2/0.5)) on its own plant: all six within 5 % from 55 ms, end error
+//!   4.5e-5 (the hand-written identifier, fitting wc·1, ends with ŵc = −0.17 for 2);
+//! * `second_order` {w: k, c}: within 5 % from 0.36 s, end error 1.1e-3; the two-state block of
+//!   `tests/fixtures/coupled.model` {q, w: c, k}: from 0.35 s, 1.3e-3; `third_order` (blocks
+//!   {om: kt, bf}, {cur: ke}): from 0.19 s, 5.5e-4.
 //!
 //! Storage: blocks of up to [`MAX_PARAMS`] parameters and [`MAX_EQUATIONS`] equations in fixed
 //! arrays with a runtime size; the filter channels and the regressor buffer are allocated once in
