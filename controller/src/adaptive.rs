@@ -20,11 +20,12 @@
 //! Differences from the hand-written identifier: a filter per regressor signal (not per
 //! measured state, so F\[−1\] is filtered too, and F\[x4·g\] uses the generated g); the trace cap
 //! is given per parameter (a block of p parameters is capped at p·`trace_cap`); no plausibility
-//! limits on the measurement (only non-finite values are skipped). With several equations in a
+//! limits on the measurement unless set by state name
+//! ([`GenericIdentifier::with_state_limits`]). With several equations in a
 //! block, each equation has its own error detector and the first to detect a jump triggers the
 //! block's reset (its pre-jump level sets the reset covariance). Skipped samples (filters restart
 //! at the next valid one): a non-finite measured state or input ([`SkipReason::NonFinite`]), a
-//! non-finite regressor, e.g. a sqrt of a negative argument ([`SkipReason::OutOfDomain`]), a
+//! state beyond its plausibility limit ([`SkipReason::OutOfRange`]), a non-finite regressor, e.g. a sqrt of a negative argument ([`SkipReason::OutOfDomain`]), a
 //! non-finite result ([`SkipReason::NumericalFault`], nothing committed).
 //!
 //! The input: `update(measured, u_prev)` takes the input held over the last sample interval. The
@@ -179,6 +180,8 @@ pub enum AdaptiveError {
     InvalidSetting { field: &'static str, reason: &'static str },
     /// The sample period is not positive and finite.
     NonPositiveStep { h: f64 },
+    /// A plausibility limit names no state of the model.
+    UnknownState { name: String },
     /// An initial estimate is outside its box (physical units) or not finite.
     InitialOutOfBounds { name: &'static str, value: f64, lower: f64, upper: f64 },
 }
@@ -206,6 +209,7 @@ impl fmt::Display for AdaptiveError {
             }
             Self::InvalidParameter { name, reason } => write!(f, "setting of `{name}`: {reason}"),
             Self::InvalidSetting { field, reason } => write!(f, "setting `{field}`: {reason}"),
+            Self::UnknownState { name } => write!(f, "state limit `{name}`: the model has no such state"),
             Self::NonPositiveStep { h } => write!(f, "sample period h = {h} must be > 0 and finite"),
             Self::InitialOutOfBounds { name, value, lower, upper } => {
                 write!(f, "initial `{name}` = {value} is not inside the bounds [{lower}, {upper}]")
@@ -426,6 +430,8 @@ pub struct GenericIdentifier<M: Model> {
     phi_start: Vec<f64>,
     /// Previous (valid) measurement.
     prev_state: M::State,
+    /// Plausibility limit |x_i| of each state (`M::State` order; ∞ = none).
+    limits: Vec<f64>,
     /// One channel per regressor value, then one per block state.
     channels: Vec<Channel>,
     /// Next channel states of this sample (committed when all are finite).
@@ -620,6 +626,7 @@ impl<M: Model> GenericIdentifier<M> {
             phi: vec![0.0; n_reg],
             phi_start: vec![0.0; n_reg],
             prev_state: M::State::default(),
+            limits: vec![f64::INFINITY; M::State::N],
             channels: vec![Channel::default(); n_ch],
             next: vec![Channel::default(); n_ch],
             state_index,
@@ -633,6 +640,20 @@ impl<M: Model> GenericIdentifier<M> {
         })
     }
 
+    /// Plausibility limits |x_i| ≤ limit by state name (> 0, may be infinite; states not named keep
+    /// theirs, initially ∞): a measurement beyond one is skipped ([`SkipReason::OutOfRange`]) so
+    /// that an absurd but finite reading cannot poison the filters.
+    pub fn with_state_limits(mut self, limits: &[(&str, f64)]) -> Result<Self, AdaptiveError> {
+        for (name, limit) in limits {
+            let Some(i) = M::State::index_of(name) else {
+                return Err(AdaptiveError::UnknownState { name: name.to_string() });
+            };
+            check("state_limits", *limit > 0.0, "must be > 0 (may be infinite)")?;
+            self.limits[i] = *limit;
+        }
+        Ok(self)
+    }
+
     fn skip(&mut self, reason: SkipReason) -> IdentifierStatus {
         self.started = false;
         self.skipped = self.skipped.saturating_add(1);
@@ -644,6 +665,9 @@ impl<M: Model> GenericIdentifier<M> {
     pub fn update(&mut self, measured: &M::State, u_prev: f64) -> IdentifierStatus {
         if !(measured.all_finite() && u_prev.is_finite()) {
             return self.skip(SkipReason::NonFinite);
+        }
+        if self.limits.iter().enumerate().any(|(i, l)| measured.get(i).abs() > *l) {
+            return self.skip(SkipReason::OutOfRange);
         }
         M::regressors_into(*measured, self.known, u_prev, &mut self.phi);
         if !self.phi.iter().all(|v| v.is_finite()) {

@@ -227,27 +227,45 @@ fn second_order_identifies_k_and_c() {
     assert!(max_rel_err(&end, &th) < 5e-3);
 }
 
-/// A NaN measurement is skipped, the filters restart (settling), and identification resumes.
+/// A NaN measurement and one beyond its plausibility limit are skipped, the filters restart
+/// (settling), and identification resumes, in step with the hand-written identifier (measured
+/// 4.4e-15 apart; 1.4e-3 from the truth at 0.5 s, the restarts' filter transients, in both).
 #[test]
 fn non_finite_measurement_restarts_the_filters() {
     let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
-    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, th, H).unwrap();
+    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, th, H)
+        .and_then(|id| id.with_state_limits(&[("x2", 1000.0), ("x3", 200.0), ("x4", 1.0)]))
+        .unwrap();
+    let mut old = Identifier::<Ehs>::new(IdentifierSettings::default(), k, th, th, H).unwrap();
     let mut x = controller::State::default();
     let mut input = Input::new(4, 1.0);
     let mut u = 0.0;
     let mut seen = Vec::new();
-    for i in 0..3000 {
+    for i in 0..5000 {
         let t = i as f64 * H;
-        let meas = if i == 1000 { controller::State { x3: f64::NAN, ..x } } else { x };
+        let meas = match i {
+            1000 => controller::State { x3: f64::NAN, ..x },
+            2000 => controller::State { x3: 1e6, ..x },
+            _ => x,
+        };
         seen.push(id.update(&meas, u));
+        assert_eq!(old.update(&meas, u), seen[i], "t = {t}");
         u = input.at(t);
         x = rk4::<Ehs>(&x, u, &th, &k);
     }
     assert_eq!(seen[1000], IdentifierStatus::Skipped(SkipReason::NonFinite));
+    assert_eq!(seen[2000], IdentifierStatus::Skipped(SkipReason::OutOfRange));
+    assert_eq!(seen[2001], IdentifierStatus::Settling);
     assert_eq!(seen[1001], IdentifierStatus::Settling);
-    assert!(matches!(seen[2999], IdentifierStatus::Updated | IdentifierStatus::Reset));
-    assert!(max_rel_err(&id.estimates(), &th) < 1e-3, "{:?}", id.estimates());
-    assert_eq!(id.counts().1, 1);
+    assert!(matches!(seen[4999], IdentifierStatus::Updated | IdentifierStatus::Reset));
+    let (err, diff) = (max_rel_err(&id.estimates(), &th), max_rel_err(&id.estimates(), &old.estimates()));
+    println!(
+        "after two restarts: error {err:.2e}, {} resets, {diff:.2e} from the hand-written identifier",
+        id.resets()
+    );
+    assert!(err < 5e-3, "{:?}", id.estimates());
+    assert!(diff < 1e-6, "{diff:e}");
+    assert_eq!(id.counts().1, 2);
 }
 
 fn err<M: Model>(params: &[(&str, ParamSetting)], s: AdaptiveSettings) -> AdaptiveError {
@@ -291,6 +309,13 @@ fn refusals_name_the_reason() {
     let mut bad = good();
     bad[0].1.reset_std = 0.0;
     assert!(matches!(new(&bad, AdaptiveSettings::default()), Some(AdaptiveError::InvalidParameter { .. })));
+    let limits =
+        GenericIdentifier::<so::SecondOrder>::new(AdaptiveSettings::default(), &good(), so::Known { m: 1.0 }, zero, H)
+            .unwrap();
+    let e = limits.clone().with_state_limits(&[("x9", 1.0)]).err().unwrap();
+    assert!(e.to_string().contains("`x9`"), "{e}");
+    let e = limits.with_state_limits(&[("w", 0.0)]).err().unwrap();
+    assert!(matches!(e, AdaptiveError::InvalidSetting { field: "state_limits", .. }), "{e:?}");
     let initial_out = GenericIdentifier::<so::SecondOrder>::new(
         AdaptiveSettings::default(),
         &good(),
