@@ -5,6 +5,7 @@
 //! crate root ([`Ehs`], [`State`], [`Params`], …) because the hand-written parts (the reference
 //! law, the identifier's regression) describe that model.
 
+pub mod adaptive;
 pub mod identifier;
 pub mod law;
 pub mod limits;
@@ -51,6 +52,12 @@ pub mod models {
     #[doc(hidden)]
     pub mod ehs_wa_squared {
         include!(concat!(env!("OUT_DIR"), "/ehs_wa_squared.rs"));
+    }
+    /// Test fixture: [`second_order`] with its damping in both equations, a regression block of
+    /// two states (`tests/fixtures/coupled.model`).
+    #[doc(hidden)]
+    pub mod coupled {
+        include!(concat!(env!("OUT_DIR"), "/coupled.rs"));
     }
 }
 
