@@ -692,16 +692,16 @@ pub fn write_figures_with(
                 step,
             };
             emit(
-                "fig10_monitor.png",
-                format!("{run_name}: Lyapunov monitor"),
-                (2, 1),
-                vec![monitor(full, "whole run"), monitor(zoom, zoom_what)],
-            )?;
-            emit(
                 "fig7b_estimates_ratio.png",
                 format!("{run_name}: estimates normalised by the truth"),
                 (1, 1),
                 vec![ratio_panel(layout, s, full, mp, step, opts.band)],
+            )?;
+            emit(
+                "fig10_monitor.png",
+                format!("{run_name}: Lyapunov monitor"),
+                (2, 1),
+                vec![monitor(full, "whole run"), monitor(zoom, zoom_what)],
             )?;
         }
         FigureSet::NonAdaptive => {

@@ -124,7 +124,7 @@ fn adaptive_figures_are_written_as_png() {
     let names: Vec<String> = files.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(
         names,
-        ["fig4_position.png", "fig5_error.png", "fig6_control.png", "fig7_estimates.png", "fig7b_estimates_ratio.png"]
+        ["fig4_position.png", "fig5_error.png", "fig6_control.png", "fig7_estimates.png", "fig7b_estimates_ratio.png", "fig10_monitor.png"]
     );
     for f in &files {
         assert!(f.starts_with(&dir));
@@ -151,7 +151,7 @@ fn options_size_and_no_step() {
     let s: Vec<Sample> = adaptive_run().into_iter().take(3000).collect();
     let opts = FigureOptions { width: 800, height: 500, max_points: 600, ..Default::default() };
     let files = plot::write_figures_with(&dir, "no step", &layout(), &s, None, FigureSet::Adaptive, &opts).unwrap();
-    assert_eq!(files.len(), 5);
+    assert_eq!(files.len(), 6);
     for f in &files {
         let bytes = std::fs::read(f).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
@@ -164,7 +164,7 @@ fn degenerate_data_does_not_panic() {
     let p = nominal();
     let one = [Sample { t: 1.0, x: v(&State::default()), hat: v(&p), truth: v(&p), ..Default::default() }];
     let dir = out_dir("degenerate");
-    assert_eq!(plot::write_figures(&dir, "one sample", &layout(), &one, Some(1.0)).unwrap().len(), 5);
+    assert_eq!(plot::write_figures(&dir, "one sample", &layout(), &one, Some(1.0)).unwrap().len(), 6);
 
     // NaNs, infinities, zero truths, a diverging estimate.
     let mut s = adaptive_run();
@@ -179,7 +179,7 @@ fn degenerate_data_does_not_panic() {
     }
     s[100].t = f64::NAN;
     let files = plot::write_figures(&dir, "bad data", &layout(), &s, Some(f64::NAN)).unwrap();
-    assert_eq!(files.len(), 5);
+    assert_eq!(files.len(), 6);
     plot::write_non_adaptive_figures(&dir, "bad data", &layout(), &s, Some(0.5)).unwrap();
 
     // Every estimate 10× its truth (ratios all above the ratio figure's cap), constant signals,
