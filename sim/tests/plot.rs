@@ -191,7 +191,7 @@ fn degenerate_data_does_not_panic() {
         x.e1 = 0.0;
         x.u = 3.0;
     }
-    assert_eq!(plot::write_figures(&dir, "flat", &layout(), &s, Some(100.0)).unwrap().len(), 5);
+    assert_eq!(plot::write_figures(&dir, "flat", &layout(), &s, Some(100.0)).unwrap().len(), 6);
 }
 
 #[test]
