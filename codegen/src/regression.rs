@@ -126,7 +126,13 @@ pub fn derive(ar: &mut Arena, model: &Model, low: &Lowered) -> Result<Regression
         }
         equations.push(Regressors { terms, phi0, block: None });
     }
-    let blocks = blocks_of(&mut equations, theta.len());
+    let mut blocks = blocks_of(&mut equations, theta.len());
+    // Within a block, parameters in the canonical symbol order (order of first use in the
+    // equations, see `Model::lower`), not the declaration order: a reordered `estimated` line
+    // then gives the same regressor layout, the same identifier and the same rounding.
+    for b in &mut blocks {
+        b.params.sort_by_key(|&j| theta[j]);
+    }
 
     let mut outputs: Vec<(String, Id)> = Vec::new();
     let mut output_eq: Vec<usize> = Vec::new();

@@ -97,8 +97,11 @@ impl LimitConfig {
 /// Where θ̂ comes from.
 #[derive(Clone, Debug)]
 pub enum Estimator<M: Model = crate::Ehs> {
-    /// Indirect adaptive: the RLS identifier.
+    /// Indirect adaptive: the hand-written RLS identifier of the published model.
     Adaptive(Box<Identifier<M>>),
+    /// Indirect adaptive: the identifier built from the model's generated regressors (any model
+    /// linear in its estimates; on the paper model it matches `Adaptive` to ≈ 1e-13).
+    Generic(Box<crate::adaptive::GenericIdentifier<M>>),
     /// Non-adaptive: constant estimates.
     Fixed(M::Params),
 }
@@ -367,6 +370,7 @@ impl<M: Model> Controller<M> {
     pub fn estimates(&self) -> M::Params {
         match &self.estimator {
             Estimator::Adaptive(id) => id.estimates(),
+            Estimator::Generic(id) => id.estimates(),
             Estimator::Fixed(p) => *p,
         }
     }
@@ -410,6 +414,7 @@ impl<M: Model> Controller<M> {
     pub fn step(&mut self, y: &M::State, r: &M::Reference) -> StepOutput<M> {
         let identifier = match &mut self.estimator {
             Estimator::Adaptive(id) => Some(id.update(y, if self.u_last.is_finite() { self.u_last } else { 0.0 })),
+            Estimator::Generic(id) => Some(id.update(y, if self.u_last.is_finite() { self.u_last } else { 0.0 })),
             Estimator::Fixed(_) => None,
         };
         let estimates = self.estimates();

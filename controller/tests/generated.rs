@@ -10,6 +10,7 @@ fn compiled_code_is_the_reviewed_snapshot() {
         (include_str!(concat!(env!("OUT_DIR"), "/ehs_reordered.rs")), "ehs_reordered"),
         (include_str!(concat!(env!("OUT_DIR"), "/second_order_plus.rs")), "second_order_plus"),
         (include_str!(concat!(env!("OUT_DIR"), "/ehs_coulomb.rs")), "ehs_coulomb"),
+        (include_str!(concat!(env!("OUT_DIR"), "/coupled.rs")), "coupled"),
         (include_str!(concat!(env!("OUT_DIR"), "/ehs_wa_squared.rs")), "ehs_wa_squared"),
     ];
     for (compiled, name) in cases {

@@ -5,7 +5,8 @@ use crate::plant::{Plant, PlantError};
 use crate::record::{Layout, Sample};
 use crate::scenario::{ControllerMode, Scenario};
 use crate::signals::SignalError;
-use controller::identifier::{Identifier, IdentifierError, IdentifierSettings};
+use controller::adaptive::{AdaptiveError, AdaptiveSettings, GenericIdentifier, ParamSetting};
+use controller::identifier::{IdentifierError, IdentifierSettings};
 use controller::step::{Controller, ControllerError, Estimator};
 use controller::{LawStatus, LawValues, Model, Params, Vector};
 use std::fmt;
@@ -16,6 +17,7 @@ pub enum RunError {
     Plant(PlantError),
     Signal(SignalError),
     Identifier(IdentifierError),
+    Adaptive(AdaptiveError),
     Controller(ControllerError),
     /// The model's chain is longer than the reference generators' smoothness.
     Order {
@@ -30,6 +32,7 @@ impl fmt::Display for RunError {
             RunError::Plant(e) => write!(f, "plant: {e}"),
             RunError::Signal(e) => write!(f, "reference: {e}"),
             RunError::Identifier(e) => write!(f, "identifier: {e}"),
+            RunError::Adaptive(e) => write!(f, "identifier: {e}"),
             RunError::Controller(e) => write!(f, "controller: {e}"),
             RunError::Order { model, order } => write!(
                 f,
@@ -98,10 +101,29 @@ pub fn identifier_settings<M: Model>(sc: &Scenario<M>) -> IdentifierSettings {
 pub fn build_controller<M: Model>(sc: &Scenario<M>) -> Result<Controller<M>, RunError> {
     let c = &sc.controller;
     let estimator = match c.mode {
-        ControllerMode::Adaptive => Estimator::Adaptive(Box::new(
-            Identifier::new(identifier_settings(sc), c.known, sc.nominal, sc.identifier.initial, sc.sample_time)
-                .map_err(RunError::Identifier)?,
-        )),
+        ControllerMode::Adaptive => {
+            // The identifier built from the model's generated regressors, every per-parameter
+            // setting by name.
+            let id = &sc.identifier;
+            let params: Vec<(&str, ParamSetting)> = M::Params::NAMES
+                .iter()
+                .enumerate()
+                .map(|(i, n)| {
+                    let s = ParamSetting {
+                        nominal: sc.nominal.get(i),
+                        lower: id.projection_min,
+                        upper: id.projection_max,
+                        reset_std: id.reset_prior.get(i),
+                    };
+                    (*n, s)
+                })
+                .collect();
+            let settings = AdaptiveSettings::from_identifier(&identifier_settings(sc));
+            let gi = GenericIdentifier::<M>::new(settings, &params, c.known, id.initial, sc.sample_time)
+                .and_then(|g| g.with_state_limits(&id.state_limits))
+                .map_err(RunError::Adaptive)?;
+            Estimator::Generic(Box::new(gi))
+        }
         ControllerMode::Fixed => Estimator::Fixed(c.estimates),
     };
     Controller::with_limits(estimator, c.known, c.gains, &c.limits).map_err(RunError::Controller)
@@ -179,8 +201,10 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
     if let Some((solves, _)) = ctrl.horizon_counts() {
         stats.horizon_solves = solves;
     }
-    if let Estimator::Adaptive(id) = ctrl.estimator() {
-        stats.resets = id.resets();
+    match ctrl.estimator() {
+        Estimator::Adaptive(id) => stats.resets = id.resets(),
+        Estimator::Generic(id) => stats.resets = id.resets(),
+        Estimator::Fixed(_) => {}
     }
     progress(1.0);
     Ok(RunResult { layout: Layout::of::<M>(), samples, stats, step_time: sc.step_time })

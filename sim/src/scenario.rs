@@ -37,7 +37,7 @@ pub const BENCH_TOML: &str = include_str!("../scenarios/bench.toml");
 
 /// The bench file of each model (by `Model::NAME`): the numbers a scenario of that model
 /// starts from. A model without one needs scenarios that give every value themselves.
-pub const BENCHES: &[(&str, &str)] = &[("ehs", BENCH_TOML), ("ehs_reordered", BENCH_TOML)];
+pub const BENCHES: &[(&str, &str)] = &[("ehs", BENCH_TOML), ("ehs_reordered", BENCH_TOML), ("ehs_coulomb", BENCH_TOML)];
 
 /// The bench text of model `name`, if it has one.
 pub fn bench_for(name: &str) -> Option<&'static str> {
@@ -359,6 +359,8 @@ impl MergeField for Named<Vec<f64>> {
 table!(LimitsT { mode: LimitModeT, slew: f64, states: Named<Vec<f64>>, barrier_rate: f64, horizon: u32, rate_weight: f64 });
 
 table!(IdentifierT {
+    reset_prior: Named<f64>,
+    state_limits: Named<f64>,
     p0: f64,
     lambda: f64,
     svf_omega: f64,
@@ -558,7 +560,7 @@ pub struct ControllerSpec<M: Model = Ehs> {
 }
 
 /// Identifier settings (the RLS of eq. 16; θ normalised by its nominal values).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct IdentifierSpec<M: Model = Ehs> {
     /// P(0) = p0·I (normalised θ).
     pub p0: f64,
@@ -573,6 +575,11 @@ pub struct IdentifierSpec<M: Model = Ehs> {
     /// Projection box θ̂ ∈ [projection_min, projection_max] ⊙ nominal θ.
     pub projection_min: f64,
     pub projection_max: f64,
+    /// Prior standard deviation of a parameter jump, in multiples of nominal, by name (sets the
+    /// covariance after a reset; 1 where not given).
+    pub reset_prior: M::Params,
+    /// Plausibility limits |x| of the measured states, by name (a reading beyond is skipped).
+    pub state_limits: Vec<(&'static str, f64)>,
 }
 
 /// The smooth reference.
@@ -1222,7 +1229,25 @@ impl Resolver<'_> {
                 format!("factor {} lies outside the projection box [{pmin}, {pmax}]", inf.get(i)),
             ));
         }
+        let reset_prior: M::Params =
+            self.named(&id.reset_prior, "identifier.reset_prior", "an estimated parameter", Some(1.0), positive)?;
+        let mut state_limits = Vec::new();
+        for (name, v) in id.state_limits.clone().unwrap_or_default().0 {
+            let key = format!("identifier.state_limits.{name}");
+            let Some(i) = M::State::index_of(&name) else {
+                return Err(self.invalid(
+                    &key,
+                    format!("`{name}` is not a state of the model (it has: {})", M::State::NAMES.join(", ")),
+                ));
+            };
+            if !(v > 0.0) {
+                return Err(self.invalid(&key, format!("{v} must be > 0 (may be inf)")));
+            }
+            state_limits.push((M::State::NAMES[i], v));
+        }
         let identifier = IdentifierSpec {
+            reset_prior,
+            state_limits,
             p0,
             lambda,
             svf_omega,

@@ -124,7 +124,14 @@ fn adaptive_figures_are_written_as_png() {
     let names: Vec<String> = files.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(
         names,
-        ["fig4_position.png", "fig5_error.png", "fig6_control.png", "fig7_estimates.png", "fig7b_estimates_ratio.png", "fig10_monitor.png"]
+        [
+            "fig4_position.png",
+            "fig5_error.png",
+            "fig6_control.png",
+            "fig7_estimates.png",
+            "fig7b_estimates_ratio.png",
+            "fig10_monitor.png"
+        ]
     );
     for f in &files {
         assert!(f.starts_with(&dir));
