@@ -5,6 +5,7 @@ fn main() {
         "models/ehs.model",
         "models/second_order.model",
         "models/third_order.model",
+        "models/dc_motor.model",
         "tests/fixtures/ehs_reordered.model",
         "tests/fixtures/second_order_plus.model",
         "tests/fixtures/ehs_coulomb.model",

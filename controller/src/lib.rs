@@ -24,6 +24,10 @@ pub mod models {
     pub mod second_order {
         include!(concat!(env!("OUT_DIR"), "/second_order.rs"));
     }
+    /// The second plant: an armature-controlled DC motor (`models/dc_motor.model`).
+    pub mod dc_motor {
+        include!(concat!(env!("OUT_DIR"), "/dc_motor.rs"));
+    }
     /// A third-order example chain (`models/third_order.model`).
     pub mod third_order {
         include!(concat!(env!("OUT_DIR"), "/third_order.rs"));

@@ -7,6 +7,7 @@ fn compiled_code_is_the_reviewed_snapshot() {
         (include_str!(concat!(env!("OUT_DIR"), "/ehs.rs")), "ehs"),
         (include_str!(concat!(env!("OUT_DIR"), "/second_order.rs")), "second_order"),
         (include_str!(concat!(env!("OUT_DIR"), "/third_order.rs")), "third_order"),
+        (include_str!(concat!(env!("OUT_DIR"), "/dc_motor.rs")), "dc_motor"),
         (include_str!(concat!(env!("OUT_DIR"), "/ehs_reordered.rs")), "ehs_reordered"),
         (include_str!(concat!(env!("OUT_DIR"), "/second_order_plus.rs")), "second_order_plus"),
         (include_str!(concat!(env!("OUT_DIR"), "/ehs_coulomb.rs")), "ehs_coulomb"),

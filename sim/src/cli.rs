@@ -84,8 +84,26 @@ fn remove_previous_outputs(dir: &std::path::Path) -> Result<(), String> {
 
 /// Runs one scenario into `dir` and returns its report.
 fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::Report), String> {
+    // The scenario names its model (`model = "…"`, default the paper's): pick the compiled one.
+    let text = match crate::scenario::BUNDLED.iter().find(|(n, _)| *n == name) {
+        Some((_, t)) => Some(t.to_string()),
+        None => std::fs::read_to_string(name).ok(),
+    };
+    let model = text.as_deref().and_then(crate::scenario::model_of).unwrap_or_else(|| "ehs".into());
+    match model.as_str() {
+        "ehs" => run_model::<controller::Ehs>(name, dir),
+        "dc_motor" => run_model::<controller::models::dc_motor::DcMotor>(name, dir),
+        other => Err(format!("{name}: unknown model `{other}` (this build has: ehs, dc_motor)")),
+    }
+}
+
+/// Runs one scenario of model `M` into `dir` and returns its report.
+fn run_model<M: controller::Model>(
+    name: &str,
+    dir: &std::path::Path,
+) -> Result<(String, crate::report::Report), String> {
     use crate::scenario::{ControllerMode, Scenario};
-    let sc = Scenario::<controller::Ehs>::load(name).map_err(|e| e.to_string())?;
+    let sc = Scenario::<M>::load(name).map_err(|e| e.to_string())?;
     let check = sc.sampling_check();
     if let Some(w) = check.as_ref().and_then(|c| c.warning.as_ref()) {
         eprintln!("warning: {}: {w}", sc.name);

@@ -37,7 +37,19 @@ pub const BENCH_TOML: &str = include_str!("../scenarios/bench.toml");
 
 /// The bench file of each model (by `Model::NAME`): the numbers a scenario of that model
 /// starts from. A model without one needs scenarios that give every value themselves.
-pub const BENCHES: &[(&str, &str)] = &[("ehs", BENCH_TOML), ("ehs_reordered", BENCH_TOML), ("ehs_coulomb", BENCH_TOML)];
+pub const BENCHES: &[(&str, &str)] = &[
+    ("ehs", BENCH_TOML),
+    ("ehs_reordered", BENCH_TOML),
+    ("ehs_coulomb", BENCH_TOML),
+    ("dc_motor", include_str!("../scenarios/dc-motor-bench.toml")),
+];
+
+/// The model a scenario text names (`model = "…"`, default `ehs`), read before it is resolved
+/// so a caller can pick the model type; None when the text is not TOML.
+pub fn model_of(text: &str) -> Option<String> {
+    let v: toml::Table = toml::from_str(text).ok()?;
+    Some(v.get("model").and_then(|m| m.as_str()).unwrap_or("ehs").to_string())
+}
 
 /// The bench text of model `name`, if it has one.
 pub fn bench_for(name: &str) -> Option<&'static str> {
@@ -53,6 +65,8 @@ pub const BUNDLED: &[(&str, &str)] = &[
     ("beta-drop", include_str!("../scenarios/beta-drop.toml")),
     ("supply-drop", include_str!("../scenarios/supply-drop.toml")),
     ("valve-limits", include_str!("../scenarios/valve-limits.toml")),
+    ("dc-motor", include_str!("../scenarios/dc-motor.toml")),
+    ("dc-motor-load-step", include_str!("../scenarios/dc-motor-load-step.toml")),
 ];
 
 /// Names of the bundled scenarios, in the order of [`BUNDLED`].
@@ -417,6 +431,8 @@ impl Tables {
 #[derive(Deserialize, Debug)]
 #[serde(deny_unknown_fields)]
 struct ScenarioFile {
+    /// The model the scenario is for (`Model::NAME`); absent: whichever model loads it.
+    model: Option<String>,
     name: String,
     description: String,
     duration: f64,
@@ -694,6 +710,18 @@ impl<M: Model> Scenario<M> {
         let bench_text = bench_for(M::NAME).unwrap_or("");
         let bench: Tables = toml::from_str(bench_text).map_err(|e| toml_error(&e, BENCH_LABEL, bench_text))?;
         let sf: ScenarioFile = toml::from_str(text).map_err(|e| toml_error(&e, file, text))?;
+        if let Some(m) = &sf.model
+            && m != M::NAME
+        {
+            let (line, col) = locate(text, "model").map(|(s, _)| line_col(text, s.start)).unwrap_or((1, 1));
+            return Err(ScenarioError::Invalid {
+                file: file.to_string(),
+                line,
+                col,
+                key: "model".into(),
+                message: format!("the scenario is for model `{m}`, not `{}`", M::NAME),
+            });
+        }
         let (name, description, duration, over) = sf.split();
         let mut t = bench;
         t.merge_deep(over);
