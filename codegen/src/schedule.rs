@@ -21,6 +21,7 @@
 
 use crate::expr::{Arena, Func, Id, Node};
 use indexmap::IndexMap;
+use std::collections::HashMap;
 
 /// An operand: a temporary, a model symbol (by symbol index), or a literal.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -185,6 +186,58 @@ impl Program {
     }
 }
 
+/// Computed products or sums by their factor/term lists, in order of computation, with a hash
+/// index (the first entry of each list) and postings (element → entries holding it), so that
+/// lookups and subset searches do not scan every entry.
+#[derive(Default)]
+struct SetTable {
+    entries: Vec<(Vec<Id>, Operand)>,
+    index: HashMap<Vec<Id>, usize>,
+    postings: HashMap<Id, Vec<usize>>,
+}
+
+impl SetTable {
+    fn push(&mut self, set: Vec<Id>, o: Operand) {
+        let k = self.entries.len();
+        for &x in &set {
+            self.postings.entry(x).or_default().push(k);
+        }
+        self.index.entry(set.clone()).or_insert(k);
+        self.entries.push((set, o));
+    }
+
+    fn contains(&self, set: &[Id]) -> bool {
+        self.index.contains_key(set)
+    }
+
+    /// The operand of the first entry equal to `set`.
+    fn find(&self, set: &[Id]) -> Option<Operand> {
+        self.index.get(set).map(|&k| self.entries[k].1)
+    }
+
+    /// The largest entry of ≥ 2 elements, fewer than `of`'s, all in `of` (distinct ids) and
+    /// accepted by `keep`; of equal sizes the latest (as `Iterator::max_by_key`).
+    fn largest_subset(&self, of: &[Id], keep: impl Fn(&[Id]) -> bool) -> Option<(Vec<Id>, Operand)> {
+        let mut count: HashMap<usize, usize> = HashMap::new();
+        for x in of {
+            for &k in self.postings.get(x).map(Vec::as_slice).unwrap_or(&[]) {
+                *count.entry(k).or_insert(0) += 1;
+            }
+        }
+        let mut best: Option<usize> = None;
+        for (k, c) in count {
+            let s = &self.entries[k].0;
+            if c != s.len() || s.len() < 2 || s.len() >= of.len() || !keep(s) {
+                continue;
+            }
+            if best.is_none_or(|b| (s.len(), k) > (self.entries[b].0.len(), b)) {
+                best = Some(k);
+            }
+        }
+        best.map(|k| self.entries[k].clone())
+    }
+}
+
 struct Scheduler<'a> {
     ar: &'a mut Arena,
     options: Options,
@@ -194,8 +247,8 @@ struct Scheduler<'a> {
     neg_memo: IndexMap<Id, Operand>,
     next: u32,
     /// Computed products and sums, by their factor/term lists, for subset reuse.
-    products: Vec<(Vec<Id>, Operand)>,
-    sums: Vec<(Vec<Id>, Operand)>,
+    products: SetTable,
+    sums: SetTable,
     /// How many live products divide by each base.
     den_uses: IndexMap<Id, usize>,
     /// How many live parents each node has.
@@ -208,6 +261,8 @@ struct Scheduler<'a> {
     tanh_parts: IndexMap<Id, (Operand, Operand, Operand)>,
     /// The non-constant factor lists of every live product (for common sub-products).
     live_products: Vec<Vec<Id>>,
+    /// Factor → the indices of the live products that hold it.
+    live_postings: HashMap<Id, Vec<usize>>,
     /// z → E·q² = sech²(z)/4.
     sech2_quarter: IndexMap<Id, Operand>,
     /// Symbols that change every sample (states, input, reference); the rest are parameters.
@@ -252,8 +307,8 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         memo: IndexMap::new(),
         neg_memo: IndexMap::new(),
         next: 0,
-        products: Vec::new(),
-        sums: Vec::new(),
+        products: SetTable::default(),
+        sums: SetTable::default(),
         den_uses: IndexMap::new(),
         uses: IndexMap::new(),
         domain: Vec::new(),
@@ -261,6 +316,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         tanh_parts: IndexMap::new(),
         sech2_quarter: IndexMap::new(),
         live_products: Vec::new(),
+        live_postings: HashMap::new(),
         varying: varying.to_vec(),
         invariant_memo: IndexMap::new(),
         ready_at: IndexMap::new(),
@@ -308,6 +364,9 @@ impl Scheduler<'_> {
             }
             if let Node::Prod(fs) = self.ar.node(id) {
                 let core: Vec<Id> = fs.iter().copied().filter(|&f| self.ar.as_const(f).is_none()).collect();
+                for &f in &core {
+                    self.live_postings.entry(f).or_default().push(self.live_products.len());
+                }
                 self.live_products.push(core);
                 for &f in fs.iter() {
                     if let Node::Pow(b, k) = self.ar.node(f) {
@@ -414,13 +473,7 @@ impl Scheduler<'_> {
         let mut rest: Vec<Id> = ts.to_vec();
         let mut acc: Option<Operand> = None;
         if !negate {
-            if let Some((sub, o)) = self
-                .sums
-                .iter()
-                .filter(|(s, _)| s.len() >= 2 && s.len() < ts.len() && s.iter().all(|x| ts.contains(x)))
-                .max_by_key(|(s, _)| s.len())
-                .cloned()
-            {
+            if let Some((sub, o)) = self.sums.largest_subset(ts, |_| true) {
                 rest.retain(|x| !sub.contains(x));
                 acc = Some(o);
             }
@@ -462,7 +515,7 @@ impl Scheduler<'_> {
         // An all-negative sum is a negation: sums containing its terms use the positive partial
         // sum and subtract it, rather than add this negated copy.
         if !negate && !all_negative {
-            self.sums.push((ts.to_vec(), o));
+            self.sums.push(ts.to_vec(), o);
         }
         o
     }
@@ -512,13 +565,7 @@ impl Scheduler<'_> {
         let mut rest = factors.clone();
         let mut acc: Option<Operand> = None;
         let mut used_sub: Vec<Id> = Vec::new();
-        if let Some((sub, o)) = self
-            .products
-            .iter()
-            .filter(|(s, _)| s.len() >= 2 && s.len() < factors.len() && s.iter().all(|x| factors.contains(x)))
-            .filter(|(s, _)| flipped.is_none_or(|(g, _)| !s.contains(&g)))
-            .max_by_key(|(s, _)| s.len())
-            .cloned()
+        if let Some((sub, o)) = self.products.largest_subset(&factors, |s| flipped.is_none_or(|(g, _)| !s.contains(&g)))
         {
             rest.retain(|x| !sub.contains(x));
             acc = Some(o);
@@ -578,7 +625,7 @@ impl Scheduler<'_> {
             (None, None) => Operand::Const(1.0),
         };
         if c.abs() == 1.0 && factors.len() >= 2 && flipped.is_none() {
-            self.products.push((factors.clone(), o));
+            self.products.push(factors.clone(), o);
         }
         if c < 0.0 {
             o = self.push(Op::Neg(o));
@@ -591,8 +638,25 @@ impl Scheduler<'_> {
     /// shares with another live product, when
     /// it is a proper subset of `factors` and not computed yet.
     fn common_subproduct(&self, factors: &[Id]) -> Option<Vec<Id>> {
+        if self.options.shared_factors == 0 {
+            return None;
+        }
+        // Only live products that share at least `shared_factors` (non-sech²) factors can
+        // qualify: found through the postings, visited in the order of `live_products`.
+        let mut count: HashMap<usize, usize> = HashMap::new();
+        for &f in factors {
+            if matches!(self.ar.node(f), Node::Call(Func::Sech2, _)) {
+                continue;
+            }
+            for &k in self.live_postings.get(&f).map(Vec::as_slice).unwrap_or(&[]) {
+                *count.entry(k).or_insert(0) += 1;
+            }
+        }
+        let mut cands: Vec<usize> =
+            count.into_iter().filter(|&(_, c)| c >= self.options.shared_factors).map(|(k, _)| k).collect();
+        cands.sort_unstable();
         let mut best: Option<Vec<Id>> = None;
-        for other in &self.live_products {
+        for other in cands.into_iter().map(|k| &self.live_products[k]) {
             if other.as_slice() == factors {
                 continue;
             }
@@ -606,7 +670,7 @@ impl Scheduler<'_> {
                 && common.len() >= self.options.shared_factors
                 && common.len() < factors.len()
                 && best.as_ref().is_none_or(|b| common.len() > b.len())
-                && !self.products.iter().any(|(s, _)| *s == common)
+                && !self.products.contains(&common)
             {
                 best = Some(common);
             }
@@ -652,7 +716,7 @@ impl Scheduler<'_> {
                     }
                     let mut set: Vec<Id> = xs[i].1.iter().chain(&xs[j].1).copied().collect();
                     set.sort();
-                    if table.iter().any(|(s, _)| *s == set) {
+                    if table.contains(&set) {
                         free = Some((i, j));
                         break 'search;
                     }
@@ -672,16 +736,16 @@ impl Scheduler<'_> {
             let mut set: Vec<Id> = a.1.iter().chain(&b.1).copied().collect();
             set.sort();
             let table = if is_product { &self.products } else { &self.sums };
-            let found = if shareable { table.iter().find(|(s, _)| *s == set).map(|x| x.1) } else { None };
+            let found = if shareable { table.find(&set) } else { None };
             let combined = match found {
                 Some(o) => (o, set),
                 None => {
                     let o = self.push(if is_product { Op::Mul(a.0, b.0) } else { Op::Add(a.0, b.0) });
                     if shareable {
                         if is_product {
-                            self.products.push((set.clone(), o));
+                            self.products.push(set.clone(), o);
                         } else {
-                            self.sums.push((set.clone(), o));
+                            self.sums.push(set.clone(), o);
                         }
                         (o, set)
                     } else {
