@@ -21,7 +21,7 @@
 
 use crate::expr::{Arena, Func, Id, Node};
 use indexmap::IndexMap;
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 /// An operand: a temporary, a model symbol (by symbol index), or a literal.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -187,13 +187,30 @@ impl Program {
 }
 
 /// Computed products or sums by their factor/term lists, in order of computation, with a hash
-/// index (the first entry of each list) and postings (element → entries holding it), so that
-/// lookups and subset searches do not scan every entry.
+/// index (the first entry of each list), postings (element → entries holding it) and multiset
+/// signatures, so that lookups, subset and pair searches do not scan every entry.
 #[derive(Default)]
 struct SetTable {
     entries: Vec<(Vec<Id>, Operand)>,
     index: HashMap<Vec<Id>, usize>,
     postings: HashMap<Id, Vec<usize>>,
+    /// Entries by their largest element (a subset of a list has its largest element in it).
+    by_max: HashMap<Id, Vec<usize>>,
+    /// [`signature`] of each entry, and the set of them.
+    sigs: Vec<u64>,
+    sig_set: HashSet<u64>,
+}
+
+/// A hash of a list as a multiset (order-free, additive: the signature of a concatenation is
+/// the sum of the parts'). Equal lists have equal signatures; the converse is checked exactly.
+fn signature(set: &[Id]) -> u64 {
+    set.iter().fold(0u64, |acc, x| {
+        // splitmix64 of the id.
+        let mut z = u64::from(x.0).wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        acc.wrapping_add(z ^ (z >> 31))
+    })
 }
 
 impl SetTable {
@@ -202,8 +219,75 @@ impl SetTable {
         for &x in &set {
             self.postings.entry(x).or_default().push(k);
         }
+        if let Some(&m) = set.iter().max() {
+            self.by_max.entry(m).or_default().push(k);
+        }
+        let sig = signature(&set);
+        self.sigs.push(sig);
+        self.sig_set.insert(sig);
         self.index.entry(set.clone()).or_insert(k);
         self.entries.push((set, o));
+    }
+
+    /// Whether the sorted union of two keys is an entry.
+    fn has_union(&self, a: &[Id], b: &[Id]) -> bool {
+        let mut set: Vec<Id> = a.iter().chain(b).copied().collect();
+        set.sort();
+        self.contains(&set)
+    }
+
+    /// The first pair (i < j, lexicographically) of operands with non-empty keys whose union
+    /// is an entry. For each i, either the later operands are tried (signature first), or,
+    /// when fewer, the entries holding i's first element name the only candidates j.
+    fn first_free_pair(&self, xs: &[(Operand, Vec<Id>)]) -> Option<(usize, usize)> {
+        if self.entries.is_empty() || xs.len() < 2 {
+            return None;
+        }
+        let sigs: Vec<u64> = xs.iter().map(|x| signature(&x.1)).collect();
+        let mut at: HashMap<u64, Vec<usize>> = HashMap::new();
+        for (j, x) in xs.iter().enumerate() {
+            if !x.1.is_empty() {
+                at.entry(sigs[j]).or_default().push(j);
+            }
+        }
+        for i in 0..xs.len() {
+            let ki = &xs[i].1;
+            if ki.is_empty() {
+                continue;
+            }
+            let post = self.postings.get(&ki[0]).map(Vec::as_slice).unwrap_or(&[]);
+            if post.len() < xs.len() - i - 1 {
+                let mut best: Option<usize> = None;
+                for &k in post {
+                    if self.entries[k].0.len() <= ki.len() {
+                        continue;
+                    }
+                    let Some(js) = at.get(&self.sigs[k].wrapping_sub(sigs[i])) else { continue };
+                    for &j in js {
+                        if j <= i || best.is_some_and(|b| j >= b) {
+                            continue;
+                        }
+                        if self.has_union(ki, &xs[j].1) {
+                            best = Some(j);
+                            break;
+                        }
+                    }
+                }
+                if let Some(j) = best {
+                    return Some((i, j));
+                }
+            } else {
+                for j in i + 1..xs.len() {
+                    if xs[j].1.is_empty() || !self.sig_set.contains(&sigs[i].wrapping_add(sigs[j])) {
+                        continue;
+                    }
+                    if self.has_union(ki, &xs[j].1) {
+                        return Some((i, j));
+                    }
+                }
+            }
+        }
+        None
     }
 
     fn contains(&self, set: &[Id]) -> bool {
@@ -218,20 +302,17 @@ impl SetTable {
     /// The largest entry of ≥ 2 elements, fewer than `of`'s, all in `of` (distinct ids) and
     /// accepted by `keep`; of equal sizes the latest (as `Iterator::max_by_key`).
     fn largest_subset(&self, of: &[Id], keep: impl Fn(&[Id]) -> bool) -> Option<(Vec<Id>, Operand)> {
-        let mut count: HashMap<usize, usize> = HashMap::new();
-        for x in of {
-            for &k in self.postings.get(x).map(Vec::as_slice).unwrap_or(&[]) {
-                *count.entry(k).or_insert(0) += 1;
-            }
-        }
+        let members: HashSet<Id> = of.iter().copied().collect();
         let mut best: Option<usize> = None;
-        for (k, c) in count {
-            let s = &self.entries[k].0;
-            if c != s.len() || s.len() < 2 || s.len() >= of.len() || !keep(s) {
-                continue;
-            }
-            if best.is_none_or(|b| (s.len(), k) > (self.entries[b].0.len(), b)) {
-                best = Some(k);
+        for x in of {
+            for &k in self.by_max.get(x).map(Vec::as_slice).unwrap_or(&[]) {
+                let s = &self.entries[k].0;
+                if s.len() < 2 || s.len() >= of.len() || !s.iter().all(|y| members.contains(y)) || !keep(s) {
+                    continue;
+                }
+                if best.is_none_or(|b| (s.len(), k) > (self.entries[b].0.len(), b)) {
+                    best = Some(k);
+                }
             }
         }
         best.map(|k| self.entries[k].clone())
@@ -263,6 +344,8 @@ struct Scheduler<'a> {
     live_products: Vec<Vec<Id>>,
     /// Factor → the indices of the live products that hold it.
     live_postings: HashMap<Id, Vec<usize>>,
+    /// Scratch counters, one per live product (zero between uses).
+    live_count: Vec<u32>,
     /// z → E·q² = sech²(z)/4.
     sech2_quarter: IndexMap<Id, Operand>,
     /// Symbols that change every sample (states, input, reference); the rest are parameters.
@@ -317,6 +400,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         sech2_quarter: IndexMap::new(),
         live_products: Vec::new(),
         live_postings: HashMap::new(),
+        live_count: Vec::new(),
         varying: varying.to_vec(),
         invariant_memo: IndexMap::new(),
         ready_at: IndexMap::new(),
@@ -637,23 +721,34 @@ impl Scheduler<'_> {
     /// The largest set of at least `options.shared_factors` factors (sech² aside) that `factors`
     /// shares with another live product, when
     /// it is a proper subset of `factors` and not computed yet.
-    fn common_subproduct(&self, factors: &[Id]) -> Option<Vec<Id>> {
+    fn common_subproduct(&mut self, factors: &[Id]) -> Option<Vec<Id>> {
         if self.options.shared_factors == 0 {
             return None;
         }
         // Only live products that share at least `shared_factors` (non-sech²) factors can
         // qualify: found through the postings, visited in the order of `live_products`.
-        let mut count: HashMap<usize, usize> = HashMap::new();
+        let mut count = std::mem::take(&mut self.live_count);
+        count.resize(self.live_products.len(), 0);
+        let mut touched: Vec<usize> = Vec::new();
         for &f in factors {
             if matches!(self.ar.node(f), Node::Call(Func::Sech2, _)) {
                 continue;
             }
             for &k in self.live_postings.get(&f).map(Vec::as_slice).unwrap_or(&[]) {
-                *count.entry(k).or_insert(0) += 1;
+                if count[k] == 0 {
+                    touched.push(k);
+                }
+                count[k] += 1;
             }
         }
-        let mut cands: Vec<usize> =
-            count.into_iter().filter(|&(_, c)| c >= self.options.shared_factors).map(|(k, _)| k).collect();
+        let mut cands: Vec<usize> = Vec::new();
+        for k in touched {
+            if count[k] as usize >= self.options.shared_factors {
+                cands.push(k);
+            }
+            count[k] = 0;
+        }
+        self.live_count = count;
         cands.sort_unstable();
         let mut best: Option<Vec<Id>> = None;
         for other in cands.into_iter().map(|k| &self.live_products[k]) {
@@ -708,20 +803,7 @@ impl Scheduler<'_> {
             // A pair whose combination is already computed costs nothing: take it first. Else
             // the two earliest-ready operands (stable: first occurrence wins ties).
             let table = if is_product { &self.products } else { &self.sums };
-            let mut free = None;
-            'search: for i in 0..xs.len() {
-                for j in i + 1..xs.len() {
-                    if xs[i].1.is_empty() || xs[j].1.is_empty() {
-                        continue;
-                    }
-                    let mut set: Vec<Id> = xs[i].1.iter().chain(&xs[j].1).copied().collect();
-                    set.sort();
-                    if table.contains(&set) {
-                        free = Some((i, j));
-                        break 'search;
-                    }
-                }
-            }
+            let free = table.first_free_pair(&xs);
             let (i, j) = match free {
                 Some(p) => p,
                 None => {
