@@ -344,7 +344,7 @@ struct Scheduler<'a> {
     live_products: Vec<Vec<Id>>,
     /// Factor → the indices of the live products that hold it.
     live_postings: HashMap<Id, Vec<usize>>,
-    /// Scratch counters, one per live product (zero between uses).
+    /// Scratch marks, one per live product (zero between uses).
     live_count: Vec<u32>,
     /// z → E·q² = sech²(z)/4.
     sech2_quarter: IndexMap<Id, Operand>,
@@ -726,29 +726,32 @@ impl Scheduler<'_> {
             return None;
         }
         // Only live products that share at least `shared_factors` (non-sech²) factors can
-        // qualify: found through the postings, visited in the order of `live_products`.
-        let mut count = std::mem::take(&mut self.live_count);
-        count.resize(self.live_products.len(), 0);
-        let mut touched: Vec<usize> = Vec::new();
-        for &f in factors {
-            if matches!(self.ar.node(f), Node::Call(Func::Sech2, _)) {
-                continue;
-            }
-            for &k in self.live_postings.get(&f).map(Vec::as_slice).unwrap_or(&[]) {
-                if count[k] == 0 {
-                    touched.push(k);
-                }
-                count[k] += 1;
-            }
+        // qualify, and each such product holds one of any |F| − shared_factors + 1 of the
+        // factors F: the candidates are the products holding one of the rarest that many,
+        // visited in the order of `live_products`.
+        let thr = self.options.shared_factors;
+        let mut own: Vec<Id> =
+            factors.iter().copied().filter(|&f| !matches!(self.ar.node(f), Node::Call(Func::Sech2, _))).collect();
+        if own.len() < thr {
+            return None;
         }
+        let postings = |f: &Id| self.live_postings.get(f).map(Vec::as_slice).unwrap_or(&[]);
+        own.sort_by_key(|f| postings(f).len());
+        let mut seen = std::mem::take(&mut self.live_count);
+        seen.resize(self.live_products.len(), 0);
         let mut cands: Vec<usize> = Vec::new();
-        for k in touched {
-            if count[k] as usize >= self.options.shared_factors {
-                cands.push(k);
+        for f in &own[..own.len() - thr + 1] {
+            for &k in postings(f) {
+                if seen[k] == 0 {
+                    seen[k] = 1;
+                    cands.push(k);
+                }
             }
-            count[k] = 0;
         }
-        self.live_count = count;
+        for &k in &cands {
+            seen[k] = 0;
+        }
+        self.live_count = seen;
         cands.sort_unstable();
         let mut best: Option<Vec<Id>> = None;
         for other in cands.into_iter().map(|k| &self.live_products[k]) {
