@@ -754,8 +754,15 @@ impl Scheduler<'_> {
         self.live_count = seen;
         cands.sort_unstable();
         let mut best: Option<Vec<Id>> = None;
+        let members: HashSet<Id> = own.iter().copied().collect();
         for other in cands.into_iter().map(|k| &self.live_products[k]) {
             if other.as_slice() == factors {
+                continue;
+            }
+            // The size of the common set first (other's factors are distinct): most candidates
+            // cannot beat the best so far.
+            let size = other.iter().filter(|f| members.contains(f)).count();
+            if size < thr || size >= factors.len() || best.as_ref().is_some_and(|b| size <= b.len()) {
                 continue;
             }
             // sech² stays out: its 4 belongs in the outer product's constant.
