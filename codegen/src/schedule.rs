@@ -21,6 +21,7 @@
 
 use crate::expr::{Arena, Func, Id, Node};
 use indexmap::IndexMap;
+use std::collections::{HashMap, HashSet};
 
 /// An operand: a temporary, a model symbol (by symbol index), or a literal.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -185,6 +186,139 @@ impl Program {
     }
 }
 
+/// Computed products or sums by their factor/term lists, in order of computation, with a hash
+/// index (the first entry of each list), postings (element → entries holding it) and multiset
+/// signatures, so that lookups, subset and pair searches do not scan every entry.
+#[derive(Default)]
+struct SetTable {
+    entries: Vec<(Vec<Id>, Operand)>,
+    index: HashMap<Vec<Id>, usize>,
+    postings: HashMap<Id, Vec<usize>>,
+    /// Entries by their largest element (a subset of a list has its largest element in it).
+    by_max: HashMap<Id, Vec<usize>>,
+    /// [`signature`] of each entry, and the set of them.
+    sigs: Vec<u64>,
+    sig_set: HashSet<u64>,
+}
+
+/// A hash of a list as a multiset (order-free, additive: the signature of a concatenation is
+/// the sum of the parts'). Equal lists have equal signatures; the converse is checked exactly.
+fn signature(set: &[Id]) -> u64 {
+    set.iter().fold(0u64, |acc, x| {
+        // splitmix64 of the id.
+        let mut z = u64::from(x.0).wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        acc.wrapping_add(z ^ (z >> 31))
+    })
+}
+
+impl SetTable {
+    fn push(&mut self, set: Vec<Id>, o: Operand) {
+        let k = self.entries.len();
+        for &x in &set {
+            self.postings.entry(x).or_default().push(k);
+        }
+        if let Some(&m) = set.iter().max() {
+            self.by_max.entry(m).or_default().push(k);
+        }
+        let sig = signature(&set);
+        self.sigs.push(sig);
+        self.sig_set.insert(sig);
+        self.index.entry(set.clone()).or_insert(k);
+        self.entries.push((set, o));
+    }
+
+    /// Whether the sorted union of two keys is an entry.
+    fn has_union(&self, a: &[Id], b: &[Id]) -> bool {
+        let mut set: Vec<Id> = a.iter().chain(b).copied().collect();
+        set.sort();
+        self.contains(&set)
+    }
+
+    /// The first pair (i < j, lexicographically) of operands with non-empty keys whose union
+    /// is an entry. For each i, either the later operands are tried (signature first), or,
+    /// when fewer, the entries holding i's first element name the only candidates j.
+    fn first_free_pair(&self, xs: &[(Operand, Vec<Id>)]) -> Option<(usize, usize)> {
+        if self.entries.is_empty() || xs.len() < 2 {
+            return None;
+        }
+        let sigs: Vec<u64> = xs.iter().map(|x| signature(&x.1)).collect();
+        let mut at: HashMap<u64, Vec<usize>> = HashMap::new();
+        for (j, x) in xs.iter().enumerate() {
+            if !x.1.is_empty() {
+                at.entry(sigs[j]).or_default().push(j);
+            }
+        }
+        for i in 0..xs.len() {
+            let ki = &xs[i].1;
+            if ki.is_empty() {
+                continue;
+            }
+            let post = self.postings.get(&ki[0]).map(Vec::as_slice).unwrap_or(&[]);
+            if post.len() < xs.len() - i - 1 {
+                let mut best: Option<usize> = None;
+                for &k in post {
+                    if self.entries[k].0.len() <= ki.len() {
+                        continue;
+                    }
+                    let Some(js) = at.get(&self.sigs[k].wrapping_sub(sigs[i])) else { continue };
+                    for &j in js {
+                        if j <= i || best.is_some_and(|b| j >= b) {
+                            continue;
+                        }
+                        if self.has_union(ki, &xs[j].1) {
+                            best = Some(j);
+                            break;
+                        }
+                    }
+                }
+                if let Some(j) = best {
+                    return Some((i, j));
+                }
+            } else {
+                for j in i + 1..xs.len() {
+                    if xs[j].1.is_empty() || !self.sig_set.contains(&sigs[i].wrapping_add(sigs[j])) {
+                        continue;
+                    }
+                    if self.has_union(ki, &xs[j].1) {
+                        return Some((i, j));
+                    }
+                }
+            }
+        }
+        None
+    }
+
+    fn contains(&self, set: &[Id]) -> bool {
+        self.index.contains_key(set)
+    }
+
+    /// The operand of the first entry equal to `set`.
+    fn find(&self, set: &[Id]) -> Option<Operand> {
+        self.index.get(set).map(|&k| self.entries[k].1)
+    }
+
+    /// The largest entry of ≥ 2 elements, fewer than `of`'s, all in `of` (distinct ids) and
+    /// accepted by `keep`; of equal sizes the latest (as `Iterator::max_by_key`).
+    fn largest_subset(&self, of: &[Id], keep: impl Fn(&[Id]) -> bool) -> Option<(Vec<Id>, Operand)> {
+        let members: HashSet<Id> = of.iter().copied().collect();
+        let mut best: Option<usize> = None;
+        for x in of {
+            for &k in self.by_max.get(x).map(Vec::as_slice).unwrap_or(&[]) {
+                let s = &self.entries[k].0;
+                if s.len() < 2 || s.len() >= of.len() || !s.iter().all(|y| members.contains(y)) || !keep(s) {
+                    continue;
+                }
+                if best.is_none_or(|b| (s.len(), k) > (self.entries[b].0.len(), b)) {
+                    best = Some(k);
+                }
+            }
+        }
+        best.map(|k| self.entries[k].clone())
+    }
+}
+
 struct Scheduler<'a> {
     ar: &'a mut Arena,
     options: Options,
@@ -194,8 +328,8 @@ struct Scheduler<'a> {
     neg_memo: IndexMap<Id, Operand>,
     next: u32,
     /// Computed products and sums, by their factor/term lists, for subset reuse.
-    products: Vec<(Vec<Id>, Operand)>,
-    sums: Vec<(Vec<Id>, Operand)>,
+    products: SetTable,
+    sums: SetTable,
     /// How many live products divide by each base.
     den_uses: IndexMap<Id, usize>,
     /// How many live parents each node has.
@@ -208,6 +342,10 @@ struct Scheduler<'a> {
     tanh_parts: IndexMap<Id, (Operand, Operand, Operand)>,
     /// The non-constant factor lists of every live product (for common sub-products).
     live_products: Vec<Vec<Id>>,
+    /// Factor → the indices of the live products that hold it.
+    live_postings: HashMap<Id, Vec<usize>>,
+    /// Scratch marks, one per live product (zero between uses).
+    live_count: Vec<u32>,
     /// z → E·q² = sech²(z)/4.
     sech2_quarter: IndexMap<Id, Operand>,
     /// Symbols that change every sample (states, input, reference); the rest are parameters.
@@ -252,8 +390,8 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         memo: IndexMap::new(),
         neg_memo: IndexMap::new(),
         next: 0,
-        products: Vec::new(),
-        sums: Vec::new(),
+        products: SetTable::default(),
+        sums: SetTable::default(),
         den_uses: IndexMap::new(),
         uses: IndexMap::new(),
         domain: Vec::new(),
@@ -261,6 +399,8 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         tanh_parts: IndexMap::new(),
         sech2_quarter: IndexMap::new(),
         live_products: Vec::new(),
+        live_postings: HashMap::new(),
+        live_count: Vec::new(),
         varying: varying.to_vec(),
         invariant_memo: IndexMap::new(),
         ready_at: IndexMap::new(),
@@ -308,6 +448,9 @@ impl Scheduler<'_> {
             }
             if let Node::Prod(fs) = self.ar.node(id) {
                 let core: Vec<Id> = fs.iter().copied().filter(|&f| self.ar.as_const(f).is_none()).collect();
+                for &f in &core {
+                    self.live_postings.entry(f).or_default().push(self.live_products.len());
+                }
                 self.live_products.push(core);
                 for &f in fs.iter() {
                     if let Node::Pow(b, k) = self.ar.node(f) {
@@ -414,13 +557,7 @@ impl Scheduler<'_> {
         let mut rest: Vec<Id> = ts.to_vec();
         let mut acc: Option<Operand> = None;
         if !negate {
-            if let Some((sub, o)) = self
-                .sums
-                .iter()
-                .filter(|(s, _)| s.len() >= 2 && s.len() < ts.len() && s.iter().all(|x| ts.contains(x)))
-                .max_by_key(|(s, _)| s.len())
-                .cloned()
-            {
+            if let Some((sub, o)) = self.sums.largest_subset(ts, |_| true) {
                 rest.retain(|x| !sub.contains(x));
                 acc = Some(o);
             }
@@ -462,7 +599,7 @@ impl Scheduler<'_> {
         // An all-negative sum is a negation: sums containing its terms use the positive partial
         // sum and subtract it, rather than add this negated copy.
         if !negate && !all_negative {
-            self.sums.push((ts.to_vec(), o));
+            self.sums.push(ts.to_vec(), o);
         }
         o
     }
@@ -512,13 +649,7 @@ impl Scheduler<'_> {
         let mut rest = factors.clone();
         let mut acc: Option<Operand> = None;
         let mut used_sub: Vec<Id> = Vec::new();
-        if let Some((sub, o)) = self
-            .products
-            .iter()
-            .filter(|(s, _)| s.len() >= 2 && s.len() < factors.len() && s.iter().all(|x| factors.contains(x)))
-            .filter(|(s, _)| flipped.is_none_or(|(g, _)| !s.contains(&g)))
-            .max_by_key(|(s, _)| s.len())
-            .cloned()
+        if let Some((sub, o)) = self.products.largest_subset(&factors, |s| flipped.is_none_or(|(g, _)| !s.contains(&g)))
         {
             rest.retain(|x| !sub.contains(x));
             acc = Some(o);
@@ -578,7 +709,7 @@ impl Scheduler<'_> {
             (None, None) => Operand::Const(1.0),
         };
         if c.abs() == 1.0 && factors.len() >= 2 && flipped.is_none() {
-            self.products.push((factors.clone(), o));
+            self.products.push(factors.clone(), o);
         }
         if c < 0.0 {
             o = self.push(Op::Neg(o));
@@ -590,10 +721,48 @@ impl Scheduler<'_> {
     /// The largest set of at least `options.shared_factors` factors (sech² aside) that `factors`
     /// shares with another live product, when
     /// it is a proper subset of `factors` and not computed yet.
-    fn common_subproduct(&self, factors: &[Id]) -> Option<Vec<Id>> {
+    fn common_subproduct(&mut self, factors: &[Id]) -> Option<Vec<Id>> {
+        if self.options.shared_factors == 0 {
+            return None;
+        }
+        // Only live products that share at least `shared_factors` (non-sech²) factors can
+        // qualify, and each such product holds one of any |F| − shared_factors + 1 of the
+        // factors F: the candidates are the products holding one of the rarest that many,
+        // visited in the order of `live_products`.
+        let thr = self.options.shared_factors;
+        let mut own: Vec<Id> =
+            factors.iter().copied().filter(|&f| !matches!(self.ar.node(f), Node::Call(Func::Sech2, _))).collect();
+        if own.len() < thr {
+            return None;
+        }
+        let postings = |f: &Id| self.live_postings.get(f).map(Vec::as_slice).unwrap_or(&[]);
+        own.sort_by_key(|f| postings(f).len());
+        let mut seen = std::mem::take(&mut self.live_count);
+        seen.resize(self.live_products.len(), 0);
+        let mut cands: Vec<usize> = Vec::new();
+        for f in &own[..own.len() - thr + 1] {
+            for &k in postings(f) {
+                if seen[k] == 0 {
+                    seen[k] = 1;
+                    cands.push(k);
+                }
+            }
+        }
+        for &k in &cands {
+            seen[k] = 0;
+        }
+        self.live_count = seen;
+        cands.sort_unstable();
         let mut best: Option<Vec<Id>> = None;
-        for other in &self.live_products {
+        let members: HashSet<Id> = own.iter().copied().collect();
+        for other in cands.into_iter().map(|k| &self.live_products[k]) {
             if other.as_slice() == factors {
+                continue;
+            }
+            // The size of the common set first (other's factors are distinct): most candidates
+            // cannot beat the best so far.
+            let size = other.iter().filter(|f| members.contains(f)).count();
+            if size < thr || size >= factors.len() || best.as_ref().is_some_and(|b| size <= b.len()) {
                 continue;
             }
             // sech² stays out: its 4 belongs in the outer product's constant.
@@ -606,7 +775,7 @@ impl Scheduler<'_> {
                 && common.len() >= self.options.shared_factors
                 && common.len() < factors.len()
                 && best.as_ref().is_none_or(|b| common.len() > b.len())
-                && !self.products.iter().any(|(s, _)| *s == common)
+                && !self.products.contains(&common)
             {
                 best = Some(common);
             }
@@ -644,20 +813,7 @@ impl Scheduler<'_> {
             // A pair whose combination is already computed costs nothing: take it first. Else
             // the two earliest-ready operands (stable: first occurrence wins ties).
             let table = if is_product { &self.products } else { &self.sums };
-            let mut free = None;
-            'search: for i in 0..xs.len() {
-                for j in i + 1..xs.len() {
-                    if xs[i].1.is_empty() || xs[j].1.is_empty() {
-                        continue;
-                    }
-                    let mut set: Vec<Id> = xs[i].1.iter().chain(&xs[j].1).copied().collect();
-                    set.sort();
-                    if table.iter().any(|(s, _)| *s == set) {
-                        free = Some((i, j));
-                        break 'search;
-                    }
-                }
-            }
+            let free = table.first_free_pair(&xs);
             let (i, j) = match free {
                 Some(p) => p,
                 None => {
@@ -672,16 +828,16 @@ impl Scheduler<'_> {
             let mut set: Vec<Id> = a.1.iter().chain(&b.1).copied().collect();
             set.sort();
             let table = if is_product { &self.products } else { &self.sums };
-            let found = if shareable { table.iter().find(|(s, _)| *s == set).map(|x| x.1) } else { None };
+            let found = if shareable { table.find(&set) } else { None };
             let combined = match found {
                 Some(o) => (o, set),
                 None => {
                     let o = self.push(if is_product { Op::Mul(a.0, b.0) } else { Op::Add(a.0, b.0) });
                     if shareable {
                         if is_product {
-                            self.products.push((set.clone(), o));
+                            self.products.push(set.clone(), o);
                         } else {
-                            self.sums.push((set.clone(), o));
+                            self.sums.push(set.clone(), o);
                         }
                         (o, set)
                     } else {
