@@ -129,7 +129,11 @@ fn run_model<M: controller::Model>(
         &res.layout,
         &res.samples,
         res.step_time,
-        &crate::report::ReportConfig::default(),
+        // The saturation row counts the scenario's own input limit.
+        &crate::report::ReportConfig {
+            u_limit: sc.controller.u_min.abs().max(sc.controller.u_max.abs()),
+            ..crate::report::ReportConfig::default()
+        },
     )
     .map_err(|e| e.to_string())?;
     let json = serde_json::json!({

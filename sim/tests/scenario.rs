@@ -29,6 +29,13 @@ fn every_bundled_scenario_loads() {
         assert!(names.contains(&n), "{n} not bundled");
     }
     for n in names {
+        // Each bundled scenario names its model (default the paper's).
+        let text = sim::scenario::BUNDLED.iter().find(|(b, _)| *b == n).map(|b| b.1).expect("bundled text");
+        if sim::scenario::model_of(text).as_deref() == Some("dc_motor") {
+            let s = Scenario::<controller::models::dc_motor::DcMotor>::load(n).expect("dc motor scenario");
+            assert_eq!(s.name, n);
+            continue;
+        }
         let s = load(n);
         assert_eq!(s.name, n, "the file's name field matches its bundled name");
         assert!(!s.description.is_empty());
