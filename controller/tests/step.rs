@@ -136,7 +136,7 @@ fn hostile_measurements_never_give_a_bad_command() {
     let mut c = controller(TH, &cfg);
     let specials = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e308, -1e308, 5e-324, 0.0, -0.0, 1e-300];
     let mut rng = StdRng::seed_from_u64(9);
-    let mut pick = |rng: &mut StdRng, typical: f64| {
+    let pick = |rng: &mut StdRng, typical: f64| {
         if rng.random_bool(0.3) {
             specials[rng.random_range(0..specials.len())]
         } else {

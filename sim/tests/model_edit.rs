@@ -3,7 +3,6 @@
 //! It must appear in the generated types, the `ehs law` columns, the timeseries columns, the
 //! report and the figures, through the same generic code the paper model uses.
 
-use controller::Vector;
 use controller::models::second_order_plus::{Params, SecondOrderPlus};
 use sim::record::Layout;
 use sim::scenario::Scenario;
