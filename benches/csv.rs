@@ -20,7 +20,7 @@ const ROWS: usize = 100_000;
 /// scattered around the nominal values).
 fn rows() -> Vec<u8> {
     let mut rng = StdRng::seed_from_u64(1);
-    let mut out = sim::lawcsv::INPUT_COLUMNS.join(",").into_bytes();
+    let mut out = sim::lawcsv::input_columns::<controller::Ehs>().join(",").into_bytes();
     out.push(b'\n');
     let nominal = [30.0, 2.0, 2.0, 4.63e5, 14.0, 420.0, 50.0, 1.325, 70.0, 1e4, 50.0, 150.0, 2000.0, 1.5e-4];
     let (a, w) = (2.0 * std::f64::consts::PI, 4.0 * std::f64::consts::PI);
@@ -50,7 +50,7 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(ROWS as u64));
     g.sample_size(10);
     g.bench_function("ehs law (sim::lawcsv::run)", |b| {
-        b.iter(|| sim::lawcsv::run(black_box(&input[..]), std::io::sink()).expect("rows"))
+        b.iter(|| sim::lawcsv::run::<controller::Ehs>(black_box(&input[..]), std::io::sink()).expect("rows"))
     });
     g.bench_function("codegen eval (EvalCsv)", |b| {
         b.iter(|| {
