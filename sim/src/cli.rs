@@ -23,6 +23,50 @@ enum Cmd {
         /// Output directory (default: out/SCENARIO).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Replay a run of a sweep: the seed S of `ehs sweep SCENARIO --seed S` (with --sweep-run).
+        #[arg(long, value_name = "S", requires = "sweep_run")]
+        sweep_seed: Option<u64>,
+        /// Replay a run of a sweep: its index K (a row of runs.csv), with --sweep-seed.
+        #[arg(long, value_name = "K", requires = "sweep_seed")]
+        sweep_run: Option<u64>,
+    },
+    /// Monte-Carlo sweep of a scenario: each run draws what the scenario's [sweep] table names
+    /// (initial estimates, parameter steps, drops, sensor noise); writes runs.csv, summary.md,
+    /// summary.json, histograms and worst/run-K.toml (replayable with `ehs run`).
+    Sweep {
+        /// Bundled scenario name or a path to a scenario file.
+        scenario: String,
+        /// Number of runs in the whole sweep (runs 0..N−1).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        runs: u64,
+        /// Seed: run k draws from (seed, k) only.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Threads (default: one per core); the results do not depend on it.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+        jobs: Option<u64>,
+        /// Run only shard K of N (0 ≤ K < N): the runs k with k mod N = K, as in the whole sweep;
+        /// join the shards with `ehs sweep-merge`.
+        #[arg(long, value_name = "K/N")]
+        shard: Option<crate::sweep::Shard>,
+        /// How many of the worst runs the summary lists and writes as worst/run-K.toml.
+        #[arg(long, default_value_t = 5)]
+        worst: usize,
+        /// Output directory (default: out/sweep-SCENARIO, or out/sweep-SCENARIO-shard-K-of-N).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Join the folders of a sweep's shards into the summary, figures and runs.csv of the whole sweep.
+    SweepMerge {
+        /// The shards' output folders (each once, every shard of the sweep).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// How many of the worst runs to list (default: as the shards were run).
+        #[arg(long)]
+        worst: Option<usize>,
     },
     /// List the bundled scenarios.
     Scenarios,
@@ -73,6 +117,7 @@ fn remove_previous_outputs(dir: &std::path::Path) -> Result<(), String> {
         let name = e.file_name().to_string_lossy().to_string();
         let ours = name == "timeseries.csv"
             || name == "report.json"
+            || name == "metrics.csv"
             || name == "limits.png"
             || (name.starts_with("fig") && name.ends_with(".png"));
         if ours && e.path().is_file() {
@@ -82,28 +127,52 @@ fn remove_previous_outputs(dir: &std::path::Path) -> Result<(), String> {
     Ok(())
 }
 
-/// Runs one scenario into `dir` and returns its report.
-fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::Report), String> {
-    // The scenario names its model (`model = "…"`, default the paper's): pick the compiled one.
+/// The model a scenario names (`model = "…"`, default the paper's).
+fn model_of_scenario(name: &str) -> String {
     let text = match crate::scenario::BUNDLED.iter().find(|(n, _)| *n == name) {
         Some((_, t)) => Some(t.to_string()),
         None => std::fs::read_to_string(name).ok(),
     };
-    let model = text.as_deref().and_then(crate::scenario::model_of).unwrap_or_else(|| "ehs".into());
-    match model.as_str() {
-        "ehs" => run_model::<controller::Ehs>(name, dir),
-        "dc_motor" => run_model::<controller::models::dc_motor::DcMotor>(name, dir),
-        other => Err(format!("{name}: unknown model `{other}` (this build has: ehs, dc_motor)")),
-    }
+    text.as_deref().and_then(crate::scenario::model_of).unwrap_or_else(|| "ehs".into())
+}
+
+/// Calls `$f::<M>(args)` with the compiled model called `$model`.
+macro_rules! with_model {
+    ($model:expr, $what:expr, $f:ident ( $($a:expr),* )) => {
+        match $model {
+            "ehs" => $f::<controller::Ehs>($($a),*),
+            "dc_motor" => $f::<controller::models::dc_motor::DcMotor>($($a),*),
+            other => Err(format!("{}: unknown model `{other}` (this build has: ehs, dc_motor)", $what)),
+        }
+    };
+}
+
+/// Runs one scenario into `dir` and returns its report; `replay` = (seed, run) of a sweep.
+fn run_one(
+    name: &str,
+    dir: &std::path::Path,
+    replay: Option<(u64, u64)>,
+) -> Result<(String, crate::report::Report), String> {
+    // The scenario names its model: pick the compiled one.
+    let model = model_of_scenario(name);
+    with_model!(model.as_str(), name, run_model(name, dir, replay))
 }
 
 /// Runs one scenario of model `M` into `dir` and returns its report.
 fn run_model<M: controller::Model>(
     name: &str,
     dir: &std::path::Path,
+    replay: Option<(u64, u64)>,
 ) -> Result<(String, crate::report::Report), String> {
-    use crate::scenario::{ControllerMode, Scenario};
-    let sc = Scenario::<M>::load(name).map_err(|e| e.to_string())?;
+    use crate::scenario::{ControllerMode, Scenario, Source};
+    let (sc, plan_row) = match replay {
+        None => (Scenario::<M>::load(name).map_err(|e| e.to_string())?, None),
+        Some((seed, k)) => {
+            let plan = crate::sweep::Plan::<M>::new(name, Source::load(name).map_err(|e| e.to_string())?, seed)?;
+            let (sc, draws) = plan.run_scenario(k)?;
+            (sc, Some((plan.columns(), k, draws)))
+        }
+    };
     let check = sc.sampling_check();
     if let Some(w) = check.as_ref().and_then(|c| c.warning.as_ref()) {
         eprintln!("warning: {}: {w}", sc.name);
@@ -114,12 +183,27 @@ fn run_model<M: controller::Model>(
     let started = std::time::Instant::now();
     // A live percentage only on a terminal; logs (CI, redirects) get the final line alone.
     let live = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let res = crate::run::run(&sc, |f| {
+    let mut metrics = crate::sweep::Metrics::new(&sc);
+    let (res, stopped) = crate::run::run_with(&sc, true, Some(&mut metrics), |f| {
         if live {
             eprint!("\r{label}: {:3.0}% ", 100.0 * f);
         }
     })
     .map_err(|e| format!("{}: {e}", sc.name))?;
+    if let Some(e) = stopped {
+        return Err(format!("{}: {e}", sc.name));
+    }
+    // The sweep's metrics of this run (the row of runs.csv when it is a sweep's run).
+    let m = metrics.finish(&res.stats, None);
+    let (columns, fields) = match plan_row {
+        Some((columns, k, draws)) => {
+            let row = crate::sweep::Row { run: k, draws, metrics: m };
+            (columns, row.fields())
+        }
+        None => (crate::sweep::RunMetrics::columns(<M::Params as controller::Vector>::NAMES), m.fields()),
+    };
+    let metrics_csv = dir.join("metrics.csv");
+    crate::sweep::write_metrics_csv(&metrics_csv, &columns, &fields)?;
     let secs = started.elapsed().as_secs_f64();
     let cr = if live { "\r" } else { "" };
     eprintln!("{cr}{label}: done in {secs:.3} s ({} steps, {:.0}× real time)", res.stats.steps, sc.duration / secs);
@@ -165,11 +249,49 @@ fn run_model<M: controller::Model>(
         );
     }
     say!("{}: {} samples -> {}", sc.name, res.samples.len(), dir.display());
-    say!("  {}\n  {}", csv.display(), json_path.display());
+    say!("  {}\n  {}\n  {}", csv.display(), json_path.display(), metrics_csv.display());
     for f in figs {
         say!("  {}", f.display());
     }
     Ok((sc.name, report))
+}
+
+/// The file stem of a scenario argument (the name itself for a bundled one).
+fn stem(scenario: &str) -> String {
+    std::path::Path::new(scenario)
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| scenario.to_string())
+}
+
+fn sweep_model<M: controller::Model>(
+    scenario: &str,
+    opts: &crate::sweep::Options,
+    dir: &std::path::Path,
+) -> Result<(), String> {
+    let source = crate::scenario::Source::load(scenario).map_err(|e| e.to_string())?;
+    let plan = crate::sweep::Plan::<M>::new(scenario, source, opts.seed)?;
+    let text = crate::sweep::sweep(&plan, opts, dir)?;
+    say!("{text}");
+    say!("written to {}", dir.display());
+    Ok(())
+}
+
+fn sweep_merge(dirs: &[PathBuf], out: &std::path::Path, worst: Option<usize>) -> Result<(), String> {
+    let shards = dirs.iter().map(|d| crate::sweep::read_shard(d)).collect::<Result<Vec<_>, _>>()?;
+    let model = shards.first().map(|s| s.meta.model.clone()).unwrap_or_default();
+    let text = with_model!(model.as_str(), "sweep-merge", merge_model(&shards, out, worst))?;
+    say!("{text}");
+    say!("written to {}", out.display());
+    Ok(())
+}
+
+fn merge_model<M: controller::Model>(
+    shards: &[crate::sweep::ShardDir],
+    out: &std::path::Path,
+    worst: Option<usize>,
+) -> Result<String, String> {
+    crate::sweep::merge::<M>(shards, out, worst)
 }
 
 /// One sentence per paper figure where our numbers differ, with the reason (law.md's bench).
@@ -210,7 +332,7 @@ pub fn paper_notes(adaptive: &crate::report::Report, nonadaptive: &crate::report
 fn paper() -> Result<(), String> {
     let mut reports = Vec::new();
     for name in ["paper-adaptive", "paper-nonadaptive"] {
-        reports.push(run_one(name, &PathBuf::from("out").join(name))?);
+        reports.push(run_one(name, &PathBuf::from("out").join(name), None)?);
     }
     let rows: Vec<(&str, &crate::report::Report)> = reports.iter().map(|(n, r)| (n.as_str(), r)).collect();
     let mut table = crate::report::table(&rows);
@@ -228,14 +350,37 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let res = match &cli.cmd {
         Some(Cmd::Law { input, output }) => law(input, output.as_ref()),
-        Some(Cmd::Run { scenario, out }) => {
-            let stem = std::path::Path::new(scenario)
-                .file_stem()
-                .map(|s| s.to_string_lossy().to_string())
-                .unwrap_or_else(|| scenario.clone());
+        Some(Cmd::Run { scenario, out, sweep_seed, sweep_run }) => {
+            let replay = sweep_seed.zip(*sweep_run);
+            let stem = match replay {
+                Some((_, k)) => format!("{}-run-{k:05}", stem(scenario)),
+                None => stem(scenario),
+            };
             let dir = out.clone().unwrap_or_else(|| PathBuf::from("out").join(stem));
-            run_one(scenario, &dir).map(|(_, r)| say!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
+            run_one(scenario, &dir, replay)
+                .map(|(_, r)| say!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
         }
+        Some(Cmd::Sweep { scenario, runs, seed, jobs, shard, worst, out }) => {
+            let shard = shard.unwrap_or(crate::sweep::Shard::WHOLE);
+            let dir = out.clone().unwrap_or_else(|| {
+                let base = format!("sweep-{}", stem(scenario));
+                PathBuf::from("out").join(if shard.count > 1 {
+                    format!("{base}-shard-{}-of-{}", shard.index, shard.count)
+                } else {
+                    base
+                })
+            });
+            let opts = crate::sweep::Options {
+                runs: *runs,
+                seed: *seed,
+                jobs: jobs.map(|j| j as usize),
+                shard,
+                worst: *worst,
+            };
+            let model = model_of_scenario(scenario);
+            with_model!(model.as_str(), scenario, sweep_model(scenario, &opts, &dir))
+        }
+        Some(Cmd::SweepMerge { dirs, out, worst }) => sweep_merge(dirs, out, *worst),
         Some(Cmd::Scenarios) => {
             for n in crate::scenario::bundled_names() {
                 say!("{n}");

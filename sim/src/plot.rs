@@ -878,3 +878,99 @@ fn ratio_panel(layout: &Layout, s: &[Sample], full: (f64, f64), mp: usize, step:
         step,
     }
 }
+
+/// A histogram of `values` (one per run) into `path`: equal bins on a linear or, with `log`, a
+/// log10 axis (values ≤ 0 cannot be drawn there and are left out); `marker` draws a dashed
+/// vertical line with its legend (e.g. a tolerance), and the x range is widened to show it.
+/// Non-finite values are left out; `note` (e.g. how many) goes under the title.
+pub fn write_histogram(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    values: &[f64],
+    log: bool,
+    marker: Option<(f64, String)>,
+    note: &str,
+) -> Result<PathBuf, PlotError> {
+    ensure_font()?;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| PlotError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
+    }
+    let tf = |v: f64| if log { v.log10() } else { v };
+    let xs: Vec<f64> = values.iter().filter(|v| v.is_finite() && (!log || **v > 0.0)).map(|&v| tf(v)).collect();
+    let mark = marker.as_ref().filter(|m| m.0.is_finite() && (!log || m.0 > 0.0)).map(|m| (tf(m.0), m.1.clone()));
+    let (mut lo, mut hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    if let Some((m, _)) = &mark {
+        (lo, hi) = (lo.min(*m), hi.max(*m));
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        (lo, hi) = (0.0, 1.0);
+    }
+    if hi - lo < 1e-12 * lo.abs().max(1.0) {
+        let pad = if log { 0.5 } else { (0.1 * lo.abs()).max(1e-9) };
+        (lo, hi) = (lo - pad, hi + pad);
+    }
+    let n_bins = ((xs.len() as f64).sqrt() * 2.0).ceil().clamp(5.0, 40.0) as usize;
+    let width = (hi - lo) / n_bins as f64;
+    let mut counts = vec![0u32; n_bins];
+    for &x in &xs {
+        let b = (((x - lo) / width) as usize).min(n_bins - 1);
+        counts[b] += 1;
+    }
+    let top = f64::from(counts.iter().copied().max().unwrap_or(0).max(1)) * 1.1;
+    let opts = FigureOptions { width: 1000, height: 600, ..FigureOptions::default() };
+    let draw = || -> Result<(), String> {
+        let e = |e: DrawingAreaErrorKind<_>| e.to_string();
+        let root = BitMapBackend::new(path, (opts.width, opts.height)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let body = root.titled(title, (FONT, 24)).map_err(e)?;
+        let (strip, rest) = body.split_vertically(30);
+        let mut keys = vec![Key { label: note.to_string(), color: BLUE_, width: 6, dashed: false }];
+        if let Some((_, label)) = &mark {
+            keys.push(Key { label: label.clone(), color: RED_, width: 2, dashed: true });
+        }
+        let w = strip.dim_in_pixel().0 as i32 - 40;
+        let layout = legend_layout(&strip, &keys, w)?;
+        draw_legend(&strip, &keys, &layout, 20)?;
+        let mut chart = ChartBuilder::on(&rest)
+            .margin(12)
+            .margin_right(28)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(lo..hi, 0.0..top)
+            .map_err(e)?;
+        let span = hi - lo;
+        let xfmt = move |v: &f64| if log { format!("{:.1e}", 10f64.powf(*v)) } else { tick(*v, span) };
+        let yfmt = |v: &f64| format!("{v:.0}");
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc("runs")
+            .label_style((FONT, 16))
+            .axis_desc_style((FONT, 18))
+            .x_label_formatter(&xfmt)
+            .y_label_formatter(&yfmt)
+            .x_labels(8)
+            .y_labels(6)
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(RGBColor(225, 225, 225))
+            .draw()
+            .map_err(e)?;
+        chart
+            .draw_series(counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(i, &c)| {
+                let a = lo + width * i as f64;
+                Rectangle::new([(a, 0.0), (a + width, f64::from(c))], BLUE_.mix(0.75).filled())
+            }))
+            .map_err(e)?;
+        if let Some((m, _)) = &mark {
+            let style = ShapeStyle::from(&RED_).stroke_width(2);
+            chart.draw_series(DashedLineSeries::new(vec![(*m, 0.0), (*m, top)], 8, 6, style)).map_err(e)?;
+        }
+        root.present().map_err(e)
+    };
+    draw().map_err(|message| {
+        let _ = std::fs::remove_file(path);
+        PlotError::Draw { path: path.to_path_buf(), message }
+    })?;
+    Ok(path.to_path_buf())
+}

@@ -135,7 +135,23 @@ fn values<V: Vector>(v: &V) -> Vec<f64> {
 
 /// Runs a scenario of model `M` to its end. `progress` is called with the fraction done, about
 /// 100 times.
-pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<RunResult, RunError> {
+pub fn run<M: Model>(sc: &Scenario<M>, progress: impl FnMut(f64)) -> Result<RunResult, RunError> {
+    match run_with(sc, true, None, progress)? {
+        (res, None) => Ok(res),
+        (_, Some(e)) => Err(e),
+    }
+}
+
+/// [`run`] with the choices a sweep needs: `log` false keeps no samples (memory independent of
+/// the run's length), `metrics` (if given) sees every control period, and a run the plant
+/// stops (`PlantError`) returns what it had with the error beside it instead of failing. The
+/// outer error: the run could not start.
+pub fn run_with<M: Model>(
+    sc: &Scenario<M>,
+    log: bool,
+    mut metrics: Option<&mut crate::sweep::Metrics>,
+    mut progress: impl FnMut(f64),
+) -> Result<(RunResult, Option<RunError>), RunError> {
     let h = sc.sample_time;
     if M::ORDER > crate::signals::MAX_ORDER {
         return Err(RunError::Order { model: M::NAME, order: M::ORDER });
@@ -145,7 +161,8 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
     let mut ctrl = build_controller(sc)?;
     let steps = sc.steps();
     let every = sc.output_every() as u64;
-    let mut samples = Vec::with_capacity((steps / every + 1) as usize);
+    let mut samples = Vec::with_capacity(if log { (steps / every + 1) as usize } else { 0 });
+    let mut stopped = None;
     let mut stats = RunStats { steps, ..RunStats::default() };
     let tick = (steps / 100).max(1);
     let mut r = M::Reference::default();
@@ -172,7 +189,11 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
                 _ => {}
             }
         }
-        if n % every == 0 {
+        if let Some(m) = metrics.as_deref_mut() {
+            let x = plant.state();
+            m.observe::<M>(t, &x, x.get(0) - r.get(0), out.u, &out.estimates, &plant.truth(t), out.monitor.flagged);
+        }
+        if log && n % every == 0 {
             let x = plant.state();
             let r0 = r.get(0);
             samples.push(Sample {
@@ -192,7 +213,10 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
         if n == steps {
             break;
         }
-        plant.step(out.u, h).map_err(RunError::Plant)?;
+        if let Err(e) = plant.step(out.u, h) {
+            stopped = Some(RunError::Plant(e));
+            break;
+        }
         refgen.advance(h);
         if n % tick == 0 {
             progress(n as f64 / steps as f64);
@@ -207,5 +231,5 @@ pub fn run<M: Model>(sc: &Scenario<M>, mut progress: impl FnMut(f64)) -> Result<
         Estimator::Fixed(_) => {}
     }
     progress(1.0);
-    Ok(RunResult { layout: Layout::of::<M>(), samples, stats, step_time: sc.step_time })
+    Ok((RunResult { layout: Layout::of::<M>(), samples, stats, step_time: sc.step_time }, stopped))
 }

@@ -383,6 +383,26 @@ table!(IdentifierT {
     projection_max: f64,
 });
 
+// One perturbation of `[sweep.steps.NAME]` / `[sweep.drops.NAME]`: ranges [lo, hi].
+table!(ChangeT { size: [f64; 2], time: [f64; 2], ramp: f64 });
+impl MergeField for [f64; 2] {}
+/// The sets of `[sweep]` replace the bench's whole (`{}` = none), like `sim.state_limits`.
+impl MergeField for Named<ChangeT> {}
+impl MergeField for Named<[f64; 2]> {}
+
+table!(SweepT {
+    initial_error: f64,
+    initial_errors: Named<f64>,
+    steps: Named<ChangeT>,
+    drops: Named<ChangeT>,
+    noise_sigma: Named<[f64; 2]>,
+    reseed: bool,
+    transient: f64,
+    tolerance: f64,
+    band: f64,
+    bounds: Named<f64>,
+});
+
 table!(Tables {
     physical: PhysicalT,
     params: Named<f64>,
@@ -399,6 +419,7 @@ table!(Tables {
     controller: ControllerT,
     limits: LimitsT,
     identifier: IdentifierT,
+    sweep: SweepT,
 });
 
 impl Tables {
@@ -424,6 +445,7 @@ impl Tables {
         m(&mut self.controller, o.controller, ControllerT::merge);
         m(&mut self.limits, o.limits, LimitsT::merge);
         m(&mut self.identifier, o.identifier, IdentifierT::merge);
+        m(&mut self.sweep, o.sweep, SweepT::merge);
     }
 }
 
@@ -451,6 +473,7 @@ struct ScenarioFile {
     controller: Option<ControllerT>,
     limits: Option<LimitsT>,
     identifier: Option<IdentifierT>,
+    sweep: Option<SweepT>,
 }
 
 impl ScenarioFile {
@@ -471,6 +494,7 @@ impl ScenarioFile {
             controller: self.controller,
             limits: self.limits,
             identifier: self.identifier,
+            sweep: self.sweep,
         };
         (self.name, self.description, self.duration, t)
     }
@@ -598,6 +622,62 @@ pub struct IdentifierSpec<M: Model = Ehs> {
     pub state_limits: Vec<(&'static str, f64)>,
 }
 
+/// The paper bench's truth-schedule tables and the model names each one scales (the friction
+/// coupling adds wb to `load`). A sweep may name one of these instead of a parameter.
+pub const SCHEDULE_TABLES: [(&str, &[&str]); 3] = [("load", &["wc"]), ("beta", &["pa", "pb", "pc"]), ("supply", &["Ps"])];
+
+/// What `[sweep]` changes in a run (see `crate::sweep` for the draws).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChangeKind {
+    /// `[sweep.steps.NAME]`: the factor jumps from 1 to `size` at `time`.
+    Step,
+    /// `[sweep.drops.NAME]`: the factor falls from 1 to 1 − `size`, linearly over `ramp` s from
+    /// `time` (a jump when `ramp` = 0).
+    Drop,
+}
+
+/// One perturbation of a truth schedule, drawn uniformly in its ranges for every run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepChange {
+    pub kind: ChangeKind,
+    /// The name as written (`load`, `tl`, `Ps`): a schedule table or a parameter/constant.
+    pub name: String,
+    /// The scenario table the run's schedule replaces: `load`, `beta`, `supply` or
+    /// `factors.NAME`.
+    pub table: String,
+    /// Range of the step's factor, or of the drop's fraction lost.
+    pub size: (f64, f64),
+    /// Range of the time of the step or of the drop's start \[s\].
+    pub time: (f64, f64),
+    /// Duration of a drop's ramp \[s\] (0 for a step).
+    pub ramp: f64,
+}
+
+/// `[sweep]`, bound to the model's names: what `ehs sweep` varies from run to run and how it
+/// judges a run. The defaults (a bench or scenario without the table) vary only the initial
+/// estimates, by ±30 %.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepSettings {
+    /// Largest initial-estimate error δmax per estimated parameter (model order): θ̂(0) =
+    /// (1 + δ)·θ with δ ~ U[−δmax, δmax]; 0 keeps `identifier.initial_factors`.
+    pub initial_error: Vec<f64>,
+    /// Steps then drops, each in the order written.
+    pub changes: Vec<SweepChange>,
+    /// σ ranges of the sensor noise: (state index, lo, hi); other states keep `noise.sigma`.
+    pub noise_sigma: Vec<(usize, f64, f64)>,
+    /// Each run draws its own `noise.seed` and `dither.seed`.
+    pub reseed: bool,
+    /// Length of the transient window after t = 0 and after every truth-schedule breakpoint \[s\].
+    pub transient: f64,
+    /// |e1| bound after the transients \[rad\] (the paper's π/40 by default).
+    pub tolerance: f64,
+    /// Relative band of the estimates' convergence (0.05 = ±5 %).
+    pub band: f64,
+    /// |x| bound per state (model order) for "bounded": `sweep.bounds`, else the state's
+    /// `identifier.state_limits`, else infinity (finiteness only).
+    pub bounds: Vec<f64>,
+}
+
 /// The smooth reference.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ReferenceSpec {
@@ -648,6 +728,8 @@ pub struct Scenario<M: Model = Ehs> {
     /// The time of the scenario's parameter step, if any (the first change of the `[load]`
     /// schedule, else of any truth schedule) within the run: the report's "step".
     pub step_time: Option<f64>,
+    /// What `ehs sweep` varies and how it judges a run (`[sweep]`).
+    pub sweep: SweepSettings,
 }
 
 /// law.md's sampling criterion for the e3/e4 mode of A (eq. 29b).
@@ -684,11 +766,21 @@ pub fn sampling_criterion(r3: f64, r4: f64, pa_g: f64, h: f64) -> SamplingCheck 
     SamplingCheck { pa_g, omega_n, damping, margin, warning }
 }
 
-impl<M: Model> Scenario<M> {
-    /// Loads a bundled scenario by name (see [`bundled_names`]) or a scenario file by path.
-    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
+/// A scenario's text before it is resolved: a bundled one or a file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Source {
+    pub text: String,
+    /// How errors name it: `scenarios/NAME.toml (bundled)` or the path.
+    pub label: String,
+    /// Where its relative paths resolve (the file's folder; None: the current directory).
+    pub base_dir: Option<PathBuf>,
+}
+
+impl Source {
+    /// The text of a bundled scenario (see [`bundled_names`]) or of a scenario file.
+    pub fn load(name_or_path: &str) -> Result<Source, ScenarioError> {
         if let Some((name, text)) = BUNDLED.iter().find(|(n, _)| *n == name_or_path) {
-            return Self::from_toml_str(text, &format!("scenarios/{name}.toml (bundled)"), None);
+            return Ok(Source { text: text.to_string(), label: format!("scenarios/{name}.toml (bundled)"), base_dir: None });
         }
         let path = Path::new(name_or_path);
         let looks_like_path = name_or_path.contains(['/', '\\']) || name_or_path.ends_with(".toml");
@@ -700,8 +792,15 @@ impl<M: Model> Scenario<M> {
         }
         let text = std::fs::read_to_string(path)
             .map_err(|e| ScenarioError::Io { path: path.display().to_string(), message: e.to_string() })?;
-        let dir = path.parent().map(Path::to_path_buf);
-        Self::from_toml_str(&text, &path.display().to_string(), dir.as_deref())
+        Ok(Source { text, label: path.display().to_string(), base_dir: path.parent().map(Path::to_path_buf) })
+    }
+}
+
+impl<M: Model> Scenario<M> {
+    /// Loads a bundled scenario by name (see [`bundled_names`]) or a scenario file by path.
+    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
+        let src = Source::load(name_or_path)?;
+        Self::from_toml_str(&src.text, &src.label, src.base_dir.as_deref())
     }
 
     /// Parses scenario text over the bench defaults; relative paths inside it resolve against
@@ -1285,6 +1384,8 @@ impl Resolver<'_> {
             projection_max: pmax,
         };
 
+        let sweep = self.sweep::<M>(&t.sweep.clone().unwrap_or_default(), pmin, pmax, &identifier.state_limits)?;
+
         Ok(Scenario {
             name,
             description,
@@ -1301,6 +1402,150 @@ impl Resolver<'_> {
             controller,
             identifier,
             step_time,
+            sweep,
+        })
+    }
+
+    /// `[sweep]` bound to the model's names (defaults in [`SweepSettings`]).
+    fn sweep<M: Model>(
+        &self,
+        sw: &SweepT,
+        pmin: f64,
+        pmax: f64,
+        plausible: &[(&str, f64)],
+    ) -> Result<SweepSettings, ScenarioError> {
+        let range = |r: [f64; 2], key: &str, lo_min: f64, hi_max: f64, what: &str| -> Result<(f64, f64), ScenarioError> {
+            let [lo, hi] = r;
+            if !(lo.is_finite() && hi.is_finite() && lo >= lo_min && lo <= hi && hi <= hi_max) {
+                return Err(self.invalid(key, format!("[{lo}, {hi}] must be a range {what} (lo ≤ hi)")));
+            }
+            Ok((lo, hi))
+        };
+        let default_error = sw.initial_error.unwrap_or(0.3);
+        let error_ok = |d: f64, key: &str| -> Result<f64, ScenarioError> {
+            if !(d.is_finite() && (0.0..1.0).contains(&d)) {
+                return Err(self.invalid(key, format!("{d} must be in [0, 1): θ̂(0) = (1 ± δ)·θ")));
+            }
+            if d > 0.0 && (1.0 - d < pmin || 1.0 + d > pmax) {
+                return Err(self.invalid(
+                    key,
+                    format!("1 ± {d} leaves the projection box [{pmin}, {pmax}] (identifier.projection_min/max)"),
+                ));
+            }
+            Ok(d)
+        };
+        error_ok(default_error, "sweep.initial_error")?;
+        let given: M::Params = self.named(
+            &sw.initial_errors,
+            "sweep.initial_errors",
+            "an estimated parameter",
+            Some(default_error),
+            |_| Ok(()),
+        )?;
+        let mut initial_error = Vec::with_capacity(M::Params::N);
+        for (i, n) in M::Params::NAMES.iter().enumerate() {
+            let key = if sw.initial_errors.as_ref().is_some_and(|t| t.0.contains_key(*n)) {
+                format!("sweep.initial_errors.{n}")
+            } else {
+                "sweep.initial_error".to_string()
+            };
+            initial_error.push(error_ok(given.get(i), &key)?);
+        }
+
+        let mut changes: Vec<SweepChange> = Vec::new();
+        for (kind, set, table) in
+            [(ChangeKind::Step, &sw.steps, "sweep.steps"), (ChangeKind::Drop, &sw.drops, "sweep.drops")]
+        {
+            for (name, c) in set.clone().unwrap_or_default().0 {
+                let key = format!("{table}.{name}");
+                let target = if let Some((_, names)) = SCHEDULE_TABLES.iter().find(|(t, _)| *t == name) {
+                    if let Some(missing) =
+                        names.iter().find(|n| M::Params::index_of(n).is_none() && M::Known::index_of(n).is_none())
+                    {
+                        return Err(self.invalid(
+                            &key,
+                            format!("the schedule table `{name}` scales `{missing}`, which model `{}` does not have", M::NAME),
+                        ));
+                    }
+                    name.clone()
+                } else if M::Params::index_of(&name).is_some() || M::Known::index_of(&name).is_some() {
+                    format!("factors.{name}")
+                } else {
+                    return Err(self.invalid(
+                        &key,
+                        format!(
+                            "`{name}` is neither a truth-schedule table ({}) nor an estimated parameter ({}) nor a known constant ({}) of the model",
+                            SCHEDULE_TABLES.map(|t| t.0).join(", "),
+                            M::Params::NAMES.join(", "),
+                            M::Known::NAMES.join(", ")
+                        ),
+                    ));
+                };
+                if let Some(prev) = changes.iter().find(|p| p.table == target) {
+                    return Err(self.invalid(&key, format!("`{}` already changes the same schedule ({target})", prev.name)));
+                }
+                let size = self.req(&c.size, &format!("{key}.size"))?;
+                let size = match kind {
+                    ChangeKind::Step => range(size, &format!("{key}.size"), f64::MIN_POSITIVE, f64::INFINITY, "of factors > 0")?,
+                    ChangeKind::Drop => range(size, &format!("{key}.size"), 0.0, 1.0 - 1e-12, "of fractions in [0, 1)")?,
+                };
+                let time = range(self.req(&c.time, &format!("{key}.time"))?, &format!("{key}.time"), 0.0, f64::INFINITY, "of times ≥ 0 s")?;
+                let ramp = match (kind, c.ramp) {
+                    (ChangeKind::Step, Some(_)) => {
+                        return Err(self.invalid(&format!("{key}.ramp"), "a step has no ramp (give it under sweep.drops)"));
+                    }
+                    (ChangeKind::Step, None) => 0.0,
+                    (ChangeKind::Drop, r) => {
+                        let r = r.unwrap_or(0.0);
+                        if !(r.is_finite() && r >= 0.0) {
+                            return Err(self.invalid(&format!("{key}.ramp"), format!("{r} must be finite and ≥ 0 s")));
+                        }
+                        r
+                    }
+                };
+                changes.push(SweepChange { kind, name, table: target, size, time, ramp });
+            }
+        }
+
+        let mut noise_sigma = Vec::new();
+        for (name, r) in sw.noise_sigma.clone().unwrap_or_default().0 {
+            let key = format!("sweep.noise_sigma.{name}");
+            let Some(i) = M::State::index_of(&name) else {
+                return Err(self.invalid(
+                    &key,
+                    format!("`{name}` is not a state of the model (it has: {})", M::State::NAMES.join(", ")),
+                ));
+            };
+            let (lo, hi) = range(r, &key, 0.0, f64::INFINITY, "of standard deviations ≥ 0")?;
+            noise_sigma.push((i, lo, hi));
+        }
+        let transient = sw.transient.unwrap_or(1.0);
+        if !(transient.is_finite() && transient >= 0.0) {
+            return Err(self.invalid("sweep.transient", format!("{transient} must be finite and ≥ 0 s")));
+        }
+        let tolerance = self.positive(sw.tolerance.unwrap_or(std::f64::consts::PI / 40.0), "sweep.tolerance")?;
+        let band = self.positive(sw.band.unwrap_or(0.05), "sweep.band")?;
+        let bounds: M::State = self.named(&sw.bounds, "sweep.bounds", "a state", Some(f64::INFINITY), |x| {
+            if x > 0.0 { Ok(()) } else { Err("must be > 0 (may be inf)") }
+        })?;
+        // A state not named takes its plausibility limit (`identifier.state_limits`), else none.
+        let given = |n: &str| sw.bounds.as_ref().is_some_and(|t| t.0.contains_key(n));
+        let bounds = (0..M::State::N).map(|i| {
+            let n = M::State::NAMES[i];
+            match plausible.iter().find(|p| p.0 == n) {
+                Some(p) if !given(n) => p.1,
+                _ => bounds.get(i),
+            }
+        });
+        Ok(SweepSettings {
+            initial_error,
+            changes,
+            noise_sigma,
+            reseed: sw.reseed.unwrap_or(true),
+            transient,
+            tolerance,
+            band,
+            bounds: bounds.collect(),
         })
     }
 }
