@@ -917,7 +917,8 @@ pub fn write_histogram(
         let b = (((x - lo) / width) as usize).min(n_bins - 1);
         counts[b] += 1;
     }
-    let top = f64::from(counts.iter().copied().max().unwrap_or(0).max(1)) * 1.1;
+    let top = counts.iter().copied().max().unwrap_or(0).max(1);
+    let top = top + top.div_ceil(10);
     let opts = FigureOptions { width: 1000, height: 600, ..FigureOptions::default() };
     let draw = || -> Result<(), String> {
         let e = |e: DrawingAreaErrorKind<_>| e.to_string();
@@ -937,11 +938,10 @@ pub fn write_histogram(
             .margin_right(28)
             .x_label_area_size(50)
             .y_label_area_size(70)
-            .build_cartesian_2d(lo..hi, 0.0..top)
+            .build_cartesian_2d(lo..hi, 0u32..top)
             .map_err(e)?;
         let span = hi - lo;
         let xfmt = move |v: &f64| if log { format!("{:.1e}", 10f64.powf(*v)) } else { tick(*v, span) };
-        let yfmt = |v: &f64| format!("{v:.0}");
         chart
             .configure_mesh()
             .x_desc(x_label)
@@ -949,22 +949,22 @@ pub fn write_histogram(
             .label_style((FONT, 16))
             .axis_desc_style((FONT, 18))
             .x_label_formatter(&xfmt)
-            .y_label_formatter(&yfmt)
             .x_labels(8)
-            .y_labels(6)
+            .y_labels((top as usize + 1).min(8))
             .light_line_style(TRANSPARENT)
             .bold_line_style(RGBColor(225, 225, 225))
             .draw()
             .map_err(e)?;
         chart
             .draw_series(counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(i, &c)| {
-                let a = lo + width * i as f64;
-                Rectangle::new([(a, 0.0), (a + width, f64::from(c))], BLUE_.mix(0.75).filled())
+                // a hairline gap between bars
+                let a = lo + width * (i as f64 + 0.01);
+                Rectangle::new([(a, 0), (a + 0.98 * width, c)], BLUE_.mix(0.75).filled())
             }))
             .map_err(e)?;
         if let Some((m, _)) = &mark {
             let style = ShapeStyle::from(&RED_).stroke_width(2);
-            chart.draw_series(DashedLineSeries::new(vec![(*m, 0.0), (*m, top)], 8, 6, style)).map_err(e)?;
+            chart.draw_series(DashedLineSeries::new(vec![(*m, 0), (*m, top)], 8, 6, style)).map_err(e)?;
         }
         root.present().map_err(e)
     };

@@ -502,6 +502,8 @@ impl<M: Model> Plan<M> {
         let mut t = self.base.clone();
         let mut vals = Vec::new();
         set(&mut t, &["name"], toml::Value::String(format!("{}-run-{k:05}", self.scenario.name)));
+        let what = format!(" [run {k} of sweep seed {}: the draws below replace its settings]", self.seed);
+        set(&mut t, &["description"], toml::Value::String(self.scenario.description.clone() + &what));
         for (i, &d) in s.initial_error.iter().enumerate() {
             if d > 0.0 {
                 let f = 1.0 + uniform(&mut rng, -d, d);
