@@ -357,8 +357,7 @@ pub fn main() -> ExitCode {
                 None => stem(scenario),
             };
             let dir = out.clone().unwrap_or_else(|| PathBuf::from("out").join(stem));
-            run_one(scenario, &dir, replay)
-                .map(|(_, r)| say!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
+            run_one(scenario, &dir, replay).map(|(_, r)| say!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
         }
         Some(Cmd::Sweep { scenario, runs, seed, jobs, shard, worst, out }) => {
             let shard = shard.unwrap_or(crate::sweep::Shard::WHOLE);

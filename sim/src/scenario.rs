@@ -624,7 +624,8 @@ pub struct IdentifierSpec<M: Model = Ehs> {
 
 /// The paper bench's truth-schedule tables and the model names each one scales (the friction
 /// coupling adds wb to `load`). A sweep may name one of these instead of a parameter.
-pub const SCHEDULE_TABLES: [(&str, &[&str]); 3] = [("load", &["wc"]), ("beta", &["pa", "pb", "pc"]), ("supply", &["Ps"])];
+pub const SCHEDULE_TABLES: [(&str, &[&str]); 3] =
+    [("load", &["wc"]), ("beta", &["pa", "pb", "pc"]), ("supply", &["Ps"])];
 
 /// What `[sweep]` changes in a run (see `crate::sweep` for the draws).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -661,9 +662,10 @@ pub struct SweepSettings {
     /// Largest initial-estimate error δmax per estimated parameter (model order): θ̂(0) =
     /// (1 + δ)·θ with δ ~ U[−δmax, δmax]; 0 keeps `identifier.initial_factors`.
     pub initial_error: Vec<f64>,
-    /// Steps then drops, each in the order written.
+    /// Steps then drops, each in name order.
     pub changes: Vec<SweepChange>,
-    /// σ ranges of the sensor noise: (state index, lo, hi); other states keep `noise.sigma`.
+    /// σ ranges of the sensor noise: (state index, lo, hi), in state order; other states keep
+    /// `noise.sigma`.
     pub noise_sigma: Vec<(usize, f64, f64)>,
     /// Each run draws its own `noise.seed` and `dither.seed`.
     pub reseed: bool,
@@ -780,7 +782,11 @@ impl Source {
     /// The text of a bundled scenario (see [`bundled_names`]) or of a scenario file.
     pub fn load(name_or_path: &str) -> Result<Source, ScenarioError> {
         if let Some((name, text)) = BUNDLED.iter().find(|(n, _)| *n == name_or_path) {
-            return Ok(Source { text: text.to_string(), label: format!("scenarios/{name}.toml (bundled)"), base_dir: None });
+            return Ok(Source {
+                text: text.to_string(),
+                label: format!("scenarios/{name}.toml (bundled)"),
+                base_dir: None,
+            });
         }
         let path = Path::new(name_or_path);
         let looks_like_path = name_or_path.contains(['/', '\\']) || name_or_path.ends_with(".toml");
@@ -1414,13 +1420,14 @@ impl Resolver<'_> {
         pmax: f64,
         plausible: &[(&str, f64)],
     ) -> Result<SweepSettings, ScenarioError> {
-        let range = |r: [f64; 2], key: &str, lo_min: f64, hi_max: f64, what: &str| -> Result<(f64, f64), ScenarioError> {
-            let [lo, hi] = r;
-            if !(lo.is_finite() && hi.is_finite() && lo >= lo_min && lo <= hi && hi <= hi_max) {
-                return Err(self.invalid(key, format!("[{lo}, {hi}] must be a range {what} (lo ≤ hi)")));
-            }
-            Ok((lo, hi))
-        };
+        let range =
+            |r: [f64; 2], key: &str, lo_min: f64, hi_max: f64, what: &str| -> Result<(f64, f64), ScenarioError> {
+                let [lo, hi] = r;
+                if !(lo.is_finite() && hi.is_finite() && lo >= lo_min && lo <= hi && hi <= hi_max) {
+                    return Err(self.invalid(key, format!("[{lo}, {hi}] must be a range {what} (lo ≤ hi)")));
+                }
+                Ok((lo, hi))
+            };
         let default_error = sw.initial_error.unwrap_or(0.3);
         let error_ok = |d: f64, key: &str| -> Result<f64, ScenarioError> {
             if !(d.is_finite() && (0.0..1.0).contains(&d)) {
@@ -1456,7 +1463,10 @@ impl Resolver<'_> {
         for (kind, set, table) in
             [(ChangeKind::Step, &sw.steps, "sweep.steps"), (ChangeKind::Drop, &sw.drops, "sweep.drops")]
         {
-            for (name, c) in set.clone().unwrap_or_default().0 {
+            // In name order, whatever order the TOML map keeps: the draws' order is fixed.
+            let mut set = set.clone().unwrap_or_default().0;
+            set.sort_keys();
+            for (name, c) in set {
                 let key = format!("{table}.{name}");
                 let target = if let Some((_, names)) = SCHEDULE_TABLES.iter().find(|(t, _)| *t == name) {
                     if let Some(missing) =
@@ -1464,7 +1474,10 @@ impl Resolver<'_> {
                     {
                         return Err(self.invalid(
                             &key,
-                            format!("the schedule table `{name}` scales `{missing}`, which model `{}` does not have", M::NAME),
+                            format!(
+                                "the schedule table `{name}` scales `{missing}`, which model `{}` does not have",
+                                M::NAME
+                            ),
                         ));
                     }
                     name.clone()
@@ -1482,17 +1495,31 @@ impl Resolver<'_> {
                     ));
                 };
                 if let Some(prev) = changes.iter().find(|p| p.table == target) {
-                    return Err(self.invalid(&key, format!("`{}` already changes the same schedule ({target})", prev.name)));
+                    return Err(
+                        self.invalid(&key, format!("`{}` already changes the same schedule ({target})", prev.name))
+                    );
                 }
                 let size = self.req(&c.size, &format!("{key}.size"))?;
                 let size = match kind {
-                    ChangeKind::Step => range(size, &format!("{key}.size"), f64::MIN_POSITIVE, f64::INFINITY, "of factors > 0")?,
-                    ChangeKind::Drop => range(size, &format!("{key}.size"), 0.0, 1.0 - 1e-12, "of fractions in [0, 1)")?,
+                    ChangeKind::Step => {
+                        range(size, &format!("{key}.size"), f64::MIN_POSITIVE, f64::INFINITY, "of factors > 0")?
+                    }
+                    ChangeKind::Drop => {
+                        range(size, &format!("{key}.size"), 0.0, 1.0 - 1e-12, "of fractions in [0, 1)")?
+                    }
                 };
-                let time = range(self.req(&c.time, &format!("{key}.time"))?, &format!("{key}.time"), 0.0, f64::INFINITY, "of times ≥ 0 s")?;
+                let time = range(
+                    self.req(&c.time, &format!("{key}.time"))?,
+                    &format!("{key}.time"),
+                    0.0,
+                    f64::INFINITY,
+                    "of times ≥ 0 s",
+                )?;
                 let ramp = match (kind, c.ramp) {
                     (ChangeKind::Step, Some(_)) => {
-                        return Err(self.invalid(&format!("{key}.ramp"), "a step has no ramp (give it under sweep.drops)"));
+                        return Err(
+                            self.invalid(&format!("{key}.ramp"), "a step has no ramp (give it under sweep.drops)")
+                        );
                     }
                     (ChangeKind::Step, None) => 0.0,
                     (ChangeKind::Drop, r) => {
@@ -1519,6 +1546,7 @@ impl Resolver<'_> {
             let (lo, hi) = range(r, &key, 0.0, f64::INFINITY, "of standard deviations ≥ 0")?;
             noise_sigma.push((i, lo, hi));
         }
+        noise_sigma.sort_by_key(|e| e.0);
         let transient = sw.transient.unwrap_or(1.0);
         if !(transient.is_finite() && transient >= 0.0) {
             return Err(self.invalid("sweep.transient", format!("{transient} must be finite and ≥ 0 s")));

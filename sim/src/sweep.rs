@@ -8,11 +8,11 @@
 //! order, each uniform on its range:
 //! 1. per estimated parameter with δmax > 0 (model order): θ̂(0) = (1 + δ)·θ, δ ∈ [−δmax, δmax)
 //!    (`identifier.initial_factors.NAME = 1 + δ`);
-//! 2. per step (`[sweep.steps.NAME]`, as written): time, then size; the schedule becomes
+//! 2. per step (`[sweep.steps.NAME]`, in name order): time, then size; the schedule becomes
 //!    `kind = "steps", points = [[time, size]]`;
-//! 3. per drop (`[sweep.drops.NAME]`): time, then the fraction d lost; the schedule becomes a
+//! 3. per drop (`[sweep.drops.NAME]`, in name order): time, then the fraction d lost; the schedule becomes a
 //!    linear fall from 1 to 1 − d over `ramp` s from that time (a jump when `ramp` = 0);
-//! 4. per `sweep.noise_sigma` entry: the state's σ;
+//! 4. per `sweep.noise_sigma` entry, in the model's state order: the state's σ;
 //! 5. with `reseed` (default): `noise.seed`, then `dither.seed` (63-bit).
 //!
 //! A step or drop replaces the whole schedule it names: `load`, `beta`, `supply` (the paper
@@ -550,8 +550,8 @@ impl<M: Model> Plan<M> {
     pub fn run_scenario(&self, k: u64) -> Result<(Scenario<M>, Vec<String>), String> {
         let (text, vals) = self.run_text(k)?;
         let label = format!("{} (sweep seed {}, run {k})", self.source.label, self.seed);
-        let sc = Scenario::<M>::from_toml_str(&text, &label, self.source.base_dir.as_deref())
-            .map_err(|e| e.to_string())?;
+        let sc =
+            Scenario::<M>::from_toml_str(&text, &label, self.source.base_dir.as_deref()).map_err(|e| e.to_string())?;
         Ok((sc, vals))
     }
 
@@ -972,12 +972,28 @@ impl Summary {
             short(self.transient)
         );
         let _ = writeln!(o, "| runs | count |\n|---|---:|");
-        let _ = writeln!(o, "| bounded (ran to the end, states finite and within their bounds) | {} |", pct(self.bounded));
-        let _ = writeln!(o, "| max abs(e1) after the transients ≤ {} rad | {} |", f(Some(self.tolerance)), pct(self.within_tol));
-        let _ = writeln!(o, "| all estimates within ±{} % before the first change | {} |", short(100.0 * self.band), pct(self.convergence.n));
+        let _ =
+            writeln!(o, "| bounded (ran to the end, states finite and within their bounds) | {} |", pct(self.bounded));
+        let _ = writeln!(
+            o,
+            "| max abs(e1) after the transients ≤ {} rad | {} |",
+            f(Some(self.tolerance)),
+            pct(self.within_tol)
+        );
+        let _ = writeln!(
+            o,
+            "| all estimates within ±{} % before the first change | {} |",
+            short(100.0 * self.band),
+            pct(self.convergence.n)
+        );
         let _ = writeln!(o, "| monitor flagged after the transients | {} |", pct(self.runs_flagged_after));
-        let _ = writeln!(o, "| law not evaluable in some period (singular D, sqrt domain, non-finite) | {} |", pct(self.runs_with_law_failures));
-        let _ = writeln!(o, "\n| over the bounded runs | n | min | median | p90 | max |\n|---|---:|---:|---:|---:|---:|");
+        let _ = writeln!(
+            o,
+            "| law not evaluable in some period (singular D, sqrt domain, non-finite) | {} |",
+            pct(self.runs_with_law_failures)
+        );
+        let _ =
+            writeln!(o, "\n| over the bounded runs | n | min | median | p90 | max |\n|---|---:|---:|---:|---:|---:|");
         for (name, d) in [
             ("max abs(e1) after the transients [rad]", &self.max_e1_after),
             ("RMS e1 after the transients [rad]", &self.rms_e1_after),
@@ -989,7 +1005,10 @@ impl Summary {
             o,
             "\nWorst runs (unbounded first, then outside the tolerance, then by max abs(e1) after the transients):\n"
         );
-        let _ = writeln!(o, "| run | bounded | max abs(e1) after [rad] | RMS e1 after [rad] | replay | why |\n|---:|---|---:|---:|---|---|");
+        let _ = writeln!(
+            o,
+            "| run | bounded | max abs(e1) after [rad] | RMS e1 after [rad] | replay | why |\n|---:|---|---:|---:|---|---|"
+        );
         for w in &self.worst {
             let _ = writeln!(
                 o,
@@ -1109,7 +1128,8 @@ fn read_rows(path: &Path, columns: &[String], n_draws: usize, params: &[&str]) -
         let f: Vec<&str> = rec.iter().collect();
         let run = f[0].parse().map_err(|_| format!("{}:{line}: run `{}` is not an index", path.display(), f[0]))?;
         let draws = f[1..1 + n_draws].iter().map(|s| s.to_string()).collect();
-        let metrics = RunMetrics::parse(&f[1 + n_draws..], params).map_err(|e| format!("{}:{line}: {e}", path.display()))?;
+        let metrics =
+            RunMetrics::parse(&f[1 + n_draws..], params).map_err(|e| format!("{}:{line}: {e}", path.display()))?;
         rows.push(Row { run, draws, metrics });
     }
     Ok(rows)
@@ -1124,11 +1144,7 @@ pub fn merge<M: Model>(shards: &[ShardDir], out: &Path, worst: Option<usize>) ->
     for s in shards {
         let m = &s.meta;
         let differ = |what: &str, a: String, b: String| {
-            format!(
-                "{} and {} are not from the same sweep: {what} {a} ≠ {b}",
-                first.dir.display(),
-                s.dir.display()
-            )
+            format!("{} and {} are not from the same sweep: {what} {a} ≠ {b}", first.dir.display(), s.dir.display())
         };
         if m.model != m0.model {
             return Err(differ("model", m0.model.clone(), m.model.clone()));
@@ -1162,12 +1178,7 @@ pub fn merge<M: Model>(shards: &[ShardDir], out: &Path, worst: Option<usize>) ->
         }
         let slot = &mut by_index[s.meta.shard.index as usize];
         if let Some(other) = slot {
-            return Err(format!(
-                "shard {} given twice: {} and {}",
-                s.meta.shard,
-                other.dir.display(),
-                s.dir.display()
-            ));
+            return Err(format!("shard {} given twice: {} and {}", s.meta.shard, other.dir.display(), s.dir.display()));
         }
         *slot = Some(s);
     }

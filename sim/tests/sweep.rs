@@ -74,7 +74,22 @@ fn three_shards_merged_are_the_whole_sweep_and_a_worst_run_replays_to_its_row() 
     for k in [2, 0, 1] {
         let o = d.join(format!("shard{k}"));
         let shard = format!("{k}/3");
-        ok(&["sweep", s(&sc), "--runs", "7", "--seed", "5", "--jobs", "1", "--worst", "3", "--shard", &shard, "--out", s(&o)]);
+        ok(&[
+            "sweep",
+            s(&sc),
+            "--runs",
+            "7",
+            "--seed",
+            "5",
+            "--jobs",
+            "1",
+            "--worst",
+            "3",
+            "--shard",
+            &shard,
+            "--out",
+            s(&o),
+        ]);
         assert!(!o.join("summary.md").exists(), "a shard writes no summary");
         shard_dirs.push(o);
     }
@@ -171,23 +186,37 @@ fn with_sweep(table: &str) -> String {
 
 #[test]
 fn a_bad_sweep_table_names_its_key_and_the_models_names() {
-    let e = Scenario::<controller::Ehs>::from_toml_str(&with_sweep("[sweep.steps.xx]\nsize = [1.0, 2.0]\ntime = [0.0, 1.0]\n"), "t.toml", None)
-        .expect_err("unknown name");
+    let e = Scenario::<controller::Ehs>::from_toml_str(
+        &with_sweep("[sweep.steps.xx]\nsize = [1.0, 2.0]\ntime = [0.0, 1.0]\n"),
+        "t.toml",
+        None,
+    )
+    .expect_err("unknown name");
     let m = e.to_string();
     assert!(m.starts_with("t.toml:4:") && m.contains("key `sweep.steps.xx`"), "{m}");
-    assert!(m.contains("(load, beta, supply)") && m.contains("wa, wb, wc, pa, pb, pc") && m.contains("ra, rb, Ps, a"), "{m}");
+    assert!(
+        m.contains("(load, beta, supply)") && m.contains("wa, wb, wc, pa, pb, pc") && m.contains("ra, rb, Ps, a"),
+        "{m}"
+    );
     let e = Scenario::<controller::Ehs>::from_toml_str(
         &with_sweep("[sweep.drops.Ps]\nsize = [0.0, 1.2]\ntime = [0.0, 1.0]\n"),
         "t.toml",
         None,
     )
     .expect_err("drop ≥ 1");
-    assert!(e.to_string().contains("key `sweep.drops.Ps.size`: [0, 1.2] must be a range of fractions in [0, 1)"), "{e}");
+    assert!(
+        e.to_string().contains("key `sweep.drops.Ps.size`: [0, 1.2] must be a range of fractions in [0, 1)"),
+        "{e}"
+    );
     let e = Scenario::<controller::Ehs>::from_toml_str(&with_sweep("[sweep]\ninitial_error = 0.95\n"), "t.toml", None)
         .expect_err("outside the box");
     assert!(e.to_string().contains("key `sweep.initial_error`: 1 ± 0.95 leaves the projection box [0.1, 30]"), "{e}");
-    let e = Scenario::<controller::Ehs>::from_toml_str(&with_sweep("[sweep]\nnoise_sigma = { x9 = [0.0, 1.0] }\n"), "t.toml", None)
-        .expect_err("no such state");
+    let e = Scenario::<controller::Ehs>::from_toml_str(
+        &with_sweep("[sweep]\nnoise_sigma = { x9 = [0.0, 1.0] }\n"),
+        "t.toml",
+        None,
+    )
+    .expect_err("no such state");
     assert!(e.to_string().contains("`x9` is not a state of the model (it has: x1, x2, x3, x4)"), "{e}");
     // The DC motor has no `load` table target (wc): its steps name its own parameter.
     let e = Scenario::<controller::models::dc_motor::DcMotor>::from_toml_str(
@@ -203,8 +232,8 @@ fn a_bad_sweep_table_names_its_key_and_the_models_names() {
 #[test]
 fn metrics_agree_with_the_log_of_the_same_run() {
     let text = SHORT.replace("duration = 1.5", "duration = 1.5\n[sim]\noutput_interval = 1.0e-4");
-    let plan = Plan::<controller::Ehs>::new("short", Source { text, label: "short".into(), base_dir: None }, 3)
-        .expect("plan");
+    let plan =
+        Plan::<controller::Ehs>::new("short", Source { text, label: "short".into(), base_dir: None }, 3).expect("plan");
     let (sc, _) = plan.run_scenario(2).expect("run 2");
     let mut acc = Metrics::new(&sc);
     let res = sim::run::run(&sc, |_| {}).expect("runs");
@@ -254,7 +283,10 @@ fn metrics_agree_with_the_log_of_the_same_run() {
     let plan = Plan::<controller::Ehs>::new("tight", Source { text: tight, label: "tight".into(), base_dir: None }, 3)
         .expect("plan");
     let m = plan.run(0).metrics;
-    assert!(!m.bounded && !m.within && m.reason.starts_with("x2 = ") && m.reason.contains("beyond its bound 1"), "{m:?}");
+    assert!(
+        !m.bounded && !m.within && m.reason.starts_with("x2 = ") && m.reason.contains("beyond its bound 1"),
+        "{m:?}"
+    );
 }
 
 #[test]
