@@ -120,6 +120,46 @@ pub enum Node {
     Call(Func, Id),
 }
 
+/// Where a partial function of a model is defined: `sqrt(z)` needs z ≥ 0, `ln(z)` z > 0, a
+/// divisor z ≠ 0. The model's parser records one for each it lowers, beside the value, because
+/// the simplifying constructors may drop the function itself (`powi(sqrt(z), 2)` → z,
+/// `sqrt(z)·sqrt(z)` → z, `z/z` → 1): the condition must still be checked where the model, as
+/// written, is undefined.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Guard {
+    NonNeg(Id),
+    Pos(Id),
+    NonZero(Id),
+}
+
+impl Guard {
+    /// The expression the condition is on.
+    pub fn arg(self) -> Id {
+        match self {
+            Guard::NonNeg(z) | Guard::Pos(z) | Guard::NonZero(z) => z,
+        }
+    }
+
+    /// Whether the condition holds for the value `z` of [`Guard::arg`] (false for NaN).
+    pub fn holds(self, z: f64) -> bool {
+        match self {
+            Guard::NonNeg(_) => z >= 0.0,
+            Guard::Pos(_) => z > 0.0,
+            Guard::NonZero(_) => z.abs() > 0.0,
+        }
+    }
+
+    /// The condition a node itself imposes whenever it is computed, if any: that of a sqrt or
+    /// ln call (the emitted code checks those of every call it computes).
+    pub fn of_node(ar: &Arena, id: Id) -> Option<Guard> {
+        match ar.node(id) {
+            Node::Call(Func::Sqrt, z) => Some(Guard::NonNeg(*z)),
+            Node::Call(Func::Ln, z) => Some(Guard::Pos(*z)),
+            _ => None,
+        }
+    }
+}
+
 /// Why an expression could not be built.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ExprError {
@@ -149,6 +189,8 @@ pub struct Arena {
     nodes: Vec<Node>,
     index: IndexMap<Node, Id>,
     symbols: Vec<String>,
+    /// Symbol name → index into `symbols` (a model may have thousands of `let` names).
+    symbol_ids: IndexMap<String, u32>,
     /// First constant-folding failure, reported by the caller (constructors cannot fail).
     error: Option<ExprError>,
 }
@@ -195,10 +237,11 @@ impl Arena {
 
     /// The symbol named `name`, registered on first use.
     pub fn sym(&mut self, name: &str) -> Id {
-        let k = match self.symbols.iter().position(|s| s == name) {
-            Some(k) => k,
+        let k = match self.symbol_ids.get(name) {
+            Some(&k) => k as usize,
             None => {
                 self.symbols.push(name.to_string());
+                self.symbol_ids.insert(name.to_string(), self.symbols.len() as u32 - 1);
                 self.symbols.len() - 1
             }
         };
@@ -207,7 +250,7 @@ impl Arena {
 
     /// Index of a registered symbol.
     pub fn symbol_index(&self, name: &str) -> Option<usize> {
-        self.symbols.iter().position(|s| s == name)
+        self.symbol_ids.get(name).map(|&k| k as usize)
     }
 
     pub fn num(&mut self, v: f64) -> Id {

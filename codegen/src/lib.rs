@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 
 pub use backstep::Law;
 pub use emit::Math;
-pub use expr::{Arena, Func, Id};
+pub use expr::{Arena, Func, Guard, Id};
 pub use model::{Loc, Model, ModelError};
 pub use schedule::{Program, Stats};
 
@@ -66,6 +66,8 @@ pub struct Derived {
     pub law: Law,
     /// Outputs `u, alpha1.., e1.., d`.
     pub law_program: Program,
+    /// The conditions the law's `domain_ok` checks (see [`law_domain`]), for the interpreter.
+    pub domain: Vec<Guard>,
     /// Outputs `f1..fn`.
     pub plant_program: Program,
     /// f = φ0 + Σ θ·φ and its blocks, or why the model is not linear in its estimates (the
@@ -99,7 +101,7 @@ impl Derived {
         for &sweep in sweeps {
             let mut arena = Arena::new();
             let law = backstep::derive(&model, &mut arena, sweep)?;
-            let program = schedule::schedule_opts(&mut arena, &program_outputs(&law), &varying_of(&law), opts);
+            let program = schedule_law(&mut arena, &law, opts);
             if best.as_ref().is_none_or(|b| cost_key(&program) < cost_key(&b.2)) {
                 best = Some((arena, law, program));
             }
@@ -111,6 +113,7 @@ impl Derived {
                 message: "no sweep to derive with".into(),
             });
         };
+        let domain = law_domain(&arena, &law);
         let varying = varying_of(&law);
         let plant_outputs: Vec<(String, Id)> =
             law.lowered.rhs.iter().enumerate().map(|(i, &f)| (format!("f{}", i + 1), f)).collect();
@@ -129,7 +132,7 @@ impl Derived {
                 message: format!("deriving the Jacobians and the Lyapunov monitor: {e}"),
             });
         }
-        Ok(Derived { arena, model, law, law_program, plant_program, regression, jacobian, monitor })
+        Ok(Derived { arena, model, law, law_program, domain, plant_program, regression, jacobian, monitor })
     }
 
     /// The generated Rust source (std math, traits at `crate::model`, type named after the file).
@@ -166,6 +169,68 @@ pub fn type_name_of(label: &str) -> String {
     let stem = Path::new(label).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
     let name = emit::camel_case(&stem);
     if emit::GENERATED_TYPES.contains(&name.as_str()) { name + "Model" } else { name }
+}
+
+/// The model's conditions ([`model::Lowered::guards`]) that the law's own sqrt and ln calls do
+/// not check, because simplification removed the function (`powi(sqrt(x1), 2)` → x1) or the
+/// divisor (`x1 / x1` → 1) from everything the law computes. A divisor still computed is not
+/// repeated: dividing by zero there already makes an output non-finite.
+fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
+    let roots: Vec<Id> = program_outputs(law).iter().map(|o| o.1).collect();
+    let mut covered: std::collections::BTreeSet<Guard> = std::collections::BTreeSet::new();
+    for id in ar.reachable(&roots) {
+        if let Some(g) = Guard::of_node(ar, id) {
+            covered.insert(g);
+        }
+        if let expr::Node::Pow(z, k) = ar.node(id) {
+            if *k < 0 {
+                covered.insert(Guard::NonZero(*z));
+            }
+        }
+    }
+    law.lowered.guards.iter().copied().filter(|g| !covered.contains(g)).collect()
+}
+
+/// Every condition the emitted `domain_ok` is the conjunction of: the sqrt and ln calls the
+/// law computes, then [`unchecked_guards`]. `codegen eval` checks the same list.
+pub fn law_domain(ar: &Arena, law: &Law) -> Vec<Guard> {
+    let roots: Vec<Id> = program_outputs(law).iter().map(|o| o.1).collect();
+    let mut out: Vec<Guard> = ar.reachable(&roots).into_iter().filter_map(|id| Guard::of_node(ar, id)).collect();
+    out.extend(unchecked_guards(ar, law));
+    out
+}
+
+/// The law's program, its `domain` extended by the model's [`unchecked_guards`]; their
+/// arguments are scheduled as extra outputs `guard1..` (not emitted as outputs). A model whose
+/// every condition is checked by the law's own calls (every bundled one) is scheduled as before.
+fn schedule_law(ar: &mut Arena, law: &Law, opts: schedule::Options) -> Program {
+    let extra = unchecked_guards(ar, law);
+    let mut outputs = program_outputs(law);
+    outputs.extend(extra.iter().enumerate().map(|(k, g)| (format!("guard{}", k + 1), g.arg())));
+    let mut prog = schedule::schedule_opts(ar, &outputs, &varying_of(law), opts);
+    let mut next = prog.instrs.iter().map(|i| i.dst + 1).max().unwrap_or(0);
+    let mut push = |prog: &mut Program, op: schedule::Op| {
+        prog.instrs.push(schedule::Instr { dst: next, op });
+        next += 1;
+        schedule::Operand::Temp(next - 1)
+    };
+    for (k, g) in extra.iter().enumerate() {
+        let name = format!("guard{}", k + 1);
+        let Some(&(_, z)) = prog.outputs.iter().find(|o| o.0 == name) else { continue };
+        let check = match g {
+            Guard::NonNeg(_) => push(&mut prog, schedule::Op::NonNeg(z, false)),
+            Guard::Pos(_) => push(&mut prog, schedule::Op::NonNeg(z, true)),
+            Guard::NonZero(_) => {
+                let a = push(&mut prog, schedule::Op::Abs(z));
+                push(&mut prog, schedule::Op::NonNeg(a, true))
+            }
+        };
+        prog.domain = Some(match prog.domain {
+            Some(d) => push(&mut prog, schedule::Op::And(d, check)),
+            None => check,
+        });
+    }
+    prog
 }
 
 /// Programs compare by estimated cycles, then by operations.

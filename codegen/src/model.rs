@@ -21,9 +21,9 @@
 //! The reference x1d and its derivatives are the implicit symbols `r0 … rn`; no declared name
 //! may take those names. Every error carries `file:line:column` and a one-line reason.
 
-use crate::expr::{Arena, Func, Id};
+use crate::expr::{Arena, Func, Guard, Id, Node};
 use indexmap::IndexMap;
-use proc_macro2::{Span, TokenStream};
+use proc_macro2::{Span, TokenStream, TokenTree};
 use std::cell::RefCell;
 use std::fmt;
 use std::str::FromStr;
@@ -122,6 +122,10 @@ pub struct Lowered {
     pub rhs: Vec<Id>,
     /// Where each equation is, for errors found later.
     pub eq_locs: Vec<Loc>,
+    /// The condition of every sqrt, ln and non-constant divisor the equations (and the helpers
+    /// they use) are written with, in order of lowering: the simplified `rhs` may no longer
+    /// hold the function (`powi(sqrt(x1), 2)` is x1), the law must still check it.
+    pub guards: Vec<Guard>,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -291,6 +295,104 @@ const RESERVED: [&str; 28] = [
     "union",
 ];
 
+/// Deepest nesting of parentheses, calls and prefix operators (`-x`, `--x`) in a model
+/// expression. syn parses and drops expressions recursively: at this limit a model still parses
+/// and derives on a 2 MiB stack (Rust's default for a spawned thread, and a test's) in a debug
+/// build; the bundled models nest at most 4 deep.
+pub const MAX_NESTING: usize = 64;
+
+/// Binary operators one expression may chain at one level of parentheses (`a + b + …`): syn
+/// builds a chain as a left-deep tree and drops it recursively. Longer sums go in `let` helpers.
+pub const MAX_CHAIN: usize = 4096;
+
+/// Depth of an equation's lowered expression tree (helpers expanded): the derivation
+/// differentiates recursively. `let g1 = sin(x1); let g2 = sin(g1); …` nests only through helpers.
+pub const MAX_EXPR_DEPTH: usize = 256;
+
+/// Measures the token nesting before syn sees it, so that input nested too deeply for syn's
+/// recursion is an error at the token that crosses [`MAX_NESTING`] or [`MAX_CHAIN`] instead of
+/// a stack overflow. Iterative: the token tree itself may be arbitrarily deep.
+fn prescan(tokens: TokenStream) -> Result<(), (Span, String)> {
+    struct Level {
+        iter: proc_macro2::token_stream::IntoIter,
+        /// Nesting at the level's start; `depth` returns to it after each operand.
+        base: usize,
+        chain: usize,
+        after_operand: bool,
+    }
+    let level = |tokens: TokenStream, base: usize| Level { iter: tokens.into_iter(), base, chain: 0, after_operand: false };
+    let mut stack = vec![level(tokens, 0)];
+    let mut depth = 0usize;
+    let deep = |what: &str| {
+        format!("{what} nests deeper than {MAX_NESTING} levels (parentheses, calls, prefix `-`): write it with `let` helpers")
+    };
+    while let Some(top) = stack.last_mut() {
+        let Some(tt) = top.iter.next() else {
+            stack.pop();
+            if let Some(outer) = stack.last_mut() {
+                depth = outer.base;
+                outer.after_operand = true;
+            }
+            continue;
+        };
+        match tt {
+            TokenTree::Group(g) => {
+                depth += 1;
+                if depth > MAX_NESTING {
+                    return Err((g.span_open(), deep("this expression")));
+                }
+                top.after_operand = true;
+                stack.push(level(g.stream(), depth));
+            }
+            TokenTree::Punct(p) => match p.as_char() {
+                ';' | ',' | '=' => {
+                    top.chain = 0;
+                    top.after_operand = false;
+                    depth = top.base;
+                }
+                _ if !top.after_operand => {
+                    depth += 1;
+                    if depth > MAX_NESTING {
+                        return Err((p.span(), deep("this expression")));
+                    }
+                }
+                c => {
+                    top.chain += 1;
+                    if top.chain > MAX_CHAIN {
+                        return Err((
+                            p.span(),
+                            format!(
+                                "`{c}`: more than {MAX_CHAIN} operators chained in one expression: split it into `let` helpers"
+                            ),
+                        ));
+                    }
+                    top.after_operand = false;
+                    depth = top.base;
+                }
+            },
+            _ => {
+                top.after_operand = true;
+                depth = top.base;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The depth of each node's tree, children first (one forward pass: children precede parents).
+fn node_depths(ar: &Arena) -> Vec<u32> {
+    let mut d = vec![0u32; ar.len()];
+    for i in 0..ar.len() {
+        let kids: &[Id] = match ar.node(Id(i as u32)) {
+            Node::Sum(xs) | Node::Prod(xs) => xs,
+            Node::Pow(b, _) | Node::Call(_, b) => std::slice::from_ref(b),
+            Node::Const(_) | Node::Sym(_) => &[],
+        };
+        d[i] = 1 + kids.iter().map(|k| d[k.index()]).max().unwrap_or(0);
+    }
+    d
+}
+
 const RESERVED_HINT: &str = "is reserved: r0 … rn name the reference x1d and its derivatives";
 
 fn is_reference_name(name: &str) -> bool {
@@ -302,6 +404,7 @@ impl Model {
     pub fn parse(file: &str, src: &str) -> Result<Model, ModelError> {
         let err = |span: Span, message: String| ModelError { file: file.to_string(), loc: Loc::of(span), message };
         let tokens = TokenStream::from_str(src).map_err(|e| err(e.span(), format!("not valid Rust tokens: {e}")))?;
+        prescan(tokens.clone()).map_err(|(span, m)| err(span, m))?;
         let parsed: File = syn::parse2(tokens).map_err(|e| err(e.span(), e.to_string()))?;
 
         // Sections come in a fixed order; helpers and equations after them.
@@ -513,47 +616,72 @@ impl Model {
     /// this order, so the derived law, hence every emitted operation and every rounding, does not
     /// depend on the order of the `estimated`, `known` and `let` lines.
     fn appearance_order(&self) -> Vec<String> {
-        fn walk(e: &Expr, m: &Model, seen: &mut IndexMap<String, ()>, locals: &[String], depth: usize) {
-            if depth > MAX_INLINE_DEPTH {
-                return;
-            }
+        // Iterative (a chain of `let`s may be thousands long): a task stack in place of the
+        // recursion, tasks pushed in reverse so that they run left to right.
+        enum Task<'e> {
+            Walk(&'e Expr, std::rc::Rc<Vec<String>>),
+            /// A `let` name, entered after the names its body uses.
+            Enter(String),
+        }
+        let mut seen: IndexMap<String, ()> = IndexMap::new();
+        let none = std::rc::Rc::new(Vec::new());
+        let mut tasks: Vec<Task> = self.equations.iter().rev().map(|e| Task::Walk(&e.rhs, none.clone())).collect();
+        while let Some(t) = tasks.pop() {
+            let (e, locals) = match t {
+                Task::Enter(name) => {
+                    seen.insert(name, ());
+                    continue;
+                }
+                Task::Walk(e, locals) => (e, locals),
+            };
             match e {
-                Expr::Paren(p) => walk(&p.expr, m, seen, locals, depth),
-                Expr::Group(g) => walk(&g.expr, m, seen, locals, depth),
-                Expr::Unary(u) => walk(&u.expr, m, seen, locals, depth),
+                Expr::Paren(p) => tasks.push(Task::Walk(&p.expr, locals)),
+                Expr::Group(g) => tasks.push(Task::Walk(&g.expr, locals)),
+                Expr::Unary(u) => tasks.push(Task::Walk(&u.expr, locals)),
                 Expr::Binary(b) => {
-                    walk(&b.left, m, seen, locals, depth);
-                    walk(&b.right, m, seen, locals, depth);
+                    tasks.push(Task::Walk(&b.right, locals.clone()));
+                    tasks.push(Task::Walk(&b.left, locals));
                 }
                 Expr::Path(p) => {
-                    let Some(id) = p.path.get_ident() else { return };
+                    let Some(id) = p.path.get_ident() else { continue };
                     let name = id.to_string();
                     if locals.contains(&name) || seen.contains_key(&name) {
-                        return;
+                        continue;
                     }
-                    if let Some(h) = m.helpers.iter().find(|h| h.decl.name == name && h.params.is_none()) {
-                        walk(&h.body, m, seen, &[], depth + 1);
+                    match self.helpers.iter().find(|h| h.decl.name == name && h.params.is_none()) {
+                        // Marked at once so that a second use before the body is done is not
+                        // walked again; entered (in order) when the body is.
+                        Some(h) if seen.insert(format!("{name}#let"), ()).is_none() => {
+                            tasks.push(Task::Enter(name));
+                            tasks.push(Task::Walk(&h.body, none.clone()));
+                        }
+                        Some(_) => {}
+                        None => {
+                            seen.insert(name, ());
+                        }
                     }
-                    seen.insert(name, ());
                 }
                 Expr::Call(c) => {
-                    for a in &c.args {
-                        walk(a, m, seen, locals, depth);
+                    // The body after the arguments. A body adds the same names whatever its
+                    // arguments: walked once (helpers that call each other twice would
+                    // otherwise be walked exponentially often).
+                    if let Expr::Path(p) = &*c.func {
+                        if let Some(id) = p.path.get_ident() {
+                            let name = id.to_string();
+                            if let Some(h) = self.helpers.iter().find(|h| h.decl.name == name) {
+                                if seen.insert(format!("{name}#fn"), ()).is_none() {
+                                    let ps: Vec<String> = h.params.iter().flatten().map(|d| d.name.clone()).collect();
+                                    tasks.push(Task::Walk(&h.body, std::rc::Rc::new(ps)));
+                                }
+                            }
+                        }
                     }
-                    let Expr::Path(p) = &*c.func else { return };
-                    let Some(id) = p.path.get_ident() else { return };
-                    let name = id.to_string();
-                    if let Some(h) = m.helpers.iter().find(|h| h.decl.name == name) {
-                        let ps: Vec<String> = h.params.iter().flatten().map(|d| d.name.clone()).collect();
-                        walk(&h.body, m, seen, &ps, depth + 1);
+                    for a in c.args.iter().rev() {
+                        tasks.push(Task::Walk(a, locals.clone()));
                     }
                 }
                 _ => {}
             }
-        }
-        let mut seen = IndexMap::new();
-        for e in &self.equations {
-            walk(&e.rhs, self, &mut seen, &[], 0);
         }
         let mut out: Vec<String> = Vec::new();
         let lets = self.helpers.iter().filter(|h| h.params.is_none()).map(|h| &h.decl);
@@ -594,35 +722,36 @@ impl Model {
         let gains = syms(ar, &self.gains);
         let reference = (0..=self.order()).map(|k| ar.sym(&format!("r{k}"))).collect();
 
-        let mut scope = Scope {
-            file: &self.file,
-            globals: IndexMap::new(),
-            fns: IndexMap::new(),
-            lets: IndexMap::new(),
-            built: RefCell::new(IndexMap::new()),
-        };
+        let mut scope = Scope::new(&self.file);
         for d in self.states.iter().chain([&self.input]).chain(&self.estimated).chain(&self.known).chain(&self.gains) {
             let id = ar.sym(&d.name);
             scope.globals.insert(d.name.clone(), id);
         }
+        // Each helper body is checked (names, arity) where it is declared, in a scratch arena
+        // that sees only what is declared above it: parameters and `let` names are fresh
+        // symbols there (`z#param`, no model symbol can be named so), so nothing is evaluated
+        // at a dummy value. One checker grows with the helpers (linear in their number).
+        let mut scratch = Arena::new();
+        let mut checker = Scope::new(&self.file);
+        for name in scope.globals.keys() {
+            checker.globals.insert(name.clone(), scratch.sym(name));
+        }
         for h in &self.helpers {
             match &h.params {
                 Some(ps) => {
-                    // Check the body once now (names, arity) with dummy parameters.
-                    let mut locals = IndexMap::new();
-                    for p in ps {
-                        locals.insert(p.name.clone(), ar.num(0.0));
-                    }
-                    scope.check(&h.body, &locals)?;
-                    scope
-                        .fns
-                        .insert(h.decl.name.clone(), (ps.iter().map(|p| p.name.clone()).collect(), h.body.clone()));
+                    let locals: IndexMap<String, Id> =
+                        ps.iter().map(|p| (p.name.clone(), scratch.sym(&format!("{}#param", p.name)))).collect();
+                    checker.lower(&mut scratch, &h.body, &locals, 0)?;
+                    let entry = (ps.iter().map(|p| p.name.clone()).collect::<Vec<_>>(), &h.body);
+                    checker.fns.insert(h.decl.name.clone(), entry.clone());
+                    scope.fns.insert(h.decl.name.clone(), entry);
                 }
                 None => {
-                    // Checked now, built below in order of first use (appearance_order): the
-                    // arena then grows in equation order whatever the order of the `let` lines.
-                    scope.check(&h.body, &IndexMap::new())?;
-                    scope.lets.insert(h.decl.name.clone(), h.body.clone());
+                    // Built below in order of first use (appearance_order): the arena then
+                    // grows in equation order whatever the order of the `let` lines.
+                    checker.lower(&mut scratch, &h.body, &IndexMap::new(), 0)?;
+                    checker.globals.insert(h.decl.name.clone(), scratch.sym(&h.decl.name));
+                    scope.lets.insert(h.decl.name.clone(), &h.body);
                 }
             }
         }
@@ -641,7 +770,22 @@ impl Model {
         if let Some(e) = ar.take_error() {
             return Err(ModelError { file: self.file.clone(), loc: Loc::default(), message: e.to_string() });
         }
-        Ok(Lowered { states, input, estimated, known, gains, reference, rhs, eq_locs })
+        let depths = node_depths(ar);
+        for (i, e) in self.equations.iter().enumerate() {
+            let d = depths[rhs[i].index()] as usize;
+            if d > MAX_EXPR_DEPTH {
+                return Err(ModelError {
+                    file: self.file.clone(),
+                    loc: e.state.loc,
+                    message: format!(
+                        "`dot {}`: the expression, helpers expanded, nests {d} deep, beyond the limit {MAX_EXPR_DEPTH}",
+                        e.state.name
+                    ),
+                });
+            }
+        }
+        let guards = scope.guards.into_inner().into_keys().collect();
+        Ok(Lowered { states, input, estimated, known, gains, reference, rhs, eq_locs, guards })
     }
 }
 
@@ -651,36 +795,44 @@ impl Model {
 struct Scope<'a> {
     file: &'a str,
     globals: IndexMap<String, Id>,
-    fns: IndexMap<String, (Vec<String>, Expr)>,
+    fns: IndexMap<String, (Vec<String>, &'a Expr)>,
     /// `let` definitions, lowered at their first use and then shared.
-    lets: IndexMap<String, Expr>,
+    lets: IndexMap<String, &'a Expr>,
     built: RefCell<IndexMap<String, Id>>,
+    /// `fn` calls already expanded, by name and argument ids: a body lowered with the same
+    /// arguments gives the same node, so helpers that call each other twice (`f2(z) =
+    /// f1(f1(z))`, …) expand in time linear in the arena, not exponential in the nesting.
+    calls: RefCell<IndexMap<(String, Vec<Id>), Id>>,
+    /// See [`Lowered::guards`].
+    guards: RefCell<IndexMap<Guard, ()>>,
 }
 
 const MAX_INLINE_DEPTH: usize = 32;
 
-impl Scope<'_> {
+/// Expression nodes a model may lower to (the paper's model: 57). Helpers that call each other
+/// can describe expressions exponentially larger than their text (`f1(z) = sin(z) + z; f2(z) =
+/// f1(f1(z)); …`); past this the model is refused at the call that crossed it.
+pub const MAX_LOWERED_NODES: usize = 200_000;
+
+impl<'a> Scope<'a> {
+    fn new(file: &'a str) -> Scope<'a> {
+        Scope {
+            file,
+            globals: IndexMap::new(),
+            fns: IndexMap::new(),
+            lets: IndexMap::new(),
+            built: RefCell::new(IndexMap::new()),
+            calls: RefCell::new(IndexMap::new()),
+            guards: RefCell::new(IndexMap::new()),
+        }
+    }
+
     fn err(&self, span: Span, message: impl Into<String>) -> ModelError {
         ModelError { file: self.file.to_string(), loc: Loc::of(span), message: message.into() }
     }
 
-    /// Checks a function body without building it (uses a scratch arena).
-    fn check(&self, e: &Expr, locals: &IndexMap<String, Id>) -> Result<(), ModelError> {
-        let mut scratch = Arena::new();
-        // Parameters become fresh symbols (names no model symbol can have), so the body is
-        // checked for names and arity without being evaluated at a dummy value.
-        let locals: IndexMap<String, Id> =
-            locals.keys().map(|k| (k.clone(), scratch.sym(&format!("{k}#param")))).collect();
-        let globals: IndexMap<String, Id> =
-            self.globals.keys().chain(self.lets.keys()).map(|k| (k.clone(), scratch.sym(k))).collect();
-        let s = Scope {
-            file: self.file,
-            globals,
-            fns: self.fns.clone(),
-            lets: IndexMap::new(),
-            built: RefCell::new(IndexMap::new()),
-        };
-        s.lower(&mut scratch, e, &locals, 0).map(|_| ())
+    fn guard(&self, g: Guard) {
+        self.guards.borrow_mut().insert(g, ());
     }
 
     fn lower(&self, ar: &mut Arena, e: &Expr, locals: &IndexMap<String, Id>, depth: usize) -> Result<Id, ModelError> {
@@ -778,6 +930,9 @@ impl Scope<'_> {
                 if matches!(b.op, BinOp::Div(_)) && ar.is_zero(y) {
                     return Err(self.err(op_span, "division by the constant zero"));
                 }
+                if matches!(b.op, BinOp::Div(_)) && ar.as_const(y).is_none() {
+                    self.guard(Guard::NonZero(y));
+                }
                 Ok(f(ar, x, y))
             }
             Expr::Call(c) => {
@@ -802,7 +957,22 @@ impl Scope<'_> {
                     for (pn, a) in params.iter().zip(&c.args) {
                         inner.insert(pn.clone(), self.lower(ar, a, locals, depth)?);
                     }
-                    return self.lower(ar, body, &inner, depth + 1);
+                    let key = (name, inner.values().copied().collect::<Vec<Id>>());
+                    if let Some(&v) = self.calls.borrow().get(&key) {
+                        return Ok(v);
+                    }
+                    let v = self.lower(ar, body, &inner, depth + 1)?;
+                    if ar.len() > MAX_LOWERED_NODES {
+                        return Err(self.err(
+                            fid.span(),
+                            format!(
+                                "`{}`: the model expands to more than {MAX_LOWERED_NODES} expression nodes (helpers calling helpers?)",
+                                key.0
+                            ),
+                        ));
+                    }
+                    self.calls.borrow_mut().insert(key, v);
+                    return Ok(v);
                 }
                 let Some((func, arity)) = builtin(&name) else {
                     let known: Vec<&str> =
@@ -824,6 +994,11 @@ impl Scope<'_> {
                                 return Err(self.err(c.args[0].span(), format!("`{name}({v})` is not a finite number")));
                             }
                         }
+                        match f {
+                            Func::Sqrt if ar.as_const(x).is_none() => self.guard(Guard::NonNeg(x)),
+                            Func::Ln if ar.as_const(x).is_none() => self.guard(Guard::Pos(x)),
+                            _ => {}
+                        }
                         Ok(ar.call(f, x))
                     }
                     None => {
@@ -833,6 +1008,9 @@ impl Scope<'_> {
                                 "the exponent of powi must be an integer literal (e.g. powi(x, 3) or powi(x, -2))",
                             )
                         })?;
+                        if n < 0 && ar.as_const(x).is_none() {
+                            self.guard(Guard::NonZero(x));
+                        }
                         Ok(ar.pow(x, n))
                     }
                 }
