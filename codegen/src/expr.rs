@@ -193,6 +193,8 @@ pub struct Arena {
     symbol_ids: IndexMap<String, u32>,
     /// First constant-folding failure, reported by the caller (constructors cannot fail).
     error: Option<ExprError>,
+    /// Children stored over all nodes (see [`Arena::size`]).
+    edges: usize,
 }
 
 fn canon_bits(v: f64) -> u64 {
@@ -206,6 +208,12 @@ impl Arena {
 
     pub fn len(&self) -> usize {
         self.nodes.len()
+    }
+
+    /// Nodes plus the children they store: the memory and the time a pass over the arena
+    /// takes (a sum of k terms weighs k + 1).
+    pub fn size(&self) -> usize {
+        self.nodes.len() + self.edges
     }
 
     pub fn is_empty(&self) -> bool {
@@ -230,6 +238,11 @@ impl Arena {
             return id;
         }
         let id = Id(self.nodes.len() as u32);
+        self.edges += match &node {
+            Node::Sum(xs) | Node::Prod(xs) => xs.len(),
+            Node::Pow(..) | Node::Call(..) => 1,
+            Node::Const(_) | Node::Sym(_) => 0,
+        };
         self.nodes.push(node.clone());
         self.index.insert(node, id);
         id

@@ -624,6 +624,7 @@ impl Model {
             Enter(String),
         }
         let mut seen: IndexMap<String, ()> = IndexMap::new();
+        let helpers: IndexMap<&str, &Helper> = self.helpers.iter().map(|h| (h.decl.name.as_str(), h)).collect();
         let none = std::rc::Rc::new(Vec::new());
         let mut tasks: Vec<Task> = self.equations.iter().rev().map(|e| Task::Walk(&e.rhs, none.clone())).collect();
         while let Some(t) = tasks.pop() {
@@ -648,7 +649,7 @@ impl Model {
                     if locals.contains(&name) || seen.contains_key(&name) {
                         continue;
                     }
-                    match self.helpers.iter().find(|h| h.decl.name == name && h.params.is_none()) {
+                    match helpers.get(name.as_str()).filter(|h| h.params.is_none()) {
                         // Marked at once so that a second use before the body is done is not
                         // walked again; entered (in order) when the body is.
                         Some(h) if seen.insert(format!("{name}#let"), ()).is_none() => {
@@ -668,7 +669,7 @@ impl Model {
                     if let Expr::Path(p) = &*c.func {
                         if let Some(id) = p.path.get_ident() {
                             let name = id.to_string();
-                            if let Some(h) = self.helpers.iter().find(|h| h.decl.name == name) {
+                            if let Some(h) = helpers.get(name.as_str()) {
                                 if seen.insert(format!("{name}#fn"), ()).is_none() {
                                     let ps: Vec<String> = h.params.iter().flatten().map(|d| d.name.clone()).collect();
                                     tasks.push(Task::Walk(&h.body, std::rc::Rc::new(ps)));
@@ -683,20 +684,21 @@ impl Model {
                 _ => {}
             }
         }
-        let mut out: Vec<String> = Vec::new();
         let lets = self.helpers.iter().filter(|h| h.params.is_none()).map(|h| &h.decl);
-        let named: Vec<&Decl> = self.estimated.iter().chain(&self.known).chain(lets).collect();
+        let named: IndexMap<&str, ()> =
+            self.estimated.iter().chain(&self.known).chain(lets).map(|d| (d.name.as_str(), ())).collect();
+        let mut out: IndexMap<String, ()> = IndexMap::new();
         for name in seen.keys() {
-            if named.iter().any(|d| &d.name == name) {
-                out.push(name.clone());
+            if named.contains_key(name.as_str()) {
+                out.insert(name.clone(), ());
             }
         }
-        for d in named {
-            if !out.contains(&d.name) {
-                out.push(d.name.clone());
+        for d in named.keys() {
+            if !out.contains_key(*d) {
+                out.insert(d.to_string(), ());
             }
         }
-        out
+        out.into_keys().collect()
     }
 
     /// Order of the chain.
@@ -809,10 +811,15 @@ struct Scope<'a> {
 
 const MAX_INLINE_DEPTH: usize = 32;
 
-/// Expression nodes a model may lower to (the paper's model: 57). Helpers that call each other
-/// can describe expressions exponentially larger than their text (`f1(z) = sin(z) + z; f2(z) =
-/// f1(f1(z)); …`); past this the model is refused at the call that crossed it.
-pub const MAX_LOWERED_NODES: usize = 200_000;
+/// Chains of at most this many operators are built pairwise, left to right (the bundled
+/// models' arenas, hence their snapshots, were built so); longer ones by one constructor call.
+const SHORT_CHAIN: usize = 16;
+
+/// [`Arena::size`] (nodes and their operands) a model may lower to (the paper's model: 57
+/// nodes). Helpers that call each other can describe expressions exponentially larger than
+/// their text (`f1(z) = sin(z) + z; f2(z) = f1(f1(z)); …`); past this the model is refused at
+/// the call that crossed it.
+pub const MAX_LOWERED_SIZE: usize = 1_000_000;
 
 impl<'a> Scope<'a> {
     fn new(file: &'a str) -> Scope<'a> {
@@ -837,6 +844,14 @@ impl<'a> Scope<'a> {
 
     fn lower(&self, ar: &mut Arena, e: &Expr, locals: &IndexMap<String, Id>, depth: usize) -> Result<Id, ModelError> {
         let id = self.lower_inner(ar, e, locals, depth)?;
+        if ar.size() > MAX_LOWERED_SIZE {
+            return Err(self.err(
+                e.span(),
+                format!(
+                    "the model expands beyond {MAX_LOWERED_SIZE} expression nodes and operands here (helpers using helpers?)"
+                ),
+            ));
+        }
         // Constant folding that overflowed is reported at the innermost expression that did it.
         match ar.take_error() {
             Some(err) => Err(self.err(e.span(), err.to_string())),
@@ -915,25 +930,66 @@ impl<'a> Scope<'a> {
             },
             Expr::Binary(b) => {
                 let op_span = b.op.span();
-                let f: fn(&mut Arena, Id, Id) -> Id = match b.op {
-                    BinOp::Add(_) => |ar, x, y| ar.add(&[x, y]),
-                    BinOp::Sub(_) => |ar, x, y| ar.sub(x, y),
-                    BinOp::Mul(_) => |ar, x, y| ar.mul(&[x, y]),
-                    BinOp::Div(_) => |ar, x, y| ar.div(x, y),
+                match b.op {
+                    BinOp::Add(_) | BinOp::Sub(_) | BinOp::Mul(_) | BinOp::Div(_) => {}
                     BinOp::BitXor(_) => {
                         return Err(self.err(op_span, "`^` is XOR in Rust, not a power: write powi(x, n)"));
                     }
                     _ => return Err(self.err(op_span, "operator not allowed: only + - * / and unary -")),
                 };
-                let x = self.lower(ar, &b.left, locals, depth)?;
-                let y = self.lower(ar, &b.right, locals, depth)?;
-                if matches!(b.op, BinOp::Div(_)) && ar.is_zero(y) {
-                    return Err(self.err(op_span, "division by the constant zero"));
+                let additive = |op: &BinOp| matches!(op, BinOp::Add(_) | BinOp::Sub(_));
+                let multiplicative = |op: &BinOp| matches!(op, BinOp::Mul(_) | BinOp::Div(_));
+                let same = |op: &BinOp| if additive(&b.op) { additive(op) } else { multiplicative(op) };
+                // A chain `a + b − c + …` (or `a · b / c · …`) is a left-deep tree: walked
+                // along its spine, not recursively, and built by one constructor call when it is
+                // long (pairwise, a sum of n distinct terms would build n sums of 1…n terms).
+                let mut spine: Vec<&syn::ExprBinary> = Vec::new();
+                let mut leftmost: &Expr = e;
+                while let Expr::Binary(bb) = leftmost {
+                    if !same(&bb.op) {
+                        break;
+                    }
+                    spine.push(bb);
+                    leftmost = &bb.left;
                 }
-                if matches!(b.op, BinOp::Div(_)) && ar.as_const(y).is_none() {
-                    self.guard(Guard::NonZero(y));
+                let divisor = |ar: &mut Arena, bb: &syn::ExprBinary, y: Id| -> Result<(), ModelError> {
+                    if matches!(bb.op, BinOp::Div(_)) {
+                        if ar.is_zero(y) {
+                            return Err(self.err(bb.op.span(), "division by the constant zero"));
+                        }
+                        if ar.as_const(y).is_none() {
+                            self.guard(Guard::NonZero(y));
+                        }
+                    }
+                    Ok(())
+                };
+                if spine.len() <= SHORT_CHAIN {
+                    // Pairwise, as the law's snapshots were built.
+                    let mut acc = self.lower(ar, leftmost, locals, depth)?;
+                    for bb in spine.iter().rev() {
+                        let y = self.lower(ar, &bb.right, locals, depth)?;
+                        divisor(ar, bb, y)?;
+                        let f: fn(&mut Arena, Id, Id) -> Id = match bb.op {
+                            BinOp::Add(_) => |ar, x, y| ar.add(&[x, y]),
+                            BinOp::Sub(_) => |ar, x, y| ar.sub(x, y),
+                            BinOp::Mul(_) => |ar, x, y| ar.mul(&[x, y]),
+                            _ => |ar, x, y| ar.div(x, y),
+                        };
+                        acc = f(ar, acc, y);
+                    }
+                    return Ok(acc);
                 }
-                Ok(f(ar, x, y))
+                let mut parts = vec![self.lower(ar, leftmost, locals, depth)?];
+                for bb in spine.iter().rev() {
+                    let y = self.lower(ar, &bb.right, locals, depth)?;
+                    divisor(ar, bb, y)?;
+                    parts.push(match bb.op {
+                        BinOp::Sub(_) => ar.neg(y),
+                        BinOp::Div(_) => ar.pow(y, -1),
+                        _ => y,
+                    });
+                }
+                Ok(if additive(&b.op) { ar.add(&parts) } else { ar.mul(&parts) })
             }
             Expr::Call(c) => {
                 let Expr::Path(p) = &*c.func else {
@@ -962,15 +1018,6 @@ impl<'a> Scope<'a> {
                         return Ok(v);
                     }
                     let v = self.lower(ar, body, &inner, depth + 1)?;
-                    if ar.len() > MAX_LOWERED_NODES {
-                        return Err(self.err(
-                            fid.span(),
-                            format!(
-                                "`{}`: the model expands to more than {MAX_LOWERED_NODES} expression nodes (helpers calling helpers?)",
-                                key.0
-                            ),
-                        ));
-                    }
                     self.calls.borrow_mut().insert(key, v);
                     return Ok(v);
                 }

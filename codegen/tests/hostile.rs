@@ -35,3 +35,168 @@ fn names_of_generated_items_and_keywords_are_refused() {
         assert!(e.starts_with("m.model:3:11:") && e.contains("reserved"), "{name}: {e}");
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Domain conditions survive simplification: the emitted `domain_ok` and the interpreter's
+// (`Derived::domain`, what `codegen eval` checks) are false exactly where the model, as written,
+// is undefined, even when the simplifier removed the sqrt, ln or divisor.
+
+fn model_with(form: &str, helpers: &str) -> String {
+    format!("{HEAD}{helpers}dot q = w + m * ({form});\ndot w = -k * q + m * u;\n")
+}
+
+fn symbols(d: &codegen::Derived, q: f64) -> Vec<f64> {
+    let vals = [("q", q), ("w", 0.3), ("k", 1.5), ("m", 2.0), ("rho1", 3.0), ("rho2", 4.0), ("r0", 0.1), ("r1", 0.2), ("r2", 0.3), ("u", 0.0)];
+    d.arena.symbols().iter().map(|s| vals.iter().find(|v| v.0 == s).map(|v| v.1).unwrap()).collect()
+}
+
+/// (interpreter, emitted program) domain flags, and u from each.
+fn domain_both(d: &codegen::Derived, q: f64) -> (bool, bool, f64, f64) {
+    let syms = symbols(d, q);
+    let interp = d.domain.iter().all(|g| g.holds(d.arena.eval(g.arg(), &syms)));
+    let mut p = d.law_program.clone();
+    let dom = p.domain.expect("a domain flag");
+    p.outputs.push(("domain".into(), dom));
+    let run = p.run(&syms);
+    let u_prog = run.iter().find(|o| o.0 == "u").unwrap().1;
+    (interp, run.last().unwrap().1 != 0.0, d.arena.eval(d.law.u, &syms), u_prog)
+}
+
+#[test]
+fn a_simplification_never_drops_a_domain_condition() {
+    // (form, helpers, a point outside its domain, a point inside)
+    let cases = [
+        ("powi(sqrt(q), 2)", "", -1.0, 2.0),
+        ("sqrt(q) * sqrt(q)", "", -1.0, 2.0),
+        ("sqrt(q) / sqrt(q) + q", "", -1.0, 2.0),
+        ("powi(sqrt(q - 1.0), 4)", "", 0.5, 2.0),
+        ("q / q", "", 0.0, 2.0),
+        ("powi(q, -1) * q + q", "", 0.0, 2.0),
+        ("q * w / (q * w) + q", "", 0.0, 2.0),
+        ("ln(q) - ln(q) + q", "", -1.0, 2.0),
+        ("ln(q) - ln(q) + q", "", 0.0, 2.0),
+        ("sq(q)", "fn sq(z) = powi(sqrt(z), 2);\n", -1.0, 2.0),
+        ("g", "let g = sqrt(q) * sqrt(q);\n", -1.0, 2.0),
+    ];
+    for (form, helpers, outside, inside) in cases {
+        let src = model_with(form, helpers);
+        let d = codegen::Derived::from_source("m.model", &src).unwrap_or_else(|e| panic!("{form}: {e}"));
+        let (i, e, ui, ue) = domain_both(&d, outside);
+        assert!(!i && !e, "{form} at q = {outside}: interpreter domain {i}, emitted domain_ok {e}");
+        let (i, e, ui2, ue2) = domain_both(&d, inside);
+        assert!(i && e, "{form} at q = {inside}: interpreter domain {i}, emitted domain_ok {e}");
+        assert!(ui2.is_finite() && (ui2 - ue2).abs() <= 1e-12 * ui2.abs().max(1.0), "{form}: u {ui2} vs {ue2}");
+        let _ = (ui, ue);
+    }
+    // Forms defined everywhere keep `domain_ok` true: ln(exp(q)) (exp > 0), sqrt(q·q + 1).
+    for form in ["ln(exp(q))", "sqrt(q * q + 1.0)"] {
+        let d = codegen::Derived::from_source("m.model", &model_with(form, "")).unwrap();
+        for q in [-3.0, 0.0, 2.0] {
+            let (i, e, _, _) = domain_both(&d, q);
+            assert!(i && e, "{form} at q = {q}");
+        }
+    }
+}
+
+#[test]
+fn the_bundled_laws_check_no_extra_condition() {
+    // Every sqrt and ln of the bundled models is still computed by their laws: domain_ok is
+    // exactly the law's own checks (the op counts and snapshots did not change).
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../controller/models");
+    for name in ["ehs", "dc_motor", "second_order", "third_order"] {
+        let src = std::fs::read_to_string(root.join(format!("{name}.model"))).unwrap();
+        let d = codegen::Derived::from_source("m.model", &src).unwrap();
+        assert!(d.law_program.outputs.iter().all(|o| !o.0.starts_with("guard")), "{name}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Deep, long and exponentially expanding input: a clear error at file:line:col, or a result, in
+// bounded time, on the 2 MiB stack of a test thread.
+
+fn eq1(rhs: &str, helpers: &str) -> String {
+    format!("{HEAD}{helpers}dot q = w + {rhs};\ndot w = -k * q + m * u;\n")
+}
+
+fn accepts(src: &str) {
+    codegen::Derived::from_source("m.model", src).unwrap_or_else(|e| panic!("{e}"));
+}
+
+#[test]
+fn nesting_up_to_the_limit_derives_and_beyond_it_is_an_error_at_the_token() {
+    let n = codegen::model::MAX_NESTING - 4;
+    accepts(&eq1(&format!("{}q{}", "(".repeat(n), ")".repeat(n)), ""));
+    accepts(&eq1(&format!("{}q", "- ".repeat(n)), ""));
+    accepts(&eq1(&format!("{}q{}", "sin(".repeat(n), ")".repeat(n)), ""));
+    for n in [codegen::model::MAX_NESTING + 1, 3000, 100_000] {
+        for (open, close) in [("(", ")"), ("- ", ""), ("sin(", ")")] {
+            let e = err(&eq1(&format!("{}q{}", open.repeat(n), close.repeat(n)), ""));
+            assert!(e.starts_with("m.model:6:") && e.contains("nests deeper than 64"), "{open} × {n}: {e}");
+        }
+    }
+}
+
+#[test]
+fn long_sums_derive_up_to_the_chain_limit_and_beyond_it_are_an_error() {
+    let n = codegen::model::MAX_CHAIN;
+    // n operators (+ and the `-` of negative exponents), 600 distinct terms (distinct terms make
+    // the derivation, not the parser, the cost).
+    let terms: Vec<String> = (0..n - 600).map(|k| format!("powi(q, {})", k % 600 + 2)).collect();
+    accepts(&eq1(&terms.join(" + "), ""));
+    let sum: Vec<&str> = vec!["q"; 100_000];
+    let e = err(&eq1(&sum.join(" + "), ""));
+    assert!(e.starts_with("m.model:6:") && e.contains("more than 4096 operators"), "{e}");
+    // The long sum written with `let` helpers: 50 lets of 2000 terms, 100,000 terms in all.
+    let mut helpers = String::new();
+    for j in 0..50 {
+        let prev = if j == 0 { "q".to_string() } else { format!("s{}", j - 1) };
+        let terms: Vec<String> = (0..2000).map(|k| format!("{}.5 * q", k % 7)).collect();
+        helpers.push_str(&format!("let s{j} = {prev} + {};\n", terms.join(" + ")));
+    }
+    accepts(&eq1("s49", &helpers));
+}
+
+#[test]
+fn long_let_chains_derive_and_deep_ones_are_an_error_at_the_equation() {
+    let mut helpers = String::from("let l0 = q;\n");
+    for i in 1..20_000 {
+        helpers.push_str(&format!("let l{i} = l{} + 1.0;\n", i - 1));
+    }
+    let t = std::time::Instant::now();
+    accepts(&eq1("l19999", &helpers));
+    assert!(t.elapsed().as_secs() < 30, "{:?}", t.elapsed());
+    // sin(sin(…)) through helpers: the tree is as deep as the chain.
+    let chain = |n: usize| {
+        let mut h = String::from("let g0 = sin(q);\n");
+        for i in 1..n {
+            h.push_str(&format!("let g{i} = sin(g{});\n", i - 1));
+        }
+        eq1(&format!("g{}", n - 1), &h)
+    };
+    accepts(&chain(codegen::model::MAX_EXPR_DEPTH - 8));
+    let src = chain(5000);
+    let e = err(&src);
+    assert!(e.starts_with(&format!("m.model:{}:5:", src.lines().count() - 1)) && e.contains("nests"), "{e}");
+}
+
+#[test]
+fn helpers_calling_helpers_twice_expand_linearly_or_stop_at_the_size_limit() {
+    // f_k(z) = f_{k-1}(f_{k-1}(z)): 2^19 applications of f1 in 20 lines.
+    let chain = |f1: &str, call: &str| {
+        let mut h = format!("fn f1(z) = {f1};\n");
+        for i in 2..=20 {
+            h.push_str(&format!("fn f{i}(z) = {};\n", call.replace('F', &format!("f{}", i - 1))));
+        }
+        eq1("f20(q)", &h)
+    };
+    let t = std::time::Instant::now();
+    // Twice on the same argument: one expansion per helper, sin(q)^(2^19).
+    accepts(&chain("sin(z)", "F(z) * F(z)"));
+    // The reproducer: 2^(2^19)·q overflows, an error.
+    let e = err(&chain("z + z", "F(F(z))"));
+    assert!(e.starts_with("m.model:") && e.contains("not a finite number"), "{e}");
+    // Genuinely exponential (2^19 distinct nested sines): refused at the size limit.
+    let e = err(&chain("sin(z) + z", "F(F(z))"));
+    assert!(e.starts_with("m.model:") && e.contains("expands beyond"), "{e}");
+    assert!(t.elapsed().as_secs() < 10, "{:?}", t.elapsed());
+}
