@@ -568,10 +568,11 @@ impl Model {
             }
         }
         // Equations in state order.
+        // Moved, not cloned: syn clones (and drops) an expression recursively.
         let mut ordered = Vec::new();
         for s in &states {
-            if let Some(e) = equations.iter().find(|e| e.state.name == s.name) {
-                ordered.push(e.clone());
+            if let Some(k) = equations.iter().position(|e| e.state.name == s.name) {
+                ordered.push(equations.swap_remove(k));
             }
         }
         let mut model =
@@ -607,7 +608,8 @@ impl Model {
         }
         self.states = chain.iter().map(|&i| self.states[i].clone()).collect();
         self.gains = chain.iter().map(|&i| self.gains[i].clone()).collect();
-        self.equations = chain.iter().map(|&i| self.equations[i].clone()).collect();
+        let mut eqs: Vec<Option<Equation>> = std::mem::take(&mut self.equations).into_iter().map(Some).collect();
+        self.equations = chain.iter().filter_map(|&i| eqs[i].take()).collect();
     }
 
     /// Estimated, known and `let` names in the order they first appear in the equations (chain
