@@ -3,7 +3,44 @@
 //! the paper model's 184), the outputs written in shortest round-trip form. A module of the binary, not of the library (whose files others own); the
 //! root package's bench includes this file by path to time it.
 
-use codegen::{Derived, Id};
+use codegen::{Derived, Guard, Id};
+
+/// |D| at or below `D_MIN_RATIO·|∂f_n/∂u|` is singular: the value of `controller::law::D_MIN_RATIO`
+/// (codegen cannot depend on the controller, which it generates; `tests/eval_csv.rs` in the root
+/// package checks the two agree).
+pub const D_MIN_RATIO: f64 = 1e-3;
+
+/// A row's status, the checked API's (`controller::law::LawStatus`) in the same order of
+/// precedence: the first that applies.
+pub const STATUSES: [&str; 5] = ["ok", "non-finite-input", "sqrt-domain", "singular-D", "non-finite-output"];
+
+/// What the rows were: counts by [`STATUSES`] index and the first row (1-based) that is not ok.
+#[derive(Debug, Default)]
+pub struct Summary {
+    pub rows: usize,
+    pub counts: [usize; 5],
+    pub first_bad: Option<usize>,
+}
+
+impl Summary {
+    /// Rows that are not `ok`.
+    pub fn failed(&self) -> usize {
+        self.rows - self.counts[0]
+    }
+
+    /// `3 of 10 rows not ok (sqrt-domain 2, non-finite-output 1), first at row 4`
+    pub fn describe(&self) -> String {
+        let parts: Vec<String> =
+            (1..5).filter(|&k| self.counts[k] > 0).map(|k| format!("{} {}", STATUSES[k], self.counts[k])).collect();
+        format!(
+            "{} of {} rows not ok ({}), first at row {}",
+            self.failed(),
+            self.rows,
+            parts.join(", "),
+            self.first_bad.unwrap_or(0)
+        )
+    }
+}
 use std::io::{Read, Write};
 
 /// Why an evaluation stopped.
@@ -34,23 +71,28 @@ impl<'d, R: Read> EvalCsv<'d, R> {
         Ok(EvalCsv { d, rd, slots, outputs: codegen::law_outputs(&d.law) })
     }
 
-    /// Writes the header (`alpha1.., e1.., d, u`) and one row per input row (parsed on a second
-    /// thread); returns the rows.
-    pub fn run(self, output: impl Write) -> Result<usize, EvalError>
+    /// Writes the header (`alpha1.., e1.., d, u, status`) and one row per input row (parsed on
+    /// a second thread), the status the checked API would give it (see [`STATUSES`]); returns
+    /// the count of each.
+    pub fn run(self, output: impl Write) -> Result<Summary, EvalError>
     where
         R: Send,
     {
         let mut out = rowcsv::RowWriter::new(output);
-        let names: Vec<&str> = self.outputs.iter().map(|o| o.0.as_str()).collect();
+        let mut names: Vec<&str> = self.outputs.iter().map(|o| o.0.as_str()).collect();
+        names.push("status");
         out.header(&names).map_err(EvalError::Write)?;
-        let roots: Vec<Id> = self.outputs.iter().map(|o| o.1).collect();
+        let mut roots: Vec<Id> = self.outputs.iter().map(|o| o.1).collect();
+        roots.push(self.d.law.d0);
+        roots.extend(self.d.domain.iter().map(|g| g.arg()));
         let order = self.d.arena.reachable(&roots);
+        let (law_d, law_d0, domain): (Id, Id, &[Guard]) = (self.d.law.d, self.d.law.d0, &self.d.domain);
+        let mut summary = Summary::default();
         let mut vals = vec![0.0; self.d.arena.symbols().len()];
         let mut nodes = vec![0.0; self.d.arena.len()];
         let mut line = vec![0.0; self.outputs.len()];
         let (d, slots, outputs) = (self.d, &self.slots, &self.outputs);
-        let rows = self
-            .rd
+        self.rd
             .each_row(|cells| {
                 for (&k, &c) in slots.iter().zip(cells) {
                     vals[k] = c;
@@ -59,13 +101,29 @@ impl<'d, R: Read> EvalCsv<'d, R> {
                 for (l, o) in line.iter_mut().zip(outputs) {
                     *l = nodes[o.1.index()];
                 }
-                out.row(&line, &[])
+                let status = if !cells.iter().all(|c| c.is_finite()) {
+                    1
+                } else if !domain.iter().all(|g| g.holds(nodes[g.arg().index()])) {
+                    2
+                } else if !(nodes[law_d.index()].abs() > D_MIN_RATIO * nodes[law_d0.index()].abs()) {
+                    3
+                } else if !line.iter().all(|v| v.is_finite()) {
+                    4
+                } else {
+                    0
+                };
+                summary.rows += 1;
+                summary.counts[status] += 1;
+                if status != 0 && summary.first_bad.is_none() {
+                    summary.first_bad = Some(summary.rows);
+                }
+                out.row(&line, &[STATUSES[status]])
             })
             .map_err(|e| match e {
                 rowcsv::Stop::Read(e) => EvalError::Read(e),
                 rowcsv::Stop::Caller(e) => EvalError::Write(e),
             })?;
         out.finish().map_err(EvalError::Write)?;
-        Ok(rows)
+        Ok(summary)
     }
 }

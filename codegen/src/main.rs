@@ -22,7 +22,10 @@ enum Cmd {
     /// Evaluate the derived law with the interpreter, one output row per input row.
     ///
     /// Input columns are named as the model's symbols (states, estimated, known, gains, r0..rn),
-    /// in any order; output columns: alpha1.., e1.., d, u.
+    /// in any order; output columns: alpha1.., e1.., d, u, status. The status is the checked
+    /// API's: ok, non-finite-input, sqrt-domain (a sqrt, ln or divisor of the model out of its
+    /// domain), singular-D, non-finite-output. Every row is written; exit 1 with a summary on
+    /// stderr when any row is not ok, 2 on an error (nothing written to --output).
     Eval {
         model: PathBuf,
         #[arg(long)]
@@ -48,7 +51,8 @@ fn stdout(text: &str) -> Result<(), String> {
     }
 }
 
-fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
+/// How a command ended without an error: `Ok(false)` is "done, but some rows are not ok" (exit 1).
+fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<bool, String> {
     let file = std::fs::File::open(input).map_err(|e| format!("{}: {e}", input.display()))?;
     let in_err = |e: &dyn std::fmt::Display| format!("{}: {e}", input.display());
     let ev = eval_csv::EvalCsv::new(d, file).map_err(|e| in_err(&e))?;
@@ -57,16 +61,23 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), St
         Some(p) => {
             let mut out = rowcsv::OutputFile::create(p, input)?;
             match ev.run(&mut out) {
-                Ok(_) => return out.commit().map_err(|e| format!("{}: {e}", p.display())),
+                Ok(s) => {
+                    out.commit().map_err(|e| format!("{}: {e}", p.display()))?;
+                    Ok(s)
+                }
                 Err(e) => Err(e),
             }
         }
         None => ev.run(std::io::stdout().lock()),
     };
     match res {
-        Ok(_) => Ok(()),
+        Ok(s) if s.failed() > 0 => {
+            eprintln!("codegen: {}: {}", input.display(), s.describe());
+            Ok(false)
+        }
+        Ok(_) => Ok(true),
         // A closed pipe (`codegen eval … | head`) is not an error.
-        Err(eval_csv::EvalError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe && output.is_none() => Ok(()),
+        Err(eval_csv::EvalError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe && output.is_none() => Ok(true),
         Err(eval_csv::EvalError::Write(e)) => Err(e.to_string()),
         Err(eval_csv::EvalError::Read(e)) => Err(in_err(&e)),
     }
@@ -75,7 +86,7 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<(), St
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.cmd {
-        Cmd::Emit { model } => load(model).and_then(|d| stdout(&d.code(&model.display().to_string()))),
+        Cmd::Emit { model } => load(model).and_then(|d| stdout(&d.code(&model.display().to_string()))).map(|()| true),
         Cmd::Stats { model } => load(model).and_then(|d| {
             let s = d.law_program.stats();
             let sweep = match d.law.sweep {
@@ -103,11 +114,13 @@ fn main() -> ExitCode {
                 line("jacobian", &d.jacobian.program),
                 line("lyapunov", &d.monitor.program)
             ))
-        }),
+        })
+        .map(|()| true),
         Cmd::Eval { model, input, output } => load(model).and_then(|d| eval(&d, input, output.as_ref())),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
         Err(e) => {
             eprintln!("codegen: {e}");
             ExitCode::from(2)

@@ -48,7 +48,9 @@ fn eval_matches_the_interpreter_and_errors_name_the_column() {
     let text = String::from_utf8(out.stdout).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let vals: Vec<f64> = lines.next().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let cells: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!((header.last(), cells.last()), (Some(&"status"), Some(&"ok")));
+    let vals: Vec<f64> = cells[..cells.len() - 1].iter().map(|v| v.parse().unwrap()).collect();
     let u = vals[header.iter().position(|h| *h == "u").unwrap()];
     // Second-order closed form: e1 = q − r0, α1 = r1 − ρ1 e1, e2 = w − α1,
     // m·u = α̇1 + k sin q + c w − e1 − ρ2 e2 (ρ2/ρ1·b1·e1 with b1 = 1), α̇1 = r2 − ρ1 (w − r1).

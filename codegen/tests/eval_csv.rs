@@ -88,7 +88,7 @@ fn old_eval(d: &Derived, input: &Path) -> Result<String, String> {
     }
     let outputs = codegen::law_outputs(&d.law);
     let names: Vec<&str> = outputs.iter().map(|o| o.0.as_str()).collect();
-    let mut out = names.join(",") + "\n";
+    let mut out = names.join(",") + ",status\n";
     let last = outputs.iter().map(|o| o.1).max().unwrap_or(codegen::Id(0));
     for (row, rec) in rd.records().enumerate() {
         let rec = rec.map_err(|e| format!("{}: row {}: {e}", input.display(), row + 1))?;
@@ -101,17 +101,38 @@ fn old_eval(d: &Derived, input: &Path) -> Result<String, String> {
                 })?;
             }
         }
-        let v = d.arena.eval_all(last, &vals);
+        let v = d.arena.eval_all(last.max(d.law.d0), &vals);
         let line: Vec<String> = outputs.iter().map(|o| format!("{:.16e}", v[o.1.index()])).collect();
-        out += &(line.join(",") + "\n");
+        // The status from the row itself (the paper's g = sqrt(Ps − x3·tanh(a·x4/2))), in the
+        // checked API's order.
+        let x = |n: &str| vals[d.arena.symbol_index(n).unwrap()];
+        let g2 = x("Ps") - x("x3") * (x("a") * x("x4") / 2.0).tanh();
+        let status = if !(0..symbols.len()).filter(|&k| symbols[k] != input_sym).all(|k| vals[k].is_finite()) {
+            "non-finite-input"
+        } else if !(g2 >= 0.0) {
+            "sqrt-domain"
+        } else if !(v[d.law.d.index()].abs() > 1e-3 * v[d.law.d0.index()].abs()) {
+            "singular-D"
+        } else if !outputs.iter().all(|o| v[o.1.index()].is_finite()) {
+            "non-finite-output"
+        } else {
+            "ok"
+        };
+        out += &(line.join(",") + "," + status + "\n");
     }
     Ok(out)
 }
 
 fn new_eval(input: &Path) -> Result<String, String> {
     let o = eval(input, None);
-    if o.status.success() {
-        Ok(String::from_utf8(o.stdout).unwrap())
+    let text = String::from_utf8(o.stdout).unwrap();
+    // Exit 1 exactly when a row is not ok, with the count on stderr.
+    let bad = text.lines().skip(1).filter(|l| !l.ends_with(",ok")).count();
+    if o.status.success() || o.status.code() == Some(1) {
+        assert_eq!(o.status.code(), Some(if bad > 0 { 1 } else { 0 }), "{bad} rows not ok");
+        let err = String::from_utf8(o.stderr).unwrap();
+        assert_eq!(bad > 0, err.contains(&format!("{bad} of {} rows not ok", text.lines().count() - 1)), "{err}");
+        Ok(text)
     } else {
         assert_eq!(o.status.code(), Some(2));
         let err = String::from_utf8(o.stderr).unwrap();
@@ -150,7 +171,8 @@ fn assert_same_values(old: &str, new: &str) {
     for (r, (o, n)) in old.iter().zip(&new).enumerate().skip(1) {
         let (o, n): (Vec<&str>, Vec<&str>) = (o.split(',').collect(), n.split(',').collect());
         assert_eq!(o.len(), n.len(), "row {r}");
-        for (c, (a, b)) in o.iter().zip(&n).enumerate() {
+        assert_eq!(o.last(), n.last(), "row {r}: status");
+        for (c, (a, b)) in o.iter().zip(&n).enumerate().take(o.len() - 1) {
             let (a, b): (f64, f64) = (a.parse().unwrap(), b.parse().unwrap());
             assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "row {r} col {c}: {a:e} vs {b:e}");
         }
@@ -188,7 +210,8 @@ fn output_values_are_bit_identical_to_the_17_digit_format() {
     assert!(new.len() < old.len());
     // The same through --output.
     let out = d.join("out.csv");
-    assert!(eval(&input, Some(&out)).status.success());
+    // Rows out of the domain: exit 1, the file still written whole.
+    assert_eq!(eval(&input, Some(&out)).status.code(), Some(1));
     assert_eq!(std::fs::read_to_string(&out).unwrap(), new);
     let _ = std::fs::remove_dir_all(&d);
 }
