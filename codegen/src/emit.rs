@@ -17,15 +17,18 @@ struct Names {
 
 impl Names {
     fn new(symbols: &[String]) -> Names {
+        // The first prefix p such that no model symbol is p followed by digits; past the four
+        // usual ones, t_, t__, t___, … (a model has finitely many names, so one is free).
+        let taken = |p: &str| {
+            symbols.iter().any(|s| s.strip_prefix(p).is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit())))
+        };
         let prefix = ["t", "tmp", "v_", "w_"]
             .into_iter()
-            .find(|p| {
-                !symbols
-                    .iter()
-                    .any(|s| s.strip_prefix(p).is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit())))
-            })
-            .unwrap_or("t__");
-        Names { symbols: symbols.to_vec(), temp_prefix: prefix.to_string() }
+            .map(str::to_string)
+            .chain((1..).map(|k| format!("t{}", "_".repeat(k))))
+            .find(|p| !taken(p))
+            .unwrap_or_default();
+        Names { symbols: symbols.to_vec(), temp_prefix: prefix }
     }
 
     fn temp(&self, prog: &Program, k: u32) -> Ident {

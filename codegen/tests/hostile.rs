@@ -200,3 +200,21 @@ fn helpers_calling_helpers_twice_expand_linearly_or_stop_at_the_size_limit() {
     assert!(e.starts_with("m.model:") && e.contains("expands beyond"), "{e}");
     assert!(t.elapsed().as_secs() < 10, "{:?}", t.elapsed());
 }
+
+#[test]
+fn no_emitted_binding_shadows_a_model_name() {
+    // Names like every temporary prefix the emitter may fall back to, and like its outputs.
+    let known = "t1, tmp1, v_1, w_1, t_1, t__1, t___1, d, e1, alpha1, d0, domain_ok, f1, phi_q_k";
+    let src = format!(
+        "states q, w;\ninput u;\nestimated k;\nknown {known};\ngains rho1, rho2;\n\
+         dot q = w * (t1 + tmp1 + v_1 + w_1 + t_1 + t__1 + t___1 + d + e1 + alpha1 + d0 + domain_ok + f1 + phi_q_k);\n\
+         dot w = -k * q * sin(q) + u;\n"
+    );
+    let code = codegen::generate_source("m.model", &src).unwrap_or_else(|e| panic!("{e}"));
+    let names: Vec<&str> = known.split(", ").chain(["q", "w", "k", "rho1", "rho2", "r0", "r1", "r2"]).collect();
+    for line in code.lines() {
+        let Some(rest) = line.trim_start().strip_prefix("let ") else { continue };
+        let Some((name, _)) = rest.split_once(" =") else { continue };
+        assert!(!names.contains(&name), "`{}` rebinds the model's `{name}`", line.trim());
+    }
+}

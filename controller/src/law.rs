@@ -15,7 +15,8 @@ pub enum LawStatus {
     /// An input (state, estimate, constant, gain or reference) is NaN or infinite.
     NonFiniteInput,
     /// A sqrt argument is negative or a ln argument not positive (for the paper:
-    /// Ps − x3·sigm(x4) < 0, g is not real).
+    /// Ps − x3·sigm(x4) < 0, g is not real), or a divisor of the model that simplification
+    /// cancelled (`q / q`) is zero: the model, as written, is undefined there.
     SqrtDomain,
     /// |D| ≤ D_MIN_RATIO·|∂f_n/∂u|: the affine equation for u has (almost) no solution.
     SingularD,

@@ -63,6 +63,12 @@ pub mod models {
     pub mod coupled {
         include!(concat!(env!("OUT_DIR"), "/coupled.rs"));
     }
+    /// Test fixture: sqrt, ln and a division that simplification removes, whose domain the
+    /// law still checks (`tests/fixtures/domain_guards.model`).
+    #[doc(hidden)]
+    pub mod domain_guards {
+        include!(concat!(env!("OUT_DIR"), "/domain_guards.rs"));
+    }
 }
 
 pub use law::{Evaluation, LawStatus, evaluate, plant_rhs};
