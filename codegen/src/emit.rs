@@ -20,7 +20,9 @@ impl Names {
         // The first prefix p such that no model symbol is p followed by digits; past the four
         // usual ones, t_, t__, t___, … (a model has finitely many names, so one is free).
         let taken = |p: &str| {
-            symbols.iter().any(|s| s.strip_prefix(p).is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit())))
+            symbols
+                .iter()
+                .any(|s| s.strip_prefix(p).is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit())))
         };
         let prefix = ["t", "tmp", "v_", "w_"]
             .into_iter()

@@ -105,7 +105,9 @@ impl<'d, R: Read> EvalCsv<'d, R> {
                     1
                 } else if !domain.iter().all(|g| g.holds(nodes[g.arg().index()])) {
                     2
-                } else if !(nodes[law_d.index()].abs() > D_MIN_RATIO * nodes[law_d0.index()].abs()) {
+                } else if nodes[law_d.index()].abs().partial_cmp(&(D_MIN_RATIO * nodes[law_d0.index()].abs()))
+                    != Some(std::cmp::Ordering::Greater)
+                {
                     3
                 } else if !line.iter().all(|v| v.is_finite()) {
                     4

@@ -182,10 +182,10 @@ fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
         if let Some(g) = Guard::of_node(ar, id) {
             covered.insert(g);
         }
-        if let expr::Node::Pow(z, k) = ar.node(id) {
-            if *k < 0 {
-                covered.insert(Guard::NonZero(*z));
-            }
+        if let expr::Node::Pow(z, k) = ar.node(id)
+            && *k < 0
+        {
+            covered.insert(Guard::NonZero(*z));
         }
     }
     law.lowered.guards.iter().copied().filter(|g| !covered.contains(g)).collect()

@@ -77,7 +77,9 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<bool, 
         }
         Ok(_) => Ok(true),
         // A closed pipe (`codegen eval … | head`) is not an error.
-        Err(eval_csv::EvalError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe && output.is_none() => Ok(true),
+        Err(eval_csv::EvalError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe && output.is_none() => {
+            Ok(true)
+        }
         Err(eval_csv::EvalError::Write(e)) => Err(e.to_string()),
         Err(eval_csv::EvalError::Read(e)) => Err(in_err(&e)),
     }

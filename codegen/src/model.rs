@@ -320,11 +320,14 @@ fn prescan(tokens: TokenStream) -> Result<(), (Span, String)> {
         chain: usize,
         after_operand: bool,
     }
-    let level = |tokens: TokenStream, base: usize| Level { iter: tokens.into_iter(), base, chain: 0, after_operand: false };
+    let level =
+        |tokens: TokenStream, base: usize| Level { iter: tokens.into_iter(), base, chain: 0, after_operand: false };
     let mut stack = vec![level(tokens, 0)];
     let mut depth = 0usize;
     let deep = |what: &str| {
-        format!("{what} nests deeper than {MAX_NESTING} levels (parentheses, calls, prefix `-`): write it with `let` helpers")
+        format!(
+            "{what} nests deeper than {MAX_NESTING} levels (parentheses, calls, prefix `-`): write it with `let` helpers"
+        )
     };
     while let Some(top) = stack.last_mut() {
         let Some(tt) = top.iter.next() else {
@@ -668,16 +671,13 @@ impl Model {
                     // The body after the arguments. A body adds the same names whatever its
                     // arguments: walked once (helpers that call each other twice would
                     // otherwise be walked exponentially often).
-                    if let Expr::Path(p) = &*c.func {
-                        if let Some(id) = p.path.get_ident() {
-                            let name = id.to_string();
-                            if let Some(h) = helpers.get(name.as_str()) {
-                                if seen.insert(format!("{name}#fn"), ()).is_none() {
-                                    let ps: Vec<String> = h.params.iter().flatten().map(|d| d.name.clone()).collect();
-                                    tasks.push(Task::Walk(&h.body, std::rc::Rc::new(ps)));
-                                }
-                            }
-                        }
+                    if let Expr::Path(p) = &*c.func
+                        && let Some(id) = p.path.get_ident()
+                        && let Some(h) = helpers.get(id.to_string().as_str())
+                        && seen.insert(format!("{id}#fn"), ()).is_none()
+                    {
+                        let ps: Vec<String> = h.params.iter().flatten().map(|d| d.name.clone()).collect();
+                        tasks.push(Task::Walk(&h.body, std::rc::Rc::new(ps)));
                     }
                     for a in c.args.iter().rev() {
                         tasks.push(Task::Walk(a, locals.clone()));

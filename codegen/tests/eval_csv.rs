@@ -109,9 +109,11 @@ fn old_eval(d: &Derived, input: &Path) -> Result<String, String> {
         let g2 = x("Ps") - x("x3") * (x("a") * x("x4") / 2.0).tanh();
         let status = if !(0..symbols.len()).filter(|&k| symbols[k] != input_sym).all(|k| vals[k].is_finite()) {
             "non-finite-input"
-        } else if !(g2 >= 0.0) {
+        } else if g2.is_nan() || g2 < 0.0 {
             "sqrt-domain"
-        } else if !(v[d.law.d.index()].abs() > 1e-3 * v[d.law.d0.index()].abs()) {
+        } else if v[d.law.d.index()].abs().partial_cmp(&(1e-3 * v[d.law.d0.index()].abs()))
+            != Some(std::cmp::Ordering::Greater)
+        {
             "singular-D"
         } else if !outputs.iter().all(|o| v[o.1.index()].is_finite()) {
             "non-finite-output"

@@ -46,7 +46,18 @@ fn model_with(form: &str, helpers: &str) -> String {
 }
 
 fn symbols(d: &codegen::Derived, q: f64) -> Vec<f64> {
-    let vals = [("q", q), ("w", 0.3), ("k", 1.5), ("m", 2.0), ("rho1", 3.0), ("rho2", 4.0), ("r0", 0.1), ("r1", 0.2), ("r2", 0.3), ("u", 0.0)];
+    let vals = [
+        ("q", q),
+        ("w", 0.3),
+        ("k", 1.5),
+        ("m", 2.0),
+        ("rho1", 3.0),
+        ("rho2", 4.0),
+        ("r0", 0.1),
+        ("r1", 0.2),
+        ("r2", 0.3),
+        ("u", 0.0),
+    ];
     d.arena.symbols().iter().map(|s| vals.iter().find(|v| v.0 == s).map(|v| v.1).unwrap()).collect()
 }
 
