@@ -108,6 +108,15 @@ fn inseparable(ar: &Arena, bad: Id, x: &str) -> String {
 
 /// Derives the backstepping law of a model, its time derivatives formed as `sweep` says.
 pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelError> {
+    derive_bounded(model, ar, sweep, usize::MAX).map(|law| law.expect("no bound"))
+}
+
+/// As [`derive`], giving up (`Ok(None)`) as soon as the virtual controls α_1..α_i derived so far
+/// are computed from more than `max_nodes` distinct operations ([`operation_nodes`]). They are
+/// outputs of the law, so the count only grows with i; it is checked after each step and on the
+/// whole law: a sweep that is clearly worse than one already scheduled stops before its costly
+/// last steps, or at least before it is scheduled.
+pub fn derive_bounded(model: &Model, ar: &mut Arena, sweep: Sweep, max_nodes: usize) -> Result<Option<Law>, ModelError> {
     let low = model.lower(ar)?;
     let n = low.states.len();
     let err = |loc: Loc, message: String| ModelError { file: model.file.clone(), loc, message };
@@ -192,6 +201,9 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
         let num = ar.add(&num);
         let a = ar.div(num, b[i]);
         alpha.push(a);
+        if max_nodes < usize::MAX && operation_nodes(ar, &alpha) > max_nodes {
+            return Ok(None);
+        }
         e.push(ar.sub(low.states[i + 1], a));
         alpha_dot_prev = time_derivative(ar, &low, a, sweep);
     }
@@ -221,5 +233,16 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
     if let Some(x) = ar.take_error() {
         return Err(err(low.eq_locs[last], format!("deriving the law: {x}")));
     }
-    Ok(Law { lowered: low, alpha, e, b, u, d, d0, sweep })
+    // The whole law, before it is scheduled.
+    if max_nodes < usize::MAX && operation_nodes(ar, &[alpha.as_slice(), &[u, d, d0]].concat()) > max_nodes {
+        return Ok(None);
+    }
+    Ok(Some(Law { lowered: low, alpha, e, b, u, d, d0, sweep }))
+}
+
+/// The number of distinct operation nodes (sums, products, powers, calls) that `roots` are
+/// computed from. The scheduled program of such expressions has about as many operations
+/// (0.9–2.1 per node on every bundled model and the issue-11 chains): sharing merges few.
+pub fn operation_nodes(ar: &Arena, roots: &[Id]) -> usize {
+    ar.reachable(roots).iter().filter(|&&id| !matches!(ar.node(id), Node::Const(_) | Node::Sym(_))).count()
 }

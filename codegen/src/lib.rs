@@ -95,15 +95,21 @@ impl Derived {
     pub fn from_source_sweeps(label: &str, src: &str, sweeps: &[backstep::Sweep]) -> Result<Derived, ModelError> {
         let model = Model::parse(label, src)?;
         let opts = schedule::Options::default();
-        let mut best: Option<(Arena, Law, Program)> = None;
-        for &sweep in sweeps {
+        // Forward first: it has the fewest operations by construction, and its cost then bounds
+        // the others' derivations (see `derive_bounded`). Ties keep the earlier in `sweeps`.
+        let mut order: Vec<usize> = (0..sweeps.len()).collect();
+        order.sort_by_key(|&k| sweeps[k] != backstep::Sweep::Forward);
+        let mut best: Option<(usize, Arena, Law, Program)> = None;
+        for k in order {
             let mut arena = Arena::new();
-            let law = backstep::derive(&model, &mut arena, sweep)?;
+            let max_nodes = best.as_ref().map_or(usize::MAX, |b| prune_nodes(&b.3));
+            let Some(law) = backstep::derive_bounded(&model, &mut arena, sweeps[k], max_nodes)? else { continue };
             let program = schedule::schedule_opts(&mut arena, &program_outputs(&law), &varying_of(&law), opts);
-            if best.as_ref().is_none_or(|b| cost_key(&program) < cost_key(&b.2)) {
-                best = Some((arena, law, program));
+            if best.as_ref().is_none_or(|b| (cost_key(&program), k) < (cost_key(&b.3), b.0)) {
+                best = Some((k, arena, law, program));
             }
         }
+        let best = best.map(|(_, a, l, p)| (a, l, p));
         let Some((mut arena, law, law_program)) = best else {
             return Err(ModelError {
                 file: label.to_string(),
@@ -166,6 +172,15 @@ pub fn type_name_of(label: &str) -> String {
     let stem = Path::new(label).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
     let name = emit::camel_case(&stem);
     if emit::GENERATED_TYPES.contains(&name.as_str()) { name + "Model" } else { name }
+}
+
+/// A derivation whose virtual controls alone take more operation nodes than this cannot beat
+/// `best`: to win it would need at most 2·cost(best) operations (cost ≥ ops / 2), and its
+/// programs have at least 0.9 operations per node (see [`backstep::operation_nodes`]); the
+/// bound, 4·cost, leaves a factor of two beyond that. On the issue-11 chains of order ≥ 9 it
+/// skips the late-by-partials sweep before its last, costliest steps.
+fn prune_nodes(best: &Program) -> usize {
+    4 * best.stats().cost() as usize
 }
 
 /// Programs compare by estimated cycles, then by operations.
