@@ -17,7 +17,8 @@
 //!
 //! This module knows nothing about models, backstepping or Rust tokens.
 
-use indexmap::IndexMap;
+// Ids and nodes hash fast and need no protection from adversarial keys: FxHash, not SipHash.
+type IndexMap<K, V> = indexmap::IndexMap<K, V, rustc_hash::FxBuildHasher>;
 use std::fmt;
 
 /// Index of a node in the [`Arena`].
@@ -277,7 +278,7 @@ impl Arena {
     /// Σ terms, with flattening and collection of like terms.
     pub fn add(&mut self, terms: &[Id]) -> Id {
         let mut constant = 0.0;
-        let mut coefs: IndexMap<Id, f64> = IndexMap::new();
+        let mut coefs: IndexMap<Id, f64> = IndexMap::default();
         let mut stack: Vec<Id> = terms.iter().rev().copied().collect();
         while let Some(t) = stack.pop() {
             if let Node::Sum(ts) = self.node(t) {
@@ -371,7 +372,7 @@ impl Arena {
     /// Π factors, with flattening, constant folding and collection of powers.
     pub fn mul(&mut self, factors: &[Id]) -> Id {
         let mut constant = 1.0;
-        let mut exps: IndexMap<Id, i32> = IndexMap::new();
+        let mut exps: IndexMap<Id, i32> = IndexMap::default();
         let mut stack: Vec<Id> = factors.iter().rev().copied().collect();
         while let Some(f) = stack.pop() {
             match self.node(f) {
@@ -552,7 +553,7 @@ impl Arena {
     /// the result keeps the structure of `e`: d(a·b) = da·b + a·db, not a sum of partials).
     /// Symbols without a seed have derivative 0.
     pub fn directional(&mut self, e: Id, seeds: &[(Id, Id)]) -> Id {
-        let mut memo: IndexMap<Id, Id> = IndexMap::new();
+        let mut memo: IndexMap<Id, Id> = IndexMap::default();
         let min = seeds.iter().map(|s| s.0).min();
         for &(s, d) in seeds {
             memo.insert(s, d);

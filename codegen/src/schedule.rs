@@ -20,8 +20,9 @@
 //! The op counts of `codegen stats` are counted here, on exactly what is emitted.
 
 use crate::expr::{Arena, Func, Id, Node};
-use indexmap::IndexMap;
-use std::collections::{HashMap, HashSet};
+// Ids and sets of them hash fast and need no protection from adversarial keys: FxHash.
+type IndexMap<K, V> = indexmap::IndexMap<K, V, rustc_hash::FxBuildHasher>;
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 
 /// An operand: a temporary, a model symbol (by symbol index), or a literal.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -139,7 +140,7 @@ impl Program {
                 Op::Call(..) => s.transcendental += 1,
             }
         }
-        let mut done: IndexMap<u32, u32> = IndexMap::new();
+        let mut done: IndexMap<u32, u32> = IndexMap::default();
         for i in &self.instrs {
             let start = operands(&i.op)
                 .iter()
@@ -158,7 +159,7 @@ impl Program {
 
     /// Runs the program (for tests: the schedule must compute what the arena says).
     pub fn run(&self, symbols: &[f64]) -> Vec<(String, f64)> {
-        let mut t: IndexMap<u32, f64> = IndexMap::new();
+        let mut t: IndexMap<u32, f64> = IndexMap::default();
         let val = |t: &IndexMap<u32, f64>, o: &Operand| match *o {
             Operand::Temp(k) => t.get(&k).copied().unwrap_or(f64::NAN),
             Operand::Sym(k) => symbols.get(k as usize).copied().unwrap_or(f64::NAN),
@@ -244,7 +245,7 @@ impl SetTable {
             return None;
         }
         let sigs: Vec<u64> = xs.iter().map(|x| signature(&x.1)).collect();
-        let mut at: HashMap<u64, Vec<usize>> = HashMap::new();
+        let mut at: HashMap<u64, Vec<usize>> = HashMap::default();
         for (j, x) in xs.iter().enumerate() {
             if !x.1.is_empty() {
                 at.entry(sigs[j]).or_default().push(j);
@@ -387,23 +388,23 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         options,
         ar,
         prog: Program::default(),
-        memo: IndexMap::new(),
-        neg_memo: IndexMap::new(),
+        memo: IndexMap::default(),
+        neg_memo: IndexMap::default(),
         next: 0,
         products: SetTable::default(),
         sums: SetTable::default(),
-        den_uses: IndexMap::new(),
-        uses: IndexMap::new(),
+        den_uses: IndexMap::default(),
+        uses: IndexMap::default(),
         domain: Vec::new(),
-        sqrt_of: IndexMap::new(),
-        tanh_parts: IndexMap::new(),
-        sech2_quarter: IndexMap::new(),
+        sqrt_of: IndexMap::default(),
+        tanh_parts: IndexMap::default(),
+        sech2_quarter: IndexMap::default(),
         live_products: Vec::new(),
-        live_postings: HashMap::new(),
+        live_postings: HashMap::default(),
         live_count: Vec::new(),
         varying: varying.to_vec(),
-        invariant_memo: IndexMap::new(),
-        ready_at: IndexMap::new(),
+        invariant_memo: IndexMap::default(),
+        ready_at: IndexMap::default(),
     };
     s.count_uses(outputs);
     for (name, id) in outputs {
@@ -431,7 +432,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
 
 impl Scheduler<'_> {
     fn count_uses(&mut self, outputs: &[(String, Id)]) {
-        let mut seen: IndexMap<Id, ()> = IndexMap::new();
+        let mut seen: IndexMap<Id, ()> = IndexMap::default();
         let mut stack: Vec<Id> = outputs.iter().map(|o| o.1).collect();
         while let Some(id) = stack.pop() {
             if seen.insert(id, ()).is_some() {
