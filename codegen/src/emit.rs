@@ -35,6 +35,17 @@ impl Names {
         }
     }
 
+    /// [`Names::temp`] as text.
+    fn write_temp(&self, out: &mut String, prog: &Program, k: u32) {
+        match prog.names.get(&k) {
+            Some(n) if !self.symbols.iter().any(|s| s == n) => out.push_str(n),
+            _ => {
+                use std::fmt::Write;
+                let _ = write!(out, "{}{}", self.temp_prefix, k);
+            }
+        }
+    }
+
     fn sym(&self, k: u32) -> Ident {
         Ident::new(&self.symbols[k as usize], Span::call_site())
     }
@@ -141,6 +152,128 @@ fn body(n: &Names, prog: &Program, math: Math) -> TokenStream {
         quote!(let #dst = #rhs;)
     });
     quote!(#(#lets)*)
+}
+
+/// The longest statement line (indentation included) written as text: prettyplease breaks
+/// lines only past its margin of 89 columns, so a shorter `let` prints on one line exactly as
+/// below. A body with a longer line (long model names) goes through quote and prettyplease.
+const TEXT_LINE_MAX: usize = 80;
+
+/// A program's statements as prettyplease prints [`body`]'s tokens in a top-level function
+/// (four spaces of indentation, one `let` per line), or `None` when a line would be too long
+/// for that to be certain. Printing the straight-line bodies directly is most of the emitter's
+/// speed: parsing and unparsing several hundred `let`s is what quote → syn → prettyplease costs.
+fn body_text(n: &Names, prog: &Program, math: Math) -> Option<String> {
+    use std::fmt::Write;
+    fn operand(out: &mut String, n: &Names, prog: &Program, o: &Operand) {
+        match *o {
+            Operand::Temp(k) => n.write_temp(out, prog, k),
+            Operand::Sym(k) => out.push_str(&n.symbols[k as usize]),
+            Operand::Const(c) => {
+                let l = Literal::f64_unsuffixed(c.abs()).to_string();
+                if c < 0.0 {
+                    out.push_str("(-");
+                    out.push_str(&l);
+                    out.push(')');
+                } else {
+                    out.push_str(&l);
+                }
+            }
+        }
+    }
+    let mut out = String::with_capacity(prog.instrs.len() * 32);
+    for ins in &prog.instrs {
+        let start = out.len();
+        out.push_str("    let ");
+        n.write_temp(&mut out, prog, ins.dst);
+        out.push_str(" = ");
+        let bin = |out: &mut String, a: &Operand, op: &str, b: &Operand| {
+            operand(out, n, prog, a);
+            out.push_str(op);
+            operand(out, n, prog, b);
+        };
+        match &ins.op {
+            Op::Add(a, b) => bin(&mut out, a, " + ", b),
+            Op::Sub(a, b) => bin(&mut out, a, " - ", b),
+            Op::Mul(a, b) => bin(&mut out, a, " * ", b),
+            Op::Div(a, b) => bin(&mut out, a, " / ", b),
+            Op::And(a, b) => bin(&mut out, a, " && ", b),
+            Op::Neg(a) => {
+                out.push('-');
+                operand(&mut out, n, prog, a);
+            }
+            Op::NonNeg(a, strict) => {
+                operand(&mut out, n, prog, a);
+                out.push_str(if *strict { " > 0.0" } else { " >= 0.0" });
+            }
+            Op::Call(f, a) => match (math, f.table().libm) {
+                (Math::Libm, Some(name)) => {
+                    let _ = write!(out, "libm::{name}(");
+                    operand(&mut out, n, prog, a);
+                    out.push(')');
+                }
+                _ => {
+                    operand(&mut out, n, prog, a);
+                    let _ = write!(out, ".{}()", f.table().name);
+                }
+            },
+            Op::Abs(a) => match math {
+                Math::Std => {
+                    operand(&mut out, n, prog, a);
+                    out.push_str(".abs()");
+                }
+                Math::Libm => {
+                    out.push_str("libm::fabs(");
+                    operand(&mut out, n, prog, a);
+                    out.push(')');
+                }
+            },
+            Op::CopySign(a, b) => {
+                // As `body`: a literal sign source without parentheses.
+                let sign = |out: &mut String| match b {
+                    Operand::Const(c) if *c < 0.0 => {
+                        out.push('-');
+                        out.push_str(&Literal::f64_unsuffixed(c.abs()).to_string());
+                    }
+                    _ => operand(out, n, prog, b),
+                };
+                match math {
+                    Math::Std => {
+                        operand(&mut out, n, prog, a);
+                        out.push_str(".copysign(");
+                        sign(&mut out);
+                        out.push(')');
+                    }
+                    Math::Libm => {
+                        out.push_str("libm::copysign(");
+                        operand(&mut out, n, prog, a);
+                        out.push_str(", ");
+                        sign(&mut out);
+                        out.push(')');
+                    }
+                }
+            }
+        }
+        out.push_str(";\n");
+        if out.len() - start > TEXT_LINE_MAX + 1 {
+            return None;
+        }
+    }
+    Some(out)
+}
+
+/// A program body for the token tree: a marker statement, its text kept in `texts` for
+/// [`emit`] to put in place of the marker's line after prettyplease, or (see [`body_text`])
+/// the tokens themselves.
+fn body_or_marker(n: &Names, prog: &Program, math: Math, texts: &mut Vec<(String, String)>) -> TokenStream {
+    match body_text(n, prog, math) {
+        Some(text) => {
+            let marker = format_ident!("__codegen_body_{}__", texts.len());
+            texts.push((format!("    {marker};\n"), text));
+            quote!(#marker;)
+        }
+        None => body(n, prog, math),
+    }
 }
 
 /// What the emitter needs besides the programs: the model type's name and where the `Vector`
@@ -378,8 +511,9 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Some(o) => operand(&n, law, o),
         None => quote!(true),
     };
-    let law_body = body(&n, law, math);
-    let plant_body = body(&n, plant, math);
+    let mut texts: Vec<(String, String)> = Vec::new();
+    let law_body = body_or_marker(&n, law, math, &mut texts);
+    let plant_body = body_or_marker(&n, plant, math, &mut texts);
     let f: Vec<TokenStream> = (1..=order).map(|i| out(&format!("f{i}"), plant)).collect();
     let state_fields = types[0].fields();
 
@@ -409,7 +543,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         .unwrap_or_else(|| iface.type_name.clone());
     let doc_ty =
         format!(" The model `{model_name}` (`{source_label}`) as a type: generic code takes it as `M: Model`.");
-    let derived = derived_items(&n, model, source_label, programs, iface, traits.as_ref(), &types);
+    let derived = derived_items(&n, model, source_label, programs, iface, traits.as_ref(), &types, &mut texts);
     let derived_impls = traits.as_ref().map(|t| {
         // Not linear in its estimates: no regressors function, the empty struct.
         let regressors = match programs.regression {
@@ -571,13 +705,16 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Ok(r) => stats_line("regressors", &r.program),
         Err(_) => "// regressors: none, the model is not linear in its estimates (REGRESSION_ERROR)\n".to_string(),
     };
+    let mut code = prettyplease::unparse(&file);
+    for (marker, text) in &texts {
+        code = code.replacen(marker.as_str(), text, 1);
+    }
     format!(
         "// @generated by codegen from {source_label}. Do not edit: edit the model file and rebuild.\n\
-         {}{regressors}{}{}\n{}",
+         {}{regressors}{}{}\n{code}",
         stats_line("law", law),
         stats_line("jacobian", programs.jacobian),
         stats_line("lyapunov", programs.monitor),
-        prettyplease::unparse(&file)
     )
 }
 
@@ -593,6 +730,7 @@ fn derived_items(
     iface: &Interface,
     traits: Option<&TokenStream>,
     types: &[VecType],
+    texts: &mut Vec<(String, String)>,
 ) -> TokenStream {
     let math = iface.math;
     let order = model.order();
@@ -669,7 +807,7 @@ fn derived_items(
     };
     let regressors_fn = programs.regression.as_ref().ok().map(|r| {
         let prog = &r.program;
-        let body = body(n, prog, math);
+        let body = body_or_marker(n, prog, math, texts);
         let fields: Vec<Ident> = r.fields.iter().map(|f| Ident::new(&f.name, Span::call_site())).collect();
         let vals: Vec<TokenStream> = r
             .fields
@@ -744,7 +882,7 @@ fn derived_items(
 
     // Jacobian.
     let jac = programs.jacobian;
-    let jac_body = body(n, jac, math);
+    let jac_body = body_or_marker(n, jac, math, texts);
     let rows: Vec<TokenStream> = (1..=order)
         .map(|i| {
             let row: Vec<TokenStream> = (1..=order).map(|j| out(&format!("dfdx_{i}_{j}"), jac)).collect();
@@ -773,7 +911,7 @@ fn derived_items(
 
     // Lyapunov monitor.
     let mon = programs.monitor;
-    let mon_body = body(n, mon, math);
+    let mon_body = body_or_marker(n, mon, math, texts);
     let (v, v_dot) = (out("v", mon), out("v_dot", mon));
     let doc_mon = format!(
         " The Lyapunov monitor of `{source_label}`: V = Σ eᵢ²/(2ρᵢ) of the law's errors, and V̇ = Σ ∂V/∂xᵢ·fᵢ(x, θ, \

@@ -856,7 +856,16 @@ impl Scheduler<'_> {
         if let Some(&v) = self.invariant_memo.get(&id) {
             return v;
         }
-        let v = !self.varying.iter().any(|&s| self.ar.depends_on(id, s));
+        // Bottom-up over the children (memoized), not one walk per varying symbol and node.
+        let v = match self.ar.node(id) {
+            Node::Const(_) => true,
+            Node::Sym(_) => !self.varying.contains(&id),
+            Node::Sum(xs) | Node::Prod(xs) => {
+                let xs = xs.clone();
+                xs.iter().all(|&x| self.invariant(x))
+            }
+            &Node::Pow(b, _) | &Node::Call(_, b) => self.invariant(b),
+        };
         self.invariant_memo.insert(id, v);
         v
     }

@@ -1,0 +1,78 @@
+//! The emitter prints the straight-line function bodies as text, not through quote → syn →
+//! prettyplease (`emit::body_text`). That text must be exactly what prettyplease prints: for
+//! every bundled model, in std and libm math, `prettyplease::unparse(syn::parse_file(code))`
+//! gives back the code, byte for byte (the `//` header aside, which syn drops). The snapshots
+//! (`snapshots.rs`) then hold the same bytes as before the change.
+
+#[allow(dead_code)]
+#[path = "../examples/chain.rs"]
+mod chain;
+
+fn root() -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn bundled() -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for dir in ["controller/models", "controller/tests/fixtures", "codegen/tests/fixtures"] {
+        let mut files: Vec<_> = std::fs::read_dir(root().join(dir))
+            .expect("dir")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "model"))
+            .collect();
+        files.sort();
+        for f in files {
+            out.push((format!("{dir}/{}", f.file_name().unwrap().to_string_lossy()), std::fs::read_to_string(&f).unwrap()));
+        }
+    }
+    out
+}
+
+/// The code after the `//` header and its blank line.
+fn without_header(code: &str) -> &str {
+    let at = code.find("\n\n").expect("header ends with a blank line");
+    &code[at + 2..]
+}
+
+fn assert_canonical(label: &str, code: &str) {
+    let body = without_header(code);
+    let file = syn::parse_file(body).unwrap_or_else(|e| panic!("{label}: emitted code does not parse: {e}"));
+    let again = prettyplease::unparse(&file);
+    if again != body {
+        let first = again.lines().zip(body.lines()).position(|(a, b)| a != b).unwrap_or(0);
+        panic!(
+            "{label}: not prettyplease's formatting at line {}:\n  emitted:      {:?}\n  prettyplease: {:?}",
+            first + 1,
+            body.lines().nth(first),
+            again.lines().nth(first)
+        );
+    }
+}
+
+#[test]
+fn text_bodies_are_prettyplease_formatting() {
+    let models = bundled();
+    assert!(models.len() >= 9, "found only {} models", models.len());
+    for (label, src) in &models {
+        let d = codegen::Derived::from_source(label, src).unwrap_or_else(|e| panic!("{e}"));
+        for math in [codegen::Math::Std, codegen::Math::Libm] {
+            assert_canonical(label, &d.code_with(label, math));
+        }
+    }
+}
+
+#[test]
+fn long_names_and_a_larger_law_stay_canonical() {
+    // Names long enough that some statements pass the text emitter's line limit (those bodies
+    // take the token path), and the chain of order 5 (hundreds of statements).
+    let long = "states x1, x2_with_a_name_long_enough_to_push_a_let_statement_past_the_margin;\n\
+                input u;\nestimated k_of_a_considerable_length_for_a_parameter_name;\nknown;\ngains rho1, rho2;\n\
+                dot x1 = x2_with_a_name_long_enough_to_push_a_let_statement_past_the_margin * k_of_a_considerable_length_for_a_parameter_name - sin(x1);\n\
+                dot x2_with_a_name_long_enough_to_push_a_let_statement_past_the_margin = u - x1 * x2_with_a_name_long_enough_to_push_a_let_statement_past_the_margin;\n";
+    for (label, src) in [("long_names.model".to_string(), long.to_string()), ("chain_5.model".into(), chain::chain_model(5))] {
+        let d = codegen::Derived::from_source(&label, &src).unwrap_or_else(|e| panic!("{e}"));
+        for math in [codegen::Math::Std, codegen::Math::Libm] {
+            assert_canonical(&label, &d.code_with(&label, math));
+        }
+    }
+}
