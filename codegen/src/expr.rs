@@ -152,6 +152,8 @@ pub struct Arena {
     symbols: Vec<String>,
     /// First constant-folding failure, reported by the caller (constructors cannot fail).
     error: Option<ExprError>,
+    /// c·t → t for the products with a constant c that [`Arena::split_coef`] has split.
+    coef_free: IndexMap<Id, Id>,
 }
 
 fn canon_bits(v: f64) -> u64 {
@@ -236,14 +238,23 @@ impl Arena {
 
     /// Splits a term into (constant coefficient, rest); rest is `None` for a pure constant.
     pub fn split_coef(&mut self, id: Id) -> (f64, Option<Id>) {
-        match self.node(id).clone() {
-            Node::Const(b) => (f64::from_bits(b), None),
+        // By reference: sums are split very often (every term of every `add`) and need no copy.
+        let c = match self.node(id) {
+            &Node::Const(b) => return (f64::from_bits(b), None),
             Node::Prod(fs) => match self.as_const(fs[0]) {
-                Some(c) => (c, Some(self.prod_of(fs[1..].to_vec()))),
-                None => (1.0, Some(id)),
+                Some(c) => c,
+                None => return (1.0, Some(id)),
             },
-            _ => (1.0, Some(id)),
+            _ => return (1.0, Some(id)),
+        };
+        if let Some(&rest) = self.coef_free.get(&id) {
+            return (c, Some(rest));
         }
+        let Node::Prod(fs) = self.node(id) else { unreachable!("matched above") };
+        let rest = fs[1..].to_vec();
+        let rest = self.prod_of(rest);
+        self.coef_free.insert(id, rest);
+        (c, Some(rest))
     }
 
     /// The numeric coefficient of a term (the constant itself for a constant).
@@ -388,8 +399,8 @@ impl Arena {
             }
             // A factor whose terms are all negative, −(a + b), contributes its sign to the
             // coefficient: the product then holds (a + b), which a sum subtracts.
-            if let Node::Sum(ts) = self.node(f).clone() {
-                if ts.iter().all(|&t| self.coef_of(t) < 0.0) {
+            if matches!(self.node(f), Node::Sum(ts) if ts.iter().all(|&t| self.coef_of(t) < 0.0)) {
+                if let Node::Sum(ts) = self.node(f).clone() {
                     constant = -constant;
                     let m = self.num(-1.0);
                     let flipped: Vec<Id> = ts.iter().map(|&t| self.mul(&[m, t])).collect();
@@ -441,9 +452,10 @@ impl Arena {
             }
             let p = self.pow(base, k);
             // pow may fold (sqrt(z)² → z) into something that is itself a product or constant.
-            match self.node(p).clone() {
-                Node::Const(b) => constant *= f64::from_bits(b),
+            match self.node(p) {
+                &Node::Const(b) => constant *= f64::from_bits(b),
                 Node::Prod(inner) => {
+                    let inner = inner.clone();
                     let again = self.mul(&inner);
                     match self.node(again).clone() {
                         Node::Prod(x) => fs.extend(x.iter().copied()),
