@@ -1,5 +1,6 @@
 //! The scheduled programs as Rust source: quote → `syn::File` → prettyplease, with a
-//! `// @generated` header. Only core `f64` arithmetic and the `f64` methods `sqrt`, `exp`, `ln`,
+//! `// @generated` header; the straight-line function bodies are printed directly as text in
+//! prettyplease's style ([`body_text`]) and put in place of marker statements. Only core `f64` arithmetic and the `f64` methods `sqrt`, `exp`, `ln`,
 //! `sin`, `cos`, `tanh`, `abs`, `copysign` appear (tanh and sech² are emitted through one `exp`); no allocation, no panics, no loops.
 
 use crate::expr::Func;
@@ -721,7 +722,8 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
 /// The items derived beyond the law: `Regressors`, `Block`, `BLOCKS`, `REGRESSION_ERROR`,
 /// `regressors`, `Jacobian`, `jacobian`, `Lyapunov`, `lyapunov` (and, with traits, the
 /// `Vector` impl of `Regressors` and the `JacobianValues` impl of `Jacobian`). `types` are
-/// State, Params, Known, Gains, Reference.
+/// State, Params, Known, Gains, Reference; `texts` collects the bodies printed as text.
+#[allow(clippy::too_many_arguments)] // one call site, every argument a different input
 fn derived_items(
     n: &Names,
     model: &Model,
