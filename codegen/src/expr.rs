@@ -17,7 +17,8 @@
 //!
 //! This module knows nothing about models, backstepping or Rust tokens.
 
-use indexmap::IndexMap;
+// Ids and nodes hash fast and need no protection from adversarial keys: FxHash, not SipHash.
+type IndexMap<K, V> = indexmap::IndexMap<K, V, rustc_hash::FxBuildHasher>;
 use std::fmt;
 
 /// Index of a node in the [`Arena`].
@@ -195,6 +196,8 @@ pub struct Arena {
     error: Option<ExprError>,
     /// Children stored over all nodes (see [`Arena::size`]).
     edges: usize,
+    /// c·t → t for the products with a constant c that [`Arena::split_coef`] has split.
+    coef_free: IndexMap<Id, Id>,
 }
 
 fn canon_bits(v: f64) -> u64 {
@@ -291,14 +294,23 @@ impl Arena {
 
     /// Splits a term into (constant coefficient, rest); rest is `None` for a pure constant.
     pub fn split_coef(&mut self, id: Id) -> (f64, Option<Id>) {
-        match self.node(id).clone() {
-            Node::Const(b) => (f64::from_bits(b), None),
+        // By reference: sums are split very often (every term of every `add`) and need no copy.
+        let c = match self.node(id) {
+            &Node::Const(b) => return (f64::from_bits(b), None),
             Node::Prod(fs) => match self.as_const(fs[0]) {
-                Some(c) => (c, Some(self.prod_of(fs[1..].to_vec()))),
-                None => (1.0, Some(id)),
+                Some(c) => c,
+                None => return (1.0, Some(id)),
             },
-            _ => (1.0, Some(id)),
+            _ => return (1.0, Some(id)),
+        };
+        if let Some(&rest) = self.coef_free.get(&id) {
+            return (c, Some(rest));
         }
+        let Node::Prod(fs) = self.node(id) else { unreachable!("matched above") };
+        let rest = fs[1..].to_vec();
+        let rest = self.prod_of(rest);
+        self.coef_free.insert(id, rest);
+        (c, Some(rest))
     }
 
     /// The numeric coefficient of a term (the constant itself for a constant).
@@ -333,7 +345,7 @@ impl Arena {
     /// Σ terms, with flattening and collection of like terms.
     pub fn add(&mut self, terms: &[Id]) -> Id {
         let mut constant = 0.0;
-        let mut coefs: IndexMap<Id, f64> = IndexMap::new();
+        let mut coefs: IndexMap<Id, f64> = IndexMap::default();
         let mut stack: Vec<Id> = terms.iter().rev().copied().collect();
         while let Some(t) = stack.pop() {
             if let Node::Sum(ts) = self.node(t) {
@@ -427,7 +439,7 @@ impl Arena {
     /// Π factors, with flattening, constant folding and collection of powers.
     pub fn mul(&mut self, factors: &[Id]) -> Id {
         let mut constant = 1.0;
-        let mut exps: IndexMap<Id, i32> = IndexMap::new();
+        let mut exps: IndexMap<Id, i32> = IndexMap::default();
         let mut stack: Vec<Id> = factors.iter().rev().copied().collect();
         while let Some(f) = stack.pop() {
             match self.node(f) {
@@ -443,8 +455,8 @@ impl Arena {
             }
             // A factor whose terms are all negative, −(a + b), contributes its sign to the
             // coefficient: the product then holds (a + b), which a sum subtracts.
-            if let Node::Sum(ts) = self.node(f).clone() {
-                if ts.iter().all(|&t| self.coef_of(t) < 0.0) {
+            if matches!(self.node(f), Node::Sum(ts) if ts.iter().all(|&t| self.coef_of(t) < 0.0)) {
+                if let Node::Sum(ts) = self.node(f).clone() {
                     constant = -constant;
                     let m = self.num(-1.0);
                     let flipped: Vec<Id> = ts.iter().map(|&t| self.mul(&[m, t])).collect();
@@ -496,9 +508,10 @@ impl Arena {
             }
             let p = self.pow(base, k);
             // pow may fold (sqrt(z)² → z) into something that is itself a product or constant.
-            match self.node(p).clone() {
-                Node::Const(b) => constant *= f64::from_bits(b),
+            match self.node(p) {
+                &Node::Const(b) => constant *= f64::from_bits(b),
                 Node::Prod(inner) => {
+                    let inner = inner.clone();
                     let again = self.mul(&inner);
                     match self.node(again).clone() {
                         Node::Prod(x) => fs.extend(x.iter().copied()),
@@ -608,7 +621,7 @@ impl Arena {
     /// the result keeps the structure of `e`: d(a·b) = da·b + a·db, not a sum of partials).
     /// Symbols without a seed have derivative 0.
     pub fn directional(&mut self, e: Id, seeds: &[(Id, Id)]) -> Id {
-        let mut memo: IndexMap<Id, Id> = IndexMap::new();
+        let mut memo: IndexMap<Id, Id> = IndexMap::default();
         let min = seeds.iter().map(|s| s.0).min();
         for &(s, d) in seeds {
             memo.insert(s, d);
