@@ -82,8 +82,11 @@ fn remove_previous_outputs(dir: &std::path::Path) -> Result<(), String> {
     Ok(())
 }
 
+/// What `run_one` returns: the scenario's name, its report and its run health.
+type RunOutcome = (String, crate::report::Report, crate::report::Health);
+
 /// Runs one scenario into `dir` and returns its report.
-fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::Report), String> {
+fn run_one(name: &str, dir: &std::path::Path) -> Result<RunOutcome, String> {
     // The scenario names its model (`model = "…"`, default the paper's): pick the compiled one.
     let text = match crate::scenario::BUNDLED.iter().find(|(n, _)| *n == name) {
         Some((_, t)) => Some(t.to_string()),
@@ -98,10 +101,7 @@ fn run_one(name: &str, dir: &std::path::Path) -> Result<(String, crate::report::
 }
 
 /// Runs one scenario of model `M` into `dir` and returns its report.
-fn run_model<M: controller::Model>(
-    name: &str,
-    dir: &std::path::Path,
-) -> Result<(String, crate::report::Report), String> {
+fn run_model<M: controller::Model>(name: &str, dir: &std::path::Path) -> Result<RunOutcome, String> {
     use crate::scenario::{ControllerMode, Scenario};
     let sc = Scenario::<M>::load(name).map_err(|e| e.to_string())?;
     let check = sc.sampling_check();
@@ -111,6 +111,16 @@ fn run_model<M: controller::Model>(
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     remove_previous_outputs(dir)?;
     let label = sc.name.clone();
+    // The cost, said before any work (runs past the documented limits were refused at load).
+    let est = sc.estimate();
+    eprintln!(
+        "{label}: {} steps, {} samples (timeseries.csv ≈ {:.1} MB, ≈ {:.1} MB in memory), estimated ≤ {:.1} s",
+        est.steps,
+        est.samples,
+        est.csv_bytes as f64 / 1e6,
+        est.memory_bytes as f64 / 1e6,
+        est.seconds
+    );
     let started = std::time::Instant::now();
     // A live percentage only on a terminal; logs (CI, redirects) get the final line alone.
     let live = std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -136,12 +146,14 @@ fn run_model<M: controller::Model>(
         },
     )
     .map_err(|e| e.to_string())?;
+    let health = crate::report::Health::assess(&res.stats, &res.samples);
     let json = serde_json::json!({
         "scenario": sc.name,
         "description": sc.description,
         "origin": sc.origin,
         "sampling_check": check.as_ref().map(|c| serde_json::json!({ "margin": c.margin, "omega_n": c.omega_n, "damping": c.damping, "warning": c.warning })),
         "stats": res.stats,
+        "health": health,
         "report": report,
     });
     let json_path = dir.join("report.json");
@@ -169,7 +181,7 @@ fn run_model<M: controller::Model>(
     for f in figs {
         say!("  {}", f.display());
     }
-    Ok((sc.name, report))
+    Ok((sc.name, report, health))
 }
 
 /// One sentence per paper figure where our numbers differ, with the reason (law.md's bench).
@@ -212,7 +224,13 @@ fn paper() -> Result<(), String> {
     for name in ["paper-adaptive", "paper-nonadaptive"] {
         reports.push(run_one(name, &PathBuf::from("out").join(name))?);
     }
-    let rows: Vec<(&str, &crate::report::Report)> = reports.iter().map(|(n, r)| (n.as_str(), r)).collect();
+    for (n, _, h) in &reports {
+        say!("{n}: {}", h.summary());
+        if let Some(m) = &h.meaningless {
+            return Err(format!("{n}: meaningless run: {m}"));
+        }
+    }
+    let rows: Vec<(&str, &crate::report::Report)> = reports.iter().map(|(n, r, _)| (n.as_str(), r)).collect();
     let mut table = crate::report::table(&rows);
     table.push_str("\n\nWhere our numbers differ from the paper's, and why:\n\n");
     table.push_str(&paper_notes(&reports[0].1, &reports[1].1));
@@ -234,7 +252,18 @@ pub fn main() -> ExitCode {
                 .map(|s| s.to_string_lossy().to_string())
                 .unwrap_or_else(|| scenario.clone());
             let dir = out.clone().unwrap_or_else(|| PathBuf::from("out").join(stem));
-            run_one(scenario, &dir).map(|(_, r)| say!("\n{}", crate::report::table(&[(scenario.as_str(), &r)])))
+            match run_one(scenario, &dir) {
+                Ok((_, r, h)) => {
+                    say!("\n{}\n\n{}", crate::report::table(&[(scenario.as_str(), &r)]), h.summary());
+                    // A run that completed but whose numbers mean nothing: status 3, said loudly.
+                    if let Some(m) = &h.meaningless {
+                        eprintln!("ehs: {scenario}: meaningless run: {m}; outputs in {} (report.json `health`)", dir.display());
+                        return ExitCode::from(3);
+                    }
+                    Ok(())
+                }
+                Err(e) => Err(e),
+            }
         }
         Some(Cmd::Scenarios) => {
             for n in crate::scenario::bundled_names() {

@@ -341,14 +341,17 @@ fn draw_panel(area: &Area<'_>, p: &Panel) -> Result<(), String> {
             chart.draw_series(DashedLineSeries::new(vec![(x0, *v), (x1, *v)], 8, 6, style)).map_err(e)?;
         }
     }
+    // A point far outside the view maps past i32 pixels inside plotters (an overflow): hold
+    // every y within ten spans of the view, which draws the same clipped line.
+    let hold = |(x, y): (f64, f64)| (x, y.clamp(y0 - 10.0 * yspan, y1 + 10.0 * yspan));
     for l in &p.lines {
         if l.dashed {
             let style = ShapeStyle::from(&l.color).stroke_width(l.width);
-            chart.draw_series(DashedLineSeries::new(l.points.iter().copied(), 10, 6, style)).map_err(e)?;
+            chart.draw_series(DashedLineSeries::new(l.points.iter().copied().map(hold), 10, 6, style)).map_err(e)?;
         } else {
             for (ox, oy) in brush(l.width) {
                 // A pixel up is +dy in data units (the y axis points up).
-                let shifted = l.points.iter().map(|&(x, y)| (x + f64::from(ox) * dx, y - f64::from(oy) * dy));
+                let shifted = l.points.iter().map(|&(x, y)| hold((x + f64::from(ox) * dx, y - f64::from(oy) * dy)));
                 chart.draw_series(LineSeries::new(shifted, l.color.stroke_width(1))).map_err(e)?;
             }
         }

@@ -527,3 +527,133 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
     );
     out
 }
+
+// =============================================================================================
+// Run health
+
+/// A run whose law evaluations are unusable (status not `ok`: the valve got the neutral command)
+/// in more than this share of the control periods is **meaningless**: `ehs run` writes its
+/// outputs, says why and exits with status 3.
+pub const MEANINGLESS_LAW_FAILURES: f64 = 0.5;
+/// Above this share of unusable law evaluations the report warns (the run still counts).
+pub const WARN_LAW_FAILURES: f64 = 0.01;
+/// Above this share of periods with a limit active the report warns (saturated or lost loop).
+pub const WARN_LIMITS_ACTIVE: f64 = 0.9;
+
+/// Share of the control periods by law status (`report.json` → `health.law`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LawShares {
+    pub ok: f64,
+    pub singular_d: f64,
+    pub sqrt_domain: f64,
+    pub non_finite: f64,
+}
+
+/// How usable a run's numbers are (`report.json` → `health`), from the run's counters and its
+/// samples: the shares of unusable law evaluations by status, of periods with a limit active
+/// or infeasible, and the samples whose plant state, truth, estimates, reference or applied
+/// command is not finite (the raw law output u_law and D may be NaN where the law failed: they
+/// are not counted). `meaningless` is set, with the reason, when more than
+/// [`MEANINGLESS_LAW_FAILURES`] of the evaluations failed or any such sample is not finite.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Health {
+    /// Law evaluations made (one a control period, the last sample included).
+    pub evaluations: u64,
+    pub law: LawShares,
+    /// Share of evaluations whose status was not `ok`.
+    pub law_failed: f64,
+    /// Share of periods whose command a limit changed.
+    pub limits_active: f64,
+    /// Share of periods where the limits had no common point.
+    pub limits_infeasible: f64,
+    /// Samples with a non-finite plant state, truth, estimate, reference or command.
+    pub nonfinite_samples: usize,
+    pub first_nonfinite_t: Option<f64>,
+    /// What went wrong without making the run meaningless.
+    pub warnings: Vec<String>,
+    /// Why the run is meaningless, if it is.
+    pub meaningless: Option<String>,
+}
+
+impl Health {
+    /// Assesses a run from its counters and samples.
+    pub fn assess(stats: &crate::run::RunStats, samples: &[Sample]) -> Self {
+        let n = stats.steps + 1;
+        let share = |k: u64| k as f64 / n as f64;
+        let failed = stats.singular_d + stats.sqrt_domain + stats.non_finite;
+        let law = LawShares {
+            ok: share(n.saturating_sub(failed)),
+            singular_d: share(stats.singular_d),
+            sqrt_domain: share(stats.sqrt_domain),
+            non_finite: share(stats.non_finite),
+        };
+        let bad = |s: &Sample| {
+            ![s.t, s.x1d, s.e1, s.u].iter().chain(&s.x).chain(&s.hat).chain(&s.truth).all(|v| v.is_finite())
+        };
+        let nonfinite_samples = samples.iter().filter(|s| bad(s)).count();
+        let first_nonfinite_t = samples.iter().find(|s| bad(s)).map(|s| s.t);
+        let pct = |x: f64| format!("{:.1} %", 100.0 * x);
+        let law_failed = share(failed);
+        let by_status = format!(
+            "singular D {}, sqrt domain {}, non-finite {}",
+            pct(law.singular_d),
+            pct(law.sqrt_domain),
+            pct(law.non_finite)
+        );
+        let mut warnings = Vec::new();
+        if law_failed > WARN_LAW_FAILURES {
+            warnings.push(format!("the law was unusable in {} of the periods ({by_status}): the valve got 0 there", pct(law_failed)));
+        }
+        let limits_active = share(stats.clipped);
+        if limits_active > WARN_LIMITS_ACTIVE {
+            warnings.push(format!("a limit changed the command in {} of the periods: saturated or lost loop", pct(limits_active)));
+        }
+        let limits_infeasible = share(stats.infeasible);
+        if stats.infeasible > 0 {
+            warnings.push(format!("the limits had no common point in {} of the periods", pct(limits_infeasible)));
+        }
+        let meaningless = if law_failed > MEANINGLESS_LAW_FAILURES {
+            Some(format!(
+                "the law was unusable in {} of the periods ({by_status}; limit {})",
+                pct(law_failed),
+                pct(MEANINGLESS_LAW_FAILURES)
+            ))
+        } else if let Some(t) = first_nonfinite_t {
+            Some(format!("{nonfinite_samples} logged samples hold a non-finite state, estimate or command, the first at t = {t} s"))
+        } else {
+            None
+        };
+        Health {
+            evaluations: n,
+            law,
+            law_failed,
+            limits_active,
+            limits_infeasible,
+            nonfinite_samples,
+            first_nonfinite_t,
+            warnings,
+            meaningless,
+        }
+    }
+
+    /// The run-health lines of the console report.
+    pub fn summary(&self) -> String {
+        let pct = |x: f64| format!("{:.2} %", 100.0 * x);
+        let mut s = format!(
+            "run health: law ok {} (singular D {}, sqrt domain {}, non-finite {}), limits active {}, non-finite samples {}",
+            pct(self.law.ok),
+            pct(self.law.singular_d),
+            pct(self.law.sqrt_domain),
+            pct(self.law.non_finite),
+            pct(self.limits_active),
+            self.nonfinite_samples
+        );
+        for w in &self.warnings {
+            s.push_str(&format!("\n  WARNING: {w}"));
+        }
+        if let Some(m) = &self.meaningless {
+            s.push_str(&format!("\n  MEANINGLESS RUN: {m}"));
+        }
+        s
+    }
+}

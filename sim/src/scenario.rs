@@ -32,6 +32,29 @@ pub const MAX_STEPS: f64 = 1e9;
 /// Most samples a run may log (each ≈ 250 bytes in memory for the paper model).
 pub const MAX_LOGGED_SAMPLES: f64 = 2e7;
 
+/// Every finite number a scenario file writes is 0 or has a magnitude in
+/// [`MIN_MAGNITUDE`, `MAX_MAGNITUDE`]: beyond, products inside the law and the plant
+/// (gains × errors, derivatives of the reference, x/q in the quantiser) leave f64's range
+/// and every sample would be garbage. ±inf is left to the keys that allow it.
+pub const MAX_MAGNITUDE: f64 = 1e100;
+/// See [`MAX_MAGNITUDE`].
+pub const MIN_MAGNITUDE: f64 = 1e-100;
+
+/// `noise.quantum` of a state: 0 (no quantisation) or within this range, in the state's
+/// units. Finer, x/q leaves double precision; coarser, every plausible reading rounds to 0.
+pub const QUANTUM_RANGE: (f64, f64) = (1e-12, 1e12);
+
+/// Estimated cost of one control period with the projection (or no limits) \[s\]: about twice
+/// the measured 0.55 µs (plant RK4 + identifier + law + projection + monitor).
+pub const STEP_COST: f64 = 1e-6;
+
+/// Estimated cost of one control period in `[limits] mode = "horizon"`, per step of the
+/// horizon N \[s\] (measured ≈ 15 µs·N with Clarabel in the loop).
+pub const HORIZON_STEP_COST: f64 = 2e-5;
+
+/// Most computing time a run may be estimated to need before it is refused \[s\].
+pub const MAX_COMPUTE_SECONDS: f64 = 600.0;
+
 /// The bench defaults of the paper model, documented key by key.
 pub const BENCH_TOML: &str = include_str!("../scenarios/bench.toml");
 
@@ -189,6 +212,30 @@ fn locate(text: &str, path: &str) -> Option<(std::ops::Range<usize>, bool)> {
     found.map(|s| (s, true))
 }
 
+/// The first finite float of `text` that is neither 0 nor of a magnitude in
+/// [[`MIN_MAGNITUDE`], [`MAX_MAGNITUDE`]]: (dotted key, byte offset, value).
+fn out_of_magnitude(text: &str) -> Option<(String, usize, f64)> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(v: &toml::Spanned<DeValue<'_>>, path: &str) -> Option<(String, usize, f64)> {
+        match v.get_ref() {
+            DeValue::Table(t) => t.iter().find_map(|(k, val)| {
+                let p = if path.is_empty() { k.get_ref().to_string() } else { format!("{path}.{}", k.get_ref()) };
+                walk(val, &p)
+            }),
+            DeValue::Array(a) => a.iter().enumerate().find_map(|(i, val)| walk(val, &format!("{path}[{i}]"))),
+            DeValue::Float(f) => {
+                let x: f64 = f.as_str().replace('_', "").parse().ok()?;
+                let bad = x.is_finite() && x != 0.0 && !(MIN_MAGNITUDE..=MAX_MAGNITUDE).contains(&x.abs());
+                bad.then(|| (path.to_string(), v.span().start, x))
+            }
+            _ => None,
+        }
+    }
+    let doc = DeTable::parse(text).ok()?;
+    let span = doc.span();
+    walk(&toml::Spanned::new(span, DeValue::Table(doc.into_inner())), "")
+}
+
 fn toml_error(e: &toml::de::Error, file: &str, text: &str) -> ScenarioError {
     let message = e.message().to_string();
     let span = e.span().unwrap_or(0..0);
@@ -221,7 +268,32 @@ impl MergeField for bool {}
 impl MergeField for u32 {}
 impl MergeField for u64 {}
 impl MergeField for String {}
-impl MergeField for Vec<(f64, f64)> {}
+impl MergeField for Points {}
+
+/// A list of `[time, value]` pairs (schedule points, reference steps). Each item must have
+/// exactly two numbers: a third is an error, never dropped.
+#[derive(Default, Clone, Debug, PartialEq)]
+struct Points(Vec<(f64, f64)>);
+
+impl<'de> Deserialize<'de> for Points {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        /// One item, refused inside its own span (so the error points at it).
+        struct Pair((f64, f64));
+        impl<'de> Deserialize<'de> for Pair {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                let r: Vec<f64> = Vec::deserialize(d)?;
+                match r[..] {
+                    [t, v] => Ok(Pair((t, v))),
+                    _ => Err(serde::de::Error::custom(format!(
+                        "this item has {} numbers: each item is [time, value] (2 numbers)",
+                        r.len()
+                    ))),
+                }
+            }
+        }
+        Ok(Points(Vec::<Pair>::deserialize(d)?.into_iter().map(|p| p.0).collect()))
+    }
+}
 impl MergeField for Named<f64> {
     fn merge_into(a: &mut Option<Self>, b: Option<Self>) {
         match (a.as_mut(), b) {
@@ -303,7 +375,7 @@ enum SchedKind {
 }
 impl MergeField for SchedKind {}
 
-table!(ScheduleT { kind: SchedKind, points: Vec<(f64, f64)> });
+table!(ScheduleT { kind: SchedKind, points: Points });
 table!(FrictionT { load_coupling: f64 });
 table!(NoiseT { sigma: Named<f64>, quantum: Named<f64>, seed: u64 });
 
@@ -325,7 +397,7 @@ table!(ReferenceT {
     offset: f64,
     prefilter_omega: f64,
     initial: f64,
-    steps: Vec<(f64, f64)>,
+    steps: Points,
     start: f64,
     slope: f64,
     stop: f64,
@@ -650,6 +722,23 @@ pub struct Scenario<M: Model = Ehs> {
     pub step_time: Option<f64>,
 }
 
+/// A run's resources, estimated from the scenario alone ([`Scenario::estimate`]); a run
+/// estimated above [`MAX_COMPUTE_SECONDS`] (or [`MAX_STEPS`], [`MAX_LOGGED_SAMPLES`]) is
+/// refused at load.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// Control periods (= RK4 steps).
+    pub steps: u64,
+    /// Logged samples (rows of timeseries.csv).
+    pub samples: u64,
+    /// Approximate size of timeseries.csv \[bytes\].
+    pub csv_bytes: u64,
+    /// Approximate memory held by the logged samples \[bytes\].
+    pub memory_bytes: u64,
+    /// Approximate computing time \[s\] ([`STEP_COST`] or [`HORIZON_STEP_COST`]·N a step).
+    pub seconds: f64,
+}
+
 /// law.md's sampling criterion for the e3/e4 mode of A (eq. 29b).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SamplingCheck {
@@ -710,6 +799,18 @@ impl<M: Model> Scenario<M> {
         let bench_text = bench_for(M::NAME).unwrap_or("");
         let bench: Tables = toml::from_str(bench_text).map_err(|e| toml_error(&e, BENCH_LABEL, bench_text))?;
         let sf: ScenarioFile = toml::from_str(text).map_err(|e| toml_error(&e, file, text))?;
+        if let Some((key, pos, x)) = out_of_magnitude(text) {
+            let (line, col) = line_col(text, pos);
+            return Err(ScenarioError::Invalid {
+                file: file.to_string(),
+                line,
+                col,
+                key,
+                message: format!(
+                    "{x:e} is physically absurd: a number must be 0 or of magnitude in [{MIN_MAGNITUDE:e}, {MAX_MAGNITUDE:e}]"
+                ),
+            });
+        }
         if let Some(m) = &sf.model
             && m != M::NAME
         {
@@ -732,6 +833,25 @@ impl<M: Model> Scenario<M> {
     /// Logged samples every this many control steps: output_interval / sample_time.
     pub fn output_every(&self) -> usize {
         ((self.output_interval / self.sample_time).round() as usize).max(1)
+    }
+
+    /// What the run will cost, estimated before any work (see [`Estimate`]).
+    pub fn estimate(&self) -> Estimate {
+        let steps = self.steps();
+        let samples = steps / self.output_every() as u64 + 1;
+        let cols = 8 + 2 * M::State::N + 2 * M::Params::N;
+        let per_step = match self.controller.limits.mode {
+            LimitMode::Horizon => HORIZON_STEP_COST * self.controller.limits.horizon.horizon as f64,
+            _ => STEP_COST,
+        };
+        Estimate {
+            steps,
+            samples,
+            // ≈ 20 bytes a number in timeseries.csv; each sample holds its vectors in memory
+            csv_bytes: samples * cols as u64 * 20,
+            memory_bytes: samples * (cols as u64 * 8 + 4 * 24),
+            seconds: steps as f64 * per_step,
+        }
     }
 
     /// Number of control steps in the run: duration / sample_time, rounded.
@@ -792,23 +912,26 @@ fn scale<V: Vector>(p: &V, f: &V) -> V {
 }
 
 impl Resolver<'_> {
-    /// An `Invalid` error located at `key` in the scenario file, else in bench.toml.
+    /// An `Invalid` error located at `key` in the scenario file. A value the scenario does not
+    /// set came from the bench: the error still points into the scenario file (at the key's
+    /// table if it has one, else its first line), since the bench alone loads, and names the
+    /// bench line the value came from.
     fn invalid(&self, key: &str, message: impl Into<String>) -> ScenarioError {
-        let at = |text: &str, file: &str, exact: bool| -> Option<(String, usize, usize)> {
+        let mut message = message.into();
+        let at = |text: &str, exact: bool| -> Option<(usize, usize)> {
             let (span, is_exact) = locate(text, key)?;
-            if exact && !is_exact {
-                return None;
-            }
-            let (l, c) = line_col(text, span.start);
-            Some((file.to_string(), l, c))
+            (!exact || is_exact).then(|| line_col(text, span.start))
         };
-        // where the value was written, else where its table is
-        let (file, line, col) = at(self.text, self.file, true)
-            .or_else(|| at(self.bench, BENCH_LABEL, true))
-            .or_else(|| at(self.text, self.file, false))
-            .or_else(|| at(self.bench, BENCH_LABEL, false))
-            .unwrap_or_else(|| (self.file.to_string(), 0, 0));
-        ScenarioError::Invalid { file, line, col, key: key.to_string(), message: message.into() }
+        let (line, col) = match at(self.text, true) {
+            Some(lc) => lc,
+            None => {
+                if let Some((l, c)) = at(self.bench, true) {
+                    message.push_str(&format!(" (the value is the bench's, {BENCH_LABEL}:{l}:{c}: the scenario does not set `{key}`)"));
+                }
+                at(self.text, false).unwrap_or((1, 1))
+            }
+        };
+        ScenarioError::Invalid { file: self.file.to_string(), line, col, key: key.to_string(), message }
     }
 
     fn req<T: Clone>(&self, v: &Option<T>, key: &str) -> Result<T, ScenarioError> {
@@ -827,7 +950,7 @@ impl Resolver<'_> {
     fn schedule(&self, s: &Option<ScheduleT>, table: &str) -> Result<Schedule, ScenarioError> {
         let Some(s) = s.clone() else { return Ok(Schedule::constant()) };
         let kind = self.req(&s.kind, &format!("{table}.kind"))?;
-        let points = self.req(&s.points, &format!("{table}.points"))?;
+        let points = self.req(&s.points, &format!("{table}.points"))?.0;
         let sch = match kind {
             SchedKind::Steps => Schedule::Steps(points),
             SchedKind::Linear => Schedule::Linear(points),
@@ -983,6 +1106,7 @@ impl Resolver<'_> {
 
         // plant: truth schedules as factors on named parameters and constants
         let mut factors: Vec<Factor> = Vec::new();
+        let mut factor_keys: Vec<String> = Vec::new();
         let mut push = |this: &Self, target_name: &str, key: &str, schedule: Schedule| -> Result<(), ScenarioError> {
             let target = match (M::Params::index_of(target_name), M::Known::index_of(target_name)) {
                 (Some(i), _) => Target::Param(i),
@@ -999,6 +1123,7 @@ impl Resolver<'_> {
                 }
             };
             factors.push(Factor { target, name: target_name.to_string(), schedule });
+            factor_keys.push(key.to_string());
             Ok(())
         };
         // The paper bench's tables: load on wc (and, through the friction coupling, wb), the
@@ -1010,9 +1135,20 @@ impl Resolver<'_> {
             }
             None => 0.0,
         };
-        let worst_wb = (1.0 + k * (load.min() - 1.0)).min(1.0 + k * (load.max() - 1.0));
-        if worst_wb <= 0.0 {
-            return Err(self.invalid("friction.load_coupling", format!("{k} makes the friction wb ≤ 0 at some load")));
+        // wb = wb0·(1 + k·(L − 1)) keeps the sign of wb0 at every load L of the schedule, for
+        // either sign of k: k ∈ (−1/(Lmax − 1), 1/(1 − Lmin)).
+        let (lmin, lmax) = (load.min(), load.max());
+        let worst = if k * (lmin - 1.0) < k * (lmax - 1.0) { lmin } else { lmax };
+        if 1.0 + k * (worst - 1.0) <= 0.0 {
+            let lo = if lmax > 1.0 { format!("{:e}", -1.0 / (lmax - 1.0)) } else { "-inf".into() };
+            let hi = if lmin < 1.0 { format!("{:e}", 1.0 / (1.0 - lmin)) } else { "inf".into() };
+            return Err(self.invalid(
+                "friction.load_coupling",
+                format!(
+                    "{k} makes the friction wb = wb0·(1 + k·(L − 1)) ≤ 0 at load L = {worst}: with this load \
+                     schedule (L from {lmin} to {lmax}) k must be in ({lo}, {hi})"
+                ),
+            ));
         }
         let step_time = load.points().iter().find(|p| p.1 != 1.0).map(|p| p.0);
         if !load.is_constant() {
@@ -1036,6 +1172,37 @@ impl Resolver<'_> {
             let sch = self.schedule(&Some(st), &key)?;
             push(self, &target, &key, sch)?;
         }
+        // Every truth, after every step of every schedule acting on it, keeps the sign of its
+        // nominal value and stays finite (the effective value, whichever keys made it).
+        let nominal_of = |f: &Factor| match f.target {
+            Target::Param(i) => nominal.get(i),
+            Target::Known(i) => known.get(i),
+        };
+        for (i, f) in factors.iter().enumerate() {
+            let same: Vec<&Factor> = factors[..=i].iter().filter(|g| g.target == f.target).collect();
+            let mut times: Vec<f64> = same.iter().flat_map(|g| g.schedule.points().iter().map(|p| p.0)).collect();
+            times.push(f64::NEG_INFINITY);
+            for &t in &times {
+                let prod: f64 = same.iter().map(|g| g.schedule.value(t)).product();
+                let v = nominal_of(f) * prod;
+                let in_range = v == 0.0 || (MIN_MAGNITUDE..=MAX_MAGNITUDE).contains(&v.abs());
+                if !(prod > 0.0 && in_range) {
+                    let key = factor_keys.get(i).cloned().unwrap_or_default();
+                    return Err(self.invalid(
+                        &key,
+                        format!(
+                            "the truth of `{}` becomes {v:e} (nominal {:e} × factors {prod:e}) at t = {t} s: \
+                             the product of the schedules acting on it must stay > 0 and the truth 0 or of magnitude in [{MIN_MAGNITUDE:e}, {MAX_MAGNITUDE:e}]",
+                            f.name,
+                            nominal_of(f)
+                        ),
+                    ));
+                }
+            }
+        }
+        // The report's step must lie inside the log (the last logged sample), not only the run.
+        let every = ((out / h).round() as u64).max(1);
+        let t_last_logged = ((duration / h).round() as u64 / every * every) as f64 * h;
         let step_time = step_time
             .or_else(|| {
                 factors
@@ -1043,11 +1210,19 @@ impl Resolver<'_> {
                     .filter_map(|f| f.schedule.points().iter().find(|p| p.1 != 1.0).map(|p| p.0))
                     .reduce(f64::min)
             })
-            .filter(|&ts| ts <= duration);
+            .filter(|&ts| ts <= t_last_logged);
 
         let no = t.noise.clone().unwrap_or_default();
         let sigma: M::State = self.named(&no.sigma, "noise.sigma", "a state", Some(0.0), non_negative)?;
-        let quantum: M::State = self.named(&no.quantum, "noise.quantum", "a state", Some(0.0), non_negative)?;
+        let (qlo, qhi) = QUANTUM_RANGE;
+        let quantum_ok = |x: f64| {
+            if x == 0.0 || (qlo..=qhi).contains(&x) {
+                Ok(())
+            } else {
+                Err("must be 0 (none) or within [1e-12, 1e12] in the state's units (QUANTUM_RANGE)")
+            }
+        };
+        let quantum: M::State = self.named(&no.quantum, "noise.quantum", "a state", Some(0.0), quantum_ok)?;
         let noise = NoiseConfig {
             sigma: (0..M::State::N).map(|i| sigma.get(i)).collect(),
             quantum: (0..M::State::N).map(|i| quantum.get(i)).collect(),
@@ -1074,7 +1249,7 @@ impl Resolver<'_> {
                 let waveform = match kind {
                     RefKind::Steps => Waveform::Steps {
                         initial: self.req(&rf.initial, "reference.initial")?,
-                        steps: self.req(&rf.steps, "reference.steps")?,
+                        steps: self.req(&rf.steps, "reference.steps")?.0,
                     },
                     RefKind::Ramp => Waveform::Ramp {
                         initial: self.req(&rf.initial, "reference.initial")?,
@@ -1123,6 +1298,18 @@ impl Resolver<'_> {
             ModeT::Fixed => ControllerMode::Fixed,
         };
         let gains: M::Gains = self.named(&co.gains, "controller.gains", "a gain", None, positive)?;
+        // ė_i = −ρ_i·e_i + … is corrected once a sample: a mode faster than ρ·h = 2 diverges.
+        if let Some(i) = (0..M::Gains::N).find(|&i| gains.get(i) * h >= 2.0) {
+            let n = M::Gains::NAMES[i];
+            return Err(self.invalid(
+                &format!("controller.gains.{n}"),
+                format!(
+                    "{n} = {} is faster than the sample can correct: ρ·h must be < 2, so {n} < {:e} at sim.sample_time = {h} s",
+                    gains.get(i),
+                    2.0 / h
+                ),
+            ));
+        }
         let paper_gains: Option<M::Gains> = match &co.paper_gains {
             Some(_) => Some(self.named(&co.paper_gains, "controller.paper_gains", "a gain", None, positive)?),
             None => None,
@@ -1210,7 +1397,12 @@ impl Resolver<'_> {
             let mut r = M::Reference::default();
             gen_.fill(|k, v| r.set(k, v), M::Reference::N);
             state_on_reference::<M>(&r, &plant.truth_at(0.0), &plant.known_at(0.0), &gains)
-                .map_err(|e| self.invalid("sim.start_on_reference", e))?
+                .map_err(|e| {
+                    self.invalid(
+                        "sim.start_on_reference",
+                        format!("no finite x(0) on the reference at t = 0 ({e}): check [reference], [dither] and the gains"),
+                    )
+                })?
         } else {
             let k0: M::Known = plant.known_at(0.0);
             for c in &plant.clamps {
@@ -1285,7 +1477,33 @@ impl Resolver<'_> {
             projection_max: pmax,
         };
 
-        Ok(Scenario {
+        if mode == ControllerMode::Adaptive {
+            // The identifier's fixed settings, as limits on the scenario keys that meet them.
+            let d = controller::identifier::IdentifierSettings::default();
+            if d.alpha_max * h >= 0.5 {
+                return Err(self.invalid(
+                    "sim.sample_time",
+                    format!("{h} s is too long for the identifier's forgetting (rate {} s⁻¹): in adaptive mode sample_time must be < {} s", d.alpha_max, 0.5 / d.alpha_max),
+                ));
+            }
+            if svf_omega * h > 0.5 {
+                return Err(self.invalid(
+                    "identifier.svf_omega",
+                    format!("{svf_omega} rad/s is too fast for sim.sample_time = {h} s: svf_omega·h must be ≤ 0.5, so svf_omega ≤ {:e}", 0.5 / h),
+                ));
+            }
+            if p0 > d.p_reset_max {
+                return Err(self.invalid("identifier.p0", format!("{p0} must be ≤ {:e} (the covariance cap after a reset)", d.p_reset_max)));
+            }
+            if let Some(i) = (0..M::Params::N).find(|&i| !(nominal.get(i) > 0.0)) {
+                let n = M::Params::NAMES[i];
+                return Err(self.invalid(
+                    &format!("params.{n}"),
+                    format!("nominal {n} = {} must be > 0 in adaptive mode (the identifier normalises by it)", nominal.get(i)),
+                ));
+            }
+        }
+        let sc = Scenario {
             name,
             description,
             origin: self.file.to_string(),
@@ -1301,6 +1519,57 @@ impl Resolver<'_> {
             controller,
             identifier,
             step_time,
-        })
+        };
+        self.dry_run(&sc)?;
+        Ok(sc)
+    }
+
+    /// Builds what a run builds before its first step (plant, reference, controller) and checks
+    /// the estimated computing time, so that whatever they refuse is refused now, naming the
+    /// scenario key, not after the load or the run.
+    fn dry_run<M: Model>(&self, sc: &Scenario<M>) -> Result<(), ScenarioError> {
+        use crate::run::RunError;
+        let est = sc.estimate();
+        if est.seconds > MAX_COMPUTE_SECONDS {
+            return Err(self.invalid(
+                "duration",
+                format!(
+                    "{} s at sim.sample_time = {} s is {:.3e} steps, estimated at {:.0} s of computing: more than the \
+                     limit of {MAX_COMPUTE_SECONDS} s; shorten the run or lengthen the sample time",
+                    sc.duration, sc.sample_time, est.steps as f64, est.seconds
+                ),
+            ));
+        }
+        crate::plant::Plant::new(&sc.plant, sc.x0, controller::plant_rhs::<M>).map_err(ScenarioError::Plant)?;
+        sc.reference_generator().map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?;
+        let e = match crate::run::build_controller(sc) {
+            Ok(_) => return Ok(()),
+            Err(e) => e,
+        };
+        use controller::adaptive::AdaptiveError as A;
+        use controller::step::ControllerError as C;
+        let key = match &e {
+            RunError::Adaptive(A::InvalidSetting { field, .. }) => match *field {
+                "lambda" => "identifier.lambda".to_string(),
+                "alpha0" | "alpha_max" => "sim.sample_time".into(),
+                "svf_bandwidth" => "identifier.svf_omega".into(),
+                "p0" | "trace_cap" | "p_reset_max" => "identifier.p0".into(),
+                _ => "identifier".into(),
+            },
+            RunError::Adaptive(A::InvalidParameter { name, reason }) if reason.contains("nominal") => format!("params.{name}"),
+            RunError::Adaptive(A::InvalidParameter { name, reason }) if reason.contains("reset") => {
+                format!("identifier.reset_prior.{name}")
+            }
+            RunError::Adaptive(A::InvalidParameter { .. }) => "identifier.projection_min".into(),
+            RunError::Adaptive(A::InitialOutOfBounds { name, .. }) => format!("identifier.initial_factors.{name}"),
+            RunError::Adaptive(A::UnknownState { .. }) => "identifier.state_limits".into(),
+            RunError::Controller(C::BadGain { name, .. }) => format!("controller.gains.{name}"),
+            RunError::Controller(C::BadLimits { .. }) => "controller.u_max".into(),
+            RunError::Controller(C::BadRate { .. }) => "limits.barrier_rate".into(),
+            RunError::Controller(C::Horizon(_)) => "limits.horizon".into(),
+            RunError::Controller(_) => "limits.states".into(),
+            _ => "model".into(),
+        };
+        Err(self.invalid(&key, e.to_string()))
     }
 }
