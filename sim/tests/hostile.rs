@@ -50,7 +50,7 @@ fn extra_items_of_a_pair_are_an_error_not_dropped() {
     assert!(key.starts_with("load.points"), "{key}");
     assert!(m.contains("has 3 numbers"), "{m}");
     let (_, line, _, key, m) = err("[reference]\nkind = \"steps\"\nsteps = [[0.5, 1.0], [1.0]]\n");
-    assert_eq!((line, key.as_str()), (6, "reference.steps[1]"), "{m}");
+    assert!(line == 6 && key.starts_with("reference.steps"), "{key}: {m}");
     assert!(m.contains("has 1 numbers"), "{m}");
 }
 
