@@ -14,7 +14,13 @@
 //! \[controller\] \[identifier\]`. A key given in a scenario replaces the bench's value (lists are
 //! replaced whole). A misspelt key, a wrong type or a missing required key is an error that names
 //! the file, the line and column, and the key (`ScenarioError::Toml`); a value out of range is an
-//! error naming the key and where its value came from (`ScenarioError::Invalid`).
+//! error naming the key, its admissible range and where it is in the scenario file
+//! (`ScenarioError::Invalid`; a bench value the scenario's own values make wrong is reported in
+//! the scenario file too, naming the bench line). Ranges are checked on the effective values
+//! (every truth after every step of every schedule acting on it), and everything a run builds
+//! before its first step is built at load ([`Scenario::estimate`] included), so that no error
+//! comes after the simulation. Physically absurd magnitudes ([`MAX_MAGNITUDE`]) are refused
+//! where they are written.
 
 use crate::plant::{Clamp, Factor, NoiseConfig, PlantConfig, PlantError, Schedule, Target, state_on_reference};
 use crate::signals::{Base, Dither, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
@@ -281,14 +287,24 @@ impl<'de> Deserialize<'de> for Points {
         struct Pair((f64, f64));
         impl<'de> Deserialize<'de> for Pair {
             fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-                let r: Vec<f64> = Vec::deserialize(d)?;
-                match r[..] {
-                    [t, v] => Ok(Pair((t, v))),
-                    _ => Err(serde::de::Error::custom(format!(
-                        "this item has {} numbers: each item is [time, value] (2 numbers)",
-                        r.len()
-                    ))),
+                use serde::de::{Error, IgnoredAny, SeqAccess, Visitor};
+                struct V;
+                impl<'de> Visitor<'de> for V {
+                    type Value = Pair;
+                    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                        write!(f, "[time, value] (2 numbers)")
+                    }
+                    fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<Pair, A::Error> {
+                        let t = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(0, &self))?;
+                        let v = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(1, &self))?;
+                        let mut n = 2;
+                        while a.next_element::<IgnoredAny>()?.is_some() {
+                            n += 1;
+                        }
+                        if n > 2 { Err(Error::invalid_length(n, &self)) } else { Ok(Pair((t, v))) }
+                    }
                 }
+                d.deserialize_seq(V)
             }
         }
         Ok(Points(Vec::<Pair>::deserialize(d)?.into_iter().map(|p| p.0).collect()))
@@ -1464,6 +1480,23 @@ impl Resolver<'_> {
                 return Err(self.invalid(&key, format!("{v} must be > 0 (may be inf)")));
             }
             state_limits.push((M::State::NAMES[i], v));
+        }
+        // The plausibility limits describe the bench's readings: a start beyond them, or sensor
+        // noise as large as them, makes every reading implausible.
+        for &(n, lim) in &state_limits {
+            let i = M::State::index_of(n).unwrap_or(0);
+            if !start_on_reference && x0.get(i).abs() > lim {
+                return Err(self.invalid(
+                    &format!("sim.initial_state.{n}"),
+                    format!("|{n}(0)| = {} is beyond the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})", x0.get(i).abs()),
+                ));
+            }
+            if sigma.get(i) >= lim {
+                return Err(self.invalid(
+                    &format!("noise.sigma.{n}"),
+                    format!("σ = {} must be below the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})", sigma.get(i)),
+                ));
+            }
         }
         let identifier = IdentifierSpec {
             reset_prior,

@@ -46,12 +46,11 @@ fn friction_coupling_of_either_sign_is_checked_on_the_effective_friction_with_it
 #[test]
 fn extra_items_of_a_pair_are_an_error_not_dropped() {
     let (file, line, _, key, m) = err("[load]\nkind = \"steps\"\npoints = [[0.1, 2.0, 3.0]]\n");
-    assert_eq!((file.as_str(), line), ("user.toml", 6), "{m}");
-    assert!(key.starts_with("load.points"), "{key}");
-    assert!(m.contains("has 3 numbers"), "{m}");
+    assert_eq!((file.as_str(), line, key.as_str()), ("user.toml", 6, "load.points[0]"), "{m}");
+    assert!(m.contains("invalid length 3, expected [time, value] (2 numbers)"), "{m}");
     let (_, line, _, key, m) = err("[reference]\nkind = \"steps\"\nsteps = [[0.5, 1.0], [1.0]]\n");
-    assert!(line == 6 && key.starts_with("reference.steps"), "{key}: {m}");
-    assert!(m.contains("has 1 numbers"), "{m}");
+    assert_eq!((line, key.as_str()), (6, "reference.steps[1]"), "{m}");
+    assert!(m.contains("invalid length 1, expected [time, value]"), "{m}");
 }
 
 #[test]
@@ -78,9 +77,12 @@ fn finite_but_absurd_values_are_refused_where_they_are_written() {
         ("[noise]\nsigma = { x1 = 1e300 }\n", "noise.sigma.x1", "1e100"),
         ("[dither]\nrms = 1e300\n", "dither.rms", "1e100"),
         ("[sim]\nsample_time = 1e-320\n", "sim.sample_time", "1e-100"),
+        ("[noise]\nsigma = { x2 = 5000.0 }\n", "noise.sigma.x2", "≤ 1000"),
+        ("[sim]\nstart_on_reference = false\ninitial_state = { x2 = 1e60 }\n", "sim.initial_state.x2", "≤ 1000"),
     ] {
         let (file, line, _, key, m) = err(body);
-        assert_eq!((file.as_str(), line), ("user.toml", 5), "{body}: {m}");
+        assert_eq!(file, "user.toml", "{body}: {m}");
+        assert!(line == 5 || line == 6, "{body}: {m}");
         assert!(key.starts_with(want_key), "{body}: key {key}");
         assert!(m.contains(range), "{body}: {m}");
     }
