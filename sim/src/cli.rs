@@ -114,7 +114,7 @@ fn run_model<M: controller::Model>(name: &str, dir: &std::path::Path) -> Result<
     // The cost, said before any work (runs past the documented limits were refused at load).
     let est = sc.estimate();
     eprintln!(
-        "{label}: {} steps, {} samples (timeseries.csv ≈ {:.1} MB, ≈ {:.1} MB in memory), estimated ≤ {:.1} s",
+        "{label}: {} steps, {} samples (timeseries.csv ≈ {:.1} MB, ≈ {:.1} MB in memory), estimated at most {:.1} s of computing",
         est.steps,
         est.samples,
         est.csv_bytes as f64 / 1e6,
@@ -257,7 +257,10 @@ pub fn main() -> ExitCode {
                     say!("\n{}\n\n{}", crate::report::table(&[(scenario.as_str(), &r)]), h.summary());
                     // A run that completed but whose numbers mean nothing: status 3, said loudly.
                     if let Some(m) = &h.meaningless {
-                        eprintln!("ehs: {scenario}: meaningless run: {m}; outputs in {} (report.json `health`)", dir.display());
+                        eprintln!(
+                            "ehs: {scenario}: meaningless run: {m}; outputs in {} (report.json `health`)",
+                            dir.display()
+                        );
                         return ExitCode::from(3);
                     }
                     Ok(())

@@ -602,11 +602,17 @@ impl Health {
         );
         let mut warnings = Vec::new();
         if law_failed > WARN_LAW_FAILURES {
-            warnings.push(format!("the law was unusable in {} of the periods ({by_status}): the valve got 0 there", pct(law_failed)));
+            warnings.push(format!(
+                "the law was unusable in {} of the periods ({by_status}): the valve got 0 there",
+                pct(law_failed)
+            ));
         }
         let limits_active = share(stats.clipped);
         if limits_active > WARN_LIMITS_ACTIVE {
-            warnings.push(format!("a limit changed the command in {} of the periods: saturated or lost loop", pct(limits_active)));
+            warnings.push(format!(
+                "a limit changed the command in {} of the periods: saturated or lost loop",
+                pct(limits_active)
+            ));
         }
         let limits_infeasible = share(stats.infeasible);
         if stats.infeasible > 0 {
@@ -618,10 +624,10 @@ impl Health {
                 pct(law_failed),
                 pct(MEANINGLESS_LAW_FAILURES)
             ))
-        } else if let Some(t) = first_nonfinite_t {
-            Some(format!("{nonfinite_samples} logged samples hold a non-finite state, estimate or command, the first at t = {t} s"))
         } else {
-            None
+            first_nonfinite_t.map(|t| {
+                format!("{nonfinite_samples} logged samples hold a non-finite state, estimate or command, the first at t = {t} s")
+            })
         };
         Health {
             evaluations: n,

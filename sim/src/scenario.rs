@@ -50,9 +50,10 @@ pub const MIN_MAGNITUDE: f64 = 1e-100;
 /// units. Finer, x/q leaves double precision; coarser, every plausible reading rounds to 0.
 pub const QUANTUM_RANGE: (f64, f64) = (1e-12, 1e12);
 
-/// Estimated cost of one control period with the projection (or no limits) \[s\]: about twice
-/// the measured 0.55 µs (plant RK4 + identifier + law + projection + monitor).
-pub const STEP_COST: f64 = 1e-6;
+/// Estimated cost of one control period with the projection (or no limits) \[s\]: plant RK4 +
+/// identifier + law + projection + monitor, measured 0.55 µs on a quiet machine and 1.8 µs on
+/// a loaded one; taken as 3 µs so the estimate is an upper bound.
+pub const STEP_COST: f64 = 3e-6;
 
 /// Estimated cost of one control period in `[limits] mode = "horizon"`, per step of the
 /// horizon N \[s\] (measured ≈ 15 µs·N with Clarabel in the loop).
@@ -942,7 +943,9 @@ impl Resolver<'_> {
             Some(lc) => lc,
             None => {
                 if let Some((l, c)) = at(self.bench, true) {
-                    message.push_str(&format!(" (the value is the bench's, {BENCH_LABEL}:{l}:{c}: the scenario does not set `{key}`)"));
+                    message.push_str(&format!(
+                        " (the value is the bench's, {BENCH_LABEL}:{l}:{c}: the scenario does not set `{key}`)"
+                    ));
                 }
                 at(self.text, false).unwrap_or((1, 1))
             }
@@ -1081,7 +1084,7 @@ impl Resolver<'_> {
                 format!(
                     "{duration} s at sim.sample_time = {h} s is {steps:.3e} steps: more than the limit of {MAX_STEPS:.0e} \
                      (about {:.0} s of computing); shorten the run or lengthen the sample time",
-                    MAX_STEPS * 5e-7
+                    MAX_STEPS * STEP_COST
                 ),
             ));
         }
@@ -1412,13 +1415,14 @@ impl Resolver<'_> {
                 .map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?;
             let mut r = M::Reference::default();
             gen_.fill(|k, v| r.set(k, v), M::Reference::N);
-            state_on_reference::<M>(&r, &plant.truth_at(0.0), &plant.known_at(0.0), &gains)
-                .map_err(|e| {
-                    self.invalid(
-                        "sim.start_on_reference",
-                        format!("no finite x(0) on the reference at t = 0 ({e}): check [reference], [dither] and the gains"),
-                    )
-                })?
+            state_on_reference::<M>(&r, &plant.truth_at(0.0), &plant.known_at(0.0), &gains).map_err(|e| {
+                self.invalid(
+                    "sim.start_on_reference",
+                    format!(
+                        "no finite x(0) on the reference at t = 0 ({e}): check [reference], [dither] and the gains"
+                    ),
+                )
+            })?
         } else {
             let k0: M::Known = plant.known_at(0.0);
             for c in &plant.clamps {
@@ -1488,13 +1492,19 @@ impl Resolver<'_> {
             if !start_on_reference && x0.get(i).abs() > lim {
                 return Err(self.invalid(
                     &format!("sim.initial_state.{n}"),
-                    format!("|{n}(0)| = {} is beyond the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})", x0.get(i).abs()),
+                    format!(
+                        "|{n}(0)| = {} is beyond the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})",
+                        x0.get(i).abs()
+                    ),
                 ));
             }
             if sigma.get(i) >= lim {
                 return Err(self.invalid(
                     &format!("noise.sigma.{n}"),
-                    format!("σ = {} must be below the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})", sigma.get(i)),
+                    format!(
+                        "σ = {} must be below the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})",
+                        sigma.get(i)
+                    ),
                 ));
             }
         }
@@ -1526,13 +1536,21 @@ impl Resolver<'_> {
                 ));
             }
             if p0 > d.p_reset_max {
-                return Err(self.invalid("identifier.p0", format!("{p0} must be ≤ {:e} (the covariance cap after a reset)", d.p_reset_max)));
+                return Err(self.invalid(
+                    "identifier.p0",
+                    format!("{p0} must be ≤ {:e} (the covariance cap after a reset)", d.p_reset_max),
+                ));
             }
-            if let Some(i) = (0..M::Params::N).find(|&i| !(nominal.get(i) > 0.0)) {
+            if let Some(i) =
+                (0..M::Params::N).find(|&i| nominal.get(i).partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater))
+            {
                 let n = M::Params::NAMES[i];
                 return Err(self.invalid(
                     &format!("params.{n}"),
-                    format!("nominal {n} = {} must be > 0 in adaptive mode (the identifier normalises by it)", nominal.get(i)),
+                    format!(
+                        "nominal {n} = {} must be > 0 in adaptive mode (the identifier normalises by it)",
+                        nominal.get(i)
+                    ),
                 ));
             }
         }
@@ -1589,7 +1607,9 @@ impl Resolver<'_> {
                 "p0" | "trace_cap" | "p_reset_max" => "identifier.p0".into(),
                 _ => "identifier".into(),
             },
-            RunError::Adaptive(A::InvalidParameter { name, reason }) if reason.contains("nominal") => format!("params.{name}"),
+            RunError::Adaptive(A::InvalidParameter { name, reason }) if reason.contains("nominal") => {
+                format!("params.{name}")
+            }
             RunError::Adaptive(A::InvalidParameter { name, reason }) if reason.contains("reset") => {
                 format!("identifier.reset_prior.{name}")
             }

@@ -119,10 +119,8 @@ fn messages_name_the_scenario_key_and_the_users_file_before_any_run() {
     assert!(m.contains("no finite x(0)") && m.contains("scenarios/bench.toml (bundled):41:1"), "{m}");
     // A step between the last logged sample and the end is not the report's step: the report
     // (computed after the whole run) would otherwise refuse it.
-    let body = format!(
-        "name = \"t\"\ndescription = \"d\"\nduration = 0.25\n[sim]\noutput_interval = 0.1\n[load]\nkind = \"steps\"\npoints = [[0.22, 2.0]]\n"
-    );
-    let sc = Scenario::<Ehs>::from_toml_str(&body, "user.toml", None).expect("loads");
+    let body = "name = \"t\"\ndescription = \"d\"\nduration = 0.25\n[sim]\noutput_interval = 0.1\n[load]\nkind = \"steps\"\npoints = [[0.22, 2.0]]\n";
+    let sc = Scenario::<Ehs>::from_toml_str(body, "user.toml", None).expect("loads");
     let res = sim::run::run(&sc, |_| {}).expect("runs");
     sim::report::Report::compute(&res.layout, &res.samples, res.step_time, &Default::default())
         .expect("the report of a loaded scenario never fails after the run");
@@ -189,7 +187,8 @@ fn run_health_counts_unusable_evaluations_and_flags_a_meaningless_run() {
     let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("run health") && stdout.contains("WARNING: a limit changed the command"), "{stdout}");
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
     assert!(json["health"]["limits_active"].as_f64().unwrap() > 0.9, "{}", json["health"]);
     std::fs::remove_dir_all(&dir).ok();
 
