@@ -4,7 +4,7 @@
 
 use crate::expr::Func;
 use crate::model::{Decl, Model};
-use crate::regression::Regression;
+use crate::regression::{Regression, Source};
 use crate::schedule::{Op, Operand, Program};
 use proc_macro2::{Ident, Literal, Span, TokenStream};
 use quote::{format_ident, quote};
@@ -157,7 +157,7 @@ pub struct Interface {
 
 /// The types every generated file defines (besides the model's own).
 pub const GENERATED_TYPES: &[&str] =
-    &["State", "Params", "Known", "Gains", "Reference", "LawOutput", "Regressors", "Block", "Jacobian", "Lyapunov"];
+    &["State", "Params", "Known", "Gains", "Reference", "LawOutput", "Regressors", "Block", "Jacobian", "Lyapunov", "Signals", "Source"];
 
 /// `second_order` → `SecondOrder`.
 pub fn camel_case(stem: &str) -> String {
@@ -414,22 +414,33 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         // Not linear in its estimates: no regressors function, the empty struct.
         let regressors = match programs.regression {
             Ok(_) => quote!(
+                #[inline]
                 fn regressors(x: State, k: Known, u: f64) -> Regressors {
                     regressors(x, k, u)
+                }
+                #[inline]
+                fn signals(x: State, k: Known, u: f64) -> Signals {
+                    signals(x, k, u)
                 }
             ),
             Err(_) => quote!(
                 fn regressors(_x: State, _k: Known, _u: f64) -> Regressors {
                     Regressors {}
                 }
+                fn signals(_x: State, _k: Known, _u: f64) -> Signals {
+                    Signals {}
+                }
             ),
         };
         quote! {
             type Regressors = Regressors;
+            type Signals = Signals;
             type Jacobian = Jacobian;
             const BLOCKS: &'static [#t::RegressionBlock] = BLOCKS;
             const REGRESSION_ERROR: Option<&'static str> = REGRESSION_ERROR;
-            #[inline]
+            const SOURCES: &'static [#t::RegressorSource] = SOURCES;
+            const STATE_SIGNALS: &'static [usize] = STATE_SIGNALS;
+            const SIGNAL_USES_INPUT: &'static [bool] = SIGNAL_USES_INPUT;
             #regressors
             #[inline]
             fn jacobian(x: State, th: Params, k: Known, u: f64) -> Jacobian { jacobian(x, th, k, u) }
@@ -568,7 +579,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Err(e) => return format!("compile_error!({:?});\n", format!("codegen produced unparsable code: {e}")),
     };
     let regressors = match &programs.regression {
-        Ok(r) => stats_line("regressors", &r.program),
+        Ok(r) => stats_line("regressors", &r.program) + &stats_line("signals", &r.signal_program),
         Err(_) => "// regressors: none, the model is not linear in its estimates (REGRESSION_ERROR)\n".to_string(),
     };
     format!(
@@ -696,6 +707,119 @@ fn derived_items(
             }
         }
     });
+    // The distinct filtered signals and where each regressor value comes from.
+    let sig_decls: Vec<Decl> = match &programs.regression {
+        Ok(r) => r
+            .signals
+            .iter()
+            .enumerate()
+            .map(|(k, sg)| {
+                let users: Vec<String> = r
+                    .sources
+                    .iter()
+                    .zip(&r.fields)
+                    .filter_map(|(src, f)| match *src {
+                        Source::Signal { index, negated } if index == k => {
+                            Some(format!("{}`{}`", if negated { "−" } else { "" }, f.name))
+                        }
+                        _ => None,
+                    })
+                    .collect();
+                let state = r.state_signals.contains(&k).then_some("a block state (its filtered derivative is an output of the regression)");
+                let parts: Vec<String> = state
+                    .map(str::to_string)
+                    .into_iter()
+                    .chain((!users.is_empty()).then(|| format!("carries {}", users.join(", "))))
+                    .chain(sg.uses_input.then(|| format!("depends on `{input_name}`")))
+                    .collect();
+                Decl { name: sg.name.clone(), loc: Default::default(), doc: parts.join("; ") }
+            })
+            .collect(),
+        Err(_) => Vec::new(),
+    };
+    let sig_type = VecType::new(
+        "Signals",
+        format!(
+            " The distinct signals behind [`Regressors`] of `{source_label}`: each regressor value is a constant or \
+             ± one of them ([`SOURCES`]) and each block state is one of them ([`STATE_SIGNALS`]), so an identifier \
+             filters each once."
+        ),
+        &sig_decls,
+    )
+    .tokens(traits);
+    let (sources, state_signals, uses_input): (Vec<TokenStream>, Vec<usize>, Vec<bool>) = match &programs.regression {
+        Ok(r) => (
+            r.sources
+                .iter()
+                .map(|s| match *s {
+                    Source::Constant(c) => {
+                        let l = Literal::f64_unsuffixed(c.abs());
+                        if c.is_sign_negative() { quote!(Source::Constant(-#l)) } else { quote!(Source::Constant(#l)) }
+                    }
+                    Source::Signal { index, negated } => quote!(Source::Signal { index: #index, negated: #negated }),
+                })
+                .collect(),
+            r.state_signals.clone(),
+            r.signals.iter().map(|s| s.uses_input).collect(),
+        ),
+        Err(_) => (Vec::new(), Vec::new(), Vec::new()),
+    };
+    let signals_fn = programs.regression.as_ref().ok().map(|r| {
+        let prog = &r.signal_program;
+        let body = body(n, prog, math);
+        let fields: Vec<Ident> = r.signals.iter().map(|s| Ident::new(&s.name, Span::call_site())).collect();
+        let vals: Vec<TokenStream> = prog.outputs.iter().map(|(_, o)| value(n, prog, o)).collect();
+        let doc = format!(" The distinct regressor signals of `{source_label}` at (x, known, {input_name}) ([`Signals`]).");
+        quote! {
+            #[doc = #doc]
+            #[inline]
+            #[allow(non_snake_case, unused_variables, clippy::all)]
+            pub fn signals(in_x: State, in_known: Known, in_u: f64) -> Signals {
+                #d_x
+                #d_k
+                let #input = in_u;
+                #body
+                Signals { #(#fields: #vals),* }
+            }
+        }
+    });
+    let source_ty = match traits {
+        Some(t) => quote! {
+            /// Where a regressor value comes from: a constant or ± a signal of [`Signals`].
+            pub type Source = #t::RegressorSource;
+        },
+        None => quote! {
+            /// Where a regressor value comes from: a constant or ± a signal of [`Signals`].
+            #[derive(Clone, Copy, Debug, PartialEq)]
+            pub enum Source {
+                /// A constant (a unit-gain filter started at rest passes it unchanged).
+                Constant(f64),
+                /// Signal `index` of [`Signals`], negated or not.
+                Signal { index: usize, negated: bool },
+            }
+        },
+    };
+    let doc_sources = format!(
+        " For each value of [`Regressors`] (same order), where it comes from in `{source_label}`."
+    );
+    let doc_state_signals = " For each state of each block ([`BLOCKS`] order, then the block's states): its index in [`Signals`].";
+    let doc_uses_input = format!(" For each field of [`Signals`]: it depends on the input `{input_name}`.");
+    let signal_items = quote! {
+        #sig_type
+
+        #source_ty
+
+        #[doc = #doc_sources]
+        pub const SOURCES: &[Source] = &[#(#sources),*];
+
+        #[doc = #doc_state_signals]
+        pub const STATE_SIGNALS: &[usize] = &[#(#state_signals),*];
+
+        #[doc = #doc_uses_input]
+        pub const SIGNAL_USES_INPUT: &[bool] = &[#(#uses_input),*];
+
+        #signals_fn
+    };
     let (block_ty, lyapunov_ty) = match traits {
         Some(t) => (
             quote! {
@@ -794,6 +918,8 @@ fn derived_items(
         pub const REGRESSION_ERROR: Option<&str> = #regression_error;
 
         #regressors_fn
+
+        #signal_items
 
         #[doc = #doc_jac]
         #[derive(Clone, Copy, Debug, Default, PartialEq)]

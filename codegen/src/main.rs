@@ -90,7 +90,7 @@ fn main() -> ExitCode {
                 )
             };
             let regressors = match &d.regression {
-                Ok(r) => line("regressors", &r.program),
+                Ok(r) => line("regressors", &r.program) + &line("signals", &r.signal_program),
                 Err(e) => format!("regressors: none, not linear in the estimates: {e}\n"),
             };
             stdout(&format!(

@@ -260,8 +260,13 @@ fn builtin(name: &str) -> Option<(Option<Func>, usize)> {
 /// Names a model may not declare: Rust keywords that syn accepts as identifiers, and the items
 /// the emitter generates beside the model's names (a field or local of that name would shadow or
 /// clash with them).
-const RESERVED: [&str; 28] = [
+const RESERVED: [&str; 33] = [
     "State",
+    "Signals",
+    "Source",
+    "SOURCES",
+    "STATE_SIGNALS",
+    "SIGNAL_USES_INPUT",
     "Params",
     "Known",
     "Gains",

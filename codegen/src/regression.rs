@@ -55,6 +55,39 @@ pub struct Regression {
     /// holds its equations × (1 + its parameters) values, and the layout follows from the
     /// blocks alone. Names are unique.
     pub fields: Vec<Field>,
+    /// The distinct signals an identifier filters: every regressor value and every block state
+    /// is a constant or ± one of them ([`Regression::sources`], [`Regression::state_signals`]).
+    /// Identity is the arena's (hash-consed, so structurally equal expressions are one), up to
+    /// sign; the order is that of first use, block by block, equation by equation: x_i, φ0_i,
+    /// then the φ_ij in `fields` order.
+    pub signals: Vec<Signal>,
+    /// Outputs: the signals by name, in [`Regression::signals`] order.
+    pub signal_program: Program,
+    /// Where each value of `fields` comes from (same order).
+    pub sources: Vec<Source>,
+    /// For each equation of each block (block order, then the block's equations): the index of
+    /// its state x_i in [`Regression::signals`] (the identifier's derivative channel).
+    pub state_signals: Vec<usize>,
+}
+
+/// One distinct signal behind the regressors ([`Regression::signals`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Signal {
+    /// A state's own name, else the name of the first field that carries it (with its sign).
+    pub name: String,
+    pub id: Id,
+    /// It depends on the input: the value at the start of a sample interval differs from the
+    /// one the previous sample ended with once the input changes.
+    pub uses_input: bool,
+}
+
+/// Where a regressor value comes from ([`Regression::sources`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Source {
+    /// A constant: a linear filter with unit gain at 0, started at rest, passes it unchanged.
+    Constant(f64),
+    /// Signal `index`, negated or not (a sign flip is exact, so ±F\[s\] shares one filter).
+    Signal { index: usize, negated: bool },
 }
 
 /// One value of the dense regressor vector ([`Regression::fields`]).
@@ -170,7 +203,75 @@ pub fn derive(ar: &mut Arena, model: &Model, low: &Lowered) -> Result<Regression
     }
     let varying: Vec<Id> = low.states.iter().chain([&low.input]).copied().collect();
     let program = schedule::schedule_opts(ar, &outputs, &varying, schedule::Options::default());
-    Ok(Regression { equations, blocks, program, fields })
+    let (signals, sources, state_signals) = distinct_signals(ar, model, low, &blocks, &outputs, &fields);
+    let sig_outputs: Vec<(String, Id)> = signals.iter().map(|s| (s.name.clone(), s.id)).collect();
+    let signal_program = schedule::schedule_opts(ar, &sig_outputs, &varying, schedule::Options::default());
+    Ok(Regression { equations, blocks, program, fields, signals, signal_program, sources, state_signals })
+}
+
+/// The distinct signals of the regression (see [`Regression::signals`]) and where each field
+/// and each block state comes from.
+fn distinct_signals(
+    ar: &mut Arena,
+    model: &Model,
+    low: &Lowered,
+    blocks: &[Block],
+    outputs: &[(String, Id)],
+    fields: &[Field],
+) -> (Vec<Signal>, Vec<Source>, Vec<usize>) {
+    let mut signals: Vec<Signal> = Vec::new();
+    let state_names: Vec<&str> = model.states.iter().map(|s| s.name.as_str()).collect();
+    // (base, negated): a value whose constant coefficient is negative is the negation of the
+    // one with the positive coefficient, when negating twice gives it back exactly.
+    let mut source = |ar: &mut Arena, id: Id, name: &str| -> Source {
+        if let Some(c) = ar.as_const(id) {
+            return Source::Constant(c);
+        }
+        let (coef, _) = ar.split_coef(id);
+        let (base, negated) = if coef < 0.0 {
+            let n = ar.neg(id);
+            if ar.neg(n) == id { (n, true) } else { (id, false) }
+        } else {
+            (id, false)
+        };
+        let index = match signals.iter().position(|s| s.id == base) {
+            Some(k) => k,
+            None => {
+                let own = low.states.iter().position(|&x| x == base).map(|i| state_names[i].to_string());
+                // A field's name for a signal that is not a state, unless a state has that name.
+                let mut name = own.unwrap_or_else(|| name.to_string());
+                while signals.iter().any(|s| s.name == name)
+                    || (!low.states.contains(&base) && state_names.contains(&name.as_str()))
+                {
+                    name.push_str("_signal");
+                }
+                signals.push(Signal { name, id: base, uses_input: ar.depends_on(base, low.input) });
+                signals.len() - 1
+            }
+        };
+        Source::Signal { index, negated }
+    };
+    let mut sources = vec![Source::Constant(0.0); fields.len()];
+    let mut state_signals = Vec::new();
+    for (b, block) in blocks.iter().enumerate() {
+        for &i in &block.equations {
+            let Source::Signal { index, .. } = source(ar, low.states[i], state_names[i]) else {
+                unreachable!("a state is a symbol")
+            };
+            state_signals.push(index);
+            for (k, f) in fields.iter().enumerate() {
+                if f.block != b || f.equation != i {
+                    continue;
+                }
+                let id = match f.output {
+                    Some(o) => outputs[o].1,
+                    None => continue,
+                };
+                sources[k] = source(ar, id, &f.name);
+            }
+        }
+    }
+    (signals, sources, state_signals)
 }
 
 /// The dense layout of [`Regression::fields`]; `outputs` are the program's, by name.
@@ -424,6 +525,39 @@ mod tests {
             names,
             ["phi_x2_wa", "phi_x2_wb", "phi_x2_wc", "phi_x2_0", "phi_x3_pa", "phi_x3_pb", "phi_x3_pc", "phi_x3_0"]
         );
+    }
+
+    /// 8 regressor values and 2 block states, three distinct signals: x2 (also −φ_x2_wb and
+    /// −φ_x3_pc), x3 (φ_x2_wa, −φ_x3_pb), x4·g; 0 and −1 are constants.
+    #[test]
+    fn paper_model_signals_are_distinct_up_to_sign() {
+        let (mut ar, low, r) = regression_of("ehs.model", &ehs_src()).unwrap();
+        let names: Vec<&str> = r.signals.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["x2", "x3", "phi_x3_pa"]);
+        assert_eq!((r.signals[0].id, r.signals[1].id), (low.states[1], low.states[2]));
+        assert!(r.signals.iter().all(|s| !s.uses_input));
+        let phi_pa = r.equations[2].terms[0].1;
+        assert_eq!(r.signals[2].id, phi_pa);
+        let s = |index, negated| Source::Signal { index, negated };
+        let c = Source::Constant;
+        assert_eq!(r.sources, [c(0.0), s(1, false), s(0, true), c(-1.0), c(0.0), s(2, false), s(1, true), s(0, true)]);
+        assert_eq!(r.state_signals, [0, 1]);
+        assert_eq!(r.signal_program.outputs.len(), 3);
+        // −x2 is one node: the negation of x2, and x2 the negation of it.
+        let nx2 = ar.neg(low.states[1]);
+        assert_eq!(ar.neg(nx2), low.states[1]);
+    }
+
+    /// A φ0 holding the input is a signal that depends on it; a state named like a field keeps
+    /// the names apart.
+    #[test]
+    fn input_dependence_and_names_of_signals() {
+        let src = "states x, phi0_x;\ninput u;\nestimated c;\nknown;\ngains g1, g2;\n\
+                   dot x = phi0_x + x * x + c * sin(x);\ndot phi0_x = c * x + u;\n";
+        let (_, _, r) = regression_of("names.model", src).unwrap_or_else(|e| panic!("{e}"));
+        let sig: Vec<(&str, bool)> = r.signals.iter().map(|s| (s.name.as_str(), s.uses_input)).collect();
+        assert_eq!(sig, [("x", false), ("phi0_x_signal", false), ("phi_x_c", false), ("phi0_x", false), ("phi0_phi0_x", true)]);
+        assert_eq!(r.state_signals, [0, 3]);
     }
 
     #[test]

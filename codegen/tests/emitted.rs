@@ -113,15 +113,17 @@ fn the_law_is_unchanged_by_the_derived_items() {
     for start in ["pub fn law(", "pub fn plant("] {
         assert_eq!(item(&with, start), item(&without, start));
     }
-    let header: Vec<&str> = with.lines().take(6).collect();
+    let header: Vec<&str> = with.lines().take(7).collect();
     assert_eq!(header[1], "// law: ops 114, divisions 8, sqrt 1, transcendental 1; critical path ≈ 140 cycles");
-    for (k, name) in [(2, "regressors"), (3, "jacobian"), (4, "lyapunov")] {
+    for (k, name) in [(2, "regressors"), (3, "signals"), (4, "jacobian"), (5, "lyapunov")] {
         assert!(header[k].starts_with(&format!("// {name}: ops ")), "{header:?}");
     }
-    assert_eq!(header[5], "");
+    assert_eq!(header[6], "");
     // Traits: the shared types are aliases of the trait module's; without, plain structs.
     assert!(with.contains("pub type Block = crate::model::RegressionBlock;"));
     assert!(with.contains("pub type Lyapunov = crate::model::Lyapunov;"));
+    assert!(with.contains("pub type Source = crate::model::RegressorSource;"));
+    assert!(without.contains("pub enum Source {"));
     assert!(with.contains("impl crate::model::JacobianValues for Jacobian"));
     assert!(with.contains("impl crate::model::Vector for Regressors"));
     assert!(without.contains("pub struct Block {") && without.contains("pub struct Lyapunov {"));

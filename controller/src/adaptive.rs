@@ -60,7 +60,7 @@ use crate::identifier::{
     Channel, ErrorDetector, IdentifierSettings, IdentifierStatus, RlsConsts, SkipReason, SvfCoeffs, count_down,
     level_coefficient, reset_covariance, samples,
 };
-use crate::model::{Model, Vector};
+use crate::model::{Model, RegressorSource, Vector};
 
 /// Largest number of estimated parameters in one block.
 pub const MAX_PARAMS: usize = 8;
@@ -220,15 +220,34 @@ impl fmt::Display for AdaptiveError {
 
 impl std::error::Error for AdaptiveError {}
 
-/// The filter channels of one equation.
-#[derive(Clone, Copy, Debug, Default)]
+/// Where the values of one equation come from.
+#[derive(Clone, Copy, Debug)]
 struct Equation {
-    /// Channel of the equation's state x_i.
+    /// Channel (signal) of the equation's state x_i.
     state: usize,
-    /// Channel of φ0_i.
-    phi0: usize,
-    /// Channel of φ_ij for each parameter j of the block.
-    phi: [usize; MAX_PARAMS],
+    /// φ0_i.
+    phi0: RegressorSource,
+    /// φ_ij for each parameter j of the block.
+    phi: [RegressorSource; MAX_PARAMS],
+}
+
+impl Default for Equation {
+    fn default() -> Self {
+        Equation { state: 0, phi0: RegressorSource::Constant(0.0), phi: [RegressorSource::Constant(0.0); MAX_PARAMS] }
+    }
+}
+
+/// F\[value\] of a regressor value: a constant passes the filter unchanged, a sign flip commutes
+/// with it exactly.
+#[inline(always)]
+fn filtered(ch: &[Channel], s: RegressorSource) -> f64 {
+    match s {
+        RegressorSource::Constant(c) => c,
+        RegressorSource::Signal { index, negated } => {
+            let v = ch[index].value();
+            if negated { -v } else { v }
+        }
+    }
 }
 
 type Mat = [[f64; MAX_PARAMS]; MAX_PARAMS];
@@ -423,21 +442,17 @@ pub struct GenericIdentifier<M: Model> {
     /// Shared constants (their `trace_cap` is unused: each block is capped at p·`trace_cap`).
     consts: RlsConsts,
     settle_samples: u64,
-    /// Regressor values of this sample (`M::Regressors::N`).
-    phi: Vec<f64>,
-    /// Regressor values at the previous measurement with this sample's `u_prev`: the start of the
-    /// interval over which the held input was applied.
-    phi_start: Vec<f64>,
+    /// The signals that depend on the input (indices into `M::Signals`): their value at the start
+    /// of an interval is re-evaluated with the input held over it.
+    input_signals: Vec<usize>,
     /// Previous (valid) measurement.
     prev_state: M::State,
     /// Plausibility limit |x_i| of each state (`M::State` order; ∞ = none).
     limits: Vec<f64>,
-    /// One channel per regressor value, then one per block state.
+    /// One channel per signal of `M::Signals` (each distinct regressor signal and block state once).
     channels: Vec<Channel>,
     /// Next channel states of this sample (committed when all are finite).
     next: Vec<Channel>,
-    /// State index of each block-state channel (after the regressor channels).
-    state_index: Vec<usize>,
     started: bool,
     settle_left: u64,
     alpha: f64,
@@ -521,7 +536,16 @@ impl<M: Model> GenericIdentifier<M> {
         }
 
         let n_reg = <M::Regressors as Vector>::N;
-        let mut state_index = Vec::new();
+        let n_sig = <M::Signals as Vector>::N;
+        let mismatch = |what: &str| AdaptiveError::LayoutMismatch { expected: what.to_string() };
+        if M::SOURCES.len() != n_reg || M::SIGNAL_USES_INPUT.len() != n_sig {
+            return Err(mismatch("one source per regressor value and one input flag per signal"));
+        }
+        let source = |at: usize| match M::SOURCES[at] {
+            RegressorSource::Signal { index, .. } if index >= n_sig => Err(mismatch("sources within the signals")),
+            s => Ok(s),
+        };
+        let mut n_states = 0;
         let mut blocks = Vec::with_capacity(M::BLOCKS.len());
         let mut offset = 0;
         for (bi, rb) in M::BLOCKS.iter().enumerate() {
@@ -576,9 +600,9 @@ impl<M: Model> GenericIdentifier<M> {
                 });
             }
             for (i, state) in rb.states.iter().enumerate() {
-                let Some(xi) = M::State::index_of(state) else {
+                if M::State::index_of(state).is_none() {
                     return Err(AdaptiveError::LayoutMismatch { expected: format!("state {state}") });
-                };
+                }
                 let names = <M::Regressors as Vector>::NAMES;
                 let expect = |at: usize, name: String| -> Result<usize, AdaptiveError> {
                     if names.get(at) == Some(&name.as_str()) {
@@ -588,12 +612,15 @@ impl<M: Model> GenericIdentifier<M> {
                     }
                 };
                 let base = offset + i * (1 + p);
-                block.eqs[i].phi0 = expect(base, format!("phi0_{state}"))?;
+                block.eqs[i].phi0 = source(expect(base, format!("phi0_{state}"))?)?;
                 for (j, param) in rb.params.iter().enumerate() {
-                    block.eqs[i].phi[j] = expect(base + 1 + j, format!("phi_{state}_{param}"))?;
+                    block.eqs[i].phi[j] = source(expect(base + 1 + j, format!("phi_{state}_{param}"))?)?;
                 }
-                block.eqs[i].state = n_reg + state_index.len();
-                state_index.push(xi);
+                block.eqs[i].state = match M::STATE_SIGNALS.get(n_states) {
+                    Some(&k) if k < n_sig => k,
+                    _ => return Err(mismatch("one signal per block state")),
+                };
+                n_states += 1;
             }
             offset += rb.len();
             blocks.push(block);
@@ -601,7 +628,9 @@ impl<M: Model> GenericIdentifier<M> {
         if offset != n_reg {
             return Err(AdaptiveError::LayoutMismatch { expected: format!("{offset} regressor values, not {n_reg}") });
         }
-        let n_ch = n_reg + state_index.len();
+        if n_states != M::STATE_SIGNALS.len() {
+            return Err(mismatch("one signal per block state"));
+        }
         let consts = RlsConsts {
             trace_cap: s.trace_cap,
             h,
@@ -623,13 +652,11 @@ impl<M: Model> GenericIdentifier<M> {
             svf: SvfCoeffs::new(s.svf_bandwidth, s.svf_damping, h),
             consts,
             settle_samples: samples(s.settle_time, h),
-            phi: vec![0.0; n_reg],
-            phi_start: vec![0.0; n_reg],
+            input_signals: (0..n_sig).filter(|&k| M::SIGNAL_USES_INPUT[k]).collect(),
             prev_state: M::State::default(),
             limits: vec![f64::INFINITY; M::State::N],
-            channels: vec![Channel::default(); n_ch],
-            next: vec![Channel::default(); n_ch],
-            state_index,
+            channels: vec![Channel::default(); n_sig],
+            next: vec![Channel::default(); n_sig],
             started: false,
             settle_left: 0,
             alpha: s.alpha0,
@@ -669,36 +696,38 @@ impl<M: Model> GenericIdentifier<M> {
         if self.limits.iter().enumerate().any(|(i, l)| measured.get(i).abs() > *l) {
             return self.skip(SkipReason::OutOfRange);
         }
-        M::regressors_into(*measured, self.known, u_prev, &mut self.phi);
-        if !self.phi.iter().all(|v| v.is_finite()) {
+        let sig = M::signals(*measured, self.known, u_prev);
+        if !sig.all_finite() {
             return self.skip(SkipReason::OutOfDomain);
         }
-        let n_reg = self.phi.len();
+        let n_sig = <M::Signals as Vector>::N;
         let prev = core::mem::replace(&mut self.prev_state, *measured);
-        let input = |phi: &[f64], si: &[usize], ch: usize| {
-            if ch < n_reg { phi[ch] } else { measured.get(si[ch - n_reg]) }
-        };
         if !self.started {
-            for (ch, c) in self.channels.iter_mut().enumerate() {
-                *c = Channel::start(input(&self.phi, &self.state_index, ch));
+            for (k, c) in self.channels.iter_mut().enumerate() {
+                *c = Channel::start(sig.get(k));
             }
             self.started = true;
             self.settle_left = self.settle_samples;
             return IdentifierStatus::Settling;
         }
-        // The input was held at u_prev over the whole interval: the interpolated regressor signal
-        // starts from φ(x_prev, u_prev), not from the previous sample's φ(x_prev, u_prev_prev).
-        M::regressors_into(prev, self.known, u_prev, &mut self.phi_start);
-        if !self.phi_start.iter().all(|v| v.is_finite()) {
-            return self.skip(SkipReason::OutOfDomain);
-        }
-        for (c, v) in self.channels.iter_mut().zip(&self.phi_start) {
-            c.last = *v;
+        // The input was held at u_prev over the whole interval: a signal that depends on it starts
+        // from φ(x_prev, u_prev), not from the previous sample's φ(x_prev, u_prev_prev). The others
+        // start where the previous sample ended (`last`, the same value).
+        if !self.input_signals.is_empty() {
+            let start = M::signals(prev, self.known, u_prev);
+            for &k in &self.input_signals {
+                let v = start.get(k);
+                if !v.is_finite() {
+                    return self.skip(SkipReason::OutOfDomain);
+                }
+                self.channels[k].last = v;
+            }
         }
         let mut finite = true;
-        for (ch, (c, n)) in self.channels.iter().zip(self.next.iter_mut()).enumerate() {
-            *n = c.step(&self.svf, input(&self.phi, &self.state_index, ch));
+        for k in 0..n_sig {
+            let n = self.channels[k].step(&self.svf, sig.get(k));
             finite &= n.value().is_finite() && n.derivative(&self.svf).is_finite();
+            self.next[k] = n;
         }
         if !finite {
             return self.skip(SkipReason::NumericalFault);
@@ -720,9 +749,9 @@ impl<M: Model> GenericIdentifier<M> {
             let mut y = [0.0; MAX_EQUATIONS];
             for i in 0..b.neq {
                 let eq = &b.eqs[i];
-                y[i] = ch[eq.state].derivative(svf) - ch[eq.phi0].value();
+                y[i] = ch[eq.state].derivative(svf) - filtered(ch, eq.phi0);
                 for j in 0..b.p {
-                    phi[i][j] = ch[eq.phi[j]].value() * b.nominal[j];
+                    phi[i][j] = filtered(ch, eq.phi[j]) * b.nominal[j];
                 }
             }
             let (reset, previous_trace) = b.detect(k, &phi, &y);

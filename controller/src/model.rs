@@ -90,6 +90,18 @@ impl RegressionBlock {
     }
 }
 
+/// Where a regressor value comes from ([`Model::SOURCES`]); a generated file names this type
+/// `Source`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RegressorSource {
+    /// A constant (0 where a parameter does not enter): a linear filter of unit gain at 0,
+    /// started at rest, passes it unchanged.
+    Constant(f64),
+    /// Signal `index` of [`Model::Signals`], negated or not: a sign flip commutes exactly with
+    /// a linear filter, so ±s share one.
+    Signal { index: usize, negated: bool },
+}
+
 /// The Lyapunov monitor's values: V = Σ eᵢ²/(2ρᵢ) and its derivative predicted along the model.
 /// A generated file names this type `Lyapunov`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -136,6 +148,10 @@ pub trait Model: Copy + Default + Debug + Send + Sync + 'static {
     /// `b` thus starts at the sum of [`RegressionBlock::len`] over the blocks before it. Empty
     /// (`N = 0`) when the model is not linear in its estimates ([`Self::REGRESSION_ERROR`]).
     type Regressors: Vector;
+    /// The distinct signals behind the regressors (up to sign, constants aside), one named
+    /// `f64` each: a state's own name or that of the first regressor value carrying it. An
+    /// identifier filters each once instead of one filter per regressor value.
+    type Signals: Vector;
     /// What [`Self::jacobian`] returns.
     type Jacobian: JacobianValues;
     /// The regression blocks, ordered by their first state; empty when the model is not linear
@@ -145,9 +161,20 @@ pub trait Model: Copy + Default + Debug + Send + Sync + 'static {
     /// equation for `x` is not linear in the estimated parameter `p` …`): the law and the plant
     /// do not need the regression, an identifier must refuse the model with this message.
     const REGRESSION_ERROR: Option<&'static str>;
+    /// For each value of [`Self::Regressors`] (same order): a constant or ± a signal of
+    /// [`Self::Signals`]; `regressors(x, k, u)` equals it at the same point, exactly.
+    const SOURCES: &'static [RegressorSource];
+    /// For each state of each block ([`Self::BLOCKS`] order, then the block's states): its
+    /// index in [`Self::Signals`].
+    const STATE_SIGNALS: &'static [usize];
+    /// For each signal: it depends on the input (its value at the start of a sample interval
+    /// must be taken with the input held over that interval).
+    const SIGNAL_USES_INPUT: &'static [bool];
     /// The regressors at (x, known, u): f_i(x, θ, u) = φ_i0 + Σ_j θ_j·φ_ij for every θ, for the
     /// equations of every block (the others carry no estimate). Reads no estimate.
     fn regressors(x: Self::State, k: Self::Known, u: f64) -> Self::Regressors;
+    /// The signals at (x, known, u) ([`Self::Signals`]).
+    fn signals(x: Self::State, k: Self::Known, u: f64) -> Self::Signals;
     /// ∂f/∂x and ∂f/∂u at (x, θ, known, u).
     fn jacobian(x: Self::State, th: Self::Params, k: Self::Known, u: f64) -> Self::Jacobian;
     /// V = Σ eᵢ²/(2ρᵢ) of the law's errors and V̇ predicted along the model at the input `u`,

@@ -10,7 +10,7 @@
 
 use controller::model::{JacobianValues, LawValues, Model, RegressionBlock, Vector};
 use controller::models::{
-    ehs::Ehs, ehs_coulomb::EhsCoulomb, ehs_reordered::EhsReordered, ehs_wa_squared::EhsWaSquared,
+    coupled::Coupled, dc_motor::DcMotor, ehs::Ehs, ehs_coulomb::EhsCoulomb, ehs_reordered::EhsReordered, ehs_wa_squared::EhsWaSquared,
     second_order::SecondOrder, second_order_plus::SecondOrderPlus, third_order::ThirdOrder,
 };
 use rand::{Rng, SeedableRng, rngs::StdRng};
@@ -122,7 +122,45 @@ fn regression_error_at<M: Model>(p: &Point<M>, rng: &mut StdRng) -> f64 {
         assert_eq!(v.to_bits(), phi.get(i).to_bits());
     }
     assert!(flat.last().unwrap().is_nan(), "regressors_into wrote past N");
+    signals_at(p, &phi, rng);
     worst
+}
+
+/// The distinct signals: every regressor value is its source (a constant or ± a signal) to the
+/// bit, every block state is its signal, and a signal changes with the input only if flagged.
+fn signals_at<M: Model>(p: &Point<M>, phi: &M::Regressors, rng: &mut StdRng) {
+    use controller::model::RegressorSource;
+    let sig = M::signals(p.x, p.k, p.u);
+    assert_eq!(M::SOURCES.len(), <M::Regressors as Vector>::N, "{}", M::NAME);
+    for (i, s) in M::SOURCES.iter().enumerate() {
+        let v = match *s {
+            RegressorSource::Constant(c) => c,
+            RegressorSource::Signal { index, negated } => {
+                let v = sig.get(index);
+                if negated { -v } else { v }
+            }
+        };
+        let name = <M::Regressors as Vector>::NAMES[i];
+        assert_eq!(v.to_bits(), phi.get(i).to_bits(), "{}: {name} = {} but its source {s:?} gives {v}", M::NAME, phi.get(i));
+    }
+    let states: Vec<&str> = M::BLOCKS.iter().flat_map(|b| b.states.iter().copied()).collect();
+    assert_eq!(states.len(), M::STATE_SIGNALS.len(), "{}", M::NAME);
+    for (s, &k) in states.iter().zip(M::STATE_SIGNALS) {
+        assert_eq!(sig.get(k).to_bits(), p.x.by_name(s).unwrap().to_bits(), "{}: state {s}", M::NAME);
+    }
+    // Distinct: no signal is another one or its negation.
+    for a in 0..<M::Signals as Vector>::N {
+        for b in 0..a {
+            let (x, y) = (sig.get(a), sig.get(b));
+            assert!(x != y && x != -y || x == 0.0, "{}: signals {a} and {b} are ±equal ({x})", M::NAME);
+        }
+    }
+    let other = M::signals(p.x, p.k, p.u + rng.random_range(0.5..1.5));
+    for (k, &uses) in M::SIGNAL_USES_INPUT.iter().enumerate() {
+        if !uses {
+            assert_eq!(sig.get(k).to_bits(), other.get(k).to_bits(), "{}: signal {k} reads the input", M::NAME);
+        }
+    }
 }
 
 fn regression_on<M: Model>(seed: u64) {
@@ -156,6 +194,25 @@ fn regressors_satisfy_the_regression_identity_on_every_model() {
     regression_on::<SecondOrderPlus>(4);
     regression_on::<EhsCoulomb>(5);
     regression_on::<EhsReordered>(6);
+    regression_on::<DcMotor>(10);
+    regression_on::<Coupled>(11);
+}
+
+/// The paper model filters three signals (x2, x3, x4·g) for its 8 regressor values and 2 block
+/// states; the DC motor's φ0 of the current equation holds the input.
+#[test]
+fn distinct_signals_by_name() {
+    use controller::model::RegressorSource::{Constant as C, Signal as S};
+    assert_eq!(<controller::models::ehs::Signals as Vector>::NAMES, ["x2", "x3", "phi_x3_pa"]);
+    let s = |index, negated| S { index, negated };
+    assert_eq!(
+        <Ehs as Model>::SOURCES,
+        [C(0.0), s(1, false), s(0, true), C(-1.0), C(0.0), s(2, false), s(1, true), s(0, true)]
+    );
+    assert_eq!(<Ehs as Model>::STATE_SIGNALS, [0, 1]);
+    assert_eq!(<Ehs as Model>::SIGNAL_USES_INPUT, [false; 3]);
+    assert_eq!(<controller::models::dc_motor::Signals as Vector>::NAMES, ["om", "cur", "phi0_cur"]);
+    assert_eq!(<DcMotor as Model>::SIGNAL_USES_INPUT, [false, false, true]);
 }
 
 #[test]
@@ -430,6 +487,7 @@ fn lyapunov_monitor_on_every_model() {
     monitor_on::<EhsCoulomb>(25);
     monitor_on::<EhsReordered>(26);
     monitor_on::<EhsWaSquared>(27);
+    monitor_on::<DcMotor>(28);
 }
 
 #[test]

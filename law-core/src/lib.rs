@@ -17,3 +17,5 @@ mod generated {
 pub use generated::{Ehs, Gains, INPUT, Known, LawOutput, Params, Reference, State, law, plant};
 // What codegen derives beside the law: regressors with their blocks, Jacobians, Lyapunov monitor.
 pub use generated::{BLOCKS, Block, Jacobian, Lyapunov, REGRESSION_ERROR, Regressors, jacobian, lyapunov, regressors};
+// The distinct regressor signals an identifier filters, and where each regressor value comes from.
+pub use generated::{SIGNAL_USES_INPUT, SOURCES, STATE_SIGNALS, Signals, Source, signals};
