@@ -1,8 +1,11 @@
 //! The Lyapunov monitor: does the plant still behave as the model with the current estimates
 //! predicts?
 //!
-//! With V = Σ e_i²/(2ρ_i) the generated `lyapunov` gives the V̇ the model predicts at the applied
-//! input (−Σe² when the estimates are exact and u is the law's). Over each period the monitor
+//! With V = Σ e_i²/(2ρ_i), the V̇ the model predicts with the current estimates at the applied
+//! input u is −Σe² + (e_n/ρ_n)·D·(u − u_law): the law makes it −Σe² at its own u, and V̇ is affine
+//! in u. [`crate::step::Controller`] forms it from the law's e and D (what the generated
+//! `lyapunov` computes, without its 137 operations; the identity is checked on every model in
+//! controller/tests/derived_emitted.rs). Over each period the monitor
 //! compares the measured change V_k − V_(k−1) with the prediction h·(V̇_start + V̇_end)/2
 //! (trapezoid, both ends at the input that was applied over the period). Its residual is
 //! low-passed (`detect_time_constant`) and compared with its own running level

@@ -211,6 +211,8 @@ pub struct Controller<M: Model = crate::Ehs> {
     u_last: f64,
     horizon: Option<HorizonSlot>,
     monitor: LyapunovMonitor,
+    /// 1/(2ρ_i): V = Σ e_i²/(2ρ_i) without a division per period.
+    half_inv_rho: M::Gains,
 }
 
 /// The horizon filter with what rebuilds it (a Clarabel solver is not `Clone`: a clone of the
@@ -363,6 +365,7 @@ impl<M: Model> Controller<M> {
             u_last: f64::NAN,
             horizon,
             monitor: LyapunovMonitor::new(MonitorSettings::default(), limits.h),
+            half_inv_rho: M::Gains::from_fn(|i| 0.5 / gains.get(i)),
         })
     }
 
@@ -440,13 +443,22 @@ impl<M: Model> Controller<M> {
         };
         let monitor = if ok {
             let u_before = if self.u_last.is_finite() { self.u_last } else { u };
-            let end = M::lyapunov(*y, estimates, self.known, self.gains, *r, u_before);
-            // V̇ is affine in u with slope (e_n/ρ_n)·D (checked in controller/tests/derived_emitted.rs).
+            // The V̇ the model predicts at the estimates the law used is, by the law's design,
+            // −Σe² at the law's u and affine in u with slope (e_n/ρ_n)·D: the generated
+            // `lyapunov` need not run (both checked on every model in
+            // controller/tests/derived_emitted.rs).
+            let (mut v, mut sum_e2) = (0.0, 0.0);
+            for i in 0..M::ORDER {
+                let e2 = law.out.e(i) * law.out.e(i);
+                v += self.half_inv_rho.get(i) * e2;
+                sum_e2 += e2;
+            }
             let n = M::ORDER - 1;
-            let slope = law.out.e(n) / self.gains.get(n) * law.out.d();
-            let next_v_dot = end.v_dot + slope * (u - u_before);
-            let sum_e2: f64 = (0..M::ORDER).map(|i| law.out.e(i) * law.out.e(i)).sum();
-            self.monitor.update(end.v, end.v_dot, sum_e2, next_v_dot)
+            let slope = law.out.e(n) * (2.0 * self.half_inv_rho.get(n)) * law.out.d();
+            let u_law = law.out.u();
+            let v_dot_end = slope * (u_before - u_law) - sum_e2;
+            let v_dot_next = slope * (u - u_law) - sum_e2;
+            self.monitor.update(v, v_dot_end, sum_e2, v_dot_next)
         } else {
             self.monitor.update(f64::NAN, f64::NAN, f64::NAN, f64::NAN)
         };
