@@ -335,7 +335,30 @@ impl Block {
     /// Q⁺ = μQ + hΣφφᵀ, ϑ⁺ = ϑ + h(Q⁺)⁻¹Σφe with the trace cap, into the `new_*` fields; false
     /// if Q⁺ is not positive definite or anything is non-finite.
     fn propose(&mut self, h: f64, mu: f64, phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS], previous_trace: f64) -> bool {
-        let p = self.p;
+        // The block size as a constant: each size's loops are unrolled and the two (or more)
+        // blocks' dependency chains (square roots, divisions) overlap, where runtime-sized loops
+        // made them run one after the other. Same operations in the same order.
+        match self.p {
+            1 => self.propose_sized::<1>(h, mu, phi, previous_trace),
+            2 => self.propose_sized::<2>(h, mu, phi, previous_trace),
+            3 => self.propose_sized::<3>(h, mu, phi, previous_trace),
+            4 => self.propose_sized::<4>(h, mu, phi, previous_trace),
+            5 => self.propose_sized::<5>(h, mu, phi, previous_trace),
+            6 => self.propose_sized::<6>(h, mu, phi, previous_trace),
+            7 => self.propose_sized::<7>(h, mu, phi, previous_trace),
+            _ => self.propose_sized::<MAX_PARAMS>(h, mu, phi, previous_trace),
+        }
+    }
+
+    #[inline(always)]
+    fn propose_sized<const P: usize>(
+        &mut self,
+        h: f64,
+        mu: f64,
+        phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS],
+        previous_trace: f64,
+    ) -> bool {
+        let p = P;
         let mut qn: Mat = [[0.0; MAX_PARAMS]; MAX_PARAMS];
         let mut g = [0.0; MAX_PARAMS];
         for r in 0..p {
