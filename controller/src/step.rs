@@ -203,6 +203,9 @@ pub struct Controller<M: Model = crate::Ehs> {
     gains: M::Gains,
     mode: LimitMode,
     limits: Limits<MAX_BOUNDS>,
+    /// The same limits without state bounds, when there are none: the projection then skips
+    /// the unused bound slots (same result, less work on the path from the law to the valve).
+    unbounded: Option<Limits<0>>,
     /// (state index, is the last state) per bound; unused slots have g = 0 and infinite bounds.
     bounds: [(usize, bool); MAX_BOUNDS],
     n_bounds: usize,
@@ -343,6 +346,11 @@ impl<M: Model> Controller<M> {
             }
         }
         let proj = Limits::new(u_min, u_max, limits.slew, sb).map_err(ControllerError::Limits)?;
+        let unbounded = if limits.states.is_empty() {
+            Some(Limits::new(u_min, u_max, limits.slew, []).map_err(ControllerError::Limits)?)
+        } else {
+            None
+        };
         let horizon = if limits.mode == LimitMode::Horizon {
             let mut bounded = [0usize; MAX_BOUNDS];
             for (k, l) in limits.states.iter().enumerate() {
@@ -358,6 +366,7 @@ impl<M: Model> Controller<M> {
             gains,
             mode: limits.mode,
             limits: proj,
+            unbounded,
             bounds,
             n_bounds: limits.states.len(),
             barrier_rate: limits.barrier_rate,
@@ -477,6 +486,10 @@ impl<M: Model> Controller<M> {
     }
 
     fn project(&self, y: &M::State, th: &M::Params, wanted: f64) -> (f64, LimitSet, LimitSet) {
+        if let Some(l) = &self.unbounded {
+            let p: Projection<0> = l.project(&Sample { u_law: wanted, u_prev: self.u_last, next: [] });
+            return (p.u, p.active, p.violated);
+        }
         let next = self.next_values(y, th);
         let p: Projection<MAX_BOUNDS> = self.limits.project(&Sample { u_law: wanted, u_prev: self.u_last, next });
         (p.u, p.active, p.violated)
