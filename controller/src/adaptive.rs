@@ -2,9 +2,13 @@
 //! generated regressors ([`Model::regressors`], [`Model::BLOCKS`]).
 //!
 //! For each equation of a regression block, `dx_i/dt = φ0_i + Σ_j θ_j·φ_ij` (codegen). Every
-//! regressor value φ (one channel per value of `M::Regressors`) and every block state x_i goes
-//! through the same state-variable filter F as in [`crate::identifier`] (same coefficients,
-//! first-order-hold discretisation, `settle_time` after a (re)start), so by linearity
+//! regressor value φ and every block state x_i goes through the same state-variable filter F as
+//! in [`crate::identifier`] (same coefficients, first-order-hold discretisation, `settle_time`
+//! after a (re)start). One filter per distinct signal ([`Model::Signals`]): the generator writes
+//! each regressor value as a constant or ± one signal ([`Model::SOURCES`]) and each block state
+//! as one ([`Model::STATE_SIGNALS`]); F\[−s\] = −F\[s\] exactly, and a constant passes F
+//! unchanged, so the paper model needs 3 filters (x2, x3, x4·g) for its 8 regressor values and 2
+//! block states, where one per value and state took 10, with the same result. By linearity
 //!
 //! ```text
 //!   y_i = s·F[x_i] − F[φ0_i] = Σ_j θ_j·F[φ_ij]
@@ -17,8 +21,8 @@
 //! the published estimate onto the box); a block with several states stacks their equations:
 //! `Q⁺ = μ·Q + h·Σ_i φ_iφ_iᵀ` (one rank-1 term per equation), `ϑ⁺ = ϑ + h·(Q⁺)⁻¹·Σ_i φ_i·e_i`.
 //!
-//! Differences from the hand-written identifier: a filter per regressor signal (not per
-//! measured state, so F\[−1\] is filtered too, and F\[x4·g\] uses the generated g); the trace cap
+//! Differences from the hand-written identifier: a filter per distinct regressor signal (not per
+//! measured state: F\[x4·g\] uses the generated g); the trace cap
 //! is given per parameter (a block of p parameters is capped at p·`trace_cap`); no plausibility
 //! limits on the measurement unless set by state name
 //! ([`GenericIdentifier::with_state_limits`]). With several equations in a
@@ -30,17 +34,18 @@
 //!
 //! The input: `update(measured, u_prev)` takes the input held over the last sample interval. The
 //! first-order-hold filter interpolates each regressor signal linearly over the interval, so both
-//! of its ends are evaluated with that held input: φ(x_prev, u_prev) → φ(x, u_prev) (the
-//! regressors are computed twice per sample). Interpolating from the previous sample's
+//! of its ends are evaluated with that held input: φ(x_prev, u_prev) → φ(x, u_prev) (a signal
+//! that reads the input, [`Model::SIGNAL_USES_INPUT`], is computed twice per sample; the others
+//! start where the previous sample ended). Interpolating from the previous sample's
 //! φ(x_prev, u_prev_prev) instead puts a half-sample delay on every input term: measured 1.2 %
 //! bias of ĉ on `second_order` (0.1 % with the held input at both ends).
 //!
 //! # Measured (controller/tests/adaptive.rs, open loop, RK4 at 0.1 ms, noise-free unless said)
 //! * paper model, start ±30 % off: all six within 5 % from 67.5 ms (as [`crate::identifier`]);
-//!   estimates within 1.2e-13 (relative) of the hand-written identifier's after 0.1 s; with the
+//!   estimates within 2.4e-14 (relative) of the hand-written identifier's after 0.1 s; with the
 //!   load step wc 2 → 20 at 1.5 s: the same single reset in block (wa, wb, wc), all six within 5 %
-//!   from +27 ms, within 7.4e-11 of the hand-written one; with bench sensor noise over 3 s: within
-//!   1.3e-14, no reset in either;
+//!   from +27 ms, within 5.3e-11 of the hand-written one; with bench sensor noise over 3 s: within
+//!   1.7e-14, no reset in either;
 //! * `ehs_coulomb` (wc·tanh(x2/0.5)) on its own plant: all six within 5 % from 55 ms, end error
 //!   4.5e-5 (the hand-written identifier, fitting wc·1, ends with ŵc = −0.17 for 2);
 //! * `second_order` {w: k, c}: within 5 % from 0.36 s, end error 1.1e-3; the two-state block of
@@ -48,8 +53,9 @@
 //!   {om: kt, bf}, {cur: ke}): from 0.19 s, 5.5e-4.
 //!
 //! Storage: blocks of up to [`MAX_PARAMS`] parameters and [`MAX_EQUATIONS`] equations in fixed
-//! arrays with a runtime size; the filter channels and the regressor buffer are allocated once in
-//! [`GenericIdentifier::new`]. [`GenericIdentifier::update`] does not allocate and does not panic.
+//! arrays with a runtime size (the RLS step is compiled once per block size 1..=8, so its loops
+//! unroll); the filter channels are allocated once in [`GenericIdentifier::new`].
+//! [`GenericIdentifier::update`] does not allocate and does not panic.
 
 #![allow(clippy::needless_range_loop)] // fixed-capacity arrays with a runtime size: index loops are clearer
 
