@@ -741,7 +741,7 @@ impl<M: Model> Scenario<M> {
 
     /// The reference generator at t = 0 (base reference plus dither held per sample time).
     pub fn reference_generator(&self) -> Result<ReferenceGenerator, SignalError> {
-        make_generator(&self.reference, &self.dither, self.sample_time)
+        make_generator(&self.reference, &self.dither, self.sample_time, crate::signals::lags_for(M::ORDER)?)
     }
 
     /// The sampling criterion for the gains in use (paper model only: it needs `rho3`, `rho4`,
@@ -766,13 +766,16 @@ fn make_generator(
     reference: &ReferenceSpec,
     dither: &Option<DitherSpec>,
     h: f64,
+    lags: usize,
 ) -> Result<ReferenceGenerator, SignalError> {
     let base = match reference {
         ReferenceSpec::Sine(s) => Base::Sine(*s),
-        ReferenceSpec::Filtered { waveform, omega } => Base::Filtered(Filtered::new(waveform.clone(), *omega)?),
+        ReferenceSpec::Filtered { waveform, omega } => {
+            Base::Filtered(Filtered::with_lags(waveform.clone(), *omega, lags)?)
+        }
     };
     let dither = match dither {
-        Some(d) => Some(Dither::new(d.rms, d.omega, h, d.seed)?),
+        Some(d) => Some(Dither::with_lags(d.rms, d.omega, h, d.seed, lags)?),
         None => None,
     };
     Ok(ReferenceGenerator::new(base, dither))
@@ -1205,7 +1208,8 @@ impl Resolver<'_> {
 
         // initial state
         let x0 = if start_on_reference {
-            let gen_ = make_generator(&reference, &dither, h)
+            let gen_ = crate::signals::lags_for(M::ORDER)
+                .and_then(|lags| make_generator(&reference, &dither, h, lags))
                 .map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?;
             let mut r = M::Reference::default();
             gen_.fill(|k, v| r.set(k, v), M::Reference::N);

@@ -1,38 +1,61 @@
-//! Reference signals: desired position x1d = r0 with its derivatives r1..r4 (x1d must be C⁴).
+//! Reference signals: desired position x1d = r0 with its derivatives r1..rn (a law of order n
+//! needs x1d of class Cⁿ).
 //!
-//! This module owns: the paper's sine with analytic derivatives; the C⁴ prefilter
-//! (ω/(s+ω))⁵ that turns steps, ramps or a recorded table into r0..r4; the excitation dither
-//! of law.md (seeded white noise through five first-order lags, exact derivatives from the lag
-//! states, scaled to an RMS); CSV reading of recorded references.
+//! This module owns: the paper's sine with analytic derivatives of any order; the prefilter
+//! (ω/(s+ω))^L, L equal first-order lags, that turns steps, ramps or a recorded table into
+//! r0..r_(L−1); the excitation dither of law.md (seeded white noise through L first-order lags,
+//! exact derivatives from the lag states, scaled to an RMS); CSV reading of recorded references.
+//! A scenario uses L = max(n + 1, 5) lags: five (C⁴) for the paper's chain and any shorter one,
+//! n + 1 for a longer chain ([`lags_for`]), up to [`MAX_ORDER`].
 //! It does not own: which reference a run uses (see `scenario`) or the control law.
 //!
 //! Units: t \[s\], r0 \[rad\], rk [rad/sᵏ], ω [rad/s], frequency \[Hz\].
 //!
-//! # The five-lag chain
-//! States y1..y5 with y1' = ω(v − y1), y_k' = ω(y_{k−1} − y_k); r0 = y5 and, since every
-//! derivative of y5 up to the fourth is a combination of states only,
+//! # The chain of L lags
+//! States y1..yL with y1' = ω(v − y1), y_k' = ω(y_{k−1} − y_k); r0 = yL and, since every
+//! derivative of yL up to the (L−1)-th is a combination of states only,
 //!
 //! ```text
-//! r1 = ω (y4 − y5)
-//! r2 = ω² (y3 − 2y4 + y5)
-//! r3 = ω³ (y2 − 3y3 + 3y4 − y5)
-//! r4 = ω⁴ (y1 − 4y2 + 6y3 − 4y4 + y5)
+//! r_k = ω^k · Σ_{j=0..k} (−1)^j·C(k, j)·y_(L−k+j),   k = 0 … L−1
+//! (L = 5: r1 = ω (y4 − y5), r2 = ω² (y3 − 2y4 + y5), …, r4 = ω⁴ (y1 − 4y2 + 6y3 − 4y4 + y5))
 //! ```
 //!
-//! r4 is continuous whatever the input v does (only r5 contains v), so a step input gives a C⁴
-//! reference. The chain is integrated exactly for an input that is linear over each step (first
+//! r_(L−1) is continuous whatever the input v does (only r_L contains v), so a step input gives a
+//! C^(L−1) reference. The chain is integrated exactly for an input that is linear over each step (first
 //! order hold): the particular solution for v = v0 + s·τ is y_k = v − k·s/ω, and the homogeneous
 //! part is propagated by e^{Aτ} = e^{−ωτ}·Σ_j (ωτ)ʲ/j!·Nʲ (N the shift). Steps, ramps and a
 //! linearly interpolated table whose breakpoints fall on sample times are therefore integrated
 //! without error; a breakpoint inside a step is smeared over that step.
 
 use crate::plant::TIME_EPS;
-/// r0..r4: the signals here are C⁴ (five lags), enough for a chain of order ≤ 4.
+/// r0..r4 of the paper's chain (the generators here give any r0..rn, n ≤ [`MAX_ORDER`], through
+/// their `derivatives` methods and [`ReferenceGenerator::fill`]).
 pub use controller::Reference;
-use controller::Vector;
 
-/// Highest chain order the generators here can feed (r0..r4).
-pub const MAX_ORDER: usize = 4;
+/// Highest chain order the generators here can feed (r0..r9, ten lags).
+pub const MAX_ORDER: usize = 9;
+/// Most lags of a prefilter or dither.
+pub const MAX_LAGS: usize = MAX_ORDER + 1;
+/// Fewest lags: five, a C⁴ reference (the paper's chain, and what shorter chains have always had).
+pub const MIN_LAGS: usize = 5;
+
+/// The lags a chain of order n gets: max(n + 1, [`MIN_LAGS`]); an error beyond [`MAX_ORDER`].
+pub fn lags_for(order: usize) -> Result<usize, SignalError> {
+    if order > MAX_ORDER {
+        return Err(SignalError::Invalid(format!(
+            "a chain of order {order} needs r0..r{order}: the reference generators give at most r0..r{MAX_ORDER}"
+        )));
+    }
+    Ok((order + 1).max(MIN_LAGS))
+}
+
+fn check_lags(lags: usize) -> Result<(), SignalError> {
+    if (MIN_LAGS..=MAX_LAGS).contains(&lags) {
+        Ok(())
+    } else {
+        Err(SignalError::Invalid(format!("{lags} lags: must be in {MIN_LAGS}..={MAX_LAGS}")))
+    }
+}
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
@@ -95,15 +118,24 @@ impl Sine {
 
     /// r0..r4 at t \[s\].
     pub fn at(&self, t: f64) -> Reference {
+        let mut r = [0.0; 5];
+        self.derivatives(t, &mut r);
+        Reference::from_array(r)
+    }
+
+    /// r0, r1, … at t \[s\] into `out` (as many as it holds): r_k = ±A·(2πf)^k·(sin or cos).
+    pub fn derivatives(&self, t: f64, out: &mut [f64]) {
         let w = 2.0 * std::f64::consts::PI * self.frequency;
         let (s, c) = (w * t + self.phase).sin_cos();
         let a = self.amplitude;
-        Reference {
-            r0: self.offset + a * s,
-            r1: a * w * c,
-            r2: -a * w * w * s,
-            r3: -a * w * w * w * c,
-            r4: a * w * w * w * w * s,
+        for (k, o) in out.iter_mut().enumerate() {
+            // sin, cos, −sin, −cos, …; the sign on A first, then the powers of w (as r2 = −A·w·w·s).
+            let mut m = if k % 4 >= 2 { -a } else { a };
+            for _ in 0..k {
+                m *= w;
+            }
+            let v = m * if k % 2 == 0 { s } else { c };
+            *o = if k == 0 { self.offset + v } else { v };
         }
     }
 }
@@ -111,23 +143,34 @@ impl Sine {
 // ---------------------------------------------------------------------------------------------
 // Prefilter
 
-/// The C⁴ prefilter (ω/(s+ω))⁵: five equal first-order lags, r0..r4 exact from its states.
+/// The prefilter (ω/(s+ω))^L: L equal first-order lags (five by default, C⁴), r0..r_(L−1) exact
+/// from its states.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Prefilter {
     omega: f64,
-    y: [f64; 5],
+    lags: usize,
+    /// y1..yL, then zeros.
+    y: [f64; MAX_LAGS],
 }
 
 impl Prefilter {
-    /// A prefilter of corner ω [rad/s] at rest at `initial` (all states equal, r1..r4 = 0).
+    /// A five-lag prefilter of corner ω [rad/s] at rest at `initial` (all states equal, r1..r4 = 0).
     pub fn new(omega: f64, initial: f64) -> Result<Self, SignalError> {
+        Self::with_lags(omega, initial, MIN_LAGS)
+    }
+
+    /// A prefilter of `lags` lags ([`MIN_LAGS`]..=[`MAX_LAGS`]): r0..r_(lags−1).
+    pub fn with_lags(omega: f64, initial: f64, lags: usize) -> Result<Self, SignalError> {
         if !(omega.is_finite() && omega > 0.0) {
             return Err(SignalError::Invalid(format!("prefilter ω = {omega} rad/s must be finite and > 0")));
         }
         if !initial.is_finite() {
             return Err(SignalError::Invalid(format!("prefilter initial value {initial} is not finite")));
         }
-        Ok(Prefilter { omega, y: [initial; 5] })
+        check_lags(lags)?;
+        let mut y = [0.0; MAX_LAGS];
+        y[..lags].fill(initial);
+        Ok(Prefilter { omega, lags, y })
     }
 
     /// Corner frequency ω [rad/s].
@@ -135,21 +178,43 @@ impl Prefilter {
         self.omega
     }
 
-    /// The lag states y1..y5 (y5 = r0).
-    pub fn states(&self) -> [f64; 5] {
-        self.y
+    /// Number of lags L.
+    pub fn lags(&self) -> usize {
+        self.lags
+    }
+
+    /// The lag states y1..yL (yL = r0).
+    pub fn states(&self) -> &[f64] {
+        &self.y[..self.lags]
     }
 
     /// r0..r4 from the states (module doc).
     pub fn reference(&self) -> Reference {
-        let [y1, y2, y3, y4, y5] = self.y;
-        let w = self.omega;
-        Reference {
-            r0: y5,
-            r1: w * (y4 - y5),
-            r2: w * w * (y3 - 2.0 * y4 + y5),
-            r3: w * w * w * (y2 - 3.0 * y3 + 3.0 * y4 - y5),
-            r4: w * w * w * w * (y1 - 4.0 * y2 + 6.0 * y3 - 4.0 * y4 + y5),
+        let mut r = [0.0; 5];
+        self.derivatives(&mut r);
+        Reference::from_array(r)
+    }
+
+    /// r0, r1, … into `out` (at most L values; the rest of `out` is left as it is).
+    pub fn derivatives(&self, out: &mut [f64]) {
+        let (l, w) = (self.lags, self.omega);
+        for (k, o) in out.iter_mut().enumerate().take(l) {
+            // Σ_j (−1)^j·C(k, j)·y_(L−k+j), left to right, times ω^k (= ((ω·ω)·ω)…).
+            let ys = &self.y[l - 1 - k..l];
+            let mut acc = ys[0];
+            let mut binom = 1.0;
+            for (j, y) in ys.iter().enumerate().skip(1) {
+                binom = binom * (k + 1 - j) as f64 / j as f64;
+                acc = if j % 2 == 1 { acc - binom * y } else { acc + binom * y };
+            }
+            if k > 0 {
+                let mut wk = w;
+                for _ in 1..k {
+                    wk *= w;
+                }
+                acc *= wk;
+            }
+            *o = acc;
         }
     }
 
@@ -158,15 +223,15 @@ impl Prefilter {
         if dt <= 0.0 {
             return;
         }
-        let w = self.omega;
+        let (w, l) = (self.omega, self.lags);
         let s = (v1 - v0) / dt;
-        // particular solution y_k(τ) = v(τ) − k·s/ω, k = 1..5
-        let part = |v: f64| -> [f64; 5] { std::array::from_fn(|i| v - (i as f64 + 1.0) * s / w) };
+        // particular solution y_k(τ) = v(τ) − k·s/ω, k = 1..L
+        let part = |v: f64| -> [f64; MAX_LAGS] { std::array::from_fn(|i| v - (i as f64 + 1.0) * s / w) };
         let p0 = part(v0);
-        let d: [f64; 5] = std::array::from_fn(|i| self.y[i] - p0[i]);
+        let d: [f64; MAX_LAGS] = std::array::from_fn(|i| self.y[i] - p0[i]);
         let p1 = part(v1);
-        let phi = phi_coeffs(w * dt);
-        for k in 0..5 {
+        let phi = phi_coeffs(w * dt, l);
+        for k in 0..l {
             let mut acc = 0.0;
             for j in 0..=k {
                 acc += phi[k - j] * d[j];
@@ -180,11 +245,12 @@ impl Prefilter {
         self.advance(v, v, dt);
     }
 
-    /// `advance_hold` with the coefficients `phi_coeffs(ω·dt)` given (dt > 0). Bitwise the same
+    /// `advance_hold` with the coefficients `phi_coeffs(ω·dt, L)` given (dt > 0). Bitwise the same
     /// result: with v0 = v1 the slope is 0, so the particular solution is v in every lag.
-    fn advance_hold_with(&mut self, v: f64, phi: &[f64; 5]) {
-        let d: [f64; 5] = std::array::from_fn(|i| self.y[i] - v);
-        for k in 0..5 {
+    fn advance_hold_with(&mut self, v: f64, phi: &[f64; MAX_LAGS]) {
+        let l = self.lags;
+        let d: [f64; MAX_LAGS] = std::array::from_fn(|i| self.y[i] - v);
+        for k in 0..l {
             let mut acc = 0.0;
             for j in 0..=k {
                 acc += phi[k - j] * d[j];
@@ -194,12 +260,12 @@ impl Prefilter {
     }
 }
 
-/// c_m = e^{−x}·x^m/m!, m = 0..4: the entries of e^{A·dt} (lower-triangular Toeplitz), x = ω·dt.
-fn phi_coeffs(x: f64) -> [f64; 5] {
+/// c_m = e^{−x}·x^m/m!, m = 0..L−1: the entries of e^{A·dt} (lower-triangular Toeplitz), x = ω·dt.
+fn phi_coeffs(x: f64, lags: usize) -> [f64; MAX_LAGS] {
     let e = (-x).exp();
-    let mut c = [0.0; 5];
+    let mut c = [0.0; MAX_LAGS];
     let mut term = e;
-    for (m, cm) in c.iter_mut().enumerate() {
+    for (m, cm) in c.iter_mut().enumerate().take(lags) {
         if m > 0 {
             term *= x / m as f64;
         }
@@ -413,16 +479,26 @@ pub struct Filtered {
 }
 
 impl Filtered {
-    /// At t = 0, the filter at rest at v(0).
+    /// At t = 0, the five-lag filter at rest at v(0).
     pub fn new(waveform: Waveform, omega: f64) -> Result<Self, SignalError> {
+        Self::with_lags(waveform, omega, MIN_LAGS)
+    }
+
+    /// As [`Filtered::new`] with `lags` lags (r0..r_(lags−1)).
+    pub fn with_lags(waveform: Waveform, omega: f64, lags: usize) -> Result<Self, SignalError> {
         waveform.validate()?;
         let v0 = waveform.segment(0.0, 1.0).0;
-        Ok(Filtered { filter: Prefilter::new(omega, v0)?, waveform, t: 0.0 })
+        Ok(Filtered { filter: Prefilter::with_lags(omega, v0, lags)?, waveform, t: 0.0 })
     }
 
     /// r0..r4 at `time()`.
     pub fn reference(&self) -> Reference {
         self.filter.reference()
+    }
+
+    /// r0, r1, … at `time()` (at most the filter's lags).
+    pub fn derivatives(&self, out: &mut [f64]) {
+        self.filter.derivatives(out)
     }
 
     /// Advances h \[s\] (exact for inputs linear over the step).
@@ -449,7 +525,7 @@ impl Filtered {
 // ---------------------------------------------------------------------------------------------
 // Dither
 
-/// Smooth excitation (law.md): white noise, held over each `hold` period, through five
+/// Smooth excitation (law.md): white noise, held over each `hold` period, through five (or L)
 /// first-order lags of corner ω; scaled so that r0 has the requested RMS in steady state.
 /// Starts at rest (r0..r4 = 0 at t = 0); it reaches its steady RMS after ≈ 10/ω (33 ms at
 /// 300 rad/s).
@@ -462,9 +538,9 @@ pub struct Dither {
     until_next: f64,
     rng: StdRng,
     t: f64,
-    /// phi_coeffs(ω·dt) for the last sub-step length dt (dt, coefficients): the sub-steps are
+    /// phi_coeffs(ω·dt, L) for the last sub-step length dt (dt, coefficients): the sub-steps are
     /// normally all equal to the hold period.
-    phi_cache: (f64, [f64; 5]),
+    phi_cache: (f64, [f64; MAX_LAGS]),
 }
 
 impl Dither {
@@ -472,14 +548,19 @@ impl Dither {
     /// 300), `hold` \[s\] the period at which a new white-noise sample is drawn (the sample time),
     /// `seed` of its generator.
     pub fn new(rms: f64, omega: f64, hold: f64, seed: u64) -> Result<Self, SignalError> {
+        Self::with_lags(rms, omega, hold, seed, MIN_LAGS)
+    }
+
+    /// As [`Dither::new`] through `lags` lags (r0..r_(lags−1)).
+    pub fn with_lags(rms: f64, omega: f64, hold: f64, seed: u64, lags: usize) -> Result<Self, SignalError> {
         if !(rms.is_finite() && rms >= 0.0) {
             return Err(SignalError::Invalid(format!("dither RMS {rms} rad must be finite and ≥ 0")));
         }
         if !(hold.is_finite() && hold > 0.0) {
             return Err(SignalError::Invalid(format!("dither hold period {hold} s must be finite and > 0")));
         }
-        let filter = Prefilter::new(omega, 0.0)?;
-        let sigma_in = rms / stationary_gain(omega, hold).sqrt();
+        let filter = Prefilter::with_lags(omega, 0.0, lags)?;
+        let sigma_in = rms / stationary_gain(omega, hold, lags).sqrt();
         let mut rng = StdRng::seed_from_u64(seed);
         let z: f64 = rng.sample(StandardNormal);
         Ok(Dither {
@@ -490,7 +571,7 @@ impl Dither {
             until_next: hold,
             rng,
             t: 0.0,
-            phi_cache: (hold, phi_coeffs(omega * hold)),
+            phi_cache: (hold, phi_coeffs(omega * hold, lags)),
         })
     }
 
@@ -502,6 +583,11 @@ impl Dither {
     /// r0..r4 at `time()`.
     pub fn reference(&self) -> Reference {
         self.filter.reference()
+    }
+
+    /// r0, r1, … at `time()` (at most the filter's lags).
+    pub fn derivatives(&self, out: &mut [f64]) {
+        self.filter.derivatives(out)
     }
 
     /// Current time \[s\].
@@ -519,7 +605,7 @@ impl Dither {
             let dt = rem.min(self.until_next);
             if dt > 0.0 {
                 if self.phi_cache.0 != dt {
-                    self.phi_cache = (dt, phi_coeffs(self.filter.omega * dt));
+                    self.phi_cache = (dt, phi_coeffs(self.filter.omega * dt, self.filter.lags));
                 }
                 self.filter.advance_hold_with(self.w, &self.phi_cache.1);
             }
@@ -539,19 +625,22 @@ impl Dither {
 }
 
 /// Steady-state variance of r0 at the sample instants for unit-variance input samples held
-/// over `hold`: P = Φ P Φᵀ + Γ Γᵀ, Γ = (I − Φ)·1, solved by doubling; returns P\[4\]\[4\].
-fn stationary_gain(omega: f64, hold: f64) -> f64 {
-    type M = [[f64; 5]; 5];
-    let c = phi_coeffs(omega * hold);
-    let mut a: M = [[0.0; 5]; 5];
-    for (k, row) in a.iter_mut().enumerate() {
+/// over `hold` through `lags` lags: P = Φ P Φᵀ + Γ Γᵀ, Γ = (I − Φ)·1, solved by doubling; returns
+/// P\[L−1\]\[L−1\].
+fn stationary_gain(omega: f64, hold: f64, lags: usize) -> f64 {
+    type M = [[f64; MAX_LAGS]; MAX_LAGS];
+    let l = lags;
+    let c = phi_coeffs(omega * hold, l);
+    let mut a: M = [[0.0; MAX_LAGS]; MAX_LAGS];
+    for (k, row) in a.iter_mut().enumerate().take(l) {
         for (j, v) in row.iter_mut().enumerate().take(k + 1) {
             *v = c[k - j];
         }
     }
-    let g: [f64; 5] = std::array::from_fn(|k| 1.0 - (0..=k).map(|j| a[k][j]).sum::<f64>());
+    let g: [f64; MAX_LAGS] =
+        std::array::from_fn(|k| if k < l { 1.0 - (0..=k).map(|j| a[k][j]).sum::<f64>() } else { 0.0 });
     let mul = |x: &M, y: &M| -> M {
-        std::array::from_fn(|i| std::array::from_fn(|j| (0..5).map(|k| x[i][k] * y[k][j]).sum()))
+        std::array::from_fn(|i| std::array::from_fn(|j| (0..l).map(|k| x[i][k] * y[k][j]).sum()))
     };
     let tr = |x: &M| -> M { std::array::from_fn(|i| std::array::from_fn(|j| x[j][i])) };
     let mut p: M = std::array::from_fn(|i| std::array::from_fn(|j| g[i] * g[j]));
@@ -559,8 +648,8 @@ fn stationary_gain(omega: f64, hold: f64) -> f64 {
     for _ in 0..64 {
         let apa = mul(&mul(&a, &p), &tr(&a));
         let mut done = true;
-        for i in 0..5 {
-            for j in 0..5 {
+        for i in 0..l {
+            for j in 0..l {
                 if apa[i][j].abs() > 1e-17 * p[i][j].abs() {
                     done = false;
                 }
@@ -572,7 +661,7 @@ fn stationary_gain(omega: f64, hold: f64) -> f64 {
             break;
         }
     }
-    p[4][4]
+    p[l - 1][l - 1]
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -615,13 +704,41 @@ impl ReferenceGenerator {
         }
     }
 
-    /// Writes r0..r(count−1) through `set(k, value)`; `count` ≤ [`MAX_ORDER`] + 1.
+    /// Writes r0..r(count−1) through `set(k, value)`; `count` ≤ the generator's lags (5, or n + 1
+    /// from [`lags_for`]).
     #[inline]
     pub fn fill(&self, mut set: impl FnMut(usize, f64), count: usize) {
-        let r = self.reference();
-        for k in 0..count.min(MAX_ORDER + 1) {
-            set(k, r.get(k));
+        let mut r = [0.0; MAX_LAGS];
+        let n = count.min(self.lags());
+        self.derivatives(&mut r[..n]);
+        for (k, v) in r.iter().enumerate().take(n) {
+            set(k, *v);
         }
+    }
+
+    /// r0, r1, … at `time()` (base + dither) into `out`, at most [`Self::lags`] values.
+    pub fn derivatives(&self, out: &mut [f64]) {
+        match &self.base {
+            Base::Sine(s) => s.derivatives(self.t, out),
+            Base::Filtered(f) => f.derivatives(out),
+        }
+        if let Some(d) = &self.dither {
+            let mut r = [0.0; MAX_LAGS];
+            let n = out.len().min(MAX_LAGS);
+            d.derivatives(&mut r[..n]);
+            for (o, v) in out.iter_mut().zip(&r[..n]) {
+                *o += v;
+            }
+        }
+    }
+
+    /// Derivatives the generator gives (r0..r_(lags−1)): the prefilter's and dither's lags.
+    pub fn lags(&self) -> usize {
+        let base = match &self.base {
+            Base::Sine(_) => MAX_LAGS,
+            Base::Filtered(f) => f.filter.lags(),
+        };
+        self.dither.as_ref().map_or(base, |d| base.min(d.filter.lags()))
     }
 
     /// The dither part alone at `time()` (zero without dither).

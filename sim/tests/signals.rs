@@ -262,3 +262,103 @@ fn csv_errors_name_the_line() {
     let e = Table::from_csv_path(std::path::Path::new("/nonexistent/ref.csv")).unwrap_err();
     assert!(matches!(e, SignalError::Io { .. }), "{e}");
 }
+
+/// Step response of L lags, (ω/(s+ω))^L: 1 − e^{−x}·Σ_{m<L} x^m/m!, x = ωt (the Erlang CDF), and
+/// its k-th derivative ω^k·e^{−x}·Σ_{j<k} C(k−1, j)·(−1)^j·x^(L−1−(k−1−j))·… is checked through
+/// finite differences below; here r0 and r1 = ω·e^{−x}·x^(L−1)/(L−1)! in closed form.
+fn erlang(lags: usize, omega: f64, t: f64) -> (f64, f64) {
+    let x = omega * t;
+    let (mut term, mut sum) = (1.0, 1.0);
+    for m in 1..lags {
+        term *= x / m as f64;
+        sum += term;
+    }
+    (1.0 - (-x).exp() * sum, omega * (-x).exp() * term)
+}
+
+/// Every number of lags from 5 to MAX_LAGS: the step response is the closed form, and each r_k
+/// is the time derivative of r_(k−1) (central differences of the recorded r_(k−1)).
+#[test]
+fn prefilter_of_any_order_is_exact_and_its_outputs_are_derivatives() {
+    use sim::signals::{MAX_LAGS, MIN_LAGS};
+    let (omega, h) = (30.0, 1e-4);
+    for lags in MIN_LAGS..=MAX_LAGS {
+        let mut f = Prefilter::with_lags(omega, 0.0, lags).expect("prefilter");
+        let mut rs: Vec<Vec<f64>> = Vec::new();
+        for n in 0..4000 {
+            let mut r = vec![0.0; lags];
+            f.derivatives(&mut r);
+            let (r0, r1) = erlang(lags, omega, n as f64 * h);
+            assert!((r[0] - r0).abs() <= 1e-13, "{lags} lags, t = {}: r0 {} vs {r0}", n as f64 * h, r[0]);
+            assert!((r[1] - r1).abs() <= 1e-11 * omega, "{lags} lags: r1 {} vs {r1}", r[1]);
+            rs.push(r);
+            f.advance_hold(1.0, h);
+        }
+        for k in 1..lags {
+            let scale = rs.iter().map(|r| r[k].abs()).fold(0.0, f64::max);
+            for n in 1..rs.len() - 1 {
+                let fd = (rs[n + 1][k - 1] - rs[n - 1][k - 1]) / (2.0 * h);
+                assert!(
+                    (fd - rs[n][k]).abs() <= 2e-3 * scale,
+                    "{lags} lags, r{k} at step {n}: {} vs finite difference {fd}",
+                    rs[n][k]
+                );
+            }
+        }
+    }
+    assert!(Prefilter::with_lags(omega, 0.0, MAX_LAGS + 1).is_err());
+    assert!(Prefilter::with_lags(omega, 0.0, MIN_LAGS - 1).is_err());
+}
+
+/// Five lags through the generic code are the former closed formulas (bit for bit), for the
+/// prefilter, the dither and the sine.
+#[test]
+fn five_lags_are_the_published_formulas() {
+    let mut f = Prefilter::new(40.0, 0.3).expect("prefilter");
+    for n in 0..200 {
+        f.advance(0.3 + 0.01 * n as f64, 0.3 + 0.01 * (n + 1) as f64, 1e-3);
+        let y = f.states().to_vec();
+        let w = f.omega();
+        let r = f.reference();
+        let want = [
+            y[4],
+            w * (y[3] - y[4]),
+            w * w * (y[2] - 2.0 * y[3] + y[4]),
+            w * w * w * (y[1] - 3.0 * y[2] + 3.0 * y[3] - y[4]),
+            w * w * w * w * (y[0] - 4.0 * y[1] + 6.0 * y[2] - 4.0 * y[3] + y[4]),
+        ];
+        assert_eq!(arr(&r).map(f64::to_bits), want.map(f64::to_bits));
+    }
+    let s = Sine::paper();
+    for &t in &[0.0, 0.013, 0.71] {
+        let w = 2.0 * std::f64::consts::PI * s.frequency;
+        let (sn, c) = (w * t).sin_cos();
+        let a = s.amplitude;
+        let want = [a * sn, a * w * c, -a * w * w * sn, -a * w * w * w * c, a * w * w * w * w * sn];
+        assert_eq!(arr(&s.at(t)).map(f64::to_bits), want.map(f64::to_bits));
+        let mut six = [0.0; 6];
+        s.derivatives(t, &mut six);
+        assert_eq!(six[5].to_bits(), (a * w * w * w * w * w * c).to_bits());
+    }
+}
+
+/// A generator for a chain of order 6 gives r0..r6 (seven lags), base and dither alike.
+#[test]
+fn a_longer_chain_gets_its_derivatives() {
+    use sim::signals::lags_for;
+    assert_eq!(lags_for(2).unwrap(), 5);
+    assert_eq!(lags_for(4).unwrap(), 5);
+    assert_eq!(lags_for(6).unwrap(), 7);
+    assert!(lags_for(sim::signals::MAX_ORDER + 1).is_err());
+    let wave = Waveform::Steps { initial: 0.0, steps: vec![(0.01, 1.0)] };
+    let base = Base::Filtered(Filtered::with_lags(wave, 50.0, 7).expect("filter"));
+    let dither = Dither::with_lags(1e-3, 300.0, 1e-4, 4, 7).expect("dither");
+    let mut g = ReferenceGenerator::new(base, Some(dither));
+    assert_eq!(g.lags(), 7);
+    for _ in 0..300 {
+        g.advance(1e-4);
+    }
+    let mut r = [f64::NAN; 7];
+    g.fill(|k, v| r[k] = v, 7);
+    assert!(r.iter().all(|v| v.is_finite()) && r[6] != 0.0, "{r:?}");
+}
