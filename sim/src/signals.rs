@@ -49,6 +49,22 @@ pub fn lags_for(order: usize) -> Result<usize, SignalError> {
     Ok((order + 1).max(MIN_LAGS))
 }
 
+/// C(k, j) for k, j < [`MAX_LAGS`] (exact: small integers).
+const BINOMIAL: [[f64; MAX_LAGS]; MAX_LAGS] = {
+    let mut c = [[0.0; MAX_LAGS]; MAX_LAGS];
+    let mut k = 0;
+    while k < MAX_LAGS {
+        c[k][0] = 1.0;
+        let mut j = 1;
+        while j <= k {
+            c[k][j] = c[k - 1][j - 1] + if j < k { c[k - 1][j] } else { 0.0 };
+            j += 1;
+        }
+        k += 1;
+    }
+    c
+};
+
 fn check_lags(lags: usize) -> Result<(), SignalError> {
     if (MIN_LAGS..=MAX_LAGS).contains(&lags) {
         Ok(())
@@ -126,7 +142,8 @@ impl Sine {
     /// r0, r1, … at t \[s\] into `out` (as many as it holds): r_k = ±A·(2πf)^k·(sin or cos).
     pub fn derivatives(&self, t: f64, out: &mut [f64]) {
         let w = 2.0 * std::f64::consts::PI * self.frequency;
-        let (s, c) = (w * t + self.phase).sin_cos();
+        // Both used unconditionally, so the compiler keeps the one sincos call.
+        let sc: [f64; 2] = (w * t + self.phase).sin_cos().into();
         let a = self.amplitude;
         for (k, o) in out.iter_mut().enumerate() {
             // sin, cos, −sin, −cos, …; the sign on A first, then the powers of w (as r2 = −A·w·w·s).
@@ -134,7 +151,7 @@ impl Sine {
             for _ in 0..k {
                 m *= w;
             }
-            let v = m * if k % 2 == 0 { s } else { c };
+            let v = m * sc[k % 2];
             *o = if k == 0 { self.offset + v } else { v };
         }
     }
@@ -151,6 +168,8 @@ pub struct Prefilter {
     lags: usize,
     /// y1..yL, then zeros.
     y: [f64; MAX_LAGS],
+    /// ω^k = ((ω·ω)·ω)… (k factors; 1 for k = 0).
+    omega_pow: [f64; MAX_LAGS],
 }
 
 impl Prefilter {
@@ -170,7 +189,11 @@ impl Prefilter {
         check_lags(lags)?;
         let mut y = [0.0; MAX_LAGS];
         y[..lags].fill(initial);
-        Ok(Prefilter { omega, lags, y })
+        let mut omega_pow = [1.0; MAX_LAGS];
+        for k in 1..MAX_LAGS {
+            omega_pow[k] = if k == 1 { omega } else { omega_pow[k - 1] * omega };
+        }
+        Ok(Prefilter { omega, lags, y, omega_pow })
     }
 
     /// Corner frequency ω [rad/s].
@@ -197,24 +220,29 @@ impl Prefilter {
 
     /// r0, r1, … into `out` (at most L values; the rest of `out` is left as it is).
     pub fn derivatives(&self, out: &mut [f64]) {
-        let (l, w) = (self.lags, self.omega);
+        // The number of lags as a constant (loops unrolled); same operations for every L.
+        match self.lags {
+            5 => self.derivatives_sized::<5>(out),
+            6 => self.derivatives_sized::<6>(out),
+            7 => self.derivatives_sized::<7>(out),
+            8 => self.derivatives_sized::<8>(out),
+            9 => self.derivatives_sized::<9>(out),
+            _ => self.derivatives_sized::<MAX_LAGS>(out),
+        }
+    }
+
+    #[inline(always)]
+    fn derivatives_sized<const L: usize>(&self, out: &mut [f64]) {
+        let l = L;
         for (k, o) in out.iter_mut().enumerate().take(l) {
-            // Σ_j (−1)^j·C(k, j)·y_(L−k+j), left to right, times ω^k (= ((ω·ω)·ω)…).
+            // Σ_j (−1)^j·C(k, j)·y_(L−k+j), left to right, times ω^k.
             let ys = &self.y[l - 1 - k..l];
             let mut acc = ys[0];
-            let mut binom = 1.0;
             for (j, y) in ys.iter().enumerate().skip(1) {
-                binom = binom * (k + 1 - j) as f64 / j as f64;
-                acc = if j % 2 == 1 { acc - binom * y } else { acc + binom * y };
+                let c = BINOMIAL[k][j];
+                acc = if j % 2 == 1 { acc - c * y } else { acc + c * y };
             }
-            if k > 0 {
-                let mut wk = w;
-                for _ in 1..k {
-                    wk *= w;
-                }
-                acc *= wk;
-            }
-            *o = acc;
+            *o = if k > 0 { acc * self.omega_pow[k] } else { acc };
         }
     }
 
@@ -248,7 +276,19 @@ impl Prefilter {
     /// `advance_hold` with the coefficients `phi_coeffs(ω·dt, L)` given (dt > 0). Bitwise the same
     /// result: with v0 = v1 the slope is 0, so the particular solution is v in every lag.
     fn advance_hold_with(&mut self, v: f64, phi: &[f64; MAX_LAGS]) {
-        let l = self.lags;
+        match self.lags {
+            5 => self.advance_hold_sized::<5>(v, phi),
+            6 => self.advance_hold_sized::<6>(v, phi),
+            7 => self.advance_hold_sized::<7>(v, phi),
+            8 => self.advance_hold_sized::<8>(v, phi),
+            9 => self.advance_hold_sized::<9>(v, phi),
+            _ => self.advance_hold_sized::<MAX_LAGS>(v, phi),
+        }
+    }
+
+    #[inline(always)]
+    fn advance_hold_sized<const L: usize>(&mut self, v: f64, phi: &[f64; MAX_LAGS]) {
+        let l = L;
         let d: [f64; MAX_LAGS] = std::array::from_fn(|i| self.y[i] - v);
         for k in 0..l {
             let mut acc = 0.0;
