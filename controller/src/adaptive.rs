@@ -103,6 +103,14 @@ pub struct AdaptiveSettings {
     pub reset_delay: f64,
     /// Largest covariance a reset may set (normalised), ≥ p0.
     pub p_reset_max: f64,
+    /// Excitation gate (module doc, "Learning only from excitation"): a block updates and forgets
+    /// only while one of its regressors varies by more than this many times the variance its
+    /// measured noise explains (pure noise gives ≈ 1); it stops again below half of it. 0 = off:
+    /// every sample updates, the recursion of [`crate::identifier`]. Otherwise > 1.
+    pub excitation_ratio: f64,
+    /// Time constant of the gate's regressor statistics and of the data it holds back while
+    /// closed \[s\], > 0.
+    pub excitation_time_constant: f64,
 }
 
 impl AdaptiveSettings {
@@ -126,15 +134,26 @@ impl AdaptiveSettings {
             reset_holdoff: s.reset_holdoff,
             reset_delay: s.reset_delay,
             p_reset_max: s.p_reset_max,
+            excitation_ratio: 0.0,
+            excitation_time_constant: DEFAULT_EXCITATION_TIME_CONSTANT,
         }
     }
 }
 
+/// Default [`AdaptiveSettings::excitation_ratio`].
+pub const DEFAULT_EXCITATION_RATIO: f64 = 10.0;
+/// Default [`AdaptiveSettings::excitation_time_constant`] \[s\].
+pub const DEFAULT_EXCITATION_TIME_CONSTANT: f64 = 0.1;
+
 impl Default for AdaptiveSettings {
     /// [`IdentifierSettings::default`]'s scalar values (λ = 0.99, α: 0 → 1 s⁻¹, P0 = 5000·I, SVF
-    /// 500 rad/s ζ = 1, cap 5000 per parameter = trace(P0)).
+    /// 500 rad/s ζ = 1, cap 5000 per parameter = trace(P0)) with the excitation gate on
+    /// (ratio [`DEFAULT_EXCITATION_RATIO`], time constant [`DEFAULT_EXCITATION_TIME_CONSTANT`]).
     fn default() -> Self {
-        Self::from_identifier(&IdentifierSettings::default())
+        Self {
+            excitation_ratio: DEFAULT_EXCITATION_RATIO,
+            ..Self::from_identifier(&IdentifierSettings::default())
+        }
     }
 }
 
@@ -233,6 +252,137 @@ struct Equation {
 
 type Mat = [[f64; MAX_PARAMS]; MAX_PARAMS];
 
+/// Below this relative size (|variance| < (1e-6·mean)²) a regressor counts as constant: the SVF
+/// does not reproduce a constant input to the last bit, and that jitter is no excitation.
+const CONSTANT_REL: f64 = 1e-6;
+
+/// Running statistics of one regressor value as its block sees it (normalised φ_ij).
+#[derive(Clone, Copy, Debug, Default)]
+struct RegressorStats {
+    last: f64,
+    before_last: f64,
+    /// Exponentially weighted mean and variance (Welford's recursion with a forgetting weight).
+    mean: f64,
+    var: f64,
+    /// Running mean of the squared second difference (φ_k − 2φ_{k−1} + φ_{k−2})².
+    incr: f64,
+}
+
+/// The excitation gate of one block (module doc, "Learning only from excitation").
+#[derive(Clone, Copy, Debug)]
+struct Gate {
+    /// Opening ratio; 0 = gate off (always open).
+    ratio_on: f64,
+    /// Weight of a new sample in the statistics, 1 − e^{−h/τ}.
+    c: f64,
+    /// 3/(8ζ(ωh)³): the variance of SVF-filtered white noise per mean squared second difference.
+    noise_gain: f64,
+    /// Samples seen (the statistics are plain means over the first 1/c).
+    n: u64,
+    /// The gate may open only after this many samples: 2/(ωh), two time constants of the SVF,
+    /// so that the first few samples' statistics cannot open it.
+    n_min: u64,
+    open: bool,
+    /// Largest variance ratio over the block's regressors at the last sample.
+    ratio: f64,
+    stats: [[RegressorStats; MAX_PARAMS]; MAX_EQUATIONS],
+    /// Data held back while closed, weighted like the statistics: Σ w·h·φφᵀ and Σ w·h·φ·e.
+    q_held: Mat,
+    g_held: [f64; MAX_PARAMS],
+    held: bool,
+    /// This sample's proposal of the held data (committed with the block).
+    next_q_held: Mat,
+    next_g_held: [f64; MAX_PARAMS],
+    next_held: bool,
+    /// Samples on which the gate was closed.
+    closed: u64,
+}
+
+impl Gate {
+    fn new(ratio_on: f64, time_constant: f64, svf_bandwidth: f64, svf_damping: f64, h: f64) -> Self {
+        let wh = svf_bandwidth * h;
+        Self {
+            ratio_on,
+            c: 1.0 - (-h / time_constant).exp(),
+            noise_gain: 3.0 / (8.0 * svf_damping * wh * wh * wh),
+            n: 0,
+            n_min: (2.0 / wh).ceil() as u64,
+            open: ratio_on == 0.0,
+            ratio: 0.0,
+            stats: [[RegressorStats::default(); MAX_PARAMS]; MAX_EQUATIONS],
+            q_held: [[0.0; MAX_PARAMS]; MAX_PARAMS],
+            g_held: [0.0; MAX_PARAMS],
+            held: false,
+            next_q_held: [[0.0; MAX_PARAMS]; MAX_PARAMS],
+            next_g_held: [0.0; MAX_PARAMS],
+            next_held: false,
+            closed: 0,
+        }
+    }
+
+    fn enabled(&self) -> bool {
+        self.ratio_on > 0.0
+    }
+
+    /// Updates the statistics with this sample's regressors and decides open/closed (hysteresis:
+    /// opens at `ratio_on`, closes below half of it).
+    fn observe(&mut self, p: usize, neq: usize, phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS]) {
+        if !self.enabled() {
+            return;
+        }
+        self.n = self.n.saturating_add(1);
+        let c = self.c.max(1.0 / self.n as f64);
+        let ci = self.c.max(1.0 / self.n.saturating_sub(2).max(1) as f64);
+        let mut ratio = f64::INFINITY;
+        let mut varying = false;
+        for i in 0..neq {
+            for j in 0..p {
+                let st = &mut self.stats[i][j];
+                let v = phi[i][j];
+                if self.n == 1 {
+                    *st = RegressorStats { last: v, before_last: v, mean: v, var: 0.0, incr: 0.0 };
+                    continue;
+                }
+                let d = v - st.mean;
+                st.mean += c * d;
+                st.var = (1.0 - c) * (st.var + c * d * d);
+                if self.n > 2 {
+                    let d2 = v - 2.0 * st.last + st.before_last;
+                    st.incr += ci * (d2 * d2 - st.incr);
+                }
+                st.before_last = st.last;
+                st.last = v;
+                let floor = CONSTANT_REL * st.mean;
+                if st.var > floor * floor {
+                    varying = true;
+                    ratio = ratio.min(st.var / (st.incr * self.noise_gain));
+                }
+            }
+        }
+        let ratio = if varying { ratio } else { 0.0 };
+        self.ratio = ratio;
+        if self.open {
+            self.open = ratio >= 0.5 * self.ratio_on;
+        } else {
+            self.open = self.n >= self.n_min && ratio >= self.ratio_on;
+        }
+        if !self.open {
+            self.closed = self.closed.saturating_add(1);
+        }
+    }
+
+    /// Drops the held data (after a covariance reset: it describes the parameters before the jump).
+    fn drop_held(&mut self) {
+        self.q_held = [[0.0; MAX_PARAMS]; MAX_PARAMS];
+        self.g_held = [0.0; MAX_PARAMS];
+        self.held = false;
+    }
+
+    fn is_finite(&self) -> bool {
+        !self.ratio.is_nan()
+    }
+}
+
 /// One RLS block in information form, fixed capacity, runtime size `p` × `neq`.
 #[derive(Clone, Copy, Debug)]
 struct Block {
@@ -262,6 +412,7 @@ struct Block {
     new_theta: [f64; MAX_PARAMS],
     new_q: Mat,
     new_trace: f64,
+    gate: Gate,
 }
 
 impl Block {
@@ -274,6 +425,7 @@ impl Block {
         y: &[f64; MAX_EQUATIONS],
     ) -> (bool, f64) {
         let p = self.p;
+        self.gate.observe(p, self.neq, phi);
         self.n_level = self.n_level.saturating_add(1);
         let c_level = level_coefficient(k, self.n_level);
         let armed = k.reset_enabled && self.since_reset >= k.holdoff && self.pending.is_none();
@@ -303,6 +455,7 @@ impl Block {
             }
             self.since_reset = 0;
             self.resets = self.resets.saturating_add(1);
+            self.gate.drop_held();
             (true, self.last_reset_p[..p].iter().sum())
         } else {
             for d in &mut self.det[..self.neq] {
@@ -317,6 +470,10 @@ impl Block {
     /// if Q⁺ is not positive definite or anything is non-finite.
     fn propose(&mut self, h: f64, mu: f64, phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS], previous_trace: f64) -> bool {
         let p = self.p;
+        if !self.gate.open {
+            return self.hold(h, phi);
+        }
+        let held = self.gate.held;
         let mut qn: Mat = [[0.0; MAX_PARAMS]; MAX_PARAMS];
         let mut g = [0.0; MAX_PARAMS];
         for r in 0..p {
@@ -324,6 +481,9 @@ impl Block {
                 let mut v = self.q[r][c] * mu;
                 for f in &phi[..self.neq] {
                     v += f[r] * f[c] * h;
+                }
+                if held {
+                    v += self.gate.q_held[r][c];
                 }
                 qn[r][c] = v;
                 qn[c][r] = v;
@@ -377,6 +537,23 @@ impl Block {
             }
             gain[c] = s * h;
         }
+        if held {
+            // The data held back while the gate was closed enter as one batch: with θ fixed
+            // meanwhile, (Q⁺)⁻¹·Σ w·h·φ·e is the least-squares correction they ask for.
+            let mut zh = [0.0; MAX_PARAMS];
+            for r in 0..p {
+                for c in 0..=r {
+                    zh[r] += li[r][c] * self.gate.g_held[c];
+                }
+            }
+            for c in 0..p {
+                let mut s = 0.0;
+                for r in c..p {
+                    s += li[r][c] * zh[r];
+                }
+                gain[c] += s;
+            }
+        }
         let cap = self.trace_cap.max(previous_trace);
         let mut trace_p = trace;
         if trace > cap {
@@ -400,13 +577,53 @@ impl Block {
         finite &= self.det[..self.neq].iter().all(ErrorDetector::is_finite);
         self.new_q = qn;
         self.new_trace = trace_p;
+        self.gate.next_held = false;
         finite
+    }
+
+    /// Gate closed: θ and Q stay as they are (no update, no forgetting); the sample's data are
+    /// held back, decaying with the gate's time constant, in case the excitation that opens the
+    /// gate started with them.
+    fn hold(&mut self, h: f64, phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS]) -> bool {
+        let (p, gate) = (self.p, &mut self.gate);
+        let keep = 1.0 - gate.c;
+        let mut finite = true;
+        for r in 0..p {
+            for c in 0..=r {
+                let mut v = gate.q_held[r][c] * keep;
+                for f in &phi[..self.neq] {
+                    v += f[r] * f[c] * h;
+                }
+                gate.next_q_held[r][c] = v;
+                gate.next_q_held[c][r] = v;
+                finite &= v.is_finite();
+            }
+            let mut v = gate.g_held[r] * keep;
+            for (f, e) in phi[..self.neq].iter().zip(&self.errors) {
+                v += f[r] * e * h;
+            }
+            gate.next_g_held[r] = v;
+            finite &= v.is_finite();
+        }
+        gate.next_held = true;
+        self.new_theta = self.theta;
+        self.new_q = self.q;
+        self.new_trace = self.trace_p;
+        finite && gate.is_finite() && self.det[..self.neq].iter().all(ErrorDetector::is_finite)
     }
 
     fn commit(&mut self) {
         self.theta = self.new_theta;
         self.q = self.new_q;
         self.trace_p = self.new_trace;
+        let gate = &mut self.gate;
+        if gate.next_held {
+            gate.q_held = gate.next_q_held;
+            gate.g_held = gate.next_g_held;
+            gate.held = true;
+        } else if gate.held {
+            gate.drop_held();
+        }
         for j in 0..self.p {
             self.output[j] = self.theta[j].max(self.lower[j]).min(self.upper[j]);
         }
@@ -503,6 +720,16 @@ impl<M: Model> GenericIdentifier<M> {
         check("reset_floor", fin_nn(s.reset_floor), "must be ≥ 0 and finite")?;
         check("reset_holdoff", fin_nn(s.reset_holdoff), "must be ≥ 0 and finite")?;
         check("reset_delay", fin_nn(s.reset_delay), "must be ≥ 0 and finite")?;
+        check(
+            "excitation_ratio",
+            s.excitation_ratio == 0.0 || (s.excitation_ratio.is_finite() && s.excitation_ratio > 1.0),
+            "must be 0 (gate off) or > 1 and finite (pure noise gives a ratio of about 1)",
+        )?;
+        check(
+            "excitation_time_constant",
+            fin_pos(s.excitation_time_constant) && s.excitation_time_constant >= h,
+            "must be finite and ≥ the sample period",
+        )?;
         for (j, (name, ps)) in M::Params::NAMES.iter().zip(&per_param).enumerate() {
             let bad = |reason| Err(AdaptiveError::InvalidParameter { name, reason });
             if !fin_pos(ps.nominal) {
@@ -553,6 +780,7 @@ impl<M: Model> GenericIdentifier<M> {
                 new_theta: [0.0; MAX_PARAMS],
                 new_q: [[0.0; MAX_PARAMS]; MAX_PARAMS],
                 new_trace: 0.0,
+                gate: Gate::new(s.excitation_ratio, s.excitation_time_constant, s.svf_bandwidth, s.svf_damping, h),
             };
             for (j, name) in rb.params.iter().enumerate() {
                 let Some(pi) = M::Params::index_of(name) else {
@@ -803,6 +1031,18 @@ impl<M: Model> GenericIdentifier<M> {
     /// Current forgetting rate α \[s⁻¹\].
     pub fn forgetting_rate(&self) -> f64 {
         self.alpha
+    }
+
+    /// Excitation gate of block `b`: whether it is open (the block learns) and the largest ratio
+    /// of a regressor's variance to the variance its noise explains at the last sample (0 when
+    /// the gate is off or beyond the last block).
+    pub fn excitation_of(&self, b: usize) -> (bool, f64) {
+        self.blocks.get(b).map_or((false, 0.0), |b| (b.gate.open, b.gate.ratio))
+    }
+
+    /// Samples on which the excitation gate of block `b` held the block still (0 beyond the last).
+    pub fn gated_samples_of(&self, b: usize) -> u64 {
+        self.blocks.get(b).map_or(0, |b| b.gate.closed)
     }
 
     /// Number of updates made and samples skipped so far.

@@ -118,7 +118,11 @@ pub fn build_controller<M: Model>(sc: &Scenario<M>) -> Result<Controller<M>, Run
                     (*n, s)
                 })
                 .collect();
-            let settings = AdaptiveSettings::from_identifier(&identifier_settings(sc));
+            let settings = AdaptiveSettings {
+                excitation_ratio: id.excitation_ratio,
+                excitation_time_constant: id.excitation_time,
+                ..AdaptiveSettings::from_identifier(&identifier_settings(sc))
+            };
             let gi = GenericIdentifier::<M>::new(settings, &params, c.known, id.initial, sc.sample_time)
                 .and_then(|g| g.with_state_limits(&id.state_limits))
                 .map_err(RunError::Adaptive)?;

@@ -381,6 +381,8 @@ table!(IdentifierT {
     initial_factors: Named<f64>,
     projection_min: f64,
     projection_max: f64,
+    excitation_ratio: f64,
+    excitation_time: f64,
 });
 
 table!(Tables {
@@ -596,6 +598,12 @@ pub struct IdentifierSpec<M: Model = Ehs> {
     pub reset_prior: M::Params,
     /// Plausibility limits |x| of the measured states, by name (a reading beyond is skipped).
     pub state_limits: Vec<(&'static str, f64)>,
+    /// Excitation gate: a block learns only while each of its regressors varies by more than
+    /// this many times what its noise explains; 0 = off
+    /// (`controller::adaptive::AdaptiveSettings::excitation_ratio`).
+    pub excitation_ratio: f64,
+    /// Time constant of the gate's statistics \[s\].
+    pub excitation_time: f64,
 }
 
 /// The smooth reference.
@@ -1273,7 +1281,24 @@ impl Resolver<'_> {
             }
             state_limits.push((M::State::NAMES[i], v));
         }
+        let excitation_ratio = self.req(&id.excitation_ratio, "identifier.excitation_ratio")?;
+        if !(excitation_ratio == 0.0 || (excitation_ratio.is_finite() && excitation_ratio > 1.0)) {
+            return Err(self.invalid(
+                "identifier.excitation_ratio",
+                format!("{excitation_ratio} must be 0 (gate off) or > 1 (pure noise gives about 1)"),
+            ));
+        }
+        let excitation_time =
+            self.positive(self.req(&id.excitation_time, "identifier.excitation_time")?, "identifier.excitation_time")?;
+        if excitation_time < h {
+            return Err(self.invalid(
+                "identifier.excitation_time",
+                format!("{excitation_time} s must be at least the sample time {h} s"),
+            ));
+        }
         let identifier = IdentifierSpec {
+            excitation_ratio,
+            excitation_time,
             reset_prior,
             state_limits,
             p0,
