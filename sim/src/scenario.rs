@@ -17,7 +17,7 @@
 //! error naming the key and where its value came from (`ScenarioError::Invalid`).
 
 use crate::plant::{Clamp, Factor, NoiseConfig, PlantConfig, PlantError, Schedule, Target, state_on_reference};
-use crate::signals::{Base, Dither, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
+use crate::signals::{Base, Dither, FadedSine, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
 use controller::limits::horizon::HorizonSettings;
 use controller::step::{LimitConfig, LimitMode, MAX_BOUNDS, StateLimit};
 use controller::{Ehs, Known, Model, Params, Vector};
@@ -65,6 +65,7 @@ pub const BUNDLED: &[(&str, &str)] = &[
     ("beta-drop", include_str!("../scenarios/beta-drop.toml")),
     ("supply-drop", include_str!("../scenarios/supply-drop.toml")),
     ("valve-limits", include_str!("../scenarios/valve-limits.toml")),
+    ("rest-noise", include_str!("../scenarios/rest-noise.toml")),
     ("dc-motor", include_str!("../scenarios/dc-motor.toml")),
     ("dc-motor-load-step", include_str!("../scenarios/dc-motor-load-step.toml")),
 ];
@@ -330,6 +331,8 @@ table!(ReferenceT {
     slope: f64,
     stop: f64,
     csv: String,
+    sine_start: f64,
+    sine_ramp: f64,
 });
 
 table!(DitherT { enabled: bool, rms: f64, omega: f64, seed: u64 });
@@ -649,6 +652,10 @@ pub struct Scenario<M: Model = Ehs> {
     /// [`state_on_reference`]) or `sim.initial_state`.
     pub x0: M::State,
     pub reference: ReferenceSpec,
+    /// A sine added to a steps/ramp/csv reference from `reference.sine_start` on (motion after a
+    /// rest), faded in over `reference.sine_ramp`; amplitude, frequency and phase are the
+    /// `reference` table's.
+    pub then_sine: Option<FadedSine>,
     /// None when `dither.enabled = false` or its RMS is 0.
     pub dither: Option<DitherSpec>,
     pub controller: ControllerSpec<M>,
@@ -749,7 +756,7 @@ impl<M: Model> Scenario<M> {
 
     /// The reference generator at t = 0 (base reference plus dither held per sample time).
     pub fn reference_generator(&self) -> Result<ReferenceGenerator, SignalError> {
-        make_generator(&self.reference, &self.dither, self.sample_time)
+        make_generator(&self.reference, &self.then_sine, &self.dither, self.sample_time)
     }
 
     /// The sampling criterion for the gains in use (paper model only: it needs `rho3`, `rho4`,
@@ -772,6 +779,7 @@ impl<M: Model> Scenario<M> {
 
 fn make_generator(
     reference: &ReferenceSpec,
+    then_sine: &Option<FadedSine>,
     dither: &Option<DitherSpec>,
     h: f64,
 ) -> Result<ReferenceGenerator, SignalError> {
@@ -783,7 +791,11 @@ fn make_generator(
         Some(d) => Some(Dither::new(d.rms, d.omega, h, d.seed)?),
         None => None,
     };
-    Ok(ReferenceGenerator::new(base, dither))
+    let g = ReferenceGenerator::new(base, dither);
+    Ok(match then_sine {
+        Some(s) => g.with_sine(*s),
+        None => g,
+    })
 }
 
 struct Resolver<'a> {
@@ -1113,6 +1125,32 @@ impl Resolver<'_> {
             }
         };
 
+        let then_sine = match (rf.sine_start, kind) {
+            (None, _) => None,
+            (Some(_), RefKind::Sine) => {
+                return Err(self.invalid(
+                    "reference.sine_start",
+                    "adds the sine to a steps, ramp or csv reference; kind = \"sine\" is the sine itself",
+                ));
+            }
+            (Some(start), _) => {
+                let ramp = self.req(&rf.sine_ramp, "reference.sine_ramp")?;
+                let fs = FadedSine {
+                    sine: Sine {
+                        amplitude: self.req(&rf.amplitude, "reference.amplitude")?,
+                        frequency: self.req(&rf.frequency, "reference.frequency")?,
+                        phase: self.req(&rf.phase, "reference.phase")?,
+                        offset: 0.0,
+                    },
+                    start,
+                    ramp,
+                };
+                let key = if start.is_finite() && start >= 0.0 { "reference.sine_ramp" } else { "reference.sine_start" };
+                fs.validate().map_err(|e| self.invalid(key, e.to_string()))?;
+                Some(fs)
+            }
+        };
+
         // dither
         let di = t.dither.clone().unwrap_or_default();
         let enabled = self.req(&di.enabled, "dither.enabled")?;
@@ -1213,7 +1251,7 @@ impl Resolver<'_> {
 
         // initial state
         let x0 = if start_on_reference {
-            let gen_ = make_generator(&reference, &dither, h)
+            let gen_ = make_generator(&reference, &then_sine, &dither, h)
                 .map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?;
             let mut r = M::Reference::default();
             gen_.fill(|k, v| r.set(k, v), M::Reference::N);
@@ -1322,6 +1360,7 @@ impl Resolver<'_> {
             plant,
             x0,
             reference,
+            then_sine,
             dither,
             controller,
             identifier,

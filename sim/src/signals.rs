@@ -109,6 +109,79 @@ impl Sine {
 }
 
 // ---------------------------------------------------------------------------------------------
+// A sine that starts later
+
+/// A sine that sets in at `start` \[s\]: r0 = S((t − start)/ramp)·A·sin(2πf·(t − start) + φ) + 0
+/// before, with the C⁴ smoothstep S(τ) = τ⁵(126 − 420τ + 540τ² − 315τ³ + 70τ⁴) (S = 0 for τ ≤ 0,
+/// 1 for τ ≥ 1; its first four derivatives vanish at both ends), so r0..r4 stay continuous
+/// through the onset. Added to another reference (motion after a rest). `offset` of the sine is
+/// not used.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FadedSine {
+    pub sine: Sine,
+    /// Onset time \[s\].
+    pub start: f64,
+    /// Duration of the fade-in \[s\], > 0.
+    pub ramp: f64,
+}
+
+impl FadedSine {
+    /// Checks the numbers.
+    pub fn validate(&self) -> Result<(), SignalError> {
+        let s = &self.sine;
+        if !(s.amplitude.is_finite() && s.frequency.is_finite() && s.frequency > 0.0 && s.phase.is_finite()) {
+            return Err(SignalError::Invalid("sine: amplitude and phase must be finite, frequency > 0".into()));
+        }
+        if !(self.start.is_finite() && self.start >= 0.0) {
+            return Err(SignalError::Invalid(format!("sine onset {} s must be finite and ≥ 0", self.start)));
+        }
+        if !(self.ramp.is_finite() && self.ramp > 0.0) {
+            return Err(SignalError::Invalid(format!(
+                "sine fade-in {} s must be finite and > 0 (a sine switched on at once is not C⁴)",
+                self.ramp
+            )));
+        }
+        Ok(())
+    }
+
+    /// r0..r4 at t \[s\] (Leibniz's rule on S·sine).
+    pub fn at(&self, t: f64) -> Reference {
+        let dt = t - self.start;
+        if dt <= 0.0 {
+            return Reference::default();
+        }
+        let sine = Sine { offset: 0.0, ..self.sine }.at(dt);
+        let sv = [sine.r0, sine.r1, sine.r2, sine.r3, sine.r4];
+        let tau = dt / self.ramp;
+        if tau >= 1.0 {
+            return sine;
+        }
+        // S and its τ-derivatives, then d/dt = (1/ramp)·d/dτ.
+        let p = [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
+        let mut st = [0.0; 5];
+        let mut scale = 1.0;
+        for (k, out) in st.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for (i, c) in p.iter().enumerate().skip(k).rev() {
+                // coefficient of τ^(i−k) in the k-th derivative: c·i!/(i−k)!
+                let falling: f64 = (0..k).map(|m| (i - m) as f64).product();
+                acc = acc * tau + c * falling;
+            }
+            *out = acc * scale;
+            scale /= self.ramp;
+        }
+        let binom = [[1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 0.0, 0.0, 0.0], [1.0, 2.0, 1.0, 0.0, 0.0], [1.0, 3.0, 3.0, 1.0, 0.0], [1.0, 4.0, 6.0, 4.0, 1.0]];
+        let mut r = [0.0; 5];
+        for (k, rk) in r.iter_mut().enumerate() {
+            for j in 0..=k {
+                *rk += binom[k][j] * st[j] * sv[k - j];
+            }
+        }
+        Reference { r0: r[0], r1: r[1], r2: r[2], r3: r[3], r4: r[4] }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 // Prefilter
 
 /// The C⁴ prefilter (ω/(s+ω))⁵: five equal first-order lags, r0..r4 exact from its states.
@@ -592,6 +665,8 @@ pub enum Base {
 #[derive(Clone, Debug)]
 pub struct ReferenceGenerator {
     base: Base,
+    /// A sine added from its onset on (motion after a rest).
+    then: Option<FadedSine>,
     dither: Option<Dither>,
     t: f64,
     t_comp: f64,
@@ -600,15 +675,24 @@ pub struct ReferenceGenerator {
 impl ReferenceGenerator {
     /// Starts at t = 0.
     pub fn new(base: Base, dither: Option<Dither>) -> Self {
-        ReferenceGenerator { base, dither, t: 0.0, t_comp: 0.0 }
+        ReferenceGenerator { base, then: None, dither, t: 0.0, t_comp: 0.0 }
+    }
+
+    /// Adds a sine from its onset on (see [`FadedSine`]).
+    pub fn with_sine(mut self, sine: FadedSine) -> Self {
+        self.then = Some(sine);
+        self
     }
 
     /// r0..r4 at `time()` (base + dither).
     pub fn reference(&self) -> Reference {
-        let b = match &self.base {
+        let mut b = match &self.base {
             Base::Sine(s) => s.at(self.t),
             Base::Filtered(f) => f.reference(),
         };
+        if let Some(s) = &self.then {
+            b = add(b, s.at(self.t));
+        }
         match &self.dither {
             Some(d) => add(b, d.reference()),
             None => b,
