@@ -150,10 +150,7 @@ impl Default for AdaptiveSettings {
     /// 500 rad/s ζ = 1, cap 5000 per parameter = trace(P0)) with the excitation gate on
     /// (ratio [`DEFAULT_EXCITATION_RATIO`], time constant [`DEFAULT_EXCITATION_TIME_CONSTANT`]).
     fn default() -> Self {
-        Self {
-            excitation_ratio: DEFAULT_EXCITATION_RATIO,
-            ..Self::from_identifier(&IdentifierSettings::default())
-        }
+        Self { excitation_ratio: DEFAULT_EXCITATION_RATIO, ..Self::from_identifier(&IdentifierSettings::default()) }
     }
 }
 

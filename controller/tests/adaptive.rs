@@ -12,6 +12,14 @@ use rand::{Rng, SeedableRng};
 
 const H: f64 = 1e-4;
 
+/// The generic identifier with the hand-written one's recursion: the excitation gate (not in
+/// the paper, nor in controller/src/identifier.rs) off. The hand-written identifier is the
+/// reference for that recursion, to ~1e-13; the gate is checked on its own below
+/// (`the_gate_*`), against the same recursion run without it.
+fn paper_recursion() -> AdaptiveSettings {
+    AdaptiveSettings::from_identifier(&IdentifierSettings::default())
+}
+
 fn rk4<M: Model>(x: &M::State, u: f64, th: &M::Params, k: &M::Known) -> M::State {
     let add = |a: &M::State, b: &M::State, s: f64| a.zip_with(b, |p, q| p + s * q);
     let k1 = plant_rhs::<M>(x, th, k, u);
@@ -151,7 +159,7 @@ fn settled<P: Copy>(trace: &[(f64, P)], pred: impl Fn(&P) -> bool) -> Option<f64
 fn paper_model_converges_and_tracks_the_hand_written_identifier() {
     let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
     let init = off_by_30(&th);
-    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, init, H)
+    let mut id = GenericIdentifier::<Ehs>::new(paper_recursion(), &ehs_param_settings(), k, init, H)
         .unwrap_or_else(|e| panic!("{e}"));
     let mut old = Identifier::<Ehs>::new(IdentifierSettings::default(), k, th, init, H).unwrap();
     let mut old_trace = Vec::new();
@@ -233,7 +241,7 @@ fn second_order_identifies_k_and_c() {
 #[test]
 fn non_finite_measurement_restarts_the_filters() {
     let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
-    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, th, H)
+    let mut id = GenericIdentifier::<Ehs>::new(paper_recursion(), &ehs_param_settings(), k, th, H)
         .and_then(|id| id.with_state_limits(&[("x2", 1000.0), ("x3", 200.0), ("x4", 1.0)]))
         .unwrap();
     let mut old = Identifier::<Ehs>::new(IdentifierSettings::default(), k, th, th, H).unwrap();
@@ -387,12 +395,11 @@ fn load_step_reset_matches_the_hand_written_identifier() {
     use controller::models::ehs_reordered as re;
     let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
     let init = off_by_30(&th);
-    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, init, H).unwrap();
+    let mut id = GenericIdentifier::<Ehs>::new(paper_recursion(), &ehs_param_settings(), k, init, H).unwrap();
     let mut old = Identifier::<Ehs>::new(IdentifierSettings::default(), k, th, init, H).unwrap();
     let (kr, initr): (re::Known, re::Params) = (bench_known(), off_by_30(&bench::<controller::Params>()).by_names());
     let mut reo =
-        GenericIdentifier::<re::EhsReordered>::new(AdaptiveSettings::default(), &ehs_param_settings(), kr, initr, H)
-            .unwrap();
+        GenericIdentifier::<re::EhsReordered>::new(paper_recursion(), &ehs_param_settings(), kr, initr, H).unwrap();
     let (mut x, mut u) = (controller::State::default(), 0.0);
     let mut input = Input::new(7, 1.0);
     let (mut diff, mut diff_reo) = (0.0f64, 0.0f64);
@@ -473,7 +480,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn update_does_not_allocate() {
     let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
-    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, th, H).unwrap();
+    let mut id = GenericIdentifier::<Ehs>::new(paper_recursion(), &ehs_param_settings(), k, th, H).unwrap();
     let mut x = controller::State::default();
     let mut input = Input::new(8, 1.0);
     let mut u = 0.0;
@@ -511,7 +518,7 @@ fn update_does_not_allocate() {
 fn noisy_data_same_as_the_hand_written_identifier() {
     let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
     let init = off_by_30(&th);
-    let mut id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &ehs_param_settings(), k, init, H).unwrap();
+    let mut id = GenericIdentifier::<Ehs>::new(paper_recursion(), &ehs_param_settings(), k, init, H).unwrap();
     let mut old = Identifier::<Ehs>::new(IdentifierSettings::default(), k, th, init, H).unwrap();
     let mut rng = StdRng::seed_from_u64(9);
     let (mut x, mut u) = (controller::State::default(), 0.0);
@@ -545,4 +552,75 @@ fn noisy_data_same_as_the_hand_written_identifier() {
     assert_eq!([id.resets_of(0), id.resets_of(1)], old.resets_per_block());
     assert!(diff < 1e-6, "{diff:e}");
     assert!(worst < 0.05, "{worst:e}");
+}
+
+/// A rest point of the paper bench: x2 = 0, x3 = wc/wa holds the load, x4 = pb·x3/(pa·g) holds
+/// x3, u = ra·x4/rb holds x4.
+fn rest_point(th: &controller::Params, k: &controller::Known) -> (controller::State, f64) {
+    let x3 = th.wc / th.wa;
+    let x4 = th.pb * x3 / (th.pa * k.Ps.sqrt());
+    (controller::State { x1: 0.0, x2: 0.0, x3, x4 }, k.ra * x4 / k.rb)
+}
+
+/// At rest with the bench's sensor noise (σ = 0.05 rad/s, 0.05 bar, 2.65e-5 cm²) and exact
+/// initial estimates: with the gate, 10 s of noise leave every estimate exactly where it was;
+/// without it (the paper's recursion) the noise in x4, 100× the opening at rest, drags p̂a to
+/// its bound (errors in the variables).
+#[test]
+fn the_gate_holds_a_block_still_on_noise_alone() {
+    let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
+    let (x, u) = rest_point(&th, &k);
+    let sigma = [0.0, 0.05, 0.05, 2.65e-5];
+    let mut end = Vec::new();
+    for settings in [AdaptiveSettings::default(), paper_recursion()] {
+        let mut id = GenericIdentifier::<Ehs>::new(settings, &ehs_param_settings(), k, th, H).unwrap();
+        let mut rng = StdRng::seed_from_u64(7);
+        let mut xs = x;
+        for _ in 0..100_000 {
+            let meas = controller::State::from_fn(|i| xs.get(i) + sigma[i] * gauss(&mut rng));
+            id.update(&meas, u);
+            xs = rk4::<Ehs>(&xs, u, &th, &k);
+        }
+        let gated = (id.gated_samples_of(0), id.gated_samples_of(1));
+        println!("{settings:?}\n  estimates {:?}, gated samples {gated:?}", id.estimates());
+        end.push((max_rel_err(&id.estimates(), &th), gated));
+    }
+    let ((with, gated), (without, _)) = (end[0], end[1]);
+    assert_eq!(with, 0.0, "with the gate an estimate moved");
+    assert!(gated.0 > 99_000 && gated.1 > 99_000, "gate closed on {gated:?} of 100 000 samples");
+    assert!(without > 0.5, "without the gate the estimates should drift; moved {without}");
+}
+
+/// What the gate holds back while it decides is not lost: with forgetting off and the held data
+/// not decaying (a long gate time constant), so that holding Q still changes nothing else, the
+/// identifier with the gate opens within a few ms of excited, noise-free data, commits the held
+/// samples as one least-squares step, and from then on agrees with the same recursion without
+/// the gate (the reference: recursive and batch least squares are the same estimate).
+#[test]
+fn the_gate_commits_what_it_held_as_least_squares() {
+    let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
+    let init = off_by_30(&th);
+    let no_forgetting = |s: AdaptiveSettings| AdaptiveSettings {
+        alpha_max: 0.0,
+        reset_enabled: false,
+        excitation_time_constant: 1e3,
+        ..s
+    };
+    let mut gated =
+        GenericIdentifier::<Ehs>::new(no_forgetting(AdaptiveSettings::default()), &ehs_param_settings(), k, init, H)
+            .unwrap();
+    let mut plain =
+        GenericIdentifier::<Ehs>::new(no_forgetting(paper_recursion()), &ehs_param_settings(), k, init, H).unwrap();
+    let trace = run(&mut gated, &th, &k, controller::State::default(), Input::new(3, 1.0), 0.2, |_, x, u| {
+        plain.update(x, u);
+    });
+    let opened = trace.iter().position(|(_, p)| max_rel_err(p, &init) > 0.0).map(|i| trace[i].0);
+    let diff = max_rel_err(&gated.estimates(), &plain.estimates());
+    println!(
+        "gate opened at {opened:?} s; closed on {} + {} samples; |gated − plain| {diff:.2e}",
+        gated.gated_samples_of(0),
+        gated.gated_samples_of(1)
+    );
+    assert!(opened.is_some_and(|t| t < 0.03), "the gate should open within 10 ms of settling: {opened:?}");
+    assert!(diff < 1e-7, "after the commit the two should agree: {diff:e}"); // measured 2.2e-9
 }

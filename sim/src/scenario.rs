@@ -1145,7 +1145,8 @@ impl Resolver<'_> {
                     start,
                     ramp,
                 };
-                let key = if start.is_finite() && start >= 0.0 { "reference.sine_ramp" } else { "reference.sine_start" };
+                let key =
+                    if start.is_finite() && start >= 0.0 { "reference.sine_ramp" } else { "reference.sine_start" };
                 fs.validate().map_err(|e| self.invalid(key, e.to_string()))?;
                 Some(fs)
             }
