@@ -35,6 +35,61 @@
 //! φ(x_prev, u_prev_prev) instead puts a half-sample delay on every input term: measured 1.2 %
 //! bias of ĉ on `second_order` (0.1 % with the held input at both ends).
 //!
+//! # Learning only from excitation (the excitation gate)
+//! At rest the regressors carry no information, only sensor noise, and plain RLS learns from it
+//! anyway. Measured on `rest-noise` (step to 1 rad, then 60 s at rest with the bench's sensor
+//! noise, no dither, estimates exact at the start) with the gate off: p̂a, p̂b, p̂c fall to the
+//! 0.1× bound of the box and ŵa, ŵc climb to ≈ 2× within 10 s. Two mechanisms, found by
+//! switching them off one at a time: in block (wa, wb, wc) forgetting winds P up along the
+//! direction the rest does not excite (ŵa/wa = ŵc/wc, the only combination the rest point
+//! x3 = wc/wa leaves free; with α = 0 it stays within 3 %); in block (pa, pb, pc) errors in the
+//! variables: the spool sensor's noise (2.65e-5 cm²) is ≈ 100× the opening that holds the
+//! pressure at rest, and least squares on a regressor that is mostly noise shrinks its
+//! coefficient toward 0 (x4 noise alone drives p̂a to the bound, with or without forgetting).
+//! Directional forgetting (Kulhavý, "Restricted exponential forgetting in real-time
+//! identification", Automatica 23(5), 1987; Bittanti, Bolzern, Campi, Automatica 26(5), 1990)
+//! cures the first only: a noise regressor points in every direction in turn and its
+//! information is counted like any other. A dead zone on the prediction error cannot see the
+//! second: as p̂a shrinks the a-priori error gets *smaller* (the noise term p̂a·F\[x4·g\] goes
+//! away), so the drift looks like learning. What separates noise from excitation is the
+//! regressor itself, and the remedy is conditional updating (Åström & Wittenmark, *Adaptive
+//! Control*, 2nd ed. 1995, ch. 11, estimator windup: update only when the data are informative)
+//! with the test sized from the measured noise:
+//!
+//! * for every regressor value φ_ij the block sees (SVF-filtered, normalised) it keeps an
+//!   exponentially weighted variance σ²_φ over `excitation_time_constant` τ (0.1 s) and the mean
+//!   square of its second difference, δ² = (φ_k − 2φ_{k−1} + φ_{k−2})². For white sensor noise
+//!   through the SVF ω²/(s² + 2ζωs + ω²), var(δ)/var(F) = (8ζ/3)(ωh)³, so
+//!   N = 3·δ²/(8ζ(ωh)³) is the variance the noise explains. A smooth signal of frequency ν adds
+//!   to δ² only (ν/ω)⁴/(ωh) of its variance: the ratio σ²_φ/N is 0.8–2.2 for pure noise (measured
+//!   at rest), ≈ 3·10⁴ on the paper's motion with or without sensor noise; no model or sensor
+//!   number is needed;
+//! * the block is **open** (updates and forgets exactly as the hand-written recursion) while
+//!   every regressor of it that varies at all has σ²_φ/N ≥ `excitation_ratio` (10); it closes
+//!   below half of that (hysteresis). "Every": one noise-dominated regressor is enough to bias
+//!   its parameter and, through P, the others (a step without dither excites x2 long before x4
+//!   leaves its noise). A regressor that does not vary (F\[−1\], relative variance < 1e-12) is
+//!   not counted; a block none of whose regressors vary is closed;
+//! * **closed**: θ and Q are left as they are — no update and no forgetting, so P stays bounded
+//!   by its value when the excitation stopped and nothing can wind up. The sample's data are
+//!   held back, Σ w·h·φφᵀ and Σ w·h·φ·e with weights decaying at τ, because deciding takes a
+//!   few ms (the gate may open only after 2/(ωh) samples, and must see a variance build up);
+//!   when it opens they enter as one least-squares step, (Q⁺)⁻¹·Σ w·h·φ·e (with θ fixed
+//!   meanwhile that is the batch estimate; `the_gate_commits_what_it_held_as_least_squares`
+//!   checks it against the ungated recursion to 2e-9). A covariance reset drops them (they
+//!   describe the parameters before the jump).
+//!
+//! Measured (closed loop, `ehs run`): on `rest-noise` no estimate moves at all over the 60 s
+//! rest; `paper-adaptive` all six within 5 % at 0.097 s (0.100 s without the gate), post-step
+//! max |e1| 3.768e-3 rad and recovery 0.043 s unchanged; `paper-adaptive-noisy` 0.322 s and
+//! 0.067 s, unchanged. Not cured: a motion that excites each regressor but not every direction
+//! still learns from noise in the weak one. The 1 rad step without dither leaves p̂a at 0.33:
+//! the scale 2β/V shared by pa, pb, pc is observable only with dither (law.md), and the gate,
+//! which tests regressors one by one, opens for the step. The hand-written identifier
+//! (`crate::identifier`) is the paper's recursion and has no gate;
+//! [`AdaptiveSettings::from_identifier`] turns it off, and the tests that compare the two to
+//! ~1e-13 use that.
+//!
 //! # Measured (controller/tests/adaptive.rs, open loop, RK4 at 0.1 ms, noise-free unless said)
 //! * paper model, start ±30 % off: all six within 5 % from 67.5 ms (as [`crate::identifier`]);
 //!   estimates within 1.2e-13 (relative) of the hand-written identifier's after 0.1 s; with the
@@ -249,7 +304,7 @@ struct Equation {
 
 type Mat = [[f64; MAX_PARAMS]; MAX_PARAMS];
 
-/// Below this relative size (|variance| < (1e-6·mean)²) a regressor counts as constant: the SVF
+/// Below this relative size (variance < (1e-6·mean)²) a regressor counts as constant: the SVF
 /// does not reproduce a constant input to the last bit, and that jitter is no excitation.
 const CONSTANT_REL: f64 = 1e-6;
 
