@@ -280,6 +280,28 @@ fn out_of_range_values_name_line_and_key() {
         }
         other => panic!("{other:?}"),
     }
+    // the excitation gate and the sine after a rest
+    match parse(&format!("{HEAD}[identifier]\nexcitation_ratio = 0.5\n")) {
+        Err(ScenarioError::Invalid { line, key, message, .. }) => {
+            assert_eq!((line, key.as_str()), (5, "identifier.excitation_ratio"));
+            assert!(message.contains("0 (gate off) or > 1"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+    match parse(&format!("{HEAD}[reference]\nsine_start = 3.0\n")) {
+        Err(ScenarioError::Invalid { key, message, .. }) => {
+            assert_eq!(key, "reference.sine_start");
+            assert!(message.contains("steps, ramp or csv"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+    match parse(&format!("{HEAD}[reference]\nkind = \"steps\"\nsine_start = 3.0\nsine_ramp = 0.0\n")) {
+        Err(ScenarioError::Invalid { key, message, .. }) => {
+            assert_eq!(key, "reference.sine_ramp");
+            assert!(message.contains("fade-in"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]

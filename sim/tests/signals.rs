@@ -2,7 +2,9 @@
 
 use approx::assert_relative_eq;
 use controller::Reference;
-use sim::signals::{Base, Dither, Filtered, Prefilter, ReferenceGenerator, SignalError, Sine, Table, Waveform};
+use sim::signals::{
+    Base, Dither, FadedSine, Filtered, Prefilter, ReferenceGenerator, SignalError, Sine, Table, Waveform,
+};
 
 fn arr(r: &Reference) -> [f64; 5] {
     r.to_array()
@@ -261,4 +263,40 @@ fn csv_errors_name_the_line() {
     assert_eq!(line, 1);
     let e = Table::from_csv_path(std::path::Path::new("/nonexistent/ref.csv")).unwrap_err();
     assert!(matches!(e, SignalError::Io { .. }), "{e}");
+}
+
+/// The sine that sets in later (motion after a rest): zero before its onset, the plain sine after
+/// the fade-in, r1..r4 the derivatives of r0..r3 (central differences) inside the fade-in, and
+/// r0..r4 continuous at both ends of it (C⁴).
+#[test]
+fn faded_sine_is_c4_through_its_onset() {
+    let f = FadedSine { sine: Sine::paper(), start: 2.0, ramp: 0.5 };
+    f.validate().unwrap();
+    assert_eq!(arr(&f.at(1.9)), [0.0; 5]);
+    let plain = Sine { ..Sine::paper() };
+    for t in [2.5, 2.61, 3.0] {
+        let (a, b) = (arr(&f.at(t)), arr(&plain.at(t - 2.0)));
+        for k in 0..5 {
+            assert_relative_eq!(a[k], b[k], epsilon = 1e-9 * b[k].abs().max(1.0));
+        }
+    }
+    let w = 4.0 * std::f64::consts::PI;
+    let h = 1e-6;
+    for t in [2.0003, 2.1, 2.25, 2.4999] {
+        let (m, c, p) = (arr(&f.at(t - h)), arr(&f.at(t)), arr(&f.at(t + h)));
+        for k in 0..4 {
+            let fd = (p[k] - m[k]) / (2.0 * h);
+            let scale = 2.0 * std::f64::consts::PI * (w + 1.0 / 0.5).powi(k as i32 + 1);
+            assert!((fd - c[k + 1]).abs() < 1e-5 * scale, "t={t} r{}: fd {fd} vs {}", k + 1, c[k + 1]);
+        }
+    }
+    // continuity at both ends: each r_k just inside the fade-in equals its value just outside
+    for (inside, outside) in [(f.at(2.0 + 1e-9), f.at(2.0)), (f.at(2.5 - 1e-9), f.at(2.5 + 1e-9))] {
+        for (k, (a, b)) in arr(&inside).iter().zip(arr(&outside)).enumerate() {
+            let scale = 2.0 * std::f64::consts::PI * (w + 2.0).powi(k as i32);
+            assert!((a - b).abs() < 1e-6 * scale, "r{k} jumps: {a} vs {b}");
+        }
+    }
+    let bad = FadedSine { ramp: 0.0, ..f };
+    assert!(bad.validate().unwrap_err().to_string().contains("fade-in"));
 }
