@@ -385,7 +385,9 @@ impl Gate {
         self.n = self.n.saturating_add(1);
         let c = self.c.max(1.0 / self.n as f64);
         let ci = self.c.max(1.0 / self.n.saturating_sub(2).max(1) as f64);
-        let mut ratio = f64::INFINITY;
+        // The smallest ratio var/N as a fraction (num, den), compared by cross-multiplication:
+        // one division per sample instead of one per regressor.
+        let (mut num, mut den) = (0.0f64, 0.0f64);
         let mut varying = false;
         for i in 0..neq {
             for j in 0..p {
@@ -406,12 +408,14 @@ impl Gate {
                 st.last = v;
                 let floor = CONSTANT_REL * st.mean;
                 if st.var > floor * floor {
+                    if !varying || st.var * den < num * st.incr {
+                        (num, den) = (st.var, st.incr);
+                    }
                     varying = true;
-                    ratio = ratio.min(st.var / (st.incr * self.noise_gain));
                 }
             }
         }
-        let ratio = if varying { ratio } else { 0.0 };
+        let ratio = if varying { num / (den * self.noise_gain) } else { 0.0 };
         self.ratio = ratio;
         if self.open {
             self.open = ratio >= 0.5 * self.ratio_on;
