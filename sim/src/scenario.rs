@@ -1320,15 +1320,18 @@ impl Resolver<'_> {
             }
             state_limits.push((M::State::NAMES[i], v));
         }
-        let excitation_ratio = self.req(&id.excitation_ratio, "identifier.excitation_ratio")?;
+        // Optional (a model without a bench file need not give them): the identifier's defaults.
+        let excitation_ratio = id.excitation_ratio.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_RATIO);
         if !(excitation_ratio == 0.0 || (excitation_ratio.is_finite() && excitation_ratio > 1.0)) {
             return Err(self.invalid(
                 "identifier.excitation_ratio",
                 format!("{excitation_ratio} must be 0 (gate off) or > 1 (pure noise gives about 1)"),
             ));
         }
-        let excitation_time =
-            self.positive(self.req(&id.excitation_time, "identifier.excitation_time")?, "identifier.excitation_time")?;
+        let excitation_time = self.positive(
+            id.excitation_time.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_TIME_CONSTANT),
+            "identifier.excitation_time",
+        )?;
         if excitation_time < h {
             return Err(self.invalid(
                 "identifier.excitation_time",
