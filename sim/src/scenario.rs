@@ -23,7 +23,7 @@
 //! where they are written.
 
 use crate::plant::{Clamp, Factor, NoiseConfig, PlantConfig, PlantError, Schedule, Target, state_on_reference};
-use crate::signals::{Base, Dither, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
+use crate::signals::{Base, Dither, FadedSine, Filtered, ReferenceGenerator, SignalError, Sine, Table, Waveform};
 use controller::limits::horizon::HorizonSettings;
 use controller::step::{LimitConfig, LimitMode, MAX_BOUNDS, StateLimit};
 use controller::{Ehs, Known, Model, Params, Vector};
@@ -95,6 +95,7 @@ pub const BUNDLED: &[(&str, &str)] = &[
     ("beta-drop", include_str!("../scenarios/beta-drop.toml")),
     ("supply-drop", include_str!("../scenarios/supply-drop.toml")),
     ("valve-limits", include_str!("../scenarios/valve-limits.toml")),
+    ("rest-noise", include_str!("../scenarios/rest-noise.toml")),
     ("dc-motor", include_str!("../scenarios/dc-motor.toml")),
     ("dc-motor-load-step", include_str!("../scenarios/dc-motor-load-step.toml")),
 ];
@@ -419,6 +420,8 @@ table!(ReferenceT {
     slope: f64,
     stop: f64,
     csv: String,
+    sine_start: f64,
+    sine_ramp: f64,
 });
 
 table!(DitherT { enabled: bool, rms: f64, omega: f64, seed: u64 });
@@ -470,6 +473,8 @@ table!(IdentifierT {
     initial_factors: Named<f64>,
     projection_min: f64,
     projection_max: f64,
+    excitation_ratio: f64,
+    excitation_time: f64,
 });
 
 // One perturbation of `[sweep.steps.NAME]` / `[sweep.drops.NAME]`: ranges [lo, hi].
@@ -709,6 +714,12 @@ pub struct IdentifierSpec<M: Model = Ehs> {
     pub reset_prior: M::Params,
     /// Plausibility limits |x| of the measured states, by name (a reading beyond is skipped).
     pub state_limits: Vec<(&'static str, f64)>,
+    /// Excitation gate: a block learns only while each of its regressors varies by more than
+    /// this many times what its noise explains; 0 = off
+    /// (`controller::adaptive::AdaptiveSettings::excitation_ratio`).
+    pub excitation_ratio: f64,
+    /// Time constant of the gate's statistics \[s\].
+    pub excitation_time: f64,
 }
 
 /// The paper bench's truth-schedule tables and the model names each one scales (the friction
@@ -812,6 +823,10 @@ pub struct Scenario<M: Model = Ehs> {
     /// [`state_on_reference`]) or `sim.initial_state`.
     pub x0: M::State,
     pub reference: ReferenceSpec,
+    /// A sine added to a steps/ramp/csv reference from `reference.sine_start` on (motion after a
+    /// rest), faded in over `reference.sine_ramp`; amplitude, frequency and phase are the
+    /// `reference` table's.
+    pub then_sine: Option<FadedSine>,
     /// None when `dither.enabled = false` or its RMS is 0.
     pub dither: Option<DitherSpec>,
     pub controller: ControllerSpec<M>,
@@ -983,7 +998,7 @@ impl<M: Model> Scenario<M> {
 
     /// The reference generator at t = 0 (base reference plus dither held per sample time).
     pub fn reference_generator(&self) -> Result<ReferenceGenerator, SignalError> {
-        make_generator(&self.reference, &self.dither, self.sample_time, crate::signals::lags_for(M::ORDER)?)
+        make_generator(&self.reference, &self.then_sine, &self.dither, self.sample_time, crate::signals::lags_for(M::ORDER)?)
     }
 
     /// The sampling criterion for the gains in use (paper model only: it needs `rho3`, `rho4`,
@@ -1006,10 +1021,17 @@ impl<M: Model> Scenario<M> {
 
 fn make_generator(
     reference: &ReferenceSpec,
+    then_sine: &Option<FadedSine>,
     dither: &Option<DitherSpec>,
     h: f64,
     lags: usize,
 ) -> Result<ReferenceGenerator, SignalError> {
+    if then_sine.is_some() && lags > 5 {
+        return Err(SignalError::Invalid(format!(
+            "reference.sine_start: the later sine is C⁴ (r0..r4), and this model's law needs r0..r{}",
+            lags - 1
+        )));
+    }
     let base = match reference {
         ReferenceSpec::Sine(s) => Base::Sine(*s),
         ReferenceSpec::Filtered { waveform, omega } => {
@@ -1020,7 +1042,11 @@ fn make_generator(
         Some(d) => Some(Dither::with_lags(d.rms, d.omega, h, d.seed, lags)?),
         None => None,
     };
-    Ok(ReferenceGenerator::new(base, dither))
+    let g = ReferenceGenerator::new(base, dither);
+    Ok(match then_sine {
+        Some(s) => g.with_sine(*s),
+        None => g,
+    })
 }
 
 struct Resolver<'a> {
@@ -1407,6 +1433,33 @@ impl Resolver<'_> {
             }
         };
 
+        let then_sine = match (rf.sine_start, kind) {
+            (None, _) => None,
+            (Some(_), RefKind::Sine) => {
+                return Err(self.invalid(
+                    "reference.sine_start",
+                    "adds the sine to a steps, ramp or csv reference; kind = \"sine\" is the sine itself",
+                ));
+            }
+            (Some(start), _) => {
+                let ramp = self.req(&rf.sine_ramp, "reference.sine_ramp")?;
+                let fs = FadedSine {
+                    sine: Sine {
+                        amplitude: self.req(&rf.amplitude, "reference.amplitude")?,
+                        frequency: self.req(&rf.frequency, "reference.frequency")?,
+                        phase: self.req(&rf.phase, "reference.phase")?,
+                        offset: 0.0,
+                    },
+                    start,
+                    ramp,
+                };
+                let key =
+                    if start.is_finite() && start >= 0.0 { "reference.sine_ramp" } else { "reference.sine_start" };
+                fs.validate().map_err(|e| self.invalid(key, e.to_string()))?;
+                Some(fs)
+            }
+        };
+
         // dither
         let di = t.dither.clone().unwrap_or_default();
         let enabled = self.req(&di.enabled, "dither.enabled")?;
@@ -1520,7 +1573,7 @@ impl Resolver<'_> {
         // initial state
         let x0 = if start_on_reference {
             let gen_ = crate::signals::lags_for(M::ORDER)
-                .and_then(|lags| make_generator(&reference, &dither, h, lags))
+                .and_then(|lags| make_generator(&reference, &then_sine, &dither, h, lags))
                 .map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?;
             let mut r = M::Reference::default();
             gen_.fill(|k, v| r.set(k, v), M::Reference::N);
@@ -1617,7 +1670,27 @@ impl Resolver<'_> {
                 ));
             }
         }
+        // Optional (a model without a bench file need not give them): the identifier's defaults.
+        let excitation_ratio = id.excitation_ratio.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_RATIO);
+        if !(excitation_ratio == 0.0 || (excitation_ratio.is_finite() && excitation_ratio > 1.0)) {
+            return Err(self.invalid(
+                "identifier.excitation_ratio",
+                format!("{excitation_ratio} must be 0 (gate off) or > 1 (pure noise gives about 1)"),
+            ));
+        }
+        let excitation_time = self.positive(
+            id.excitation_time.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_TIME_CONSTANT),
+            "identifier.excitation_time",
+        )?;
+        if excitation_time < h {
+            return Err(self.invalid(
+                "identifier.excitation_time",
+                format!("{excitation_time} s must be at least the sample time {h} s"),
+            ));
+        }
         let identifier = IdentifierSpec {
+            excitation_ratio,
+            excitation_time,
             reset_prior,
             state_limits,
             p0,
@@ -1677,6 +1750,7 @@ impl Resolver<'_> {
             plant,
             x0,
             reference,
+            then_sine,
             dither,
             controller,
             identifier,
