@@ -1682,12 +1682,6 @@ impl Resolver<'_> {
             id.excitation_time.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_TIME_CONSTANT),
             "identifier.excitation_time",
         )?;
-        if excitation_time < h {
-            return Err(self.invalid(
-                "identifier.excitation_time",
-                format!("{excitation_time} s must be at least the sample time {h} s"),
-            ));
-        }
         let identifier = IdentifierSpec {
             excitation_ratio,
             excitation_time,
@@ -1711,6 +1705,12 @@ impl Resolver<'_> {
                 return Err(self.invalid(
                     "sim.sample_time",
                     format!("{h} s is too long for the identifier's forgetting (rate {} s⁻¹): in adaptive mode sample_time must be < {} s", d.alpha_max, 0.5 / d.alpha_max),
+                ));
+            }
+            if excitation_time < h {
+                return Err(self.invalid(
+                    "identifier.excitation_time",
+                    format!("{excitation_time} s must be at least the sample time {h} s"),
                 ));
             }
             if svf_omega * h > 0.5 {
