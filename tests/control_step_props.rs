@@ -1,10 +1,12 @@
 //! Property tests of `Controller::step` over its whole input space: finite, huge, subnormal,
-//! NaN and ±∞ measurements and references, adaptive and fixed estimates, with and without
+//! NaN and ±∞ measurements and references, the hand-written and the generic identifier and fixed estimates, with and without
 //! state bounds. Whatever comes in, the command is finite and within the input range, and the
 //! status is consistent with it. The default run is a few thousand cases; the long run is
 //! `PROPTEST_CASES=1000000 cargo test --release --test control_step_props`.
 
+use controller::adaptive::{AdaptiveSettings, GenericIdentifier, ParamSetting};
 use controller::identifier::{Identifier, IdentifierSettings};
+use controller::Vector;
 use controller::law::LawStatus;
 use controller::step::{Controller, Estimator, LimitConfig, StateLimit};
 use controller::{Ehs, Gains, Known, Params, Reference, State};
@@ -13,6 +15,9 @@ use proptest::prelude::*;
 const TH: Params = Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 };
 const K: Known = Known { ra: 50.0, rb: 1.325, Ps: 70.0, a: 1e4 };
 const G: Gains = Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 };
+
+/// Control steps checked so far (the long run reports every million).
+static STEPS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// Any f64 a sensor or a bug could produce, weighted toward the plausible range.
 fn value(typical: f64) -> impl Strategy<Value = f64> {
@@ -54,19 +59,32 @@ proptest! {
     #[test]
     fn the_command_is_always_admissible(
         samples in prop::collection::vec((state(), reference()), 1..12),
-        adaptive in any::<bool>(),
+        estimator in 0..3u8,
         bounded in any::<bool>(),
     ) {
-        let est = if adaptive {
-            let id = Identifier::<Ehs>::new(IdentifierSettings::default(), K, TH, TH, 1e-4).expect("identifier");
-            Estimator::Adaptive(Box::new(id))
-        } else {
-            Estimator::Fixed(TH)
+        let est = match estimator {
+            0 => {
+                let id = Identifier::<Ehs>::new(IdentifierSettings::default(), K, TH, TH, 1e-4).expect("identifier");
+                Estimator::Adaptive(Box::new(id))
+            }
+            // The one `ehs run` uses: generated regressors, with the excitation gate on.
+            1 => {
+                let settings: Vec<(&str, ParamSetting)> =
+                    Params::NAMES.iter().enumerate().map(|(i, &n)| (n, ParamSetting::new(TH.get(i)))).collect();
+                let id = GenericIdentifier::<Ehs>::new(AdaptiveSettings::default(), &settings, K, TH, 1e-4)
+                    .expect("generic identifier");
+                Estimator::Generic(Box::new(id))
+            }
+            _ => Estimator::Fixed(TH),
         };
         let mut c = Controller::<Ehs>::with_limits(est, K, G, &limits(bounded)).expect("controller");
         let mut prev: Option<f64> = None;
         for (y, r) in &samples {
             let out = c.step(y, r);
+            let n = STEPS.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if n % 1_000_000 == 0 {
+                eprintln!("{n} control steps checked");
+            }
             prop_assert!(out.u.is_finite() && (-10.0..=10.0).contains(&out.u), "u = {} at {y:?}", out.u);
             if let Some(p) = prev {
                 prop_assert!((out.u - p).abs() <= 2.0 + 1e-12, "slew: {p} -> {}", out.u);
