@@ -9,6 +9,7 @@ use crate::regression::Regression;
 use crate::schedule::{Op, Operand, Program};
 use proc_macro2::{Ident, Literal, Span, TokenStream};
 use quote::{format_ident, quote};
+use std::fmt::Write;
 
 /// Names of the emitted bindings and parameters, chosen so they never collide with model symbols.
 struct Names {
@@ -404,6 +405,213 @@ impl VecType {
             #imp
         }
     }
+
+    /// [`VecType::tokens`] as prettyplease prints them, or `None` where that is not certain
+    /// (a doc [`doc_line`] does not print, a long line [`lines_fit`] rejects); `traits` is the
+    /// path as text. Parsing and unparsing these items was two thirds of the emitter's time.
+    fn text(&self, traits: Option<&str>) -> Option<String> {
+        let ty = self.ty.to_string();
+        let n = self.names.len();
+        let mut o = String::with_capacity(512 + n * 400);
+        doc_line(&mut o, "", &self.doc)?;
+        o.push_str("#[derive(Clone, Copy, Debug, Default, PartialEq)]\n#[allow(non_snake_case)]\n");
+        if n == 0 {
+            let _ = writeln!(o, "pub struct {ty} {{}}");
+        } else {
+            let _ = writeln!(o, "pub struct {ty} {{");
+            for (s, d) in self.names.iter().zip(&self.docs) {
+                if d.is_empty() {
+                    let _ = writeln!(o, "    /// `{s}`");
+                } else {
+                    doc_line(&mut o, "    ", &format!(" {d}"))?;
+                }
+                let _ = writeln!(o, "    pub {s}: f64,");
+            }
+            o.push_str("}\n");
+        }
+        let allow_empty = if n == 0 { "#[allow(unused_variables, unused_mut)]\n" } else { "" };
+        let _ = write!(
+            o,
+            "#[allow(non_snake_case)]\n{allow_empty}impl {ty} {{\n    /// Number of fields.\n    pub const N: usize = {n}usize;\n    \
+             /// Field names, in the model's declaration order (states: chain order).\n"
+        );
+        let names: Vec<String> = self.names.iter().map(|s| Literal::string(s).to_string()).collect();
+        let docs: Vec<String> = self.docs.iter().map(|s| Literal::string(s).to_string()).collect();
+        for (label, items) in [("NAMES", &names), ("DOCS", &docs)] {
+            if label == "DOCS" {
+                o.push_str("    /// The `///` doc comment of each name in the model file (\"\" if none).\n");
+            }
+            let start = o.len();
+            let _ = write!(o, "    pub const {label}: [&'static str; {n}usize] = ");
+            let col = o.len() - start;
+            array_text(&mut o, col, 1, "        ", items);
+            o.push_str(";\n");
+        }
+        let _ = write!(
+            o,
+            "    /// The fields in [`Self::NAMES`] order.\n    #[inline]\n    pub const fn to_array(&self) -> [f64; {n}usize] {{\n        "
+        );
+        let selfs: Vec<String> = self.names.iter().map(|s| format!("self.{s}")).collect();
+        array_text(&mut o, 8, 0, "            ", &selfs);
+        let _ = write!(
+            o,
+            "\n    }}\n    /// From values in [`Self::NAMES`] order.\n    #[inline]\n    pub const fn from_array(a: [f64; {n}usize]) -> Self {{\n"
+        );
+        let from = |f: &str| -> Vec<(String, String)> {
+            self.names.iter().enumerate().map(|(i, s)| (s.clone(), format!("{f}[{i}usize]"))).collect()
+        };
+        struct_lit_text(&mut o, "        ", &ty, &from("a"))?;
+        o.push_str("    }\n}\n");
+        if let Some(t) = traits {
+            let _ = write!(
+                o,
+                "{allow_empty}impl {t}::Vector for {ty} {{\n    const N: usize = {n}usize;\n    \
+                 const NAMES: &'static [&'static str] = &{ty}::NAMES;\n    \
+                 const DOCS: &'static [&'static str] = &{ty}::DOCS;\n    \
+                 #[inline]\n    fn get(&self, i: usize) -> f64 {{\n        match i {{\n"
+            );
+            for (i, s) in self.names.iter().enumerate() {
+                let _ = writeln!(o, "            {i}usize => self.{s},");
+            }
+            o.push_str(
+                "            _ => f64::NAN,\n        }\n    }\n    #[inline]\n    fn set(&mut self, i: usize, v: f64) {\n        match i {\n",
+            );
+            for (i, s) in self.names.iter().enumerate() {
+                let _ = writeln!(o, "            {i}usize => self.{s} = v,");
+            }
+            o.push_str(
+                "            _ => {}\n        }\n    }\n    #[inline]\n    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {\n",
+            );
+            let fs: Vec<(String, String)> =
+                self.names.iter().enumerate().map(|(i, s)| (s.clone(), format!("f({i}usize)"))).collect();
+            struct_lit_text(&mut o, "        ", &ty, &fs)?;
+            o.push_str("    }\n}\n");
+        }
+        lines_fit(&o).then_some(o)
+    }
+
+    /// The item text ([`VecType::text`]) behind a marker item, else the tokens.
+    fn item(
+        &self,
+        traits: Option<&TokenStream>,
+        traits_text: Option<&str>,
+        texts: &mut Vec<(String, String)>,
+    ) -> TokenStream {
+        let text = match (traits, traits_text) {
+            (Some(_), None) => None,
+            _ => self.text(traits_text),
+        };
+        match text {
+            Some(t) => item_marker(t, texts),
+            None => self.tokens(traits),
+        }
+    }
+}
+
+/// A marker item standing for `text` (a whole item, printed at the top level), put in its
+/// place by [`emit`] after prettyplease.
+fn item_marker(text: String, texts: &mut Vec<(String, String)>) -> TokenStream {
+    let marker = format_ident!("__codegen_text_{}__", texts.len());
+    texts.push((format!("struct {marker};\n"), text));
+    quote!(struct #marker;)
+}
+
+/// prettyplease's margin: a group (array, struct literal) prints on one line when it ends by
+/// this column (in bytes), and breaks otherwise.
+const MARGIN: usize = 89;
+
+/// A `///` line as prettyplease prints `#[doc = " …"]`, or `None` for a doc it prints some
+/// other way (a newline or control character, a leading `/`).
+fn doc_line(out: &mut String, indent: &str, doc: &str) -> Option<()> {
+    if doc.starts_with('/') || doc.chars().any(char::is_control) {
+        return None;
+    }
+    out.push_str(indent);
+    out.push_str("///");
+    out.push_str(doc.trim_end_matches(' '));
+    out.push('\n');
+    Some(())
+}
+
+/// `items` as an array expression starting at byte column `col` (the line so far is printed),
+/// by prettyplease's rule for arrays of non-literal or string elements: one line when it ends by
+/// the margin, the `trail` bytes after it up to the next break point included (the `;` of a
+/// `const`), else one element a line (`inner`: their indentation). The unit test
+/// `vec_type_text_is_prettyplease_formatting` checks every length across the margin.
+fn array_text(out: &mut String, col: usize, trail: usize, inner: &str, items: &[String]) {
+    if items.is_empty() {
+        out.push_str("[]");
+        return;
+    }
+    let one_line = 2 + items.iter().map(String::len).sum::<usize>() + 2 * (items.len() - 1);
+    if col + one_line + trail <= MARGIN {
+        out.push('[');
+        for (i, it) in items.iter().enumerate() {
+            if i > 0 {
+                out.push_str(", ");
+            }
+            out.push_str(it);
+        }
+        out.push(']');
+    } else {
+        out.push_str("[\n");
+        for it in items {
+            out.push_str(inner);
+            out.push_str(it);
+            out.push_str(",\n");
+        }
+        out.push_str(&inner[4..]);
+        out.push(']');
+    }
+}
+
+/// A struct literal `ty { f: v, … }` alone on its line at indentation `indent`: prettyplease
+/// breaks it, one field a line, when it is wider than 34 columns (through the space before
+/// `}`) or does not fit; `None` in the one case not worth the care (narrow but past the margin).
+fn struct_lit_text(out: &mut String, indent: &str, ty: &str, fields: &[(String, String)]) -> Option<()> {
+    out.push_str(indent);
+    out.push_str(ty);
+    if fields.is_empty() {
+        out.push_str(" {}\n");
+        return Some(());
+    }
+    // Through the space before `}`: the width prettyplease compares with 34.
+    let width =
+        ty.len() + 4 + fields.iter().map(|(f, v)| f.len() + 2 + v.len()).sum::<usize>() + 2 * (fields.len() - 1);
+    if width <= 34 && indent.len() + width <= MARGIN {
+        out.push_str(" { ");
+        for (i, (f, v)) in fields.iter().enumerate() {
+            if i > 0 {
+                out.push_str(", ");
+            }
+            let _ = write!(out, "{f}: {v}");
+        }
+        out.push_str(" }\n");
+    } else if width > 34 {
+        out.push_str(" {\n");
+        for (f, v) in fields {
+            let _ = writeln!(out, "{indent}    {f}: {v},");
+        }
+        out.push_str(indent);
+        out.push_str("}\n");
+    } else {
+        return None;
+    }
+    Some(())
+}
+
+/// Whether every line of `text` that prettyplease could break is short enough that it does
+/// not: doc comments and string-literal array elements have no break points, and arrays are
+/// laid out by [`array_text`] by prettyplease's own rule.
+fn lines_fit(text: &str) -> bool {
+    text.lines().all(|l| {
+        let t = l.trim_start();
+        l.len() <= TEXT_LINE_MAX
+            || t.starts_with("///")
+            || (t.starts_with('"') && t.ends_with("\","))
+            || (t.starts_with("pub const ") && t.ends_with("];"))
+            || (t.starts_with("[self.") && t.ends_with(']'))
+    })
 }
 
 /// The scheduled programs of one model, as [`emit`] prints them.
@@ -483,7 +691,23 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         .traits
         .as_ref()
         .map(|t| syn::parse_str::<syn::Path>(t).map(|p| quote!(#p)).unwrap_or_else(|_| quote!(crate::model)));
-    let type_defs: Vec<TokenStream> = types.iter().map(|t| t.tokens(traits.as_ref())).collect();
+    // The path as text for the items printed directly: a plain `a::b` path prints as written;
+    // anything else (spaces, generics) leaves those items to quote and prettyplease.
+    let traits_text: Option<&str> = match (&iface.traits, &traits) {
+        (Some(t), Some(_)) if syn::parse_str::<syn::Path>(t).is_err() => Some("crate::model"),
+        (Some(t), Some(_)) => t
+            .split("::")
+            .enumerate()
+            .all(|(i, seg)| {
+                (i == 0 && seg.is_empty())
+                    || seg.starts_with(|c: char| !c.is_ascii_digit())
+                        && seg.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_')
+            })
+            .then_some(t.as_str()),
+        _ => None,
+    };
+    let mut texts: Vec<(String, String)> = Vec::new();
+    let type_defs: Vec<TokenStream> = types.iter().map(|t| t.item(traits.as_ref(), traits_text, &mut texts)).collect();
     let destructure = |t: &VecType, param: &Ident| {
         let ty = &t.ty;
         let f = t.fields();
@@ -517,7 +741,6 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Some(o) => operand(&n, law, o),
         None => quote!(true),
     };
-    let mut texts: Vec<(String, String)> = Vec::new();
     let law_body = body_or_marker(&n, law, math, &mut texts);
     let plant_body = body_or_marker(&n, plant, math, &mut texts);
     let f: Vec<TokenStream> = (1..=order).map(|i| out(&format!("f{i}"), plant)).collect();
@@ -549,7 +772,8 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         .unwrap_or_else(|| iface.type_name.clone());
     let doc_ty =
         format!(" The model `{model_name}` (`{source_label}`) as a type: generic code takes it as `M: Model`.");
-    let derived = derived_items(&n, model, source_label, programs, iface, traits.as_ref(), &types, &mut texts);
+    let derived =
+        derived_items(&n, model, source_label, programs, iface, (traits.as_ref(), traits_text), &types, &mut texts);
     let derived_impls = traits.as_ref().map(|t| {
         // Not linear in its estimates: no regressors function, the empty struct.
         let regressors = match programs.regression {
@@ -735,7 +959,7 @@ fn derived_items(
     source_label: &str,
     programs: &Programs,
     iface: &Interface,
-    traits: Option<&TokenStream>,
+    (traits, traits_text): (Option<&TokenStream>, Option<&str>),
     types: &[VecType],
     texts: &mut Vec<(String, String)>,
 ) -> TokenStream {
@@ -795,7 +1019,7 @@ fn derived_items(
             (Vec::new(), format!(" Empty: `{source_label}` is not linear in its estimates (see [`REGRESSION_ERROR`])."))
         }
     };
-    let reg_type = VecType::new("Regressors", reg_doc, &reg_decls).tokens(traits);
+    let reg_type = VecType::new("Regressors", reg_doc, &reg_decls).item(traits, traits_text, texts);
     let blocks: Vec<TokenStream> = match &programs.regression {
         Ok(r) => r
             .blocks
@@ -986,4 +1210,80 @@ pub fn model_functions() -> Vec<&'static str> {
     let mut v: Vec<&str> = Func::ALL.iter().filter(|f| **f != Func::Sech2).map(|f| f.table().name).collect();
     v.push("powi");
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unparse(tokens: TokenStream) -> String {
+        prettyplease::unparse(&syn::parse2::<syn::File>(tokens).expect("tokens parse"))
+    }
+
+    /// Names and docs of every length around the margins of prettyplease's one-line arrays
+    /// and struct literals: where the text printer answers, it is prettyplease's output byte
+    /// for byte, and it answers for all but the few cases too close to a limit to be sure.
+    #[test]
+    fn vec_type_text_is_prettyplease_formatting() {
+        let docs = [
+            String::new(),
+            "short".to_string(),
+            "θ̂ with `code`, \"quotes\", a \\ backslash and trailing spaces   ".to_string(),
+            "a long doc comment that goes well past the margin of eighty-nine columns, as model docs may do"
+                .to_string(),
+        ];
+        let traits_tokens = quote!(crate::model);
+        let (mut answered, mut total) = (0, 0);
+        for n in 0..=5usize {
+            for len in 1..=70usize {
+                for (di, doc) in docs.iter().enumerate() {
+                    let decls: Vec<Decl> = (0..n)
+                        .map(|i| Decl {
+                            name: format!("{}{i}", "x".repeat(len)),
+                            loc: Default::default(),
+                            doc: docs[(di + i) % docs.len()].clone(),
+                        })
+                        .collect();
+                    let ty_name = if len % 2 == 0 { "State" } else { "Regressors" };
+                    let t = VecType::new(ty_name, format!(" {doc}"), &decls);
+                    for traits in [None, Some("crate::model")] {
+                        // Past 40 bytes, lines of the Vector impl pass the text limit.
+                        total += usize::from(len <= 40);
+                        let Some(text) = t.text(traits) else { continue };
+                        answered += usize::from(len <= 40);
+                        let expected = unparse(t.tokens(traits.map(|_| &traits_tokens)));
+                        if text != expected {
+                            let line = text.lines().zip(expected.lines()).position(|(a, b)| a != b).unwrap_or(0);
+                            panic!(
+                                "n {n}, name length {len}, doc {di}, traits {traits:?}, line {}:\n  text:         {:?}\n  prettyplease: {:?}",
+                                line + 1,
+                                text.lines().nth(line),
+                                expected.lines().nth(line)
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(answered * 10 >= total * 9, "the text printer answered only {answered} of {total}");
+    }
+
+    #[test]
+    fn docs_prettyplease_prints_otherwise_take_the_token_path() {
+        for doc in ["/ a leading slash", "two\nlines", "a\ttab"] {
+            let t = VecType::new("State", format!(" {doc}"), &[]);
+            let d = VecType::new(
+                "State",
+                " fine".into(),
+                &[Decl { name: "x1".into(), loc: Default::default(), doc: doc.to_string() }],
+            );
+            assert!(d.text(None).is_none() || doc.starts_with('/'), "{doc:?}");
+            if doc.starts_with('/') {
+                // ` / …`: the leading space keeps it a `///` line.
+                assert_eq!(t.text(None).unwrap(), unparse(t.tokens(None)));
+            } else {
+                assert!(t.text(None).is_none(), "{doc:?}");
+            }
+        }
+    }
 }
