@@ -508,6 +508,86 @@ impl VecType {
     }
 }
 
+/// The `Vector` and `LawValues` impls of `LawOutput` and the `Model` impl of the model type,
+/// as prettyplease prints their tokens in [`emit`] (`None` if a line is long enough to break).
+#[allow(clippy::too_many_arguments)] // one call site, the values [`emit`] already has
+fn trait_impls_text(
+    t: &str,
+    ty_name: &str,
+    model_name: &str,
+    source_label: &str,
+    input_name: &str,
+    na: usize,
+    order: usize,
+    regression_ok: bool,
+) -> Option<String> {
+    let nout = na + order + 2;
+    let mut o = String::with_capacity(4096);
+    let _ = write!(
+        o,
+        "impl {t}::Vector for LawOutput {{\n    const N: usize = {nout}usize;\n    \
+         const NAMES: &'static [&'static str] = &LawOutput::NAMES;\n    \
+         const DOCS: &'static [&'static str] = &[\"\"; {nout}usize];\n    \
+         #[inline]\n    fn get(&self, i: usize) -> f64 {{\n        match i {{\n"
+    );
+    let arms = |o: &mut String, set: &str| {
+        for i in 0..na {
+            let _ = writeln!(o, "            {i}usize => self.alpha[{i}usize]{set},");
+        }
+        for i in 0..order {
+            let _ = writeln!(o, "            {}usize => self.e[{i}usize]{set},", na + i);
+        }
+        let _ = writeln!(o, "            {}usize => self.u{set},", na + order);
+        let _ = writeln!(o, "            {}usize => self.d{set},", na + order + 1);
+    };
+    arms(&mut o, "");
+    o.push_str(
+        "            _ => f64::NAN,\n        }\n    }\n    #[inline]\n    fn set(&mut self, i: usize, v: f64) {\n        match i {\n",
+    );
+    arms(&mut o, " = v");
+    o.push_str("            _ => {}\n        }\n    }\n}\n");
+    let _ = write!(o, "impl {t}::LawValues for LawOutput {{\n");
+    for (f, ty) in [("u", "f64"), ("d", "f64"), ("d0", "f64"), ("domain_ok", "bool")] {
+        let _ = write!(o, "    #[inline]\n    fn {f}(&self) -> {ty} {{\n        self.{f}\n    }}\n");
+    }
+    for f in ["alpha", "e"] {
+        let _ = write!(
+            o,
+            "    #[inline]\n    fn {f}(&self, i: usize) -> f64 {{\n        match self.{f}.get(i) {{\n            \
+             Some(v) => *v,\n            None => f64::NAN,\n        }}\n    }}\n"
+        );
+    }
+    o.push_str("}\n");
+    let (name, source, input) =
+        (Literal::string(model_name), Literal::string(source_label), Literal::string(input_name));
+    let _ = write!(
+        o,
+        "impl {t}::Model for {ty_name} {{\n    const NAME: &'static str = {name};\n    \
+         const SOURCE: &'static str = {source};\n    const INPUT: &'static str = {input};\n    \
+         const ORDER: usize = {order}usize;\n    type State = State;\n    type Params = Params;\n    \
+         type Known = Known;\n    type Gains = Gains;\n    type Reference = Reference;\n    \
+         type Output = LawOutput;\n    #[inline]\n    \
+         fn law(x: State, th: Params, k: Known, g: Gains, r: Reference) -> LawOutput {{\n        \
+         law(x, th, k, g, r)\n    }}\n    #[inline]\n    \
+         fn plant(x: State, th: Params, k: Known, u: f64) -> State {{\n        plant(x, th, k, u)\n    }}\n    \
+         type Regressors = Regressors;\n    type Jacobian = Jacobian;\n    \
+         const BLOCKS: &'static [{t}::RegressionBlock] = BLOCKS;\n    \
+         const REGRESSION_ERROR: Option<&'static str> = REGRESSION_ERROR;\n    #[inline]\n"
+    );
+    o.push_str(if regression_ok {
+        "    fn regressors(x: State, k: Known, u: f64) -> Regressors {\n        regressors(x, k, u)\n    }\n"
+    } else {
+        "    fn regressors(_x: State, _k: Known, _u: f64) -> Regressors {\n        Regressors {}\n    }\n"
+    });
+    o.push_str(
+        "    #[inline]\n    fn jacobian(x: State, th: Params, k: Known, u: f64) -> Jacobian {\n        \
+         jacobian(x, th, k, u)\n    }\n    #[inline]\n    fn lyapunov(\n        x: State,\n        th: Params,\n        \
+         k: Known,\n        g: Gains,\n        r: Reference,\n        u: f64,\n    ) -> Lyapunov {\n        \
+         lyapunov(x, th, k, g, r, u)\n    }\n}\n",
+    );
+    lines_fit(&o).then_some(o)
+}
+
 /// A marker item standing for `text` (a whole item, printed at the top level), put in its
 /// place by [`emit`] after prettyplease.
 fn item_marker(text: String, texts: &mut Vec<(String, String)>) -> TokenStream {
@@ -803,8 +883,21 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
             }
         }
     });
-    let trait_impls = traits.as_ref().map(|t| {
-        quote! {
+    let trait_impls_text = traits_text.and_then(|t| {
+        trait_impls_text(
+            t,
+            &iface.type_name,
+            &model_name,
+            source_label,
+            &input_name,
+            na,
+            order,
+            programs.regression.is_ok(),
+        )
+    });
+    let trait_impls = traits.as_ref().map(|t| match trait_impls_text {
+        Some(text) => item_marker(text, &mut texts),
+        None => quote! {
             impl #t::Vector for LawOutput {
                 const N: usize = #nout;
                 const NAMES: &'static [&'static str] = &LawOutput::NAMES;
@@ -861,7 +954,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
                 fn plant(x: State, th: Params, k: Known, u: f64) -> State { plant(x, th, k, u) }
                 #derived_impls
             }
-        }
+        },
     });
 
     let tokens = quote! {
