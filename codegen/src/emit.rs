@@ -161,6 +161,143 @@ fn body(n: &Names, prog: &Program, math: Math) -> TokenStream {
     quote!(#(#lets)*)
 }
 
+/// [`operand`] as text.
+fn write_operand(out: &mut String, n: &Names, prog: &Program, o: &Operand) {
+    match *o {
+        Operand::Temp(k) => n.write_temp(out, prog, k),
+        Operand::Sym(k) => out.push_str(&n.symbols[k as usize]),
+        Operand::Const(c) => {
+            let l = Literal::f64_unsuffixed(c.abs()).to_string();
+            if c < 0.0 {
+                out.push_str("(-");
+                out.push_str(&l);
+                out.push(')');
+            } else {
+                out.push_str(&l);
+            }
+        }
+    }
+}
+
+/// [`value`] as text.
+fn value_text(n: &Names, prog: &Program, o: &Operand) -> String {
+    let mut out = String::new();
+    match *o {
+        Operand::Const(c) if c < 0.0 => {
+            out.push('-');
+            out.push_str(&Literal::f64_unsuffixed(c.abs()).to_string());
+        }
+        _ => write_operand(&mut out, n, prog, o),
+    }
+    out
+}
+
+/// A field value of a function's result literal, for [`fn_text`].
+enum Val {
+    One(String),
+    Array(Vec<String>),
+    Matrix(Vec<Vec<String>>),
+}
+
+/// An array in a result literal at byte column `col`, `trail` bytes after it up to the next
+/// break point: as [`array_text`], but `None` within 2 bytes of the margin (these arrays are
+/// not in the unit test's sweep; the snapshots and `text_bodies` cover them).
+fn tail_array(out: &mut String, col: usize, trail: usize, inner: &str, items: &[String]) -> Option<()> {
+    let one_line = 2 + items.iter().map(String::len).sum::<usize>() + 2 * items.len().saturating_sub(1);
+    if (MARGIN - 2..=MARGIN + 2).contains(&(col + one_line + trail)) {
+        return None;
+    }
+    array_text(out, col, trail, inner, items);
+    Some(())
+}
+
+/// A generated function as prettyplease prints it: `doc`, the attributes, `sig` (the line(s)
+/// through `{`), the `let` lines, the body text and the result literal `ty { fields }`; `None`
+/// when a line or a layout is too close to prettyplease's limits to be sure.
+fn fn_text(doc: &str, sig: &str, lets: &[String], body: &str, ty: &str, fields: &[(&str, Val)]) -> Option<String> {
+    let mut o = String::with_capacity(body.len() + 1024);
+    doc_line(&mut o, "", doc)?;
+    o.push_str("#[inline]\n#[allow(non_snake_case, unused_variables, clippy::all)]\n");
+    o.push_str(sig);
+    for l in lets {
+        if l.len() > TEXT_LINE_MAX {
+            return None;
+        }
+        o.push_str(l);
+        o.push('\n');
+    }
+    o.push_str(body);
+    let scalars: Option<Vec<(String, String)>> = fields
+        .iter()
+        .map(|(f, v)| match v {
+            Val::One(v) => Some((f.to_string(), v.clone())),
+            _ => None,
+        })
+        .collect();
+    match scalars {
+        Some(sc) => {
+            let start = o.len();
+            struct_lit_text(&mut o, "    ", ty, &sc)?;
+            if o[start..].lines().any(|l| l.len() > TEXT_LINE_MAX) {
+                return None;
+            }
+        }
+        None => {
+            // Arrays make the literal wider than 34 columns: always broken.
+            let _ = writeln!(o, "    {ty} {{");
+            for (k, (f, v)) in fields.iter().enumerate() {
+                let trail = usize::from(k + 1 < fields.len());
+                let start = o.len();
+                let _ = write!(o, "        {f}: ");
+                let col = o.len() - start;
+                match v {
+                    Val::One(v) => o.push_str(v),
+                    Val::Array(items) => tail_array(&mut o, col, trail, "            ", items)?,
+                    Val::Matrix(rows) => {
+                        let row_text: Vec<String> = rows
+                            .iter()
+                            .map(|r| {
+                                let mut t = String::new();
+                                array_text(&mut t, 0, 0, "", r);
+                                t
+                            })
+                            .collect();
+                        let one_line = 2 + row_text.iter().map(String::len).sum::<usize>() + 2 * (rows.len() - 1);
+                        if col + one_line + trail <= MARGIN - 3 {
+                            o.push_str(&format!("[{}]", row_text.join(", ")));
+                        } else if col + one_line + trail >= MARGIN + 3 {
+                            o.push_str("[\n");
+                            for (i, r) in rows.iter().enumerate() {
+                                o.push_str("            ");
+                                tail_array(&mut o, 12, usize::from(i + 1 < rows.len()), "                ", r)?;
+                                o.push_str(",\n");
+                            }
+                            o.push_str("        ]");
+                        } else {
+                            return None;
+                        }
+                    }
+                }
+                o.push_str(",\n");
+                if o[start..].lines().any(|l| l.len() > TEXT_LINE_MAX && !l.trim_start().starts_with(['[', ']'])) {
+                    return None;
+                }
+            }
+            o.push_str("    }\n");
+        }
+    }
+    o.push_str("}\n");
+    Some(o)
+}
+
+/// `    let Ty { a, b } = param;` (prettyplease breaks only lines past the margin).
+fn destructure_text(t: &VecType, param: &str) -> String {
+    if t.names.is_empty() {
+        return format!("    let {} {{}} = {param};", t.ty);
+    }
+    format!("    let {} {{ {} }} = {param};", t.ty, t.names.join(", "))
+}
+
 /// The longest statement line (indentation included) written as text: prettyplease breaks
 /// lines only past its margin of 89 columns, so a shorter `let` prints on one line exactly as
 /// below. A body with a longer line (long model names) goes through quote and prettyplease.
@@ -172,22 +309,7 @@ const TEXT_LINE_MAX: usize = 80;
 /// speed: parsing and unparsing several hundred `let`s is what quote → syn → prettyplease costs.
 fn body_text(n: &Names, prog: &Program, math: Math) -> Option<String> {
     use std::fmt::Write;
-    fn operand(out: &mut String, n: &Names, prog: &Program, o: &Operand) {
-        match *o {
-            Operand::Temp(k) => n.write_temp(out, prog, k),
-            Operand::Sym(k) => out.push_str(&n.symbols[k as usize]),
-            Operand::Const(c) => {
-                let l = Literal::f64_unsuffixed(c.abs()).to_string();
-                if c < 0.0 {
-                    out.push_str("(-");
-                    out.push_str(&l);
-                    out.push(')');
-                } else {
-                    out.push_str(&l);
-                }
-            }
-        }
-    }
+    let operand = write_operand;
     let mut out = String::with_capacity(prog.instrs.len() * 32);
     for ins in &prog.instrs {
         let start = out.len();
@@ -821,8 +943,6 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Some(o) => operand(&n, law, o),
         None => quote!(true),
     };
-    let law_body = body_or_marker(&n, law, math, &mut texts);
-    let plant_body = body_or_marker(&n, plant, math, &mut texts);
     let f: Vec<TokenStream> = (1..=order).map(|i| out(&format!("f{i}"), plant)).collect();
     let state_fields = types[0].fields();
 
@@ -830,6 +950,95 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         " The backstepping law of `{source_label}`: {input_name}, α1..α{na}, e1..e{order} and D = ∂(last equation)/∂{input_name}."
     );
     let doc_plant = format!(" Right-hand side dx/dt = f(x, θ, {input_name}) of `{source_label}`.");
+    let out_text = |name: &str, prog: &Program| -> String {
+        match prog.outputs.iter().find(|(k, _)| k == name) {
+            Some((_, o)) => {
+                let mut s = String::new();
+                write_operand(&mut s, &n, prog, o);
+                s
+            }
+            None => "f64::NAN".to_string(),
+        }
+    };
+    let lets = |k: usize| -> Vec<String> {
+        ["in_x", "in_theta", "in_known", "in_rho", "in_r"][..k]
+            .iter()
+            .zip(&types)
+            .map(|(p, t)| destructure_text(t, p))
+            .collect()
+    };
+    let law_text = body_text(&n, law, math).and_then(|body| {
+        let domain = match &law.domain {
+            Some(o) => {
+                let mut s = String::new();
+                write_operand(&mut s, &n, law, o);
+                s
+            }
+            None => "true".to_string(),
+        };
+        let fields = [
+            ("u", Val::One(out_text("u", law))),
+            ("alpha", Val::Array((1..=na).map(|i| out_text(&format!("alpha{i}"), law)).collect())),
+            ("e", Val::Array((1..=order).map(|i| out_text(&format!("e{i}"), law)).collect())),
+            ("d", Val::One(out_text("d", law))),
+            ("d0", Val::One(out_text("d0", law))),
+            ("domain_ok", Val::One(domain)),
+        ];
+        let sig = "pub fn law(\n    in_x: State,\n    in_theta: Params,\n    in_known: Known,\n    in_rho: Gains,\n    \
+                   in_r: Reference,\n) -> LawOutput {\n";
+        fn_text(&doc_law, sig, &lets(5), &body, "LawOutput", &fields)
+    });
+    let plant_text = body_text(&n, plant, math).and_then(|body| {
+        let mut l = lets(3);
+        l.push(format!("    let {input_name} = in_u;"));
+        let fields: Vec<(&str, Val)> = model
+            .states
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.name.as_str(), Val::One(out_text(&format!("f{}", i + 1), plant))))
+            .collect();
+        let sig = "pub fn plant(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> State {\n";
+        fn_text(&doc_plant, sig, &l, &body, "State", &fields)
+    });
+    let law_fn = match law_text {
+        Some(t) => item_marker(t, &mut texts),
+        None => {
+            let law_body = body_or_marker(&n, law, math, &mut texts);
+            quote! {
+                #[doc = #doc_law]
+                #[inline]
+                #[allow(non_snake_case, unused_variables, clippy::all)]
+                pub fn law(#p_x: State, #p_th: Params, #p_k: Known, #p_g: Gains, #p_r: Reference) -> LawOutput {
+                    #d_x
+                    #d_th
+                    #d_k
+                    #d_g
+                    #d_r
+                    #law_body
+                    LawOutput { u: #u, alpha: [#(#alpha),*], e: [#(#e),*], d: #d, d0: #d0, domain_ok: #domain }
+                }
+            }
+        }
+    };
+    let plant_fn = match plant_text {
+        Some(t) => item_marker(t, &mut texts),
+        None => {
+            let plant_body = body_or_marker(&n, plant, math, &mut texts);
+            quote! {
+                #[doc = #doc_plant]
+                #[inline]
+                #[allow(non_snake_case, unused_variables, clippy::all)]
+                pub fn plant(#p_x: State, #p_th: Params, #p_k: Known, in_u: f64) -> State {
+                    #d_x
+                    #d_th
+                    #d_k
+                    let #input = in_u;
+                    #plant_body
+                    State { #(#state_fields: #f),* }
+                }
+            }
+        }
+    };
     let doc_input = format!(
         " Name of the input{}.",
         if model.input.doc.is_empty() { String::new() } else { format!(": {}", model.input.doc) }
@@ -989,30 +1198,9 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
             pub const NAMES: [&'static str; #nout] = [#(#out_names),*];
         }
 
-        #[doc = #doc_law]
-        #[inline]
-        #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn law(#p_x: State, #p_th: Params, #p_k: Known, #p_g: Gains, #p_r: Reference) -> LawOutput {
-            #d_x
-            #d_th
-            #d_k
-            #d_g
-            #d_r
-            #law_body
-            LawOutput { u: #u, alpha: [#(#alpha),*], e: [#(#e),*], d: #d, d0: #d0, domain_ok: #domain }
-        }
+        #law_fn
 
-        #[doc = #doc_plant]
-        #[inline]
-        #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn plant(#p_x: State, #p_th: Params, #p_k: Known, in_u: f64) -> State {
-            #d_x
-            #d_th
-            #d_k
-            let #input = in_u;
-            #plant_body
-            State { #(#state_fields: #f),* }
-        }
+        #plant_fn
 
         #derived
 
@@ -1129,8 +1317,36 @@ fn derived_items(
         Ok(_) => quote!(None),
         Err(e) => quote!(Some(#e)),
     };
+    let lets_text = |k: &[usize], params: &[&str]| -> Vec<String> {
+        k.iter().zip(params).map(|(&i, p)| destructure_text(&types[i], p)).collect()
+    };
+    let input_let = format!("    let {input_name} = in_u;");
     let regressors_fn = programs.regression.as_ref().ok().map(|r| {
         let prog = &r.program;
+        let doc = format!(
+            " The regressors of `{source_label}` at (x, known, {input_name}): no estimate is read, so \
+             dx/dt = φ0 + Σ θ·φ holds for any θ."
+        );
+        let text = body_text(n, prog, math).and_then(|body| {
+            let mut l = lets_text(&[0, 2], &["in_x", "in_known"]);
+            l.push(input_let.clone());
+            let fields: Vec<(&str, Val)> = r
+                .fields
+                .iter()
+                .map(|f| {
+                    let v = match f.output {
+                        Some(k) => value_text(n, prog, &prog.outputs[k].1),
+                        None => "0.0".to_string(),
+                    };
+                    (f.name.as_str(), Val::One(v))
+                })
+                .collect();
+            let sig = "pub fn regressors(in_x: State, in_known: Known, in_u: f64) -> Regressors {\n";
+            fn_text(&doc, sig, &l, &body, "Regressors", &fields)
+        });
+        if let Some(t) = text {
+            return item_marker(t, texts);
+        }
         let body = body_or_marker(n, prog, math, texts);
         let fields: Vec<Ident> = r.fields.iter().map(|f| Ident::new(&f.name, Span::call_site())).collect();
         let vals: Vec<TokenStream> = r
@@ -1141,10 +1357,6 @@ fn derived_items(
                 None => quote!(0.0),
             })
             .collect();
-        let doc = format!(
-            " The regressors of `{source_label}` at (x, known, {input_name}): no estimate is read, so \
-             dx/dt = φ0 + Σ θ·φ holds for any θ."
-        );
         quote! {
             #[doc = #doc]
             #[inline]
@@ -1206,7 +1418,6 @@ fn derived_items(
 
     // Jacobian.
     let jac = programs.jacobian;
-    let jac_body = body_or_marker(n, jac, math, texts);
     let rows: Vec<TokenStream> = (1..=order)
         .map(|i| {
             let row: Vec<TokenStream> = (1..=order).map(|j| out(&format!("dfdx_{i}_{j}"), jac)).collect();
@@ -1233,9 +1444,51 @@ fn derived_items(
         }
     });
 
+    let out_text = |name: &str, prog: &Program| -> String {
+        match prog.outputs.iter().find(|(k, _)| k == name) {
+            Some((_, o)) => value_text(n, prog, o),
+            None => "f64::NAN".to_string(),
+        }
+    };
+    let jac_text = body_text(n, jac, math).and_then(|body| {
+        let mut l = lets_text(&[0, 1, 2], &["in_x", "in_theta", "in_known"]);
+        l.push(input_let.clone());
+        let fields = [
+            (
+                "dfdx",
+                Val::Matrix(
+                    (1..=order)
+                        .map(|i| (1..=order).map(|j| out_text(&format!("dfdx_{i}_{j}"), jac)).collect())
+                        .collect(),
+                ),
+            ),
+            ("dfdu", Val::Array((1..=order).map(|i| out_text(&format!("dfdu_{i}"), jac)).collect())),
+        ];
+        let sig = "pub fn jacobian(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> Jacobian {\n";
+        fn_text(&doc_jac_fn, sig, &l, &body, "Jacobian", &fields)
+    });
+    let jac_fn = match jac_text {
+        Some(t) => item_marker(t, texts),
+        None => {
+            let jac_body = body_or_marker(n, jac, math, texts);
+            quote! {
+                #[doc = #doc_jac_fn]
+                #[inline]
+                #[allow(non_snake_case, unused_variables, clippy::all)]
+                pub fn jacobian(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> Jacobian {
+                    #d_x
+                    #d_th
+                    #d_k
+                    let #input = in_u;
+                    #jac_body
+                    Jacobian { dfdx: [#(#rows),*], dfdu: [#(#dfdu),*] }
+                }
+            }
+        }
+    };
+
     // Lyapunov monitor.
     let mon = programs.monitor;
-    let mon_body = body_or_marker(n, mon, math, texts);
     let (v, v_dot) = (out("v", mon), out("v_dot", mon));
     let doc_mon = format!(
         " The Lyapunov monitor of `{source_label}`: V = Σ eᵢ²/(2ρᵢ) of the law's errors, and V̇ = Σ ∂V/∂xᵢ·fᵢ(x, θ, \
@@ -1243,6 +1496,35 @@ fn derived_items(
          the estimates θ held constant. At the law's {input_name} and with exact estimates V̇ = −Σ eᵢ²; at any \
          other it differs by (eₙ/ρₙ)·D·({input_name} − law's {input_name})."
     );
+    let mon_text = body_text(n, mon, math).and_then(|body| {
+        let mut l = lets_text(&[0, 1, 2, 3, 4], &["in_x", "in_theta", "in_known", "in_rho", "in_r"]);
+        l.push(input_let.clone());
+        let fields = [("v", Val::One(out_text("v", mon))), ("v_dot", Val::One(out_text("v_dot", mon)))];
+        let sig = "pub fn lyapunov(\n    in_x: State,\n    in_theta: Params,\n    in_known: Known,\n    in_rho: Gains,\n    \
+                   in_r: Reference,\n    in_u: f64,\n) -> Lyapunov {\n";
+        fn_text(&doc_mon, sig, &l, &body, "Lyapunov", &fields)
+    });
+    let mon_fn = match mon_text {
+        Some(t) => item_marker(t, texts),
+        None => {
+            let mon_body = body_or_marker(n, mon, math, texts);
+            quote! {
+                #[doc = #doc_mon]
+                #[inline]
+                #[allow(non_snake_case, unused_variables, clippy::all)]
+                pub fn lyapunov(in_x: State, in_theta: Params, in_known: Known, in_rho: Gains, in_r: Reference, in_u: f64) -> Lyapunov {
+                    #d_x
+                    #d_th
+                    #d_k
+                    #d_g
+                    #d_r
+                    let #input = in_u;
+                    #mon_body
+                    Lyapunov { v: #v, v_dot: #v_dot }
+                }
+            }
+        }
+    };
 
     quote! {
         #reg_type
@@ -1268,33 +1550,11 @@ fn derived_items(
 
         #jac_impl
 
-        #[doc = #doc_jac_fn]
-        #[inline]
-        #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn jacobian(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> Jacobian {
-            #d_x
-            #d_th
-            #d_k
-            let #input = in_u;
-            #jac_body
-            Jacobian { dfdx: [#(#rows),*], dfdu: [#(#dfdu),*] }
-        }
+        #jac_fn
 
         #lyapunov_ty
 
-        #[doc = #doc_mon]
-        #[inline]
-        #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn lyapunov(in_x: State, in_theta: Params, in_known: Known, in_rho: Gains, in_r: Reference, in_u: f64) -> Lyapunov {
-            #d_x
-            #d_th
-            #d_k
-            #d_g
-            #d_r
-            let #input = in_u;
-            #mon_body
-            Lyapunov { v: #v, v_dot: #v_dot }
-        }
+        #mon_fn
     }
 }
 
