@@ -668,7 +668,7 @@ fn trait_impls_text(
     );
     arms(&mut o, " = v");
     o.push_str("            _ => {}\n        }\n    }\n}\n");
-    let _ = write!(o, "impl {t}::LawValues for LawOutput {{\n");
+    let _ = writeln!(o, "impl {t}::LawValues for LawOutput {{");
     for (f, ty) in [("u", "f64"), ("d", "f64"), ("d0", "f64"), ("domain_ok", "bool")] {
         let _ = write!(o, "    #[inline]\n    fn {f}(&self) -> {ty} {{\n        self.{f}\n    }}\n");
     }
@@ -707,7 +707,130 @@ fn trait_impls_text(
          k: Known,\n        g: Gains,\n        r: Reference,\n        u: f64,\n    ) -> Lyapunov {\n        \
          lyapunov(x, th, k, g, r, u)\n    }\n}\n",
     );
+    // The fixed lines are known to print as written (the snapshots hold them); only the lines
+    // with the traits path or the type's name could pass the margin.
+    o.lines().filter(|l| l.contains(t) || l.contains(ty_name)).all(lines_fit).then_some(o)
+}
+
+/// `INPUT`, `LawOutput` and its `NAMES`, as prettyplease prints their tokens in [`emit`].
+fn law_output_text(doc_input: &str, input_name: &str, na: usize, order: usize, out_names: &[String]) -> Option<String> {
+    let mut o = String::with_capacity(1536);
+    doc_line(&mut o, "", doc_input)?;
+    let _ = write!(
+        o,
+        "pub const INPUT: &str = {};\n\
+         /// What [`law`] returns; raw values (no checks beyond `domain_ok`).\n\
+         #[derive(Clone, Copy, Debug, Default, PartialEq)]\n\
+         pub struct LawOutput {{\n    \
+         /// The input that solves the last backstepping equation.\n    pub u: f64,\n    \
+         /// Virtual controls α1..α(n−1) (desired x2..xn).\n    pub alpha: [f64; {na}usize],\n    \
+         /// Errors e1 = x1 − r0, e(i+1) = x(i+1) − αi.\n    pub e: [f64; {order}usize],\n    \
+         /// Coefficient of u in the last equation; u = −c0/D, singular as D → 0.\n    pub d: f64,\n    \
+         /// ∂f_n/∂u, the input's gain in the model: the scale against which D is singular.\n    pub d0: f64,\n    \
+         /// Every sqrt argument was ≥ 0 and every ln argument > 0.\n    pub domain_ok: bool,\n}}\n\
+         impl LawOutput {{\n    /// Column names of the values: alpha1.., e1.., u, D.\n",
+        Literal::string(input_name)
+    );
+    let start = o.len();
+    let _ = write!(o, "    pub const NAMES: [&'static str; {}usize] = ", out_names.len());
+    let col = o.len() - start;
+    let names: Vec<String> = out_names.iter().map(|s| Literal::string(s).to_string()).collect();
+    array_text(&mut o, col, 1, "        ", &names);
+    o.push_str(";\n}\n");
+    // `pub const INPUT: &str = "…";` has no break point, however long.
+    let input_line = o.lines().position(|l| l.starts_with("pub const INPUT")).unwrap_or(0);
+    o.lines().enumerate().all(|(i, l)| i == input_line || lines_fit(l)).then_some(o)
+}
+
+/// `Block`, `BLOCKS` and `REGRESSION_ERROR` (with traits at `t`), as prettyplease prints the
+/// tokens of [`derived_items`]; `blocks` holds each block's states and parameters as literals.
+fn regression_consts_text(
+    t: &str,
+    doc_blocks: &str,
+    blocks: &[(Vec<String>, Vec<String>)],
+    doc_error: &str,
+    error: Option<&String>,
+) -> Option<String> {
+    let mut o = String::with_capacity(1024);
+    let _ = write!(
+        o,
+        "/// Equations coupled by shared parameters: one least-squares estimator for all of them.\n\
+         pub type Block = {t}::RegressionBlock;\n"
+    );
+    doc_line(&mut o, "", doc_blocks)?;
+    if blocks.is_empty() {
+        o.push_str("pub const BLOCKS: &[Block] = &[];\n");
+    } else {
+        // A `Block` literal is wider than 34 columns: broken, and so is the array.
+        o.push_str("pub const BLOCKS: &[Block] = &[\n");
+        for (states, params) in blocks {
+            o.push_str("    Block {\n        states: &");
+            tail_array(&mut o, 17, 1, "            ", states)?;
+            o.push_str(",\n        params: &");
+            tail_array(&mut o, 17, 0, "            ", params)?;
+            o.push_str(",\n    },\n");
+        }
+        o.push_str("];\n");
+    }
+    doc_line(&mut o, "", doc_error)?;
+    match error {
+        None => o.push_str("pub const REGRESSION_ERROR: Option<&str> = None;\n"),
+        Some(e) => {
+            let lit = Literal::string(e).to_string();
+            let head = "pub const REGRESSION_ERROR: Option<&str> = Some(";
+            let one_line = head.len() + lit.len() + 2;
+            if one_line + 3 <= MARGIN {
+                let _ = writeln!(o, "{head}{lit});");
+            } else if one_line >= MARGIN + 3 {
+                let _ = writeln!(o, "{head}\n    {lit},\n);");
+            } else {
+                return None;
+            }
+        }
+    }
     lines_fit(&o).then_some(o)
+}
+
+/// `Jacobian` and its `JacobianValues` impl (traits at `t`), as prettyplease prints them.
+fn jacobian_ty_text(t: &str, doc_jac: &str, doc_dfdu: &str, order: usize) -> Option<String> {
+    let mut o = String::with_capacity(1024);
+    doc_line(&mut o, "", doc_jac)?;
+    let _ = write!(
+        o,
+        "#[derive(Clone, Copy, Debug, Default, PartialEq)]\npub struct Jacobian {{\n    \
+         /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).\n    \
+         pub dfdx: [[f64; {order}usize]; {order}usize],\n"
+    );
+    doc_line(&mut o, "    ", doc_dfdu)?;
+    let _ = write!(
+        o,
+        "    pub dfdu: [f64; {order}usize],\n}}\nimpl {t}::JacobianValues for Jacobian {{\n    #[inline]\n    \
+         fn dfdx(&self, i: usize, j: usize) -> f64 {{\n        match self.dfdx.get(i) {{\n            \
+         Some(row) => {{\n                match row.get(j) {{\n                    Some(v) => *v,\n                    \
+         None => f64::NAN,\n                }}\n            }}\n            None => f64::NAN,\n        }}\n    }}\n    \
+         #[inline]\n    fn dfdu(&self, i: usize) -> f64 {{\n        match self.dfdu.get(i) {{\n            \
+         Some(v) => *v,\n            None => f64::NAN,\n        }}\n    }}\n}}\n"
+    );
+    lines_fit(&o).then_some(o)
+}
+
+/// The file when `tokens` are marker items only ([`item_marker`]): their texts in order.
+fn only_markers(tokens: &TokenStream, texts: &[(String, String)]) -> Option<String> {
+    use proc_macro2::TokenTree;
+    let mut out = String::with_capacity(texts.iter().map(|(_, t)| t.len()).sum());
+    let mut it = tokens.clone().into_iter();
+    while let Some(tt) = it.next() {
+        match (tt, it.next(), it.next()) {
+            (TokenTree::Ident(kw), Some(TokenTree::Ident(m)), Some(TokenTree::Punct(p)))
+                if kw == "struct" && p.as_char() == ';' =>
+            {
+                let k: usize = m.to_string().strip_prefix("__codegen_text_")?.strip_suffix("__")?.parse().ok()?;
+                out.push_str(&texts.get(k)?.1);
+            }
+            _ => return None,
+        }
+    }
+    Some(out)
 }
 
 /// A marker item standing for `text` (a whole item, printed at the top level), put in its
@@ -1166,37 +1289,57 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         },
     });
 
+    let head = {
+        let mut o = String::new();
+        doc_line(&mut o, "", &doc_ty).map(|()| {
+            let _ = writeln!(o, "#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]\npub struct {ty_name};");
+            o
+        })
+    };
+    let head = match head.filter(|t| lines_fit(t)) {
+        Some(t) => item_marker(t, &mut texts),
+        None => quote! {
+            #[doc = #doc_ty]
+            #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+            pub struct #ty_name;
+        },
+    };
+    let law_output = law_output_text(&doc_input, &input_name, na, order, &out_names);
+    let law_output = match law_output {
+        Some(t) => item_marker(t, &mut texts),
+        None => quote! {
+            #[doc = #doc_input]
+            pub const INPUT: &str = #input_name;
+
+            /// What [`law`] returns; raw values (no checks beyond `domain_ok`).
+            #[derive(Clone, Copy, Debug, Default, PartialEq)]
+            pub struct LawOutput {
+                /// The input that solves the last backstepping equation.
+                pub u: f64,
+                /// Virtual controls α1..α(n−1) (desired x2..xn).
+                pub alpha: [f64; #na],
+                /// Errors e1 = x1 − r0, e(i+1) = x(i+1) − αi.
+                pub e: [f64; #order],
+                /// Coefficient of u in the last equation; u = −c0/D, singular as D → 0.
+                pub d: f64,
+                /// ∂f_n/∂u, the input's gain in the model: the scale against which D is singular.
+                pub d0: f64,
+                /// Every sqrt argument was ≥ 0 and every ln argument > 0.
+                pub domain_ok: bool,
+            }
+
+            impl LawOutput {
+                /// Column names of the values: alpha1.., e1.., u, D.
+                pub const NAMES: [&'static str; #nout] = [#(#out_names),*];
+            }
+        },
+    };
     let tokens = quote! {
-        #[doc = #doc_ty]
-        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-        pub struct #ty_name;
+        #head
 
         #(#type_defs)*
 
-        #[doc = #doc_input]
-        pub const INPUT: &str = #input_name;
-
-        /// What [`law`] returns; raw values (no checks beyond `domain_ok`).
-        #[derive(Clone, Copy, Debug, Default, PartialEq)]
-        pub struct LawOutput {
-            /// The input that solves the last backstepping equation.
-            pub u: f64,
-            /// Virtual controls α1..α(n−1) (desired x2..xn).
-            pub alpha: [f64; #na],
-            /// Errors e1 = x1 − r0, e(i+1) = x(i+1) − αi.
-            pub e: [f64; #order],
-            /// Coefficient of u in the last equation; u = −c0/D, singular as D → 0.
-            pub d: f64,
-            /// ∂f_n/∂u, the input's gain in the model: the scale against which D is singular.
-            pub d0: f64,
-            /// Every sqrt argument was ≥ 0 and every ln argument > 0.
-            pub domain_ok: bool,
-        }
-
-        impl LawOutput {
-            /// Column names of the values: alpha1.., e1.., u, D.
-            pub const NAMES: [&'static str; #nout] = [#(#out_names),*];
-        }
+        #law_output
 
         #law_fn
 
@@ -1206,20 +1349,29 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
 
         #trait_impls
     };
-    let file: syn::File = match syn::parse2(tokens) {
-        Ok(f) => f,
-        // The tokens are built above from identifiers syn already accepted; failing here is a
-        // generator bug, reported in the output so the build error points at it.
-        Err(e) => return format!("compile_error!({:?});\n", format!("codegen produced unparsable code: {e}")),
-    };
     let regressors = match &programs.regression {
         Ok(r) => stats_line("regressors", &r.program),
         Err(_) => "// regressors: none, the model is not linear in its estimates (REGRESSION_ERROR)\n".to_string(),
     };
-    let mut code = prettyplease::unparse(&file);
-    for (marker, text) in &texts {
-        code = code.replacen(marker.as_str(), text, 1);
-    }
+    let code = match only_markers(&tokens, &texts) {
+        // Every item printed as text: nothing left for syn and prettyplease.
+        Some(code) => code,
+        None => {
+            let file: syn::File = match syn::parse2(tokens) {
+                Ok(f) => f,
+                // The tokens are built above from identifiers syn already accepted; failing here is a
+                // generator bug, reported in the output so the build error points at it.
+                Err(e) => {
+                    return format!("compile_error!({:?});\n", format!("codegen produced unparsable code: {e}"));
+                }
+            };
+            let mut code = prettyplease::unparse(&file);
+            for (marker, text) in &texts {
+                code = code.replacen(marker.as_str(), text, 1);
+            }
+            code
+        }
+    };
     format!(
         "// @generated by codegen from {source_label}. Do not edit: edit the model file and rebuild.\n\
          {}{regressors}{}{}\n{code}",
@@ -1526,29 +1678,70 @@ fn derived_items(
         }
     };
 
+    let block_lists: Vec<(Vec<String>, Vec<String>)> = match &programs.regression {
+        Ok(r) => r
+            .blocks
+            .iter()
+            .map(|b| {
+                let lit = |s: &str| Literal::string(s).to_string();
+                (
+                    b.equations.iter().map(|&i| lit(state(i))).collect(),
+                    b.params.iter().map(|&j| lit(param(j))).collect(),
+                )
+            })
+            .collect(),
+        Err(_) => Vec::new(),
+    };
+    let consts = traits_text.and_then(|t| {
+        regression_consts_text(t, &doc_blocks, &block_lists, &doc_error, programs.regression.as_ref().err())
+    });
+    let consts = match consts {
+        Some(text) => item_marker(text, texts),
+        None => quote! {
+            #block_ty
+
+            #block_ty
+
+            #[doc = #doc_blocks]
+            pub const BLOCKS: &[Block] = &[#(#blocks),*];
+
+            #[doc = #doc_error]
+            pub const REGRESSION_ERROR: Option<&str> = #regression_error;
+        },
+    };
+    let jac_ty = traits_text.and_then(|t| jacobian_ty_text(t, &doc_jac, &doc_dfdu, order));
+    let jac_ty = match jac_ty {
+        Some(text) => item_marker(text, texts),
+        None => quote! {
+            #[doc = #doc_jac]
+            #[derive(Clone, Copy, Debug, Default, PartialEq)]
+            pub struct Jacobian {
+                /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).
+                pub dfdx: [[f64; #order]; #order],
+                #[doc = #doc_dfdu]
+                pub dfdu: [f64; #order],
+            }
+
+            #jac_impl
+        },
+    };
+    let lyapunov_ty = match traits_text {
+        Some(t) => item_marker(
+            format!(
+                "/// V = Σ eᵢ²/(2ρᵢ) and its derivative V̇ predicted along the model.\npub type Lyapunov = {t}::Lyapunov;\n"
+            ),
+            texts,
+        ),
+        None => lyapunov_ty,
+    };
     quote! {
         #reg_type
 
-        #block_ty
-
-        #[doc = #doc_blocks]
-        pub const BLOCKS: &[Block] = &[#(#blocks),*];
-
-        #[doc = #doc_error]
-        pub const REGRESSION_ERROR: Option<&str> = #regression_error;
+        #consts
 
         #regressors_fn
 
-        #[doc = #doc_jac]
-        #[derive(Clone, Copy, Debug, Default, PartialEq)]
-        pub struct Jacobian {
-            /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).
-            pub dfdx: [[f64; #order]; #order],
-            #[doc = #doc_dfdu]
-            pub dfdu: [f64; #order],
-        }
-
-        #jac_impl
+        #jac_ty
 
         #jac_fn
 

@@ -76,3 +76,36 @@ fn long_names_and_a_larger_law_stay_canonical() {
         }
     }
 }
+
+#[test]
+fn awkward_names_docs_and_labels_stay_canonical() {
+    // Every item the emitter prints as text, near and past prettyplease's limits: doc comments
+    // longer than the margin (fields, the input), quotes and backslashes in docs, one-field
+    // structs (a struct literal short enough for one line), names whose `NAMES` and `to_array`
+    // arrays sit at the margin, a long label (`SOURCE`, every doc), blocks with many states.
+    let long_doc = "a doc comment long enough to pass the margin of eighty-nine columns by itself, with `code` and \"quotes\" \\ too";
+    let mut models = vec![(
+        "a/rather/long/directory/name/for/a/model/file/that/keeps/going/awkward_model_label.model".to_string(),
+        format!(
+            "states\n    /// {long_doc}\n    x1,\n    x2;\n/// {long_doc}\ninput u;\nestimated\n    /// {long_doc}\n    k;\n\
+             known\n    /// short\n    c;\ngains rho1, rho2;\ndot x1 = x2;\ndot x2 = k * x2 + c * x1 + u;\n"
+        ),
+    )];
+    for len in 1..=30 {
+        let v = |p: &str| format!("{p}{}", "q".repeat(len));
+        let (a, b, c, k1, k2) = (v("a"), v("b"), v("c"), v("k"), v("m"));
+        models.push((
+            format!("sweep_{len}.model"),
+            format!(
+                "states {a}, {b}, {c};\ninput u;\nestimated {k1}, {k2};\nknown;\ngains rho1, rho2, rho3;\n\
+                 dot {a} = {b} * {k1};\ndot {b} = {c} * {k1} - {k2} * {a};\ndot {c} = u - {c} * {k2};\n"
+            ),
+        ));
+    }
+    for (label, src) in &models {
+        let d = codegen::Derived::from_source(label, src).unwrap_or_else(|e| panic!("{label}: {e}"));
+        for math in [codegen::Math::Std, codegen::Math::Libm] {
+            assert_canonical(label, &d.code_with(label, math));
+        }
+    }
+}
