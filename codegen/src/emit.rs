@@ -9,6 +9,7 @@ use crate::regression::{Regression, Source};
 use crate::schedule::{Op, Operand, Program};
 use proc_macro2::{Ident, Literal, Span, TokenStream};
 use quote::{format_ident, quote};
+use std::fmt::Write;
 
 /// Names of the emitted bindings and parameters, chosen so they never collide with model symbols.
 struct Names {
@@ -160,6 +161,143 @@ fn body(n: &Names, prog: &Program, math: Math) -> TokenStream {
     quote!(#(#lets)*)
 }
 
+/// [`operand`] as text.
+fn write_operand(out: &mut String, n: &Names, prog: &Program, o: &Operand) {
+    match *o {
+        Operand::Temp(k) => n.write_temp(out, prog, k),
+        Operand::Sym(k) => out.push_str(&n.symbols[k as usize]),
+        Operand::Const(c) => {
+            let l = Literal::f64_unsuffixed(c.abs()).to_string();
+            if c < 0.0 {
+                out.push_str("(-");
+                out.push_str(&l);
+                out.push(')');
+            } else {
+                out.push_str(&l);
+            }
+        }
+    }
+}
+
+/// [`value`] as text.
+fn value_text(n: &Names, prog: &Program, o: &Operand) -> String {
+    let mut out = String::new();
+    match *o {
+        Operand::Const(c) if c < 0.0 => {
+            out.push('-');
+            out.push_str(&Literal::f64_unsuffixed(c.abs()).to_string());
+        }
+        _ => write_operand(&mut out, n, prog, o),
+    }
+    out
+}
+
+/// A field value of a function's result literal, for [`fn_text`].
+enum Val {
+    One(String),
+    Array(Vec<String>),
+    Matrix(Vec<Vec<String>>),
+}
+
+/// An array in a result literal at byte column `col`, `trail` bytes after it up to the next
+/// break point: as [`array_text`], but `None` within 2 bytes of the margin (these arrays are
+/// not in the unit test's sweep; the snapshots and `text_bodies` cover them).
+fn tail_array(out: &mut String, col: usize, trail: usize, inner: &str, items: &[String]) -> Option<()> {
+    let one_line = 2 + items.iter().map(String::len).sum::<usize>() + 2 * items.len().saturating_sub(1);
+    if (MARGIN - 2..=MARGIN + 2).contains(&(col + one_line + trail)) {
+        return None;
+    }
+    array_text(out, col, trail, inner, items);
+    Some(())
+}
+
+/// A generated function as prettyplease prints it: `doc`, the attributes, `sig` (the line(s)
+/// through `{`), the `let` lines, the body text and the result literal `ty { fields }`; `None`
+/// when a line or a layout is too close to prettyplease's limits to be sure.
+fn fn_text(doc: &str, sig: &str, lets: &[String], body: &str, ty: &str, fields: &[(&str, Val)]) -> Option<String> {
+    let mut o = String::with_capacity(body.len() + 1024);
+    doc_line(&mut o, "", doc)?;
+    o.push_str("#[inline]\n#[allow(non_snake_case, unused_variables, clippy::all)]\n");
+    o.push_str(sig);
+    for l in lets {
+        if l.len() > TEXT_LINE_MAX {
+            return None;
+        }
+        o.push_str(l);
+        o.push('\n');
+    }
+    o.push_str(body);
+    let scalars: Option<Vec<(String, String)>> = fields
+        .iter()
+        .map(|(f, v)| match v {
+            Val::One(v) => Some((f.to_string(), v.clone())),
+            _ => None,
+        })
+        .collect();
+    match scalars {
+        Some(sc) => {
+            let start = o.len();
+            struct_lit_text(&mut o, "    ", ty, &sc)?;
+            if o[start..].lines().any(|l| l.len() > TEXT_LINE_MAX) {
+                return None;
+            }
+        }
+        None => {
+            // Arrays make the literal wider than 34 columns: always broken.
+            let _ = writeln!(o, "    {ty} {{");
+            for (k, (f, v)) in fields.iter().enumerate() {
+                let trail = usize::from(k + 1 < fields.len());
+                let start = o.len();
+                let _ = write!(o, "        {f}: ");
+                let col = o.len() - start;
+                match v {
+                    Val::One(v) => o.push_str(v),
+                    Val::Array(items) => tail_array(&mut o, col, trail, "            ", items)?,
+                    Val::Matrix(rows) => {
+                        let row_text: Vec<String> = rows
+                            .iter()
+                            .map(|r| {
+                                let mut t = String::new();
+                                array_text(&mut t, 0, 0, "", r);
+                                t
+                            })
+                            .collect();
+                        let one_line = 2 + row_text.iter().map(String::len).sum::<usize>() + 2 * (rows.len() - 1);
+                        if col + one_line + trail <= MARGIN - 3 {
+                            o.push_str(&format!("[{}]", row_text.join(", ")));
+                        } else if col + one_line + trail >= MARGIN + 3 {
+                            o.push_str("[\n");
+                            for (i, r) in rows.iter().enumerate() {
+                                o.push_str("            ");
+                                tail_array(&mut o, 12, usize::from(i + 1 < rows.len()), "                ", r)?;
+                                o.push_str(",\n");
+                            }
+                            o.push_str("        ]");
+                        } else {
+                            return None;
+                        }
+                    }
+                }
+                o.push_str(",\n");
+                if o[start..].lines().any(|l| l.len() > TEXT_LINE_MAX && !l.trim_start().starts_with(['[', ']'])) {
+                    return None;
+                }
+            }
+            o.push_str("    }\n");
+        }
+    }
+    o.push_str("}\n");
+    Some(o)
+}
+
+/// `    let Ty { a, b } = param;` (prettyplease breaks only lines past the margin).
+fn destructure_text(t: &VecType, param: &str) -> String {
+    if t.names.is_empty() {
+        return format!("    let {} {{}} = {param};", t.ty);
+    }
+    format!("    let {} {{ {} }} = {param};", t.ty, t.names.join(", "))
+}
+
 /// The longest statement line (indentation included) written as text: prettyplease breaks
 /// lines only past its margin of 89 columns, so a shorter `let` prints on one line exactly as
 /// below. A body with a longer line (long model names) goes through quote and prettyplease.
@@ -171,22 +309,7 @@ const TEXT_LINE_MAX: usize = 80;
 /// speed: parsing and unparsing several hundred `let`s is what quote → syn → prettyplease costs.
 fn body_text(n: &Names, prog: &Program, math: Math) -> Option<String> {
     use std::fmt::Write;
-    fn operand(out: &mut String, n: &Names, prog: &Program, o: &Operand) {
-        match *o {
-            Operand::Temp(k) => n.write_temp(out, prog, k),
-            Operand::Sym(k) => out.push_str(&n.symbols[k as usize]),
-            Operand::Const(c) => {
-                let l = Literal::f64_unsuffixed(c.abs()).to_string();
-                if c < 0.0 {
-                    out.push_str("(-");
-                    out.push_str(&l);
-                    out.push(')');
-                } else {
-                    out.push_str(&l);
-                }
-            }
-        }
-    }
+    let operand = write_operand;
     let mut out = String::with_capacity(prog.instrs.len() * 32);
     for ins in &prog.instrs {
         let start = out.len();
@@ -404,6 +527,421 @@ impl VecType {
             #imp
         }
     }
+
+    /// [`VecType::tokens`] as prettyplease prints them, or `None` where that is not certain
+    /// (a doc [`doc_line`] does not print, a long line [`lines_fit`] rejects); `traits` is the
+    /// path as text. Parsing and unparsing these items was two thirds of the emitter's time.
+    fn text(&self, traits: Option<&str>) -> Option<String> {
+        let ty = self.ty.to_string();
+        let n = self.names.len();
+        let mut o = String::with_capacity(512 + n * 400);
+        doc_line(&mut o, "", &self.doc)?;
+        o.push_str("#[derive(Clone, Copy, Debug, Default, PartialEq)]\n#[allow(non_snake_case)]\n");
+        if n == 0 {
+            let _ = writeln!(o, "pub struct {ty} {{}}");
+        } else {
+            let _ = writeln!(o, "pub struct {ty} {{");
+            for (s, d) in self.names.iter().zip(&self.docs) {
+                if d.is_empty() {
+                    let _ = writeln!(o, "    /// `{s}`");
+                } else {
+                    doc_line(&mut o, "    ", &format!(" {d}"))?;
+                }
+                let _ = writeln!(o, "    pub {s}: f64,");
+            }
+            o.push_str("}\n");
+        }
+        let allow_empty = if n == 0 { "#[allow(unused_variables, unused_mut)]\n" } else { "" };
+        let _ = write!(
+            o,
+            "#[allow(non_snake_case)]\n{allow_empty}impl {ty} {{\n    /// Number of fields.\n    pub const N: usize = {n}usize;\n    \
+             /// Field names, in the model's declaration order (states: chain order).\n"
+        );
+        let names: Vec<String> = self.names.iter().map(|s| Literal::string(s).to_string()).collect();
+        let docs: Vec<String> = self.docs.iter().map(|s| Literal::string(s).to_string()).collect();
+        for (label, items) in [("NAMES", &names), ("DOCS", &docs)] {
+            if label == "DOCS" {
+                o.push_str("    /// The `///` doc comment of each name in the model file (\"\" if none).\n");
+            }
+            let start = o.len();
+            let _ = write!(o, "    pub const {label}: [&'static str; {n}usize] = ");
+            let col = o.len() - start;
+            array_text(&mut o, col, 1, "        ", items);
+            o.push_str(";\n");
+        }
+        let _ = write!(
+            o,
+            "    /// The fields in [`Self::NAMES`] order.\n    #[inline]\n    pub const fn to_array(&self) -> [f64; {n}usize] {{\n        "
+        );
+        let selfs: Vec<String> = self.names.iter().map(|s| format!("self.{s}")).collect();
+        array_text(&mut o, 8, 0, "            ", &selfs);
+        let _ = write!(
+            o,
+            "\n    }}\n    /// From values in [`Self::NAMES`] order.\n    #[inline]\n    pub const fn from_array(a: [f64; {n}usize]) -> Self {{\n"
+        );
+        let from = |f: &str| -> Vec<(String, String)> {
+            self.names.iter().enumerate().map(|(i, s)| (s.clone(), format!("{f}[{i}usize]"))).collect()
+        };
+        struct_lit_text(&mut o, "        ", &ty, &from("a"))?;
+        o.push_str("    }\n}\n");
+        if let Some(t) = traits {
+            let _ = write!(
+                o,
+                "{allow_empty}impl {t}::Vector for {ty} {{\n    const N: usize = {n}usize;\n    \
+                 const NAMES: &'static [&'static str] = &{ty}::NAMES;\n    \
+                 const DOCS: &'static [&'static str] = &{ty}::DOCS;\n    \
+                 #[inline]\n    fn get(&self, i: usize) -> f64 {{\n        match i {{\n"
+            );
+            for (i, s) in self.names.iter().enumerate() {
+                let _ = writeln!(o, "            {i}usize => self.{s},");
+            }
+            o.push_str(
+                "            _ => f64::NAN,\n        }\n    }\n    #[inline]\n    fn set(&mut self, i: usize, v: f64) {\n        match i {\n",
+            );
+            for (i, s) in self.names.iter().enumerate() {
+                let _ = writeln!(o, "            {i}usize => self.{s} = v,");
+            }
+            o.push_str(
+                "            _ => {}\n        }\n    }\n    #[inline]\n    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {\n",
+            );
+            let fs: Vec<(String, String)> =
+                self.names.iter().enumerate().map(|(i, s)| (s.clone(), format!("f({i}usize)"))).collect();
+            struct_lit_text(&mut o, "        ", &ty, &fs)?;
+            o.push_str("    }\n}\n");
+        }
+        lines_fit(&o).then_some(o)
+    }
+
+    /// The item text ([`VecType::text`]) behind a marker item, else the tokens.
+    fn item(
+        &self,
+        traits: Option<&TokenStream>,
+        traits_text: Option<&str>,
+        texts: &mut Vec<(String, String)>,
+    ) -> TokenStream {
+        let text = match (traits, traits_text) {
+            (Some(_), None) => None,
+            _ => self.text(traits_text),
+        };
+        match text {
+            Some(t) => item_marker(t, texts),
+            None => self.tokens(traits),
+        }
+    }
+}
+
+/// The `Vector` and `LawValues` impls of `LawOutput` and the `Model` impl of the model type,
+/// as prettyplease prints their tokens in [`emit`] (`None` if a line is long enough to break).
+#[allow(clippy::too_many_arguments)] // one call site, the values [`emit`] already has
+fn trait_impls_text(
+    t: &str,
+    ty_name: &str,
+    model_name: &str,
+    source_label: &str,
+    input_name: &str,
+    na: usize,
+    order: usize,
+    regression_ok: bool,
+) -> Option<String> {
+    let nout = na + order + 2;
+    let mut o = String::with_capacity(4096);
+    let _ = write!(
+        o,
+        "impl {t}::Vector for LawOutput {{\n    const N: usize = {nout}usize;\n    \
+         const NAMES: &'static [&'static str] = &LawOutput::NAMES;\n    \
+         const DOCS: &'static [&'static str] = &[\"\"; {nout}usize];\n    \
+         #[inline]\n    fn get(&self, i: usize) -> f64 {{\n        match i {{\n"
+    );
+    let arms = |o: &mut String, set: &str| {
+        for i in 0..na {
+            let _ = writeln!(o, "            {i}usize => self.alpha[{i}usize]{set},");
+        }
+        for i in 0..order {
+            let _ = writeln!(o, "            {}usize => self.e[{i}usize]{set},", na + i);
+        }
+        let _ = writeln!(o, "            {}usize => self.u{set},", na + order);
+        let _ = writeln!(o, "            {}usize => self.d{set},", na + order + 1);
+    };
+    arms(&mut o, "");
+    o.push_str(
+        "            _ => f64::NAN,\n        }\n    }\n    #[inline]\n    fn set(&mut self, i: usize, v: f64) {\n        match i {\n",
+    );
+    arms(&mut o, " = v");
+    o.push_str("            _ => {}\n        }\n    }\n}\n");
+    let _ = writeln!(o, "impl {t}::LawValues for LawOutput {{");
+    for (f, ty) in [("u", "f64"), ("d", "f64"), ("d0", "f64"), ("domain_ok", "bool")] {
+        let _ = write!(o, "    #[inline]\n    fn {f}(&self) -> {ty} {{\n        self.{f}\n    }}\n");
+    }
+    for f in ["alpha", "e"] {
+        let _ = write!(
+            o,
+            "    #[inline]\n    fn {f}(&self, i: usize) -> f64 {{\n        match self.{f}.get(i) {{\n            \
+             Some(v) => *v,\n            None => f64::NAN,\n        }}\n    }}\n"
+        );
+    }
+    o.push_str("}\n");
+    let (name, source, input) =
+        (Literal::string(model_name), Literal::string(source_label), Literal::string(input_name));
+    let _ = write!(
+        o,
+        "impl {t}::Model for {ty_name} {{\n    const NAME: &'static str = {name};\n    \
+         const SOURCE: &'static str = {source};\n    const INPUT: &'static str = {input};\n    \
+         const ORDER: usize = {order}usize;\n    type State = State;\n    type Params = Params;\n    \
+         type Known = Known;\n    type Gains = Gains;\n    type Reference = Reference;\n    \
+         type Output = LawOutput;\n    #[inline]\n    \
+         fn law(x: State, th: Params, k: Known, g: Gains, r: Reference) -> LawOutput {{\n        \
+         law(x, th, k, g, r)\n    }}\n    #[inline]\n    \
+         fn plant(x: State, th: Params, k: Known, u: f64) -> State {{\n        plant(x, th, k, u)\n    }}\n    \
+         type Regressors = Regressors;\n    type Signals = Signals;\n    type Jacobian = Jacobian;\n    \
+         const BLOCKS: &'static [{t}::RegressionBlock] = BLOCKS;\n    \
+         const REGRESSION_ERROR: Option<&'static str> = REGRESSION_ERROR;\n    \
+         const SOURCES: &'static [{t}::RegressorSource] = SOURCES;\n    \
+         const STATE_SIGNALS: &'static [usize] = STATE_SIGNALS;\n    \
+         const SIGNAL_USES_INPUT: &'static [bool] = SIGNAL_USES_INPUT;\n"
+    );
+    o.push_str(if regression_ok {
+        "    #[inline]\n    fn regressors(x: State, k: Known, u: f64) -> Regressors {\n        regressors(x, k, u)\n    }\n    \
+         #[inline]\n    fn signals(x: State, k: Known, u: f64) -> Signals {\n        signals(x, k, u)\n    }\n"
+    } else {
+        "    fn regressors(_x: State, _k: Known, _u: f64) -> Regressors {\n        Regressors {}\n    }\n    \
+         fn signals(_x: State, _k: Known, _u: f64) -> Signals {\n        Signals {}\n    }\n"
+    });
+    o.push_str(
+        "    #[inline]\n    fn jacobian(x: State, th: Params, k: Known, u: f64) -> Jacobian {\n        \
+         jacobian(x, th, k, u)\n    }\n    #[inline]\n    fn lyapunov(\n        x: State,\n        th: Params,\n        \
+         k: Known,\n        g: Gains,\n        r: Reference,\n        u: f64,\n    ) -> Lyapunov {\n        \
+         lyapunov(x, th, k, g, r, u)\n    }\n}\n",
+    );
+    // The fixed lines are known to print as written (the snapshots hold them); only the lines
+    // with the traits path or the type's name could pass the margin.
+    o.lines().filter(|l| l.contains(t) || l.contains(ty_name)).all(lines_fit).then_some(o)
+}
+
+/// `INPUT`, `LawOutput` and its `NAMES`, as prettyplease prints their tokens in [`emit`].
+fn law_output_text(doc_input: &str, input_name: &str, na: usize, order: usize, out_names: &[String]) -> Option<String> {
+    let mut o = String::with_capacity(1536);
+    doc_line(&mut o, "", doc_input)?;
+    let _ = write!(
+        o,
+        "pub const INPUT: &str = {};\n\
+         /// What [`law`] returns; raw values (no checks beyond `domain_ok`).\n\
+         #[derive(Clone, Copy, Debug, Default, PartialEq)]\n\
+         pub struct LawOutput {{\n    \
+         /// The input that solves the last backstepping equation.\n    pub u: f64,\n    \
+         /// Virtual controls α1..α(n−1) (desired x2..xn).\n    pub alpha: [f64; {na}usize],\n    \
+         /// Errors e1 = x1 − r0, e(i+1) = x(i+1) − αi.\n    pub e: [f64; {order}usize],\n    \
+         /// Coefficient of u in the last equation; u = −c0/D, singular as D → 0.\n    pub d: f64,\n    \
+         /// ∂f_n/∂u, the input's gain in the model: the scale against which D is singular.\n    pub d0: f64,\n    \
+         /// Every sqrt argument was ≥ 0 and every ln argument > 0.\n    pub domain_ok: bool,\n}}\n\
+         impl LawOutput {{\n    /// Column names of the values: alpha1.., e1.., u, D.\n",
+        Literal::string(input_name)
+    );
+    let start = o.len();
+    let _ = write!(o, "    pub const NAMES: [&'static str; {}usize] = ", out_names.len());
+    let col = o.len() - start;
+    let names: Vec<String> = out_names.iter().map(|s| Literal::string(s).to_string()).collect();
+    array_text(&mut o, col, 1, "        ", &names);
+    o.push_str(";\n}\n");
+    // `pub const INPUT: &str = "…";` has no break point, however long.
+    let input_line = o.lines().position(|l| l.starts_with("pub const INPUT")).unwrap_or(0);
+    o.lines().enumerate().all(|(i, l)| i == input_line || lines_fit(l)).then_some(o)
+}
+
+/// `Block`, `BLOCKS` and `REGRESSION_ERROR` (with traits at `t`), as prettyplease prints the
+/// tokens of [`derived_items`]; `blocks` holds each block's states and parameters as literals.
+fn regression_consts_text(
+    t: &str,
+    doc_blocks: &str,
+    blocks: &[(Vec<String>, Vec<String>)],
+    doc_error: &str,
+    error: Option<&String>,
+) -> Option<String> {
+    let mut o = String::with_capacity(1024);
+    let _ = write!(
+        o,
+        "/// Equations coupled by shared parameters: one least-squares estimator for all of them.\n\
+         pub type Block = {t}::RegressionBlock;\n"
+    );
+    doc_line(&mut o, "", doc_blocks)?;
+    if blocks.is_empty() {
+        o.push_str("pub const BLOCKS: &[Block] = &[];\n");
+    } else {
+        // A `Block` literal is wider than 34 columns: broken, and so is the array.
+        o.push_str("pub const BLOCKS: &[Block] = &[\n");
+        for (states, params) in blocks {
+            o.push_str("    Block {\n        states: &");
+            tail_array(&mut o, 17, 1, "            ", states)?;
+            o.push_str(",\n        params: &");
+            tail_array(&mut o, 17, 0, "            ", params)?;
+            o.push_str(",\n    },\n");
+        }
+        o.push_str("];\n");
+    }
+    doc_line(&mut o, "", doc_error)?;
+    match error {
+        None => o.push_str("pub const REGRESSION_ERROR: Option<&str> = None;\n"),
+        Some(e) => {
+            let lit = Literal::string(e).to_string();
+            let head = "pub const REGRESSION_ERROR: Option<&str> = Some(";
+            let one_line = head.len() + lit.len() + 2;
+            if one_line + 3 <= MARGIN {
+                let _ = writeln!(o, "{head}{lit});");
+            } else if one_line >= MARGIN + 3 {
+                let _ = writeln!(o, "{head}\n    {lit},\n);");
+            } else {
+                return None;
+            }
+        }
+    }
+    lines_fit(&o).then_some(o)
+}
+
+/// `Jacobian` and its `JacobianValues` impl (traits at `t`), as prettyplease prints them.
+fn jacobian_ty_text(t: &str, doc_jac: &str, doc_dfdu: &str, order: usize) -> Option<String> {
+    let mut o = String::with_capacity(1024);
+    doc_line(&mut o, "", doc_jac)?;
+    let _ = write!(
+        o,
+        "#[derive(Clone, Copy, Debug, Default, PartialEq)]\npub struct Jacobian {{\n    \
+         /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).\n    \
+         pub dfdx: [[f64; {order}usize]; {order}usize],\n"
+    );
+    doc_line(&mut o, "    ", doc_dfdu)?;
+    let _ = write!(
+        o,
+        "    pub dfdu: [f64; {order}usize],\n}}\nimpl {t}::JacobianValues for Jacobian {{\n    #[inline]\n    \
+         fn dfdx(&self, i: usize, j: usize) -> f64 {{\n        match self.dfdx.get(i) {{\n            \
+         Some(row) => {{\n                match row.get(j) {{\n                    Some(v) => *v,\n                    \
+         None => f64::NAN,\n                }}\n            }}\n            None => f64::NAN,\n        }}\n    }}\n    \
+         #[inline]\n    fn dfdu(&self, i: usize) -> f64 {{\n        match self.dfdu.get(i) {{\n            \
+         Some(v) => *v,\n            None => f64::NAN,\n        }}\n    }}\n}}\n"
+    );
+    lines_fit(&o).then_some(o)
+}
+
+/// The file when `tokens` are marker items only ([`item_marker`]): their texts in order.
+fn only_markers(tokens: &TokenStream, texts: &[(String, String)]) -> Option<String> {
+    use proc_macro2::TokenTree;
+    let mut out = String::with_capacity(texts.iter().map(|(_, t)| t.len()).sum());
+    let mut it = tokens.clone().into_iter();
+    while let Some(tt) = it.next() {
+        match (tt, it.next(), it.next()) {
+            (TokenTree::Ident(kw), Some(TokenTree::Ident(m)), Some(TokenTree::Punct(p)))
+                if kw == "struct" && p.as_char() == ';' =>
+            {
+                let k: usize = m.to_string().strip_prefix("__codegen_text_")?.strip_suffix("__")?.parse().ok()?;
+                out.push_str(&texts.get(k)?.1);
+            }
+            _ => return None,
+        }
+    }
+    Some(out)
+}
+
+/// A marker item standing for `text` (a whole item, printed at the top level), put in its
+/// place by [`emit`] after prettyplease.
+fn item_marker(text: String, texts: &mut Vec<(String, String)>) -> TokenStream {
+    let marker = format_ident!("__codegen_text_{}__", texts.len());
+    texts.push((format!("struct {marker};\n"), text));
+    quote!(struct #marker;)
+}
+
+/// prettyplease's margin: a group (array, struct literal) prints on one line when it ends by
+/// this column (in bytes), and breaks otherwise.
+const MARGIN: usize = 89;
+
+/// A `///` line as prettyplease prints `#[doc = " …"]`, or `None` for a doc it prints some
+/// other way (a newline or control character, a leading `/`).
+fn doc_line(out: &mut String, indent: &str, doc: &str) -> Option<()> {
+    if doc.starts_with('/') || doc.chars().any(char::is_control) {
+        return None;
+    }
+    out.push_str(indent);
+    out.push_str("///");
+    out.push_str(doc.trim_end_matches(' '));
+    out.push('\n');
+    Some(())
+}
+
+/// `items` as an array expression starting at byte column `col` (the line so far is printed),
+/// by prettyplease's rule for arrays of non-literal or string elements: one line when it ends by
+/// the margin, the `trail` bytes after it up to the next break point included (the `;` of a
+/// `const`), else one element a line (`inner`: their indentation). The unit test
+/// `vec_type_text_is_prettyplease_formatting` checks every length across the margin.
+fn array_text(out: &mut String, col: usize, trail: usize, inner: &str, items: &[String]) {
+    if items.is_empty() {
+        out.push_str("[]");
+        return;
+    }
+    let one_line = 2 + items.iter().map(String::len).sum::<usize>() + 2 * (items.len() - 1);
+    if col + one_line + trail <= MARGIN {
+        out.push('[');
+        for (i, it) in items.iter().enumerate() {
+            if i > 0 {
+                out.push_str(", ");
+            }
+            out.push_str(it);
+        }
+        out.push(']');
+    } else {
+        out.push_str("[\n");
+        for it in items {
+            out.push_str(inner);
+            out.push_str(it);
+            out.push_str(",\n");
+        }
+        out.push_str(&inner[4..]);
+        out.push(']');
+    }
+}
+
+/// A struct literal `ty { f: v, … }` alone on its line at indentation `indent`: prettyplease
+/// breaks it, one field a line, when it is wider than 34 columns (through the space before
+/// `}`) or does not fit; `None` in the one case not worth the care (narrow but past the margin).
+fn struct_lit_text(out: &mut String, indent: &str, ty: &str, fields: &[(String, String)]) -> Option<()> {
+    out.push_str(indent);
+    out.push_str(ty);
+    if fields.is_empty() {
+        out.push_str(" {}\n");
+        return Some(());
+    }
+    // Through the space before `}`: the width prettyplease compares with 34.
+    let width =
+        ty.len() + 4 + fields.iter().map(|(f, v)| f.len() + 2 + v.len()).sum::<usize>() + 2 * (fields.len() - 1);
+    if width <= 34 && indent.len() + width <= MARGIN {
+        out.push_str(" { ");
+        for (i, (f, v)) in fields.iter().enumerate() {
+            if i > 0 {
+                out.push_str(", ");
+            }
+            let _ = write!(out, "{f}: {v}");
+        }
+        out.push_str(" }\n");
+    } else if width > 34 {
+        out.push_str(" {\n");
+        for (f, v) in fields {
+            let _ = writeln!(out, "{indent}    {f}: {v},");
+        }
+        out.push_str(indent);
+        out.push_str("}\n");
+    } else {
+        return None;
+    }
+    Some(())
+}
+
+/// Whether every line of `text` that prettyplease could break is short enough that it does
+/// not: doc comments and string-literal array elements have no break points, and arrays are
+/// laid out by [`array_text`] by prettyplease's own rule.
+fn lines_fit(text: &str) -> bool {
+    text.lines().all(|l| {
+        let t = l.trim_start();
+        l.len() <= TEXT_LINE_MAX
+            || t.starts_with("///")
+            || (t.starts_with('"') && t.ends_with("\","))
+            || (t.starts_with("pub const ") && t.ends_with("];"))
+            || (t.starts_with("[self.") && t.ends_with(']'))
+    })
 }
 
 /// The scheduled programs of one model, as [`emit`] prints them.
@@ -483,7 +1021,23 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         .traits
         .as_ref()
         .map(|t| syn::parse_str::<syn::Path>(t).map(|p| quote!(#p)).unwrap_or_else(|_| quote!(crate::model)));
-    let type_defs: Vec<TokenStream> = types.iter().map(|t| t.tokens(traits.as_ref())).collect();
+    // The path as text for the items printed directly: a plain `a::b` path prints as written;
+    // anything else (spaces, generics) leaves those items to quote and prettyplease.
+    let traits_text: Option<&str> = match (&iface.traits, &traits) {
+        (Some(t), Some(_)) if syn::parse_str::<syn::Path>(t).is_err() => Some("crate::model"),
+        (Some(t), Some(_)) => t
+            .split("::")
+            .enumerate()
+            .all(|(i, seg)| {
+                (i == 0 && seg.is_empty())
+                    || seg.starts_with(|c: char| !c.is_ascii_digit())
+                        && seg.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_')
+            })
+            .then_some(t.as_str()),
+        _ => None,
+    };
+    let mut texts: Vec<(String, String)> = Vec::new();
+    let type_defs: Vec<TokenStream> = types.iter().map(|t| t.item(traits.as_ref(), traits_text, &mut texts)).collect();
     let destructure = |t: &VecType, param: &Ident| {
         let ty = &t.ty;
         let f = t.fields();
@@ -517,9 +1071,6 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Some(o) => operand(&n, law, o),
         None => quote!(true),
     };
-    let mut texts: Vec<(String, String)> = Vec::new();
-    let law_body = body_or_marker(&n, law, math, &mut texts);
-    let plant_body = body_or_marker(&n, plant, math, &mut texts);
     let f: Vec<TokenStream> = (1..=order).map(|i| out(&format!("f{i}"), plant)).collect();
     let state_fields = types[0].fields();
 
@@ -527,6 +1078,95 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         " The backstepping law of `{source_label}`: {input_name}, α1..α{na}, e1..e{order} and D = ∂(last equation)/∂{input_name}."
     );
     let doc_plant = format!(" Right-hand side dx/dt = f(x, θ, {input_name}) of `{source_label}`.");
+    let out_text = |name: &str, prog: &Program| -> String {
+        match prog.outputs.iter().find(|(k, _)| k == name) {
+            Some((_, o)) => {
+                let mut s = String::new();
+                write_operand(&mut s, &n, prog, o);
+                s
+            }
+            None => "f64::NAN".to_string(),
+        }
+    };
+    let lets = |k: usize| -> Vec<String> {
+        ["in_x", "in_theta", "in_known", "in_rho", "in_r"][..k]
+            .iter()
+            .zip(&types)
+            .map(|(p, t)| destructure_text(t, p))
+            .collect()
+    };
+    let law_text = body_text(&n, law, math).and_then(|body| {
+        let domain = match &law.domain {
+            Some(o) => {
+                let mut s = String::new();
+                write_operand(&mut s, &n, law, o);
+                s
+            }
+            None => "true".to_string(),
+        };
+        let fields = [
+            ("u", Val::One(out_text("u", law))),
+            ("alpha", Val::Array((1..=na).map(|i| out_text(&format!("alpha{i}"), law)).collect())),
+            ("e", Val::Array((1..=order).map(|i| out_text(&format!("e{i}"), law)).collect())),
+            ("d", Val::One(out_text("d", law))),
+            ("d0", Val::One(out_text("d0", law))),
+            ("domain_ok", Val::One(domain)),
+        ];
+        let sig = "pub fn law(\n    in_x: State,\n    in_theta: Params,\n    in_known: Known,\n    in_rho: Gains,\n    \
+                   in_r: Reference,\n) -> LawOutput {\n";
+        fn_text(&doc_law, sig, &lets(5), &body, "LawOutput", &fields)
+    });
+    let plant_text = body_text(&n, plant, math).and_then(|body| {
+        let mut l = lets(3);
+        l.push(format!("    let {input_name} = in_u;"));
+        let fields: Vec<(&str, Val)> = model
+            .states
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.name.as_str(), Val::One(out_text(&format!("f{}", i + 1), plant))))
+            .collect();
+        let sig = "pub fn plant(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> State {\n";
+        fn_text(&doc_plant, sig, &l, &body, "State", &fields)
+    });
+    let law_fn = match law_text {
+        Some(t) => item_marker(t, &mut texts),
+        None => {
+            let law_body = body_or_marker(&n, law, math, &mut texts);
+            quote! {
+                #[doc = #doc_law]
+                #[inline]
+                #[allow(non_snake_case, unused_variables, clippy::all)]
+                pub fn law(#p_x: State, #p_th: Params, #p_k: Known, #p_g: Gains, #p_r: Reference) -> LawOutput {
+                    #d_x
+                    #d_th
+                    #d_k
+                    #d_g
+                    #d_r
+                    #law_body
+                    LawOutput { u: #u, alpha: [#(#alpha),*], e: [#(#e),*], d: #d, d0: #d0, domain_ok: #domain }
+                }
+            }
+        }
+    };
+    let plant_fn = match plant_text {
+        Some(t) => item_marker(t, &mut texts),
+        None => {
+            let plant_body = body_or_marker(&n, plant, math, &mut texts);
+            quote! {
+                #[doc = #doc_plant]
+                #[inline]
+                #[allow(non_snake_case, unused_variables, clippy::all)]
+                pub fn plant(#p_x: State, #p_th: Params, #p_k: Known, in_u: f64) -> State {
+                    #d_x
+                    #d_th
+                    #d_k
+                    let #input = in_u;
+                    #plant_body
+                    State { #(#state_fields: #f),* }
+                }
+            }
+        }
+    };
     let doc_input = format!(
         " Name of the input{}.",
         if model.input.doc.is_empty() { String::new() } else { format!(": {}", model.input.doc) }
@@ -549,7 +1189,8 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         .unwrap_or_else(|| iface.type_name.clone());
     let doc_ty =
         format!(" The model `{model_name}` (`{source_label}`) as a type: generic code takes it as `M: Model`.");
-    let derived = derived_items(&n, model, source_label, programs, iface, traits.as_ref(), &types, &mut texts);
+    let derived =
+        derived_items(&n, model, source_label, programs, iface, (traits.as_ref(), traits_text), &types, &mut texts);
     let derived_impls = traits.as_ref().map(|t| {
         // Not linear in its estimates: no regressors function, the empty struct.
         let regressors = match programs.regression {
@@ -590,8 +1231,21 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
             }
         }
     });
-    let trait_impls = traits.as_ref().map(|t| {
-        quote! {
+    let trait_impls_text = traits_text.and_then(|t| {
+        trait_impls_text(
+            t,
+            &iface.type_name,
+            &model_name,
+            source_label,
+            &input_name,
+            na,
+            order,
+            programs.regression.is_ok(),
+        )
+    });
+    let trait_impls = traits.as_ref().map(|t| match trait_impls_text {
+        Some(text) => item_marker(text, &mut texts),
+        None => quote! {
             impl #t::Vector for LawOutput {
                 const N: usize = #nout;
                 const NAMES: &'static [&'static str] = &LawOutput::NAMES;
@@ -648,84 +1302,92 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
                 fn plant(x: State, th: Params, k: Known, u: f64) -> State { plant(x, th, k, u) }
                 #derived_impls
             }
-        }
+        },
     });
 
+    let head = {
+        let mut o = String::new();
+        doc_line(&mut o, "", &doc_ty).map(|()| {
+            let _ = writeln!(o, "#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]\npub struct {ty_name};");
+            o
+        })
+    };
+    let head = match head.filter(|t| lines_fit(t)) {
+        Some(t) => item_marker(t, &mut texts),
+        None => quote! {
+            #[doc = #doc_ty]
+            #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+            pub struct #ty_name;
+        },
+    };
+    let law_output = law_output_text(&doc_input, &input_name, na, order, &out_names);
+    let law_output = match law_output {
+        Some(t) => item_marker(t, &mut texts),
+        None => quote! {
+            #[doc = #doc_input]
+            pub const INPUT: &str = #input_name;
+
+            /// What [`law`] returns; raw values (no checks beyond `domain_ok`).
+            #[derive(Clone, Copy, Debug, Default, PartialEq)]
+            pub struct LawOutput {
+                /// The input that solves the last backstepping equation.
+                pub u: f64,
+                /// Virtual controls α1..α(n−1) (desired x2..xn).
+                pub alpha: [f64; #na],
+                /// Errors e1 = x1 − r0, e(i+1) = x(i+1) − αi.
+                pub e: [f64; #order],
+                /// Coefficient of u in the last equation; u = −c0/D, singular as D → 0.
+                pub d: f64,
+                /// ∂f_n/∂u, the input's gain in the model: the scale against which D is singular.
+                pub d0: f64,
+                /// Every sqrt argument was ≥ 0 and every ln argument > 0.
+                pub domain_ok: bool,
+            }
+
+            impl LawOutput {
+                /// Column names of the values: alpha1.., e1.., u, D.
+                pub const NAMES: [&'static str; #nout] = [#(#out_names),*];
+            }
+        },
+    };
     let tokens = quote! {
-        #[doc = #doc_ty]
-        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-        pub struct #ty_name;
+        #head
 
         #(#type_defs)*
 
-        #[doc = #doc_input]
-        pub const INPUT: &str = #input_name;
+        #law_output
 
-        /// What [`law`] returns; raw values (no checks beyond `domain_ok`).
-        #[derive(Clone, Copy, Debug, Default, PartialEq)]
-        pub struct LawOutput {
-            /// The input that solves the last backstepping equation.
-            pub u: f64,
-            /// Virtual controls α1..α(n−1) (desired x2..xn).
-            pub alpha: [f64; #na],
-            /// Errors e1 = x1 − r0, e(i+1) = x(i+1) − αi.
-            pub e: [f64; #order],
-            /// Coefficient of u in the last equation; u = −c0/D, singular as D → 0.
-            pub d: f64,
-            /// ∂f_n/∂u, the input's gain in the model: the scale against which D is singular.
-            pub d0: f64,
-            /// Every sqrt argument was ≥ 0 and every ln argument > 0.
-            pub domain_ok: bool,
-        }
+        #law_fn
 
-        impl LawOutput {
-            /// Column names of the values: alpha1.., e1.., u, D.
-            pub const NAMES: [&'static str; #nout] = [#(#out_names),*];
-        }
-
-        #[doc = #doc_law]
-        #[inline]
-        #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn law(#p_x: State, #p_th: Params, #p_k: Known, #p_g: Gains, #p_r: Reference) -> LawOutput {
-            #d_x
-            #d_th
-            #d_k
-            #d_g
-            #d_r
-            #law_body
-            LawOutput { u: #u, alpha: [#(#alpha),*], e: [#(#e),*], d: #d, d0: #d0, domain_ok: #domain }
-        }
-
-        #[doc = #doc_plant]
-        #[inline]
-        #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn plant(#p_x: State, #p_th: Params, #p_k: Known, in_u: f64) -> State {
-            #d_x
-            #d_th
-            #d_k
-            let #input = in_u;
-            #plant_body
-            State { #(#state_fields: #f),* }
-        }
+        #plant_fn
 
         #derived
 
         #trait_impls
     };
-    let file: syn::File = match syn::parse2(tokens) {
-        Ok(f) => f,
-        // The tokens are built above from identifiers syn already accepted; failing here is a
-        // generator bug, reported in the output so the build error points at it.
-        Err(e) => return format!("compile_error!({:?});\n", format!("codegen produced unparsable code: {e}")),
-    };
     let regressors = match &programs.regression {
         Ok(r) => stats_line("regressors", &r.program) + &stats_line("signals", &r.signal_program),
         Err(_) => "// regressors: none, the model is not linear in its estimates (REGRESSION_ERROR)\n".to_string(),
     };
-    let mut code = prettyplease::unparse(&file);
-    for (marker, text) in &texts {
-        code = code.replacen(marker.as_str(), text, 1);
-    }
+    let code = match only_markers(&tokens, &texts) {
+        // Every item printed as text: nothing left for syn and prettyplease.
+        Some(code) => code,
+        None => {
+            let file: syn::File = match syn::parse2(tokens) {
+                Ok(f) => f,
+                // The tokens are built above from identifiers syn already accepted; failing here is a
+                // generator bug, reported in the output so the build error points at it.
+                Err(e) => {
+                    return format!("compile_error!({:?});\n", format!("codegen produced unparsable code: {e}"));
+                }
+            };
+            let mut code = prettyplease::unparse(&file);
+            for (marker, text) in &texts {
+                code = code.replacen(marker.as_str(), text, 1);
+            }
+            code
+        }
+    };
     format!(
         "// @generated by codegen from {source_label}. Do not edit: edit the model file and rebuild.\n\
          {}{regressors}{}{}\n{code}",
@@ -746,7 +1408,7 @@ fn derived_items(
     source_label: &str,
     programs: &Programs,
     iface: &Interface,
-    traits: Option<&TokenStream>,
+    (traits, traits_text): (Option<&TokenStream>, Option<&str>),
     types: &[VecType],
     texts: &mut Vec<(String, String)>,
 ) -> TokenStream {
@@ -806,7 +1468,7 @@ fn derived_items(
             (Vec::new(), format!(" Empty: `{source_label}` is not linear in its estimates (see [`REGRESSION_ERROR`])."))
         }
     };
-    let reg_type = VecType::new("Regressors", reg_doc, &reg_decls).tokens(traits);
+    let reg_type = VecType::new("Regressors", reg_doc, &reg_decls).item(traits, traits_text, texts);
     let blocks: Vec<TokenStream> = match &programs.regression {
         Ok(r) => r
             .blocks
@@ -823,8 +1485,36 @@ fn derived_items(
         Ok(_) => quote!(None),
         Err(e) => quote!(Some(#e)),
     };
+    let lets_text = |k: &[usize], params: &[&str]| -> Vec<String> {
+        k.iter().zip(params).map(|(&i, p)| destructure_text(&types[i], p)).collect()
+    };
+    let input_let = format!("    let {input_name} = in_u;");
     let regressors_fn = programs.regression.as_ref().ok().map(|r| {
         let prog = &r.program;
+        let doc = format!(
+            " The regressors of `{source_label}` at (x, known, {input_name}): no estimate is read, so \
+             dx/dt = φ0 + Σ θ·φ holds for any θ."
+        );
+        let text = body_text(n, prog, math).and_then(|body| {
+            let mut l = lets_text(&[0, 2], &["in_x", "in_known"]);
+            l.push(input_let.clone());
+            let fields: Vec<(&str, Val)> = r
+                .fields
+                .iter()
+                .map(|f| {
+                    let v = match f.output {
+                        Some(k) => value_text(n, prog, &prog.outputs[k].1),
+                        None => "0.0".to_string(),
+                    };
+                    (f.name.as_str(), Val::One(v))
+                })
+                .collect();
+            let sig = "pub fn regressors(in_x: State, in_known: Known, in_u: f64) -> Regressors {\n";
+            fn_text(&doc, sig, &l, &body, "Regressors", &fields)
+        });
+        if let Some(t) = text {
+            return item_marker(t, texts);
+        }
         let body = body_or_marker(n, prog, math, texts);
         let fields: Vec<Ident> = r.fields.iter().map(|f| Ident::new(&f.name, Span::call_site())).collect();
         let vals: Vec<TokenStream> = r
@@ -835,10 +1525,6 @@ fn derived_items(
                 None => quote!(0.0),
             })
             .collect();
-        let doc = format!(
-            " The regressors of `{source_label}` at (x, known, {input_name}): no estimate is read, so \
-             dx/dt = φ0 + Σ θ·φ holds for any θ."
-        );
         quote! {
             #[doc = #doc]
             #[inline]
@@ -1013,7 +1699,6 @@ fn derived_items(
 
     // Jacobian.
     let jac = programs.jacobian;
-    let jac_body = body_or_marker(n, jac, math, texts);
     let rows: Vec<TokenStream> = (1..=order)
         .map(|i| {
             let row: Vec<TokenStream> = (1..=order).map(|j| out(&format!("dfdx_{i}_{j}"), jac)).collect();
@@ -1040,9 +1725,51 @@ fn derived_items(
         }
     });
 
+    let out_text = |name: &str, prog: &Program| -> String {
+        match prog.outputs.iter().find(|(k, _)| k == name) {
+            Some((_, o)) => value_text(n, prog, o),
+            None => "f64::NAN".to_string(),
+        }
+    };
+    let jac_text = body_text(n, jac, math).and_then(|body| {
+        let mut l = lets_text(&[0, 1, 2], &["in_x", "in_theta", "in_known"]);
+        l.push(input_let.clone());
+        let fields = [
+            (
+                "dfdx",
+                Val::Matrix(
+                    (1..=order)
+                        .map(|i| (1..=order).map(|j| out_text(&format!("dfdx_{i}_{j}"), jac)).collect())
+                        .collect(),
+                ),
+            ),
+            ("dfdu", Val::Array((1..=order).map(|i| out_text(&format!("dfdu_{i}"), jac)).collect())),
+        ];
+        let sig = "pub fn jacobian(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> Jacobian {\n";
+        fn_text(&doc_jac_fn, sig, &l, &body, "Jacobian", &fields)
+    });
+    let jac_fn = match jac_text {
+        Some(t) => item_marker(t, texts),
+        None => {
+            let jac_body = body_or_marker(n, jac, math, texts);
+            quote! {
+                #[doc = #doc_jac_fn]
+                #[inline]
+                #[allow(non_snake_case, unused_variables, clippy::all)]
+                pub fn jacobian(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> Jacobian {
+                    #d_x
+                    #d_th
+                    #d_k
+                    let #input = in_u;
+                    #jac_body
+                    Jacobian { dfdx: [#(#rows),*], dfdu: [#(#dfdu),*] }
+                }
+            }
+        }
+    };
+
     // Lyapunov monitor.
     let mon = programs.monitor;
-    let mon_body = body_or_marker(n, mon, math, texts);
     let (v, v_dot) = (out("v", mon), out("v_dot", mon));
     let doc_mon = format!(
         " The Lyapunov monitor of `{source_label}`: V = Σ eᵢ²/(2ρᵢ) of the law's errors, and V̇ = Σ ∂V/∂xᵢ·fᵢ(x, θ, \
@@ -1050,60 +1777,108 @@ fn derived_items(
          the estimates θ held constant. At the law's {input_name} and with exact estimates V̇ = −Σ eᵢ²; at any \
          other it differs by (eₙ/ρₙ)·D·({input_name} − law's {input_name})."
     );
+    let mon_text = body_text(n, mon, math).and_then(|body| {
+        let mut l = lets_text(&[0, 1, 2, 3, 4], &["in_x", "in_theta", "in_known", "in_rho", "in_r"]);
+        l.push(input_let.clone());
+        let fields = [("v", Val::One(out_text("v", mon))), ("v_dot", Val::One(out_text("v_dot", mon)))];
+        let sig = "pub fn lyapunov(\n    in_x: State,\n    in_theta: Params,\n    in_known: Known,\n    in_rho: Gains,\n    \
+                   in_r: Reference,\n    in_u: f64,\n) -> Lyapunov {\n";
+        fn_text(&doc_mon, sig, &l, &body, "Lyapunov", &fields)
+    });
+    let mon_fn = match mon_text {
+        Some(t) => item_marker(t, texts),
+        None => {
+            let mon_body = body_or_marker(n, mon, math, texts);
+            quote! {
+                #[doc = #doc_mon]
+                #[inline]
+                #[allow(non_snake_case, unused_variables, clippy::all)]
+                pub fn lyapunov(in_x: State, in_theta: Params, in_known: Known, in_rho: Gains, in_r: Reference, in_u: f64) -> Lyapunov {
+                    #d_x
+                    #d_th
+                    #d_k
+                    #d_g
+                    #d_r
+                    let #input = in_u;
+                    #mon_body
+                    Lyapunov { v: #v, v_dot: #v_dot }
+                }
+            }
+        }
+    };
 
+    let block_lists: Vec<(Vec<String>, Vec<String>)> = match &programs.regression {
+        Ok(r) => r
+            .blocks
+            .iter()
+            .map(|b| {
+                let lit = |s: &str| Literal::string(s).to_string();
+                (
+                    b.equations.iter().map(|&i| lit(state(i))).collect(),
+                    b.params.iter().map(|&j| lit(param(j))).collect(),
+                )
+            })
+            .collect(),
+        Err(_) => Vec::new(),
+    };
+    let consts = traits_text.and_then(|t| {
+        regression_consts_text(t, &doc_blocks, &block_lists, &doc_error, programs.regression.as_ref().err())
+    });
+    let consts = match consts {
+        Some(text) => item_marker(text, texts),
+        None => quote! {
+            #block_ty
+
+            #block_ty
+
+            #[doc = #doc_blocks]
+            pub const BLOCKS: &[Block] = &[#(#blocks),*];
+
+            #[doc = #doc_error]
+            pub const REGRESSION_ERROR: Option<&str> = #regression_error;
+        },
+    };
+    let jac_ty = traits_text.and_then(|t| jacobian_ty_text(t, &doc_jac, &doc_dfdu, order));
+    let jac_ty = match jac_ty {
+        Some(text) => item_marker(text, texts),
+        None => quote! {
+            #[doc = #doc_jac]
+            #[derive(Clone, Copy, Debug, Default, PartialEq)]
+            pub struct Jacobian {
+                /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).
+                pub dfdx: [[f64; #order]; #order],
+                #[doc = #doc_dfdu]
+                pub dfdu: [f64; #order],
+            }
+
+            #jac_impl
+        },
+    };
+    let lyapunov_ty = match traits_text {
+        Some(t) => item_marker(
+            format!(
+                "/// V = Σ eᵢ²/(2ρᵢ) and its derivative V̇ predicted along the model.\npub type Lyapunov = {t}::Lyapunov;\n"
+            ),
+            texts,
+        ),
+        None => lyapunov_ty,
+    };
     quote! {
         #reg_type
 
-        #block_ty
-
-        #[doc = #doc_blocks]
-        pub const BLOCKS: &[Block] = &[#(#blocks),*];
-
-        #[doc = #doc_error]
-        pub const REGRESSION_ERROR: Option<&str> = #regression_error;
+        #consts
 
         #regressors_fn
 
         #signal_items
 
-        #[doc = #doc_jac]
-        #[derive(Clone, Copy, Debug, Default, PartialEq)]
-        pub struct Jacobian {
-            /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).
-            pub dfdx: [[f64; #order]; #order],
-            #[doc = #doc_dfdu]
-            pub dfdu: [f64; #order],
-        }
+        #jac_ty
 
-        #jac_impl
-
-        #[doc = #doc_jac_fn]
-        #[inline]
-        #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn jacobian(in_x: State, in_theta: Params, in_known: Known, in_u: f64) -> Jacobian {
-            #d_x
-            #d_th
-            #d_k
-            let #input = in_u;
-            #jac_body
-            Jacobian { dfdx: [#(#rows),*], dfdu: [#(#dfdu),*] }
-        }
+        #jac_fn
 
         #lyapunov_ty
 
-        #[doc = #doc_mon]
-        #[inline]
-        #[allow(non_snake_case, unused_variables, clippy::all)]
-        pub fn lyapunov(in_x: State, in_theta: Params, in_known: Known, in_rho: Gains, in_r: Reference, in_u: f64) -> Lyapunov {
-            #d_x
-            #d_th
-            #d_k
-            #d_g
-            #d_r
-            let #input = in_u;
-            #mon_body
-            Lyapunov { v: #v, v_dot: #v_dot }
-        }
+        #mon_fn
     }
 }
 
@@ -1112,4 +1887,80 @@ pub fn model_functions() -> Vec<&'static str> {
     let mut v: Vec<&str> = Func::ALL.iter().filter(|f| **f != Func::Sech2).map(|f| f.table().name).collect();
     v.push("powi");
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unparse(tokens: TokenStream) -> String {
+        prettyplease::unparse(&syn::parse2::<syn::File>(tokens).expect("tokens parse"))
+    }
+
+    /// Names and docs of every length around the margins of prettyplease's one-line arrays
+    /// and struct literals: where the text printer answers, it is prettyplease's output byte
+    /// for byte, and it answers for all but the few cases too close to a limit to be sure.
+    #[test]
+    fn vec_type_text_is_prettyplease_formatting() {
+        let docs = [
+            String::new(),
+            "short".to_string(),
+            "θ̂ with `code`, \"quotes\", a \\ backslash and trailing spaces   ".to_string(),
+            "a long doc comment that goes well past the margin of eighty-nine columns, as model docs may do"
+                .to_string(),
+        ];
+        let traits_tokens = quote!(crate::model);
+        let (mut answered, mut total) = (0, 0);
+        for n in 0..=5usize {
+            for len in 1..=70usize {
+                for (di, doc) in docs.iter().enumerate() {
+                    let decls: Vec<Decl> = (0..n)
+                        .map(|i| Decl {
+                            name: format!("{}{i}", "x".repeat(len)),
+                            loc: Default::default(),
+                            doc: docs[(di + i) % docs.len()].clone(),
+                        })
+                        .collect();
+                    let ty_name = if len % 2 == 0 { "State" } else { "Regressors" };
+                    let t = VecType::new(ty_name, format!(" {doc}"), &decls);
+                    for traits in [None, Some("crate::model")] {
+                        // Past 40 bytes, lines of the Vector impl pass the text limit.
+                        total += usize::from(len <= 40);
+                        let Some(text) = t.text(traits) else { continue };
+                        answered += usize::from(len <= 40);
+                        let expected = unparse(t.tokens(traits.map(|_| &traits_tokens)));
+                        if text != expected {
+                            let line = text.lines().zip(expected.lines()).position(|(a, b)| a != b).unwrap_or(0);
+                            panic!(
+                                "n {n}, name length {len}, doc {di}, traits {traits:?}, line {}:\n  text:         {:?}\n  prettyplease: {:?}",
+                                line + 1,
+                                text.lines().nth(line),
+                                expected.lines().nth(line)
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(answered * 10 >= total * 9, "the text printer answered only {answered} of {total}");
+    }
+
+    #[test]
+    fn docs_prettyplease_prints_otherwise_take_the_token_path() {
+        for doc in ["/ a leading slash", "two\nlines", "a\ttab"] {
+            let t = VecType::new("State", format!(" {doc}"), &[]);
+            let d = VecType::new(
+                "State",
+                " fine".into(),
+                &[Decl { name: "x1".into(), loc: Default::default(), doc: doc.to_string() }],
+            );
+            assert!(d.text(None).is_none() || doc.starts_with('/'), "{doc:?}");
+            if doc.starts_with('/') {
+                // ` / …`: the leading space keeps it a `///` line.
+                assert_eq!(t.text(None).unwrap(), unparse(t.tokens(None)));
+            } else {
+                assert!(t.text(None).is_none(), "{doc:?}");
+            }
+        }
+    }
 }
