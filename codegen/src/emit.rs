@@ -1829,8 +1829,6 @@ fn derived_items(
         None => quote! {
             #block_ty
 
-            #block_ty
-
             #[doc = #doc_blocks]
             pub const BLOCKS: &[Block] = &[#(#blocks),*];
 

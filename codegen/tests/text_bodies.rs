@@ -109,3 +109,44 @@ fn awkward_names_docs_and_labels_stay_canonical() {
         }
     }
 }
+
+/// The name of every top-level item (`impl`s aside) of the emitted code.
+fn item_names(label: &str, code: &str) -> Vec<String> {
+    let file = syn::parse_file(without_header(code)).unwrap_or_else(|e| panic!("{label}: does not parse: {e}"));
+    file.items
+        .iter()
+        .filter_map(|it| match it {
+            syn::Item::Struct(s) => Some(s.ident.to_string()),
+            syn::Item::Enum(e) => Some(e.ident.to_string()),
+            syn::Item::Type(t) => Some(t.ident.to_string()),
+            syn::Item::Const(c) => Some(c.ident.to_string()),
+            syn::Item::Fn(f) => Some(f.sig.ident.to_string()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn every_item_is_defined_once_with_and_without_traits() {
+    // The no-trait interface (law-core) defines `Block` and `Lyapunov` itself: a merge once
+    // emitted `Block` twice there while the trait interface stayed correct.
+    for (label, src) in &bundled() {
+        let d = codegen::Derived::from_source(label, src).unwrap_or_else(|e| panic!("{e}"));
+        for traits in [Some(codegen::DEFAULT_TRAITS.to_string()), None] {
+            let iface = codegen::emit::Interface {
+                type_name: codegen::type_name_of(label),
+                traits: traits.clone(),
+                math: codegen::Math::Libm,
+            };
+            let code = d.code_for(label, &iface);
+            assert_canonical(label, &code);
+            let mut names = item_names(label, &code);
+            names.sort();
+            let dup: Vec<&String> = names.windows(2).filter(|w| w[0] == w[1]).map(|w| &w[0]).collect();
+            assert!(dup.is_empty(), "{label} (traits {traits:?}): items defined twice: {dup:?}");
+            for ty in ["State", "Params", "Block", "Lyapunov", "LawOutput"] {
+                assert!(names.iter().any(|n| n == ty), "{label} (traits {traits:?}): no `{ty}`");
+            }
+        }
+    }
+}
