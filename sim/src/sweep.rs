@@ -36,6 +36,8 @@
 //!   first breakpoint after t = 0 (or the end); empty if it is out of the band there.
 //!   `conv_all`: the largest, empty if any is.
 //! * `final_err_NAME`: (θ̂ − θ)/θ at the last period (θ̂ − θ when θ = 0).
+//! * `at_bound`: the estimates that end the run on a face of the identifier's projection box
+//!   (names, space-separated; adaptive runs only).
 //! * `monitor_flagged`, `monitor_flagged_after`: periods the Lyapunov monitor flagged, overall
 //!   and after the transients; `singular_d`, `sqrt_domain`, `non_finite`: periods where the
 //!   law could not be evaluated, by reason; `resets`: the identifier's covariance resets.
@@ -51,7 +53,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Version of the files a sweep writes (`sweep.json` `format`); a merge refuses another.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
 
 const TIME_EPS: f64 = 1e-9;
 
@@ -95,6 +97,9 @@ pub struct Metrics {
     entered: Vec<Option<f64>>,
     last_hat: Vec<f64>,
     last_truth: Vec<f64>,
+    /// Per estimated parameter, the projection box [lo, hi] (empty for fixed estimates).
+    boxes: Vec<(f64, f64)>,
+    param_names: &'static [&'static str],
     flagged: u64,
     flagged_after: u64,
 }
@@ -111,6 +116,16 @@ impl Metrics {
             .filter(|&t| t > TIME_EPS)
             .fold(f64::INFINITY, f64::min);
         let n = M::Params::N;
+        let boxes = match sc.controller.mode {
+            crate::scenario::ControllerMode::Adaptive => (0..n)
+                .map(|i| {
+                    let nom = sc.nominal.get(i);
+                    let (a, b) = (nom * sc.identifier.projection_min, nom * sc.identifier.projection_max);
+                    (a.min(b), a.max(b))
+                })
+                .collect(),
+            crate::scenario::ControllerMode::Fixed => Vec::new(),
+        };
         Metrics {
             windows,
             w: 0,
@@ -128,6 +143,8 @@ impl Metrics {
             entered: vec![None; n],
             last_hat: vec![f64::NAN; n],
             last_truth: vec![f64::NAN; n],
+            boxes,
+            param_names: M::Params::NAMES,
             flagged: 0,
             flagged_after: 0,
         }
@@ -217,6 +234,18 @@ impl Metrics {
                 .zip(&self.last_truth)
                 .map(|(&h, &th)| (self.periods > 0).then(|| if th != 0.0 { (h - th) / th } else { h - th }))
                 .collect(),
+            at_bound: self
+                .boxes
+                .iter()
+                .zip(&self.last_hat)
+                .zip(self.param_names)
+                .filter(|((b, h), _)| {
+                    let ((lo, hi), h) = (**b, **h);
+                    let tol = 1e-9 * lo.abs().max(hi.abs());
+                    (h - lo).abs() <= tol || (h - hi).abs() <= tol
+                })
+                .map(|(_, n)| n.to_string())
+                .collect(),
             monitor_flagged: self.flagged,
             monitor_flagged_after: self.flagged_after,
             singular_d: stats.singular_d,
@@ -240,6 +269,8 @@ pub struct RunMetrics {
     pub conv: Vec<Option<f64>>,
     pub conv_all: Option<f64>,
     pub final_err: Vec<Option<f64>>,
+    /// The estimates that end the run on a face of their projection box (model order).
+    pub at_bound: Vec<String>,
     pub monitor_flagged: u64,
     pub monitor_flagged_after: u64,
     pub singular_d: u64,
@@ -266,6 +297,7 @@ impl RunMetrics {
             conv: vec![None; n_params],
             conv_all: None,
             final_err: vec![None; n_params],
+            at_bound: Vec::new(),
             monitor_flagged: 0,
             monitor_flagged_after: 0,
             singular_d: 0,
@@ -283,7 +315,7 @@ impl RunMetrics {
         c.extend(params.iter().map(|p| format!("conv_{p}")));
         c.extend(params.iter().map(|p| format!("final_err_{p}")));
         c.extend(
-            ["monitor_flagged", "monitor_flagged_after", "singular_d", "sqrt_domain", "non_finite", "resets", "reason"]
+            ["at_bound", "monitor_flagged", "monitor_flagged_after", "singular_d", "sqrt_domain", "non_finite", "resets", "reason"]
                 .map(String::from),
         );
         c
@@ -302,6 +334,7 @@ impl RunMetrics {
         f.extend(self.conv.iter().map(|v| opt(*v)));
         f.extend(self.final_err.iter().map(|v| opt(*v)));
         f.extend([
+            self.at_bound.join(" "),
             self.monitor_flagged.to_string(),
             self.monitor_flagged_after.to_string(),
             self.singular_d.to_string(),
@@ -335,7 +368,11 @@ impl RunMetrics {
             fields[i].parse().map_err(|_| format!("column `{}`: `{}` is not a count", col(i), fields[i]))
         };
         let p = params.len();
-        let base = 6 + 2 * p;
+        let base = 6 + 2 * p + 1;
+        let at_bound: Vec<String> = fields[base - 1].split(' ').filter(|s| !s.is_empty()).map(String::from).collect();
+        if let Some(bad) = at_bound.iter().find(|n| !params.contains(&n.as_str())) {
+            return Err(format!("column `at_bound`: `{bad}` is not an estimated parameter"));
+        }
         Ok(RunMetrics {
             bounded: b(0)?,
             within: b(1)?,
@@ -344,7 +381,8 @@ impl RunMetrics {
             max_e1: o(4)?,
             conv_all: o(5)?,
             conv: (6..6 + p).map(o).collect::<Result<_, _>>()?,
-            final_err: (6 + p..base).map(o).collect::<Result<_, _>>()?,
+            final_err: (6 + p..base - 1).map(o).collect::<Result<_, _>>()?,
+            at_bound,
             monitor_flagged: n(base)?,
             monitor_flagged_after: n(base + 1)?,
             singular_d: n(base + 2)?,
@@ -826,8 +864,77 @@ pub struct Worst {
     pub max_e1_after: Option<f64>,
     pub rms_e1_after: Option<f64>,
     pub reason: String,
+    /// Why the run is lost (empty when it is within the tolerance): see [`diagnose`].
+    pub cause: String,
     pub replay: String,
     pub file: String,
+}
+
+/// The lost runs of one cause (see [`diagnose`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Cause {
+    pub cause: String,
+    pub count: usize,
+    /// The first runs of this cause (at most [`CAUSE_RUNS`]), by index.
+    pub runs: Vec<u64>,
+}
+
+/// How many run indices the summary lists per cause.
+pub const CAUSE_RUNS: usize = 12;
+
+/// The cause of a lost run (not bounded, or not within the tolerance after the transients) as
+/// (class, detail), from its metrics alone; `None` for a run within the tolerance. The class is
+/// the first that applies, in the order a failure propagates: the run could not start or left
+/// its bounds; the law could not be evaluated in some periods (the command was held); an
+/// estimate ended on a face of the projection box (the identifier lost it); an estimate never
+/// entered its band before the first change; otherwise the estimates converged and the error
+/// after the transients is simply larger than the tolerance. The detail lists every fact.
+pub fn diagnose(m: &RunMetrics, params: &[&str]) -> Option<(String, String)> {
+    if m.within {
+        return None;
+    }
+    let mut facts = Vec::new();
+    if !m.bounded {
+        facts.push(m.reason.clone());
+    }
+    let law = m.singular_d + m.sqrt_domain + m.non_finite;
+    if law > 0 {
+        facts.push(format!(
+            "law not evaluable in {law} periods (singular D {}, sqrt domain {}, non-finite {})",
+            m.singular_d, m.sqrt_domain, m.non_finite
+        ));
+    }
+    if !m.at_bound.is_empty() {
+        facts.push(format!("at the projection bound at the end: {}", m.at_bound.join(", ")));
+    }
+    let unconverged: Vec<&str> =
+        m.conv.iter().zip(params).filter(|(c, _)| c.is_none()).map(|(_, p)| *p).collect();
+    if !unconverged.is_empty() && m.bounded {
+        facts.push(format!("never within the band before the first change: {}", unconverged.join(", ")));
+    }
+    match m.max_e1_after {
+        Some(e) => facts.push(format!("max abs(e1) after the transients {}", crate::report::fmt_num(Some(e)))),
+        None if m.bounded => facts.push("no period after the transients".into()),
+        None => {}
+    }
+    if m.resets > 0 {
+        facts.push(format!("{} covariance resets", m.resets));
+    }
+    let class = if !m.bounded {
+        if m.reason.starts_with("stopped") { "stopped (the plant or the run refused to go on)" } else { "a state left its bound" }
+            .to_string()
+    } else if law > 0 {
+        "the law left its domain (command held)".to_string()
+    } else if !m.at_bound.is_empty() {
+        format!("an estimate ends at its projection bound ({})", m.at_bound.join(", "))
+    } else if !unconverged.is_empty() {
+        format!("estimates never converged ({})", unconverged.join(", "))
+    } else if m.max_e1_after.is_none() {
+        "no period after the transients".to_string()
+    } else {
+        "estimates converged; tracking error above the tolerance".to_string()
+    };
+    Some((class, facts.join("; ")))
 }
 
 /// `summary.json` (and the numbers of `summary.md`): a function of the rows and the plan only.
@@ -849,6 +956,8 @@ pub struct Summary {
     pub convergence: Dist,
     pub runs_flagged_after: usize,
     pub runs_with_law_failures: usize,
+    /// The lost runs grouped by the class of [`diagnose`], most frequent first.
+    pub causes: Vec<Cause>,
     pub worst: Vec<Worst>,
 }
 
@@ -880,10 +989,27 @@ impl Summary {
                 max_e1_after: r.metrics.max_e1_after,
                 rms_e1_after: r.metrics.rms_e1_after,
                 reason: r.metrics.reason.clone(),
+                cause: diagnose(&r.metrics, M::Params::NAMES).map(|(_, d)| d).unwrap_or_default(),
                 replay: plan.replay_command(r.run),
                 file: format!("worst/run-{:05}.toml", r.run),
             })
             .collect();
+        let mut causes: Vec<Cause> = Vec::new();
+        for r in rows {
+            if let Some((class, _)) = diagnose(&r.metrics, M::Params::NAMES) {
+                match causes.iter_mut().find(|c| c.cause == class) {
+                    Some(c) => {
+                        c.count += 1;
+                        if c.runs.len() < CAUSE_RUNS {
+                            c.runs.push(r.run);
+                        }
+                    }
+                    None => causes.push(Cause { cause: class, count: 1, runs: vec![r.run] }),
+                }
+            }
+        }
+        // Stable: equal counts keep the order of their first run.
+        causes.sort_by(|a, b| b.count.cmp(&a.count));
         Summary {
             scenario: meta.scenario.clone(),
             model: meta.model.clone(),
@@ -903,6 +1029,7 @@ impl Summary {
                 .iter()
                 .filter(|r| r.metrics.singular_d + r.metrics.sqrt_domain + r.metrics.non_finite > 0)
                 .count(),
+            causes,
             worst,
         }
     }
@@ -1001,6 +1128,18 @@ impl Summary {
         ] {
             let _ = writeln!(o, "| {name} | {} | {} | {} | {} | {} |", d.n, f(d.min), f(d.median), f(d.p90), f(d.max));
         }
+        if !self.causes.is_empty() {
+            let _ = writeln!(
+                o,
+                "\nLost runs (unbounded or outside the tolerance) by cause, the first that applies (`sim::sweep::diagnose`):\n"
+            );
+            let _ = writeln!(o, "| cause | runs | first runs |\n|---|---:|---|");
+            for c in &self.causes {
+                let runs: Vec<String> = c.runs.iter().map(u64::to_string).collect();
+                let more = if c.count > c.runs.len() { ", …" } else { "" };
+                let _ = writeln!(o, "| {} | {} | {}{more} |", c.cause, c.count, runs.join(", "));
+            }
+        }
         let _ = writeln!(
             o,
             "\nWorst runs (unbounded first, then outside the tolerance, then by max abs(e1) after the transients):\n"
@@ -1019,7 +1158,7 @@ impl Summary {
                 f(w.rms_e1_after),
                 w.replay,
                 w.file,
-                w.reason.replace('|', "/")
+                if w.cause.is_empty() { "within the tolerance".to_string() } else { w.cause.replace('|', "/") }
             );
         }
         o

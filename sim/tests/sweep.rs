@@ -311,3 +311,50 @@ fn a_runs_draws_depend_on_the_seed_and_its_index_only() {
         assert!((0.0..0.3).contains(&x("drop_beta_size")) && (0.0..0.2).contains(&x("drop_supply_size")));
     }
 }
+
+#[test]
+fn a_lost_run_is_diagnosed_by_the_first_cause_that_applies_and_at_bound_round_trips() {
+    use sim::sweep::{diagnose, RunMetrics};
+    let params = ["wa", "wb", "wc", "pa", "pb", "pc"];
+    let cols = RunMetrics::columns(&params);
+    // A bounded run that converged except pa, which ends at its box; no law failure.
+    let mut m = RunMetrics::failed(6, String::new());
+    m.bounded = true;
+    m.max_e1_after = Some(7.9e3);
+    m.conv = vec![Some(0.1), Some(0.1), Some(0.1), None, Some(0.2), Some(0.2)];
+    m.at_bound = vec!["pa".into()];
+    let fields = m.fields();
+    assert_eq!(fields.len(), cols.len());
+    let at = cols.iter().position(|c| c == "at_bound").expect("column");
+    assert_eq!(fields[at], "pa");
+    let refs: Vec<&str> = fields.iter().map(String::as_str).collect();
+    assert_eq!(RunMetrics::parse(&refs, &params).expect("parses"), m);
+    let (class, detail) = diagnose(&m, &params).expect("lost");
+    assert_eq!(class, "an estimate ends at its projection bound (pa)");
+    assert!(detail.contains("never within the band before the first change: pa"), "{detail}");
+    // The law failing comes first (it holds the command, which loses the estimates).
+    m.sqrt_domain = 40;
+    assert_eq!(diagnose(&m, &params).unwrap().0, "the law left its domain (command held)");
+    // Unbounded comes before everything.
+    m.bounded = false;
+    m.reason = "x3 = 1e9 beyond its bound 1e6 at t = 0.1 s".into();
+    let (class, detail) = diagnose(&m, &params).unwrap();
+    assert_eq!(class, "a state left its bound");
+    assert!(detail.starts_with("x3 = 1e9"), "{detail}");
+    // Within the tolerance: no cause.
+    let mut ok = RunMetrics::failed(6, String::new());
+    ok.bounded = true;
+    ok.within = true;
+    assert_eq!(diagnose(&ok, &params), None);
+    // Converged and off only in tracking.
+    ok.within = false;
+    ok.conv = vec![Some(0.1); 6];
+    ok.max_e1_after = Some(0.1);
+    assert_eq!(diagnose(&ok, &params).unwrap().0, "estimates converged; tracking error above the tolerance");
+    // A name that is not a parameter is a clear error.
+    let mut bad = fields.clone();
+    bad[at] = "pa zz".into();
+    let refs: Vec<&str> = bad.iter().map(String::as_str).collect();
+    let e = RunMetrics::parse(&refs, &params).unwrap_err();
+    assert!(e.contains("at_bound") && e.contains("zz"), "{e}");
+}
