@@ -108,8 +108,9 @@
 //!   {om: kt, bf}, {cur: ke}): from 0.19 s, 5.5e-4.
 //!
 //! Storage: blocks of up to [`MAX_PARAMS`] parameters and [`MAX_EQUATIONS`] equations in fixed
-//! arrays with a runtime size (the RLS step is compiled once per block size 1..=8, so its loops
-//! unroll); the filter channels are allocated once in [`GenericIdentifier::new`].
+//! arrays with a runtime size; a block's sample (filtered regressors, gate, detectors, RLS step)
+//! is compiled once per (parameters, equations) pair, so its loops unroll and only the block's
+//! own p×p corner is ever touched; the filter channels are allocated once in [`GenericIdentifier::new`].
 //! [`GenericIdentifier::update`] does not allocate and does not panic.
 
 #![allow(clippy::needless_range_loop)] // fixed-capacity arrays with a runtime size: index loops are clearer
@@ -119,7 +120,7 @@ use core::marker::PhantomData;
 
 use crate::identifier::{
     Channel, ErrorDetector, IdentifierSettings, IdentifierStatus, RlsConsts, SkipReason, SvfCoeffs, count_down,
-    level_coefficient, reset_covariance, samples,
+    level_coefficient, mean_coefficient, reset_covariance, samples,
 };
 use crate::model::{Model, RegressorSource, Vector};
 
@@ -403,19 +404,20 @@ impl Gate {
 
     /// Updates the statistics with this sample's regressors and decides open/closed (hysteresis:
     /// opens at `ratio_on`, closes below half of it).
-    fn observe(&mut self, p: usize, neq: usize, phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS]) {
+    #[inline(always)]
+    fn observe<const P: usize, const E: usize>(&mut self, phi: &[[f64; P]; E]) {
         if !self.enabled() {
             return;
         }
         self.n = self.n.saturating_add(1);
-        let c = self.c.max(1.0 / self.n as f64);
-        let ci = self.c.max(1.0 / self.n.saturating_sub(2).max(1) as f64);
+        let c = mean_coefficient(self.c, self.n);
+        let ci = mean_coefficient(self.c, self.n.saturating_sub(2).max(1));
         // The smallest ratio var/N as a fraction (num, den), compared by cross-multiplication:
         // one division per sample instead of one per regressor.
         let (mut num, mut den) = (0.0f64, 0.0f64);
         let mut varying = false;
-        for i in 0..neq {
-            for j in 0..p {
+        for i in 0..E {
+            for j in 0..P {
                 let st = &mut self.stats[i][j];
                 let v = phi[i][j];
                 if self.n == 1 {
@@ -497,22 +499,82 @@ struct Block {
 }
 
 impl Block {
-    /// Detectors of all equations, then the (delayed) reset; returns whether it reset and the
-    /// trace of P before the RLS step. Writes the a-priori errors into `errors`.
-    fn detect(
+    /// [`Block::sample`] with the block's sizes as constants: each (P, E) pair is compiled on its
+    /// own, its loops unrolled. Not generic over the model, so the 32 copies are compiled once
+    /// in this crate, not once per model.
+    fn sample_any(&mut self, k: &RlsConsts, mu: f64, ch: &[Channel], svf: &SvfCoeffs) -> (bool, bool) {
+        macro_rules! sized {
+            ($(($p:literal, $e:literal)),* $(,)?) => {
+                match (self.p, self.neq) {
+                    $(($p, $e) => self.sample::<$p, $e>(k, mu, ch, svf),)*
+                    // Sizes are checked in `new`; were one not, the sample counts as a fault.
+                    _ => (false, false),
+                }
+            };
+        }
+        sized!(
+            (1, 1), (2, 1), (3, 1), (4, 1), (5, 1), (6, 1), (7, 1), (8, 1),
+            (1, 2), (2, 2), (3, 2), (4, 2), (5, 2), (6, 2), (7, 2), (8, 2),
+            (1, 3), (2, 3), (3, 3), (4, 3), (5, 3), (6, 3), (7, 3), (8, 3),
+            (1, 4), (2, 4), (3, 4), (4, 4), (5, 4), (6, 4), (7, 4), (8, 4),
+        )
+    }
+
+    /// [`Block::commit`] with the parameter count as a constant.
+    fn commit_any(&mut self) {
+        match self.p {
+            1 => self.commit::<1>(),
+            2 => self.commit::<2>(),
+            3 => self.commit::<3>(),
+            4 => self.commit::<4>(),
+            5 => self.commit::<5>(),
+            6 => self.commit::<6>(),
+            7 => self.commit::<7>(),
+            _ => self.commit::<MAX_PARAMS>(),
+        }
+    }
+
+    /// One sample of the block with its sizes as constants (P parameters, E equations), so that
+    /// every loop unrolls and no index is checked at run time: filtered regressors and outputs,
+    /// the error detectors and the (delayed) reset, then the RLS proposal (or, gate closed, the
+    /// held data). Returns (reset, proposal finite).
+    #[inline(always)]
+    fn sample<const P: usize, const E: usize>(
         &mut self,
         k: &RlsConsts,
-        phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS],
-        y: &[f64; MAX_EQUATIONS],
-    ) -> (bool, f64) {
-        let p = self.p;
-        self.gate.observe(p, self.neq, phi);
+        mu: f64,
+        ch: &[Channel],
+        svf: &SvfCoeffs,
+    ) -> (bool, bool) {
+        let mut phi = [[0.0; P]; E];
+        let mut y = [0.0; E];
+        for i in 0..E {
+            let eq = &self.eqs[i];
+            y[i] = ch[eq.state].derivative(svf) - filtered(ch, eq.phi0);
+            for j in 0..P {
+                phi[i][j] = filtered(ch, eq.phi[j]) * self.nominal[j];
+            }
+        }
+        let (reset, previous_trace) = self.detect::<P, E>(k, &phi, &y);
+        let ok = if self.gate.open {
+            self.propose::<P, E>(k.h, mu, &phi, previous_trace)
+        } else {
+            self.hold::<P, E>(k.h, &phi)
+        };
+        (reset, ok)
+    }
+
+    /// Detectors of all equations, then the (delayed) reset; returns whether it reset and the
+    /// trace of P before the RLS step. Writes the a-priori errors into `errors`.
+    #[inline(always)]
+    fn detect<const P: usize, const E: usize>(&mut self, k: &RlsConsts, phi: &[[f64; P]; E], y: &[f64; E]) -> (bool, f64) {
+        self.gate.observe::<P, E>(phi);
         self.n_level = self.n_level.saturating_add(1);
         let c_level = level_coefficient(k, self.n_level);
         let armed = k.reset_enabled && self.since_reset >= k.holdoff && self.pending.is_none();
-        for i in 0..self.neq {
+        for i in 0..E {
             let mut pred = 0.0;
-            for j in 0..p {
+            for j in 0..P {
                 pred += phi[i][j] * self.theta[j];
             }
             let e = y[i] - pred;
@@ -526,20 +588,20 @@ impl Block {
         }
         let reset = count_down(&mut self.pending);
         if let Some(pre_level) = reset {
-            reset_covariance(k, pre_level, &self.prior_var[..p], &mut self.last_reset_p[..p]);
+            reset_covariance(k, pre_level, &self.prior_var[..P], &mut self.last_reset_p[..P]);
             self.q = [[0.0; MAX_PARAMS]; MAX_PARAMS];
-            for j in 0..p {
+            for j in 0..P {
                 self.q[j][j] = 1.0 / self.last_reset_p[j];
             }
-            for d in &mut self.det[..self.neq] {
+            for d in &mut self.det[..E] {
                 d.settle(true, armed, c_level);
             }
             self.since_reset = 0;
             self.resets = self.resets.saturating_add(1);
             self.gate.drop_held();
-            (true, self.last_reset_p[..p].iter().sum())
+            (true, self.last_reset_p[..P].iter().sum())
         } else {
-            for d in &mut self.det[..self.neq] {
+            for d in &mut self.det[..E] {
                 d.settle(false, armed, c_level);
             }
             self.since_reset = self.since_reset.saturating_add(1);
@@ -548,42 +610,17 @@ impl Block {
     }
 
     /// Q⁺ = μQ + hΣφφᵀ, ϑ⁺ = ϑ + h(Q⁺)⁻¹Σφe with the trace cap, into the `new_*` fields; false
-    /// if Q⁺ is not positive definite or anything is non-finite.
-    fn propose(&mut self, h: f64, mu: f64, phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS], previous_trace: f64) -> bool {
-        if !self.gate.open {
-            return self.hold(h, phi);
-        }
-        // The block size as a constant: each size's loops are unrolled and the two (or more)
-        // blocks' dependency chains (square roots, divisions) overlap, where runtime-sized loops
-        // made them run one after the other. Same operations in the same order.
-        match self.p {
-            1 => self.propose_sized::<1>(h, mu, phi, previous_trace),
-            2 => self.propose_sized::<2>(h, mu, phi, previous_trace),
-            3 => self.propose_sized::<3>(h, mu, phi, previous_trace),
-            4 => self.propose_sized::<4>(h, mu, phi, previous_trace),
-            5 => self.propose_sized::<5>(h, mu, phi, previous_trace),
-            6 => self.propose_sized::<6>(h, mu, phi, previous_trace),
-            7 => self.propose_sized::<7>(h, mu, phi, previous_trace),
-            _ => self.propose_sized::<MAX_PARAMS>(h, mu, phi, previous_trace),
-        }
-    }
-
+    /// if Q⁺ is not positive definite or anything is non-finite. Working arrays of the block's
+    /// own size: no 8×8 zeroing or copying per sample.
     #[inline(always)]
-    fn propose_sized<const P: usize>(
-        &mut self,
-        h: f64,
-        mu: f64,
-        phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS],
-        previous_trace: f64,
-    ) -> bool {
-        let p = P;
+    fn propose<const P: usize, const E: usize>(&mut self, h: f64, mu: f64, phi: &[[f64; P]; E], previous_trace: f64) -> bool {
         let held = self.gate.held;
-        let mut qn: Mat = [[0.0; MAX_PARAMS]; MAX_PARAMS];
-        let mut g = [0.0; MAX_PARAMS];
-        for r in 0..p {
+        let mut qn = [[0.0; P]; P];
+        let mut g = [0.0; P];
+        for r in 0..P {
             for c in 0..=r {
                 let mut v = self.q[r][c] * mu;
-                for f in &phi[..self.neq] {
+                for f in phi {
                     v += f[r] * f[c] * h;
                 }
                 if held {
@@ -592,13 +629,13 @@ impl Block {
                 qn[r][c] = v;
                 qn[c][r] = v;
             }
-            for (f, e) in phi[..self.neq].iter().zip(&self.errors) {
-                g[r] += f[r] * e;
+            for i in 0..E {
+                g[r] += phi[i][r] * self.errors[i];
             }
         }
         // Cholesky Q⁺ = L·Lᵀ, then L⁻¹ (lower triangular): trace P = ‖L⁻¹‖²_F, (Q⁺)⁻¹g = L⁻ᵀL⁻¹g.
-        let mut l: Mat = [[0.0; MAX_PARAMS]; MAX_PARAMS];
-        for r in 0..p {
+        let mut l = [[0.0; P]; P];
+        for r in 0..P {
             for c in 0..=r {
                 let mut s = qn[r][c];
                 for k in 0..c {
@@ -614,10 +651,10 @@ impl Block {
                 }
             }
         }
-        let mut li: Mat = [[0.0; MAX_PARAMS]; MAX_PARAMS];
-        for c in 0..p {
+        let mut li = [[0.0; P]; P];
+        for c in 0..P {
             li[c][c] = 1.0 / l[c][c];
-            for r in c + 1..p {
+            for r in c + 1..P {
                 let mut s = 0.0;
                 for k in c..r {
                     s -= l[r][k] * li[k][c];
@@ -626,17 +663,17 @@ impl Block {
             }
         }
         let mut trace = 0.0;
-        let mut z = [0.0; MAX_PARAMS];
-        for r in 0..p {
+        let mut z = [0.0; P];
+        for r in 0..P {
             for c in 0..=r {
                 trace += li[r][c] * li[r][c];
                 z[r] += li[r][c] * g[c];
             }
         }
-        let mut gain = [0.0; MAX_PARAMS];
-        for c in 0..p {
+        let mut gain = [0.0; P];
+        for c in 0..P {
             let mut s = 0.0;
-            for r in c..p {
+            for r in c..P {
                 s += li[r][c] * z[r];
             }
             gain[c] = s * h;
@@ -644,15 +681,15 @@ impl Block {
         if held {
             // The data held back while the gate was closed enter as one batch: with θ fixed
             // meanwhile, (Q⁺)⁻¹·Σ w·h·φ·e is the least-squares correction they ask for.
-            let mut zh = [0.0; MAX_PARAMS];
-            for r in 0..p {
+            let mut zh = [0.0; P];
+            for r in 0..P {
                 for c in 0..=r {
                     zh[r] += li[r][c] * self.gate.g_held[c];
                 }
             }
-            for c in 0..p {
+            for c in 0..P {
                 let mut s = 0.0;
-                for r in c..p {
+                for r in c..P {
                     s += li[r][c] * zh[r];
                 }
                 gain[c] += s;
@@ -662,24 +699,24 @@ impl Block {
         let mut trace_p = trace;
         if trace > cap {
             let s = trace / cap;
-            for row in &mut qn[..p] {
-                for v in &mut row[..p] {
+            for row in &mut qn {
+                for v in row {
                     *v *= s;
                 }
             }
-            for v in &mut gain[..p] {
+            for v in &mut gain {
                 *v /= s;
             }
             trace_p = cap;
         }
         let mut finite = trace_p.is_finite();
-        for j in 0..p {
+        for j in 0..P {
             self.new_theta[j] = self.theta[j] + gain[j];
             finite &= self.new_theta[j].is_finite();
-            finite &= qn[j][..p].iter().all(|v| v.is_finite());
+            finite &= qn[j].iter().all(|v| v.is_finite());
+            self.new_q[j][..P].copy_from_slice(&qn[j]);
         }
-        finite &= self.det[..self.neq].iter().all(ErrorDetector::is_finite);
-        self.new_q = qn;
+        finite &= self.det[..E].iter().all(ErrorDetector::is_finite);
         self.new_trace = trace_p;
         self.gate.next_held = false;
         finite
@@ -688,14 +725,15 @@ impl Block {
     /// Gate closed: θ and Q stay as they are (no update, no forgetting); the sample's data are
     /// held back, decaying with the gate's time constant, in case the excitation that opens the
     /// gate started with them.
-    fn hold(&mut self, h: f64, phi: &[[f64; MAX_PARAMS]; MAX_EQUATIONS]) -> bool {
-        let (p, gate) = (self.p, &mut self.gate);
+    #[inline(always)]
+    fn hold<const P: usize, const E: usize>(&mut self, h: f64, phi: &[[f64; P]; E]) -> bool {
+        let gate = &mut self.gate;
         let keep = 1.0 - gate.c;
         let mut finite = true;
-        for r in 0..p {
+        for r in 0..P {
             for c in 0..=r {
                 let mut v = gate.q_held[r][c] * keep;
-                for f in &phi[..self.neq] {
+                for f in phi {
                     v += f[r] * f[c] * h;
                 }
                 gate.next_q_held[r][c] = v;
@@ -703,32 +741,42 @@ impl Block {
                 finite &= v.is_finite();
             }
             let mut v = gate.g_held[r] * keep;
-            for (f, e) in phi[..self.neq].iter().zip(&self.errors) {
-                v += f[r] * e * h;
+            for i in 0..E {
+                v += phi[i][r] * self.errors[i] * h;
             }
             gate.next_g_held[r] = v;
             finite &= v.is_finite();
         }
         gate.next_held = true;
-        self.new_theta = self.theta;
-        self.new_q = self.q;
-        self.new_trace = self.trace_p;
-        finite && gate.is_finite() && self.det[..self.neq].iter().all(ErrorDetector::is_finite)
+        // θ, Q and trace P stay: `commit` keeps them when `next_held` is set.
+        finite && gate.is_finite() && self.det[..E].iter().all(ErrorDetector::is_finite)
     }
 
-    fn commit(&mut self) {
-        self.theta = self.new_theta;
-        self.q = self.new_q;
-        self.trace_p = self.new_trace;
+    /// Takes this sample's proposal (only the block's P×P corner of the matrices is ever used).
+    #[inline(always)]
+    fn commit<const P: usize>(&mut self) {
         let gate = &mut self.gate;
         if gate.next_held {
-            gate.q_held = gate.next_q_held;
-            gate.g_held = gate.next_g_held;
+            for r in 0..P {
+                for c in 0..P {
+                    gate.q_held[r][c] = gate.next_q_held[r][c];
+                }
+                gate.g_held[r] = gate.next_g_held[r];
+            }
             gate.held = true;
-        } else if gate.held {
-            gate.drop_held();
+        } else {
+            for r in 0..P {
+                self.theta[r] = self.new_theta[r];
+                for c in 0..P {
+                    self.q[r][c] = self.new_q[r][c];
+                }
+            }
+            self.trace_p = self.new_trace;
+            if gate.held {
+                gate.drop_held();
+            }
         }
-        for j in 0..self.p {
+        for j in 0..P {
             self.output[j] = self.theta[j].max(self.lower[j]).min(self.upper[j]);
         }
     }
@@ -862,7 +910,7 @@ impl<M: Model> GenericIdentifier<M> {
         let mut offset = 0;
         for (bi, rb) in M::BLOCKS.iter().enumerate() {
             let (p, neq) = (rb.params.len(), rb.states.len());
-            if p > MAX_PARAMS || neq > MAX_EQUATIONS || p == 0 {
+            if p > MAX_PARAMS || neq > MAX_EQUATIONS || p == 0 || neq == 0 {
                 return Err(AdaptiveError::BlockTooLarge { block: bi, params: p, states: neq });
             }
             let mut block = Block {
@@ -1058,25 +1106,16 @@ impl<M: Model> GenericIdentifier<M> {
         let mut any_reset = false;
         let mut ok = true;
         for b in &mut self.blocks {
-            let mut phi = [[0.0; MAX_PARAMS]; MAX_EQUATIONS];
-            let mut y = [0.0; MAX_EQUATIONS];
-            for i in 0..b.neq {
-                let eq = &b.eqs[i];
-                y[i] = ch[eq.state].derivative(svf) - filtered(ch, eq.phi0);
-                for j in 0..b.p {
-                    phi[i][j] = filtered(ch, eq.phi[j]) * b.nominal[j];
-                }
-            }
-            let (reset, previous_trace) = b.detect(k, &phi, &y);
+            let (reset, finite) = b.sample_any(k, mu, ch, svf);
             any_reset |= reset;
-            ok &= b.propose(k.h, mu, &phi, previous_trace);
+            ok &= finite;
         }
         if !ok {
             self.skipped = self.skipped.saturating_add(1);
             return IdentifierStatus::Skipped(SkipReason::NumericalFault);
         }
         for b in &mut self.blocks {
-            b.commit();
+            b.commit_any();
         }
         self.alpha = alpha;
         self.updates = self.updates.saturating_add(1);

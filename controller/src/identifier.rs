@@ -485,7 +485,14 @@ impl ErrorDetector {
 /// first 1/c samples, so they are not biased toward their zero initial value.
 #[inline(always)]
 pub(crate) fn level_coefficient(k: &RlsConsts, n: u64) -> f64 {
-    k.c_level.max(1.0 / n as f64)
+    mean_coefficient(k.c_level, n)
+}
+
+/// max(c, 1/n) for c in (0, 1\]: past n = 1/c + 2 the answer is c (1/n < c with a margin far
+/// beyond rounding), so the division a sample costs is made only over the first 1/c samples.
+#[inline(always)]
+pub(crate) fn mean_coefficient(c: f64, n: u64) -> f64 {
+    if (n as f64) * c > 1.0 + 2.0 * c { c } else { c.max(1.0 / n as f64) }
 }
 
 /// Counts a pending reset down: the error level before the jump when it is due now.
