@@ -307,6 +307,18 @@ impl<M: Model> PlantConfig<M> {
         p
     }
 
+    /// θ and the constants at t in one pass over the schedules (each evaluated once).
+    pub fn at(&self, t: f64) -> (M::Params, M::Known) {
+        let (mut p, mut k) = (self.params, self.known);
+        for f in &self.factors {
+            match f.target {
+                Target::Param(i) => p.set(i, p.get(i) * f.schedule.value(t)),
+                Target::Known(i) => k.set(i, k.get(i) * f.schedule.value(t)),
+            }
+        }
+        (p, k)
+    }
+
     /// The plant's constants at t (scaled by their schedules).
     pub fn known_at(&self, t: f64) -> M::Known {
         let mut k = self.known;
@@ -512,7 +524,8 @@ where
             lo = lo.max(a);
             hi = hi.min(b);
         }
-        let f = Frozen { lo, hi, params: c.truth_at(t), known: c.known_at(t) };
+        let (params, known) = c.at(t);
+        let f = Frozen { lo, hi, params, known };
         self.frozen = Some(f);
         covers(&f).then_some((f.params, f.known))
     }
@@ -557,7 +570,12 @@ where
     }
 
     /// x with each limited state clamped to ±its bound (`None` if nothing changed).
+    #[inline]
     fn limited(&self, x: &M::State, k: &M::Known) -> Option<M::State> {
+        // Almost always nothing is at its bound: test first, build the clamped state only then.
+        if !self.config.clamps.iter().any(|c| x.get(c.state).abs() > k.get(c.bound)) {
+            return None;
+        }
         let mut out: Option<M::State> = None;
         for c in &self.config.clamps {
             let (v, b) = (x.get(c.state), k.get(c.bound));
@@ -585,7 +603,7 @@ where
                 let eps = TIME_EPS.min(h / 4.0);
                 // stage times: right limit at t, midpoint, left limit at t + h
                 let (t1, t2, t4) = (t + eps, t + 0.5 * h, t + h - eps);
-                ((c.truth_at(t1), c.known_at(t1)), (c.truth_at(t2), c.known_at(t2)), (c.truth_at(t4), c.known_at(t4)))
+                (c.at(t1), c.at(t2), c.at(t4))
             }
         };
         let k1 = self.eval(x, &p1, &k1c, u);
@@ -652,7 +670,13 @@ where
     /// True parameters in force from t on (schedules read at t + [`TIME_EPS`], so
     /// `truth(time())` at the sample where a load step happens already shows the new load).
     pub fn truth(&self, t: f64) -> M::Params {
-        self.config.truth_at(t + TIME_EPS)
+        let at = t + TIME_EPS;
+        // The schedules are constant on [lo, hi) of the last step's frozen interval (a step
+        // schedule takes its new value at hi itself): no schedule to evaluate there.
+        match &self.frozen {
+            Some(f) if f.lo <= at && at < f.hi => f.params,
+            _ => self.config.truth_at(at),
+        }
     }
 
     /// The plant's constants (their actual values) in force from `time()` on.
