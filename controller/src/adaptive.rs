@@ -634,32 +634,35 @@ impl Block {
             }
         }
         // Cholesky Q⁺ = L·Lᵀ, then L⁻¹ (lower triangular): trace P = ‖L⁻¹‖²_F, (Q⁺)⁻¹g = L⁻ᵀL⁻¹g.
+        // One reciprocal per column, multiplied where the textbook divides: the divisions were
+        // the sample's longest dependency chain (the diagonal of L⁻¹ needs them anyway).
         let mut l = [[0.0; P]; P];
-        for r in 0..P {
-            for c in 0..=r {
+        let mut li = [[0.0; P]; P];
+        for c in 0..P {
+            let mut s = qn[c][c];
+            for k in 0..c {
+                s -= l[c][k] * l[c][k];
+            }
+            if s.is_nan() || s <= 0.0 {
+                return false;
+            }
+            l[c][c] = s.sqrt();
+            li[c][c] = 1.0 / l[c][c];
+            for r in c + 1..P {
                 let mut s = qn[r][c];
                 for k in 0..c {
                     s -= l[r][k] * l[c][k];
                 }
-                if r == c {
-                    if s.is_nan() || s <= 0.0 {
-                        return false;
-                    }
-                    l[r][r] = s.sqrt();
-                } else {
-                    l[r][c] = s / l[c][c];
-                }
+                l[r][c] = s * li[c][c];
             }
         }
-        let mut li = [[0.0; P]; P];
         for c in 0..P {
-            li[c][c] = 1.0 / l[c][c];
             for r in c + 1..P {
                 let mut s = 0.0;
                 for k in c..r {
                     s -= l[r][k] * li[k][c];
                 }
-                li[r][c] = s / l[r][r];
+                li[r][c] = s * li[r][r];
             }
         }
         let mut trace = 0.0;
