@@ -264,13 +264,15 @@ fn builtin(name: &str) -> Option<(Option<Func>, usize)> {
 /// Names a model may not declare: Rust keywords that syn accepts as identifiers, and the items
 /// the emitter generates beside the model's names (a field or local of that name would shadow or
 /// clash with them).
-const RESERVED: [&str; 33] = [
+const RESERVED: [&str; 35] = [
     "State",
     "Signals",
     "Source",
     "SOURCES",
     "STATE_SIGNALS",
     "SIGNAL_USES_INPUT",
+    "BLOCKS",
+    "REGRESSION_ERROR",
     "Params",
     "Known",
     "Gains",
@@ -421,6 +423,7 @@ impl Model {
         let mut helpers = Vec::new();
         let mut equations: Vec<Equation> = Vec::new();
         let mut names: IndexMap<String, Loc> = IndexMap::new();
+        let model_type = crate::type_name_of(file);
         let mut declare = |id: &Ident, doc: &str, what: &str| -> Result<Decl, ModelError> {
             let name = id.to_string();
             let loc = Loc::of(id.span());
@@ -443,6 +446,14 @@ impl Model {
                         "name `{name}` is reserved (a Rust keyword or an item of the generated code: {})",
                         RESERVED.join(", ")
                     ),
+                ));
+            }
+            // The model's type is a unit struct: a field or local of its name would be read as
+            // that struct in the generated patterns.
+            if name == model_type {
+                return Err(err(
+                    id.span(),
+                    format!("name `{name}` is the model's type, named after the file `{file}`: rename one of them"),
                 ));
             }
             if builtin(&name).is_some() {

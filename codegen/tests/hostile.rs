@@ -28,11 +28,65 @@ fn a_raw_identifier_is_refused_where_it_is_declared() {
 
 #[test]
 fn names_of_generated_items_and_keywords_are_refused() {
-    for name in ["State", "Params", "LawOutput", "gen", "law"] {
+    for name in ["State", "Params", "LawOutput", "gen", "law", "BLOCKS", "REGRESSION_ERROR"] {
         let e = err(&format!(
             "states q, w;\ninput u;\nestimated {name};\nknown m;\ngains rho1, rho2;\ndot q = w;\ndot w = {name} * m * u;\n"
         ));
         assert!(e.starts_with("m.model:3:11:") && e.contains("reserved"), "{name}: {e}");
+    }
+}
+
+/// A declared name the generated code would read as one of its own items fails the build of the
+/// generated file with a Rust type error, far from the model: the constants (a binding of that
+/// name in a pattern is a constant pattern) and the model's unit struct. Every `pub const` and
+/// unit `pub struct` the emitter writes, for every bundled model, must be refused where it is
+/// declared, so a new generated item cannot reopen the hole.
+#[test]
+fn every_generated_constant_and_the_model_type_are_refused_as_names() {
+    let mut checked = 0;
+    for path in ["ehs", "second_order", "third_order", "dc_motor"] {
+        let label = format!("{}/../controller/models/{path}.model", env!("CARGO_MANIFEST_DIR"));
+        let code = codegen::generate(std::path::Path::new(&label)).expect("bundled model generates");
+        let mut items: Vec<String> = Vec::new();
+        // Items at the top level only (associated constants are reached through their type).
+        for line in code.lines() {
+            let name = |rest: &str| rest.split(|c: char| !(c.is_alphanumeric() || c == '_')).next().map(str::to_string);
+            if let Some(rest) = line.strip_prefix("pub const ")
+                && !rest.starts_with("fn ")
+            {
+                items.extend(name(rest));
+            } else if let Some(rest) = line.strip_prefix("pub struct ")
+                && rest.trim_end().ends_with(';')
+            {
+                items.extend(name(rest));
+            }
+        }
+        assert!(items.len() >= 7, "{path}: found only {items:?}");
+        for name in &items {
+            let src = format!(
+                "states q, w;\ninput u;\nestimated {name};\nknown m;\ngains rho1, rho2;\ndot q = w;\ndot w = {name} * m * u;\n"
+            );
+            let file = format!("{path}.model");
+            match codegen::Derived::from_source(&file, &src) {
+                Ok(_) => panic!("{path}: a parameter named `{name}` (a generated item) was accepted"),
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(e.starts_with(&format!("{file}:3:11:")), "{name}: {e}");
+                }
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked >= 28, "{checked}");
+    // The message says why, for the model's own type.
+    let e = err_in("kx.model", "states q, w;\ninput u;\nestimated Kx;\nknown m;\ngains rho1, rho2;\ndot q = w;\ndot w = Kx * m * u;\n");
+    assert!(e.starts_with("kx.model:3:11:") && e.contains("the model's type"), "{e}");
+}
+
+fn err_in(file: &str, src: &str) -> String {
+    match codegen::Derived::from_source(file, src) {
+        Ok(_) => panic!("accepted:\n{src}"),
+        Err(e) => e.to_string(),
     }
 }
 
