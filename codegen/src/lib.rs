@@ -180,16 +180,54 @@ pub fn type_name_of(label: &str) -> String {
 /// The model's conditions ([`model::Lowered::guards`]) that the law's own sqrt and ln calls do
 /// not check, because simplification removed the function (`powi(sqrt(x1), 2)` → x1) or the
 /// divisor (`x1 / x1` → 1) from everything the law computes. A divisor still computed is not
-/// repeated: dividing by zero there already makes an output non-finite.
+/// repeated when dividing by zero there makes an output non-finite: when the ±∞ of its quotient
+/// reaches some output through operations that keep it (or turn it into NaN). A quotient that
+/// reaches the outputs only through functions that map ±∞ to a finite value — tanh, sech²,
+/// exp (of −∞), a reciprocal — is checked: `tanh(1/x1)` at x1 = 0 evaluates to ±1, a value the
+/// model, as written, does not define.
 fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
     let roots: Vec<Id> = program_outputs(law).iter().map(|o| o.1).collect();
+    let reach = ar.reachable(&roots);
+    let mut parents: Vec<Vec<Id>> = vec![Vec::new(); ar.len()];
+    for &id in &reach {
+        let mut add = |c: Id| parents[c.index()].push(id);
+        match ar.node(id) {
+            expr::Node::Const(_) | expr::Node::Sym(_) => {}
+            expr::Node::Sum(xs) | expr::Node::Prod(xs) => xs.iter().copied().for_each(&mut add),
+            expr::Node::Pow(b, _) => add(*b),
+            expr::Node::Call(_, z) => add(*z),
+        }
+    }
+    let absorbs = |id: Id| match ar.node(id) {
+        expr::Node::Pow(_, k) => *k < 0,
+        expr::Node::Call(f, _) => matches!(f, expr::Func::Exp | expr::Func::Tanh | expr::Func::Sech2),
+        _ => false,
+    };
+    // Whether the ±∞ of `d` reaches an output along some path whose operations keep it (each
+    // output is checked for finiteness): up from `d` through the nodes that do not absorb it.
+    let is_root = |id: Id| roots.contains(&id);
+    let reaches_output = |d: Id| {
+        let mut seen = vec![false; ar.len()];
+        let mut stack = vec![d];
+        while let Some(id) = stack.pop() {
+            if std::mem::replace(&mut seen[id.index()], true) {
+                continue;
+            }
+            if is_root(id) {
+                return true;
+            }
+            stack.extend(parents[id.index()].iter().copied().filter(|&p| !absorbs(p)));
+        }
+        false
+    };
     let mut covered: std::collections::BTreeSet<Guard> = std::collections::BTreeSet::new();
-    for id in ar.reachable(&roots) {
+    for &id in &reach {
         if let Some(g) = Guard::of_node(ar, id) {
             covered.insert(g);
         }
         if let expr::Node::Pow(z, k) = ar.node(id)
             && *k < 0
+            && reaches_output(id)
         {
             covered.insert(Guard::NonZero(*z));
         }

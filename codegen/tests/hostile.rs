@@ -163,6 +163,38 @@ fn a_simplification_never_drops_a_domain_condition() {
     }
 }
 
+/// A divisor whose ±∞ reaches the outputs only through a function that maps it to a finite value
+/// is checked where the model divides: in the last equation (which the law does not
+/// differentiate) `tanh(1/q)` at q = 0 evaluated to 1, `exp(-1/(q·q))` to 0, and `1/(1 + 1/q)` to
+/// 0, with `domain_ok` true and a finite u. Where the quotient also reaches an output directly,
+/// the non-finite output is the check and nothing is added (the bundled laws: test below).
+#[test]
+fn a_divisor_behind_a_saturating_function_is_checked() {
+    for form in ["tanh(1.0 / q)", "exp(-1.0 / (q * q))", "1.0 / (1.0 + 1.0 / q)", "m * tanh(q / (q * w))"] {
+        let src = format!("{HEAD}dot q = w;\ndot w = -k * q + {form} + m * u;\n");
+        let d = codegen::Derived::from_source("m.model", &src).unwrap_or_else(|e| panic!("{form}: {e}"));
+        let (i, e, ui, ue) = domain_both(&d, 0.0);
+        assert!(!i && !e, "{form} at q = 0: interpreter domain {i}, emitted domain_ok {e} (u {ui}, {ue})");
+        let (i, e, ui, ue) = domain_both(&d, 0.5);
+        assert!(i && e, "{form} at q = 0.5: interpreter domain {i}, emitted domain_ok {e}");
+        assert!(ui.is_finite() && (ui - ue).abs() <= 1e-12 * ui.abs().max(1.0), "{form}: u {ui} vs {ue}");
+    }
+    // A quotient that reaches u directly: at q = 0 u is non-finite, and no check is added.
+    let src = format!("{HEAD}dot q = w;\ndot w = -k * q + 1.0 / q + m * u;\n");
+    let d = codegen::Derived::from_source("m.model", &src).unwrap();
+    assert!(d.law_program.domain.is_none(), "no extra condition for a quotient u carries");
+    let (_, _, ui, ue) = domain_both_unchecked(&d, 0.0);
+    assert!(!ui.is_finite() && !ue.is_finite(), "u at q = 0: {ui}, {ue}");
+}
+
+/// u from the interpreter and the emitted program, for a law without a domain flag.
+fn domain_both_unchecked(d: &codegen::Derived, q: f64) -> (bool, bool, f64, f64) {
+    let syms = symbols(d, q);
+    let run = d.law_program.run(&syms);
+    let u_prog = run.iter().find(|o| o.0 == "u").unwrap().1;
+    (true, true, d.arena.eval(d.law.u, &syms), u_prog)
+}
+
 #[test]
 fn the_bundled_laws_check_no_extra_condition() {
     // Every sqrt and ln of the bundled models is still computed by their laws: domain_ok is
