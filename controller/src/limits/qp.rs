@@ -67,7 +67,7 @@ use clarabel::algebra::CscMatrix;
 /// Clarabel's solve status, re-exported so callers need no direct `clarabel` dependency.
 pub use clarabel::solver::SolverStatus;
 use clarabel::solver::{
-    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverError, SupportedConeT::NonnegativeConeT,
+    DefaultSettings, DefaultSolver, IPSolver, SolverError, SupportedConeT::NonnegativeConeT,
 };
 use core::fmt;
 
@@ -140,15 +140,16 @@ impl<const N: usize> OneStepQp<N> {
     /// 1e-8 to 1e-12 — at 1e-8 the primal residual of cases where several limits meet at one
     /// point stalls near 2e-11 and Clarabel stops `AlmostSolved` (dynamic regularisation stays on).
     pub fn settings() -> DefaultSettings<f64> {
-        DefaultSettingsBuilder::default()
-            .verbose(false)
-            .presolve_enable(false)
-            .tol_gap_abs(1e-12)
-            .tol_gap_rel(1e-12)
-            .tol_feas(1e-12)
-            .static_regularization_constant(1e-12)
-            .build()
-            .expect("valid Clarabel settings")
+        // The plain struct, not the builder: nothing here can fail, so nothing to unwrap.
+        DefaultSettings {
+            verbose: false,
+            presolve_enable: false,
+            tol_gap_abs: 1e-12,
+            tol_gap_rel: 1e-12,
+            tol_feas: 1e-12,
+            static_regularization_constant: 1e-12,
+            ..DefaultSettings::default()
+        }
     }
 
     /// Builds the solver with [`settings`](Self::settings) (pattern for `N` state bounds; values
