@@ -71,13 +71,10 @@ impl<'d, R: Read> EvalCsv<'d, R> {
         Ok(EvalCsv { d, rd, slots, outputs: codegen::law_outputs(&d.law) })
     }
 
-    /// Writes the header (`alpha1.., e1.., d, u, status`) and one row per input row (parsed on
-    /// a second thread), the status the checked API would give it (see [`STATUSES`]); returns
-    /// the count of each.
-    pub fn run(self, output: impl Write) -> Result<Summary, EvalError>
-    where
-        R: Send,
-    {
+    /// Writes the header (`alpha1.., e1.., d, u, status`) and one row per input row (parsed and
+    /// evaluated on every core, written in input order), the status the checked API would give
+    /// it (see [`STATUSES`]); returns the count of each.
+    pub fn run(self, output: impl Write) -> Result<Summary, EvalError> {
         let mut out = rowcsv::RowWriter::new(output);
         let mut names: Vec<&str> = self.outputs.iter().map(|o| o.0.as_str()).collect();
         names.push("status");
@@ -85,47 +82,91 @@ impl<'d, R: Read> EvalCsv<'d, R> {
         let mut roots: Vec<Id> = self.outputs.iter().map(|o| o.1).collect();
         roots.push(self.d.law.d0);
         roots.extend(self.d.domain.iter().map(|g| g.arg()));
-        let order = self.d.arena.reachable(&roots);
-        let (law_d, law_d0, domain): (Id, Id, &[Guard]) = (self.d.law.d, self.d.law.d0, &self.d.domain);
-        let mut summary = Summary::default();
-        let mut vals = vec![0.0; self.d.arena.symbols().len()];
-        let mut nodes = vec![0.0; self.d.arena.len()];
-        let mut line = vec![0.0; self.outputs.len()];
-        let (d, slots, outputs) = (self.d, &self.slots, &self.outputs);
-        self.rd
-            .each_row(|cells| {
-                for (&k, &c) in slots.iter().zip(cells) {
-                    vals[k] = c;
-                }
-                d.arena.eval_into(&order, &vals, &mut nodes);
-                for (l, o) in line.iter_mut().zip(outputs) {
-                    *l = nodes[o.1.index()];
-                }
-                let status = if !cells.iter().all(|c| c.is_finite()) {
-                    1
-                } else if !domain.iter().all(|g| g.holds(nodes[g.arg().index()])) {
-                    2
-                } else if nodes[law_d.index()].abs().partial_cmp(&(D_MIN_RATIO * nodes[law_d0.index()].abs()))
-                    != Some(std::cmp::Ordering::Greater)
-                {
-                    3
-                } else if !line.iter().all(|v| v.is_finite()) {
-                    4
-                } else {
-                    0
-                };
-                summary.rows += 1;
-                summary.counts[status] += 1;
-                if status != 0 && summary.first_bad.is_none() {
-                    summary.first_bad = Some(summary.rows);
-                }
-                out.row(&line, &[STATUSES[status]])
-            })
-            .map_err(|e| match e {
-                rowcsv::Stop::Read(e) => EvalError::Read(e),
-                rowcsv::Stop::Caller(e) => EvalError::Write(e),
-            })?;
+        let rows = Rows {
+            arena: &self.d.arena,
+            domain: &self.d.domain,
+            law_d: self.d.law.d,
+            law_d0: self.d.law.d0,
+            order: self.d.arena.reachable(&roots),
+            slots: &self.slots,
+            outputs: self.outputs.iter().map(|o| o.1).collect(),
+        };
+        let (_, summary) = self.rd.map_rows(&rows, &mut out, &rowcsv::Parallel::default()).map_err(|e| match e {
+            rowcsv::Stop::Read(e) => EvalError::Read(e),
+            rowcsv::Stop::Write(e) => EvalError::Write(e),
+        })?;
         out.finish().map_err(EvalError::Write)?;
         Ok(summary)
+    }
+}
+
+/// The interpreter on each row: the [`rowcsv::RowMap`] of [`EvalCsv::run`].
+struct Rows<'a> {
+    /// The law's expressions (the rest of [`Derived`] holds syntax trees, which are not `Sync`).
+    arena: &'a codegen::Arena,
+    domain: &'a [Guard],
+    /// `D` and its scale `∂f_n/∂u`.
+    law_d: Id,
+    law_d0: Id,
+    /// The nodes the outputs, `D`'s scale and the domain guards need, children first.
+    order: Vec<Id>,
+    slots: &'a [usize],
+    outputs: Vec<Id>,
+}
+
+/// A thread's buffers: symbol values, node values, the output line.
+struct Scratch {
+    vals: Vec<f64>,
+    nodes: Vec<f64>,
+    line: Vec<f64>,
+}
+
+impl rowcsv::RowMap for Rows<'_> {
+    type Scratch = Scratch;
+    /// Rows, counts and first bad row (1-based) of a run of rows.
+    type Tally = Summary;
+    fn scratch(&self) -> Scratch {
+        Scratch {
+            vals: vec![0.0; self.arena.symbols().len()],
+            nodes: vec![0.0; self.arena.len()],
+            line: vec![0.0; self.outputs.len()],
+        }
+    }
+    fn row(&self, s: &mut Scratch, summary: &mut Summary, _: usize, cells: &[f64], line: &mut rowcsv::Line<'_>) {
+        for (&k, &c) in self.slots.iter().zip(cells) {
+            s.vals[k] = c;
+        }
+        self.arena.eval_into(&self.order, &s.vals, &mut s.nodes);
+        for (l, o) in s.line.iter_mut().zip(&self.outputs) {
+            *l = s.nodes[o.index()];
+        }
+        let status = if !cells.iter().all(|c| c.is_finite()) {
+            1
+        } else if !self.domain.iter().all(|g| g.holds(s.nodes[g.arg().index()])) {
+            2
+        } else if s.nodes[self.law_d.index()].abs().partial_cmp(&(D_MIN_RATIO * s.nodes[self.law_d0.index()].abs()))
+            != Some(std::cmp::Ordering::Greater)
+        {
+            3
+        } else if !s.line.iter().all(|v| v.is_finite()) {
+            4
+        } else {
+            0
+        };
+        summary.rows += 1;
+        summary.counts[status] += 1;
+        if status != 0 && summary.first_bad.is_none() {
+            summary.first_bad = Some(summary.rows);
+        }
+        line.write(&s.line, &[STATUSES[status]]);
+    }
+    fn merge(&self, into: &mut Summary, later: Summary, offset: usize) {
+        into.rows += later.rows;
+        for (a, b) in into.counts.iter_mut().zip(later.counts) {
+            *a += b;
+        }
+        if into.first_bad.is_none() {
+            into.first_bad = later.first_bad.map(|r| r + offset);
+        }
     }
 }

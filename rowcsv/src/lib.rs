@@ -4,21 +4,24 @@
 //!
 //! Why a crate of its own: `codegen` is a build-dependency of `controller`, and `sim` depends on
 //! `controller` but not on `codegen`. Putting this in `codegen` would make `sim` depend on the
-//! whole generator (syn, quote, …) for 300 lines of CSV; putting it in `sim` would make the
-//! generator depend on plotters. A leaf crate whose only dependencies are `csv` and `ryu` (both
-//! already in the lock file) is the one place both tools can share without either.
+//! whole generator (syn, quote, …) for the CSV code; putting it in `sim` would make the
+//! generator depend on plotters. A leaf crate whose only dependencies are `csv`, `memchr` and
+//! `ryu` (all already in the lock file) is the one place both tools can share without either.
 //!
-//! Speed: [`RowReader`] reads into one reused [`csv::StringRecord`] and parses only the required
-//! cells; [`RowReader::each_row`] does that on a second thread, so parsing (most of the cost)
-//! overlaps the caller's work; [`RowWriter`] formats with `ryu` (shortest round-trip, 2.5× std's
-//! `Display` in `benches/csv.rs`) into one reused 1 MiB buffer. Nothing is allocated per row.
-//! The reader keeps the text rules of the `csv::StringRecord` + `Trim::All` readers it replaces:
-//! cells are trimmed of Unicode whitespace, parsed with `str::parse::<f64>` (`fast-float2` was
-//! 1.4× faster on these cells, about 10 % of a run: not worth a second grammar), and a row that
-//! is not UTF-8 is reported with csv's own message.
+//! Speed: [`RowReader::map_rows`] splits, parses and maps blocks of rows on every core and writes
+//! them in order (see `map.rs`; csv itself only where a block is not plain CSV), parsing only the
+//! required cells with `str::parse::<f64>`; [`RowWriter`] and [`Line`] format with `ryu`
+//! (shortest round-trip, 2.5× std's `Display` in `benches/csv.rs`). Nothing is allocated per
+//! row. The text rules are those of the `csv::StringRecord` + `Trim::All` readers this replaces:
+//! cells trimmed of Unicode whitespace, `str::parse::<f64>` (`fast-float2` was 1.4× faster on
+//! these cells: not worth a second grammar), a row that is not UTF-8 reported with csv's own
+//! message.
 
 use std::fmt;
-use std::io::{self, Read, Write};
+use std::io::{self, Read, Seek, SeekFrom, Write};
+
+mod map;
+pub use map::{Line, Parallel, RowMap, Stop};
 use std::path::{Path, PathBuf};
 
 /// Why reading rows failed. Column indices are into the `required` list given to
@@ -55,8 +58,20 @@ impl fmt::Display for ReadError {
 
 impl std::error::Error for ReadError {}
 
-/// Input buffer of the CSV reader (csv's default is 8 KiB).
+/// Input buffer of the csv reader (csv's default is 8 KiB).
 const READ_BUFFER: usize = 1 << 18;
+
+/// How far the header line is looked for before the whole input is left to csv.
+const HEADER_SEARCH: usize = 1 << 20;
+
+fn csv_builder() -> csv::ReaderBuilder {
+    // No csv trimming: `StringRecord::trim` allocates a new record per row. Cells are trimmed as
+    // `str`s, which is what `Trim::All` did. Without it, `read_record` into a reused record
+    // allocates nothing.
+    let mut b = csv::ReaderBuilder::new();
+    b.buffer_capacity(READ_BUFFER);
+    b
+}
 
 /// Reads data rows, filling one `f64` per required column name.
 ///
@@ -64,24 +79,145 @@ const READ_BUFFER: usize = 1 << 18;
 /// required name present twice is an error. Cells of the required columns are trimmed and parsed
 /// with `str::parse::<f64>` (so `NaN`, `inf`, `1e-3` are numbers); other cells are not looked at,
 /// except that the whole row must be UTF-8, as with `csv::StringRecord`.
+///
+/// The rules are csv's (`csv::Reader` + `StringRecord` + `Trim::All`, which this replaces), and
+/// [`read`](Self::read) is csv itself. [`map_rows`](Self::map_rows) cuts the input at line ends
+/// into blocks that several threads split and parse without csv when a block is plain (UTF-8, no
+/// quote, no carriage return, every row as wide as the header); at the first block that is not,
+/// csv takes over at that exact byte, line and record, so rows, values and error messages are
+/// those of the csv loop whatever the input (`tests/differential.rs` checks it).
 pub struct RowReader<R: Read> {
-    rd: csv::Reader<R>,
-    rec: csv::StringRecord,
     /// Field index of each required column.
     fields: Vec<usize>,
     names: Vec<String>,
+    /// Fields of the header: csv requires every row to have as many.
+    header_fields: usize,
     row: usize,
+    src: Source<R>,
+}
+
+/// Where the rows come from.
+enum Source<R: Read> {
+    /// The header was parsed from `head` (input bytes `0..head.len()`); `data` holds the input
+    /// bytes read after it, `input` the rest.
+    Raw { head: Vec<u8>, data: Vec<u8>, input: R, eof: bool },
+    /// csv reads everything from here on.
+    Csv { rd: Box<csv::Reader<Replay<R>>>, rec: csv::StringRecord },
+    /// Only while switching from `Raw` to `Csv`, or after an I/O error while doing so.
+    Empty,
+}
+
+/// Where csv resumes: the input byte, line and record numbers that csv's own reader would hold
+/// at that byte (after the header, record 1; lines count `\n` bytes from 1).
+#[derive(Clone, Copy, Debug)]
+struct Resume {
+    byte: u64,
+    line: u64,
+    record: u64,
+}
+
+/// Bytes already read (`buf`), then the rest of the input: what csv reads when it takes over.
+///
+/// csv can only be told a position through `seek_raw`, which seeks its buffered reader; so this
+/// reader supports exactly the seek that call makes after the header was read again from `buf`
+/// (back by what csv had buffered, to the end of the header).
+struct Replay<R> {
+    buf: Vec<u8>,
+    at: usize,
+    rest: R,
+    /// Whether `rest` has been read from (no seek is possible after that).
+    past: bool,
+    /// Hand out one byte only on the next read: after a seek, csv's core strips a UTF-8 BOM
+    /// from the start of its first input as if it were the start of the file, unless that input
+    /// is shorter than the BOM (csv-core 0.1's `strip_utf8_bom`).
+    trickle: bool,
+}
+
+impl<R: Read> Read for Replay<R> {
+    fn read(&mut self, out: &mut [u8]) -> io::Result<usize> {
+        if self.at < self.buf.len() {
+            let mut n = out.len().min(self.buf.len() - self.at);
+            if std::mem::take(&mut self.trickle) {
+                n = n.min(1);
+            }
+            out[..n].copy_from_slice(&self.buf[self.at..self.at + n]);
+            self.at += n;
+            return Ok(n);
+        }
+        let n = self.rest.read(out)?;
+        self.past |= n > 0;
+        Ok(n)
+    }
+}
+
+impl<R> Seek for Replay<R> {
+    fn seek(&mut self, pos: SeekFrom) -> io::Result<u64> {
+        let to = match pos {
+            SeekFrom::Current(d) if !self.past => self.at as i64 + d,
+            _ => -1,
+        };
+        if to < 0 || to as usize > self.buf.len() {
+            return Err(io::Error::new(io::ErrorKind::Unsupported, "rowcsv: replay cannot seek there"));
+        }
+        self.at = to as usize;
+        self.trickle = true;
+        Ok(to as u64)
+    }
+}
+
+/// The end (one past the `\n`) of the first line that has a byte other than `\r`, `\n`: the
+/// header, since csv skips empty lines before it (and a UTF-8 BOM at the very start).
+fn header_end(buf: &[u8]) -> Option<usize> {
+    let bom = if buf.starts_with(b"\xef\xbb\xbf") { 3 } else { 0 };
+    let first = bom + buf[bom..].iter().position(|&b| b != b'\n' && b != b'\r')?;
+    memchr::memchr(b'\n', &buf[first..]).map(|i| first + i + 1)
+}
+
+/// Number of `\n` bytes in `b`.
+fn newlines(b: &[u8]) -> u64 {
+    memchr::memchr_iter(b'\n', b).count() as u64
+}
+
+/// Appends up to `n` more input bytes to `buf`; `Ok(false)` once the input has ended.
+fn read_more(input: &mut impl Read, buf: &mut Vec<u8>, n: usize) -> io::Result<bool> {
+    let got = input.by_ref().take(n as u64).read_to_end(buf)?;
+    Ok(got == n)
 }
 
 impl<R: Read> RowReader<R> {
     /// Reads the header of `input` and locates the `required` columns (first problem in
     /// `required` order is reported).
-    pub fn new(input: R, required: &[&str]) -> Result<Self, ReadError> {
-        // No csv trimming: `StringRecord::trim` allocates a new record per row. Cells are trimmed
-        // as `str`s below, which is what `Trim::All` did. Without it, `read_record` into a reused
-        // record allocates nothing; its UTF-8 check is one `is_ascii` pass over the row.
-        let mut rd = csv::ReaderBuilder::new().buffer_capacity(READ_BUFFER).from_reader(input);
-        let header = rd.headers().map_err(|e| ReadError::Header(e.to_string()))?;
+    pub fn new(mut input: R, required: &[&str]) -> Result<Self, ReadError> {
+        let mut buf = Vec::new();
+        let mut more = true;
+        let end = loop {
+            if let Some(e) = header_end(&buf) {
+                break Some(e);
+            }
+            if !more || buf.len() >= HEADER_SEARCH {
+                break if more { None } else { Some(buf.len()) };
+            }
+            more = read_more(&mut input, &mut buf, 1 << 16).map_err(|e| ReadError::Header(e.to_string()))?;
+        };
+        // Without a quote, the header ends at its first line end, so csv parses it alone from
+        // those bytes exactly as from the whole input; with one (a quoted field may span lines),
+        // or no line end in sight, csv reads everything.
+        let plain = end.filter(|&e| memchr::memchr(b'"', &buf[..e]).is_none());
+        let (header, src) = match plain {
+            Some(e) => {
+                let mut hr = csv_builder().from_reader(&buf[..e]);
+                let header = hr.headers().map_err(|e| ReadError::Header(e.to_string()))?.clone();
+                let at = hr.position().byte() as usize;
+                let data = buf.split_off(at);
+                (header, Source::Raw { head: buf, data, input, eof: !more })
+            }
+            None => {
+                let replay = Replay { buf, at: 0, rest: input, past: false, trickle: false };
+                let mut rd = Box::new(csv_builder().from_reader(replay));
+                let header = rd.headers().map_err(|e| ReadError::Header(e.to_string()))?.clone();
+                (header, Source::Csv { rd, rec: csv::StringRecord::new() })
+            }
+        };
         let header: Vec<&str> = header.iter().map(str::trim).collect();
         let mut fields = Vec::with_capacity(required.len());
         for (column, name) in required.iter().enumerate() {
@@ -93,7 +229,7 @@ impl<R: Read> RowReader<R> {
             fields.push(first);
         }
         let names = required.iter().map(|s| s.to_string()).collect();
-        Ok(RowReader { rd, rec: csv::StringRecord::new(), fields, names, row: 0 })
+        Ok(RowReader { fields, names, header_fields: header.len(), row: 0, src })
     }
 
     /// Number of required columns (the length `read` expects).
@@ -106,19 +242,54 @@ impl<R: Read> RowReader<R> {
         self.row
     }
 
+    /// Hands the rest of the input to csv: `buf` is the input from byte `at.byte` on, already
+    /// read; `eof` whether that is all of it.
+    fn hand_to_csv(
+        &mut self,
+        head: Vec<u8>,
+        mut buf: Vec<u8>,
+        mut input: R,
+        eof: bool,
+        at: Resume,
+    ) -> Result<(), ReadError> {
+        let row = self.row + 1;
+        let fail = |e: io::Error| ReadError::Record { row, message: e.to_string() };
+        // The seek below needs csv to have read the header from bytes already here.
+        if buf.is_empty() && !eof {
+            read_more(&mut input, &mut buf, 1 << 16).map_err(fail)?;
+        }
+        let mut all = head;
+        all.extend_from_slice(&buf);
+        let mut rd =
+            Box::new(csv_builder().from_reader(Replay { buf: all, at: 0, rest: input, past: false, trickle: false }));
+        let mut pos = csv::Position::new();
+        pos.set_byte(at.byte).set_line(at.line).set_record(at.record);
+        rd.seek_raw(SeekFrom::Current(0), pos).map_err(|e| ReadError::Record { row, message: e.to_string() })?;
+        self.src = Source::Csv { rd, rec: csv::StringRecord::new() };
+        Ok(())
+    }
+
     /// Reads the next row into `out` (`out.len() == self.width()`, in `required` order).
-    /// `Ok(false)` at the end of the input.
+    /// `Ok(false)` at the end of the input. This is csv's loop; [`map_rows`](Self::map_rows)
+    /// gives the same rows faster.
     pub fn read(&mut self, out: &mut [f64]) -> Result<bool, ReadError> {
         assert_eq!(out.len(), self.fields.len(), "one value per required column");
+        if matches!(self.src, Source::Raw { .. })
+            && let Source::Raw { head, data, input, eof } = std::mem::replace(&mut self.src, Source::Empty)
+        {
+            let at = Resume { byte: head.len() as u64, line: 1 + newlines(&head), record: 1 };
+            self.hand_to_csv(head, data, input, eof, at)?;
+        }
+        let Source::Csv { rd, rec } = &mut self.src else { return Ok(false) };
         let row = self.row + 1;
-        match self.rd.read_record(&mut self.rec) {
+        match rd.read_record(rec) {
             Ok(false) => return Ok(false),
             Ok(true) => {}
             Err(e) => return Err(ReadError::Record { row, message: e.to_string() }),
         }
         self.row = row;
         for (k, (&i, v)) in self.fields.iter().zip(out.iter_mut()).enumerate() {
-            let text = trim(self.rec.get(i).unwrap_or(""));
+            let text = trim(rec.get(i).unwrap_or(""));
             match text.parse::<f64>() {
                 Ok(x) => *v = x,
                 Err(_) => {
@@ -135,88 +306,6 @@ impl<R: Read> RowReader<R> {
     }
 }
 
-/// Rows per chunk handed from the reading thread to the caller's (`each_row`).
-const CHUNK_ROWS: usize = 4096;
-
-/// Why [`RowReader::each_row`] stopped early.
-#[derive(Debug)]
-pub enum Stop<E> {
-    /// The input: a row or cell that could not be read. Every row before it was handed over.
-    Read(ReadError),
-    /// The caller's function returned this error; no later row was handed over.
-    Caller(E),
-}
-
-/// A chunk of parsed rows, and what ended the input if it ended in this chunk.
-struct Chunk {
-    values: Vec<f64>,
-    rows: usize,
-    end: Option<Result<(), ReadError>>,
-}
-
-impl<R: Read + Send> RowReader<R> {
-    /// Calls `f` on every row in order (`row.len() == self.width()`) and returns the number of
-    /// rows. Reading and parsing run on a second thread, [`CHUNK_ROWS`] rows at a time, so they
-    /// overlap `f` (on two cores, about 1.6× the rows/s of a [`read`](Self::read) loop); three
-    /// chunk buffers are recycled, so nothing is allocated per row. The outcome is that of the
-    /// sequential loop: the rows before a bad row are all handed to `f`, then the bad row's error
-    /// is returned; an error of `f` stops the reading.
-    pub fn each_row<E>(mut self, mut f: impl FnMut(&[f64]) -> Result<(), E>) -> Result<usize, Stop<E>> {
-        let width = self.width();
-        let (full_tx, full_rx) = std::sync::mpsc::sync_channel::<Chunk>(2);
-        let (empty_tx, empty_rx) = std::sync::mpsc::channel::<Vec<f64>>();
-        for _ in 0..3 {
-            empty_tx.send(vec![0.0; CHUNK_ROWS * width]).expect("receiver alive");
-        }
-        std::thread::scope(|scope| {
-            scope.spawn(move || {
-                // Ends when the input ends or fails, or when the caller has stopped listening.
-                while let Ok(mut values) = empty_rx.recv() {
-                    let (mut rows, mut end) = (0, None);
-                    while rows < CHUNK_ROWS {
-                        match self.read(&mut values[rows * width..(rows + 1) * width]) {
-                            Ok(true) => rows += 1,
-                            Ok(false) => {
-                                end = Some(Ok(()));
-                                break;
-                            }
-                            Err(e) => {
-                                end = Some(Err(e));
-                                break;
-                            }
-                        }
-                    }
-                    let last = end.is_some();
-                    if full_tx.send(Chunk { values, rows, end }).is_err() || last {
-                        break;
-                    }
-                }
-            });
-            let res = (|| {
-                let mut total = 0;
-                for chunk in full_rx.iter() {
-                    for r in 0..chunk.rows {
-                        f(&chunk.values[r * width..(r + 1) * width]).map_err(Stop::Caller)?;
-                    }
-                    total += chunk.rows;
-                    match chunk.end {
-                        Some(Ok(())) => return Ok(total),
-                        Some(Err(e)) => return Err(Stop::Read(e)),
-                        None => {
-                            let _ = empty_tx.send(chunk.values);
-                        }
-                    }
-                }
-                // Only if the reading thread panicked, which `scope` re-raises.
-                Ok(total)
-            })();
-            // Unblocks the reading thread if the caller stopped early.
-            drop((full_rx, empty_tx));
-            res
-        })
-    }
-}
-
 /// `str::trim`, with a fast path for the usual cell that starts and ends with a printable ASCII
 /// character (never whitespace, so the result is the same).
 #[inline]
@@ -226,6 +315,24 @@ fn trim(s: &str) -> &str {
         (Some(f), Some(l)) if f.is_ascii_graphic() && l.is_ascii_graphic() => s,
         _ => s.trim(),
     }
+}
+
+/// Appends `values` (shortest round-trip text), then `text` cells, comma-separated, and `\n`.
+#[inline]
+fn push_row(buf: &mut Vec<u8>, num: &mut ryu::Buffer, values: &[f64], text: &[&str]) {
+    for (i, &v) in values.iter().enumerate() {
+        if i > 0 {
+            buf.push(b',');
+        }
+        buf.extend_from_slice(num.format(v).as_bytes());
+    }
+    for (i, t) in text.iter().enumerate() {
+        if i > 0 || !values.is_empty() {
+            buf.push(b',');
+        }
+        buf.extend_from_slice(t.as_bytes());
+    }
+    buf.push(b'\n');
 }
 
 /// Output buffer of [`RowWriter`].
@@ -256,30 +363,20 @@ impl<W: Write> RowWriter<W> {
             }
             self.buf.extend_from_slice(n.as_bytes());
         }
-        self.end_line()
+        self.buf.push(b'\n');
+        if self.buf.len() >= WRITE_BUFFER { self.drain() } else { Ok(()) }
     }
 
     /// Writes `values`, then `text` cells, comma-separated, one line.
     #[inline]
     pub fn row(&mut self, values: &[f64], text: &[&str]) -> io::Result<()> {
-        for (i, &v) in values.iter().enumerate() {
-            if i > 0 {
-                self.buf.push(b',');
-            }
-            self.buf.extend_from_slice(self.num.format(v).as_bytes());
-        }
-        for (i, t) in text.iter().enumerate() {
-            if i > 0 || !values.is_empty() {
-                self.buf.push(b',');
-            }
-            self.buf.extend_from_slice(t.as_bytes());
-        }
-        self.end_line()
+        push_row(&mut self.buf, &mut self.num, values, text);
+        if self.buf.len() >= WRITE_BUFFER { self.drain() } else { Ok(()) }
     }
 
-    #[inline]
-    fn end_line(&mut self) -> io::Result<()> {
-        self.buf.push(b'\n');
+    /// Writes lines already formatted (by [`Line`]s).
+    fn bytes(&mut self, lines: &[u8]) -> io::Result<()> {
+        self.buf.extend_from_slice(lines);
         if self.buf.len() >= WRITE_BUFFER { self.drain() } else { Ok(()) }
     }
 
@@ -462,59 +559,6 @@ mod tests {
         assert!(rd.read(&mut v).unwrap());
         let e = rd.read(&mut v).unwrap_err();
         assert_eq!(e.to_string(), format!("row 2: {expect}"));
-    }
-
-    #[test]
-    fn each_row_is_the_read_loop_on_a_second_thread() {
-        let n = 3 * CHUNK_ROWS + 17;
-        let mut text = String::from("b,a\n");
-        for i in 0..n {
-            text += &format!("{},{}\n", i as f64 * 0.5, i);
-        }
-        let mut seen = Vec::new();
-        let rows = RowReader::new(text.as_bytes(), &["a", "b"])
-            .unwrap()
-            .each_row(|r| {
-                seen.push([r[0], r[1]]);
-                Ok::<(), ()>(())
-            })
-            .unwrap();
-        assert_eq!(rows, n);
-        assert_eq!(seen, read_all(&text, &["a", "b"]).unwrap().iter().map(|r| [r[0], r[1]]).collect::<Vec<_>>());
-
-        // A bad row: every row before it is handed over, then its error.
-        let bad_row = 2 * CHUNK_ROWS + 5;
-        let mut bad = String::from("b,a\n");
-        for i in 0..n {
-            bad += &if i == bad_row { "1,oops\n".to_string() } else { format!("{i},{i}\n") };
-        }
-        let mut count = 0;
-        let e = RowReader::new(bad.as_bytes(), &["a"]).unwrap().each_row(|_| {
-            count += 1;
-            Ok::<(), ()>(())
-        });
-        let e = e.unwrap_err();
-        assert!(matches!(&e, Stop::Read(ReadError::BadNumber { row, .. }) if *row == bad_row + 1), "{e:?}");
-        assert_eq!(count, bad_row);
-
-        // The caller stops: no deadlock, nothing after.
-        let mut count = 0;
-        let e = RowReader::new(text.as_bytes(), &["a"])
-            .unwrap()
-            .each_row(|_| {
-                count += 1;
-                if count == 5 { Err("enough") } else { Ok(()) }
-            })
-            .unwrap_err();
-        assert!(matches!(e, Stop::Caller("enough")));
-        assert_eq!(count, 5);
-
-        // No required column: one call per row all the same.
-        let rows = RowReader::new(text.as_bytes(), &[]).unwrap().each_row(|r| {
-            assert!(r.is_empty());
-            Ok::<(), ()>(())
-        });
-        assert_eq!(rows.unwrap(), n);
     }
 
     #[test]

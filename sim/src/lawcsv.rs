@@ -106,9 +106,29 @@ impl LawCsvError {
     }
 }
 
-/// Reads rows from `input` (parsed on a second thread), writes one output row per input row to
-/// `output` (buffered here), for model `M`.
-pub fn run<M: Model>(input: impl Read + Send, output: impl Write) -> Result<usize, LawCsvError> {
+/// Evaluates the law of `M` on each row: the [`rowcsv::RowMap`] of [`run`].
+struct LawRows<M>(std::marker::PhantomData<fn() -> M>);
+
+impl<M: Model> rowcsv::RowMap for LawRows<M> {
+    /// The output values of one row.
+    type Scratch = Vec<f64>;
+    type Tally = ();
+    fn scratch(&self) -> Vec<f64> {
+        vec![0.0; M::Output::N]
+    }
+    fn row(&self, nums: &mut Vec<f64>, _: &mut (), _: usize, v: &[f64], line: &mut rowcsv::Line<'_>) {
+        let (o, status) = evaluate_row::<M>(v);
+        for (i, n) in nums.iter_mut().enumerate() {
+            *n = o.get(i);
+        }
+        line.write(nums, &[status.as_str()]);
+    }
+    fn merge(&self, _: &mut (), _: (), _: usize) {}
+}
+
+/// Reads rows from `input`, writes one output row per input row to `output`, for model `M`:
+/// rows are parsed and evaluated on every core, written in input order (`rowcsv::map_rows`).
+pub fn run<M: Model>(input: impl Read, output: impl Write) -> Result<usize, LawCsvError> {
     let cols = input_columns::<M>();
     let rd = rowcsv::RowReader::new(input, &cols).map_err(|e| LawCsvError::from_read(e, &cols))?;
     let io = |e: std::io::Error| {
@@ -116,18 +136,11 @@ pub fn run<M: Model>(input: impl Read + Send, output: impl Write) -> Result<usiz
     };
     let mut out = rowcsv::RowWriter::new(output);
     out.header(&output_columns::<M>()).map_err(io)?;
-    let mut nums = vec![0.0; M::Output::N];
-    let rows = rd
-        .each_row(|v| {
-            let (o, status) = evaluate_row::<M>(v);
-            for (i, n) in nums.iter_mut().enumerate() {
-                *n = o.get(i);
-            }
-            out.row(&nums, &[status.as_str()])
-        })
+    let (rows, ()) = rd
+        .map_rows(&LawRows::<M>(std::marker::PhantomData), &mut out, &rowcsv::Parallel::default())
         .map_err(|e| match e {
             rowcsv::Stop::Read(e) => LawCsvError::from_read(e, &cols),
-            rowcsv::Stop::Caller(e) => io(e),
+            rowcsv::Stop::Write(e) => io(e),
         })?;
     out.finish().map_err(io)?;
     Ok(rows)
