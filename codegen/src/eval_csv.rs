@@ -82,14 +82,15 @@ impl<'d, R: Read> EvalCsv<'d, R> {
         let mut roots: Vec<Id> = self.outputs.iter().map(|o| o.1).collect();
         roots.push(self.d.law.d0);
         roots.extend(self.d.domain.iter().map(|g| g.arg()));
+        let tape = Tape::new(&self.d.arena, &self.d.arena.reachable(&roots));
         let rows = Rows {
-            arena: &self.d.arena,
-            domain: &self.d.domain,
-            law_d: self.d.law.d,
-            law_d0: self.d.law.d0,
-            order: self.d.arena.reachable(&roots),
+            domain: self.d.domain.iter().map(|g| (*g, tape.slot(g.arg()))).collect(),
+            law_d: tape.slot(self.d.law.d),
+            law_d0: tape.slot(self.d.law.d0),
+            outputs: self.outputs.iter().map(|o| tape.slot(o.1)).collect(),
+            symbols: self.d.arena.symbols().len(),
             slots: &self.slots,
-            outputs: self.outputs.iter().map(|o| o.1).collect(),
+            tape,
         };
         let (_, summary) = self.rd.map_rows(&rows, &mut out, &rowcsv::Parallel::default()).map_err(|e| match e {
             rowcsv::Stop::Read(e) => EvalError::Read(e),
@@ -102,16 +103,18 @@ impl<'d, R: Read> EvalCsv<'d, R> {
 
 /// The interpreter on each row: the [`rowcsv::RowMap`] of [`EvalCsv::run`].
 struct Rows<'a> {
-    /// The law's expressions (the rest of [`Derived`] holds syntax trees, which are not `Sync`).
-    arena: &'a codegen::Arena,
-    domain: &'a [Guard],
-    /// `D` and its scale `∂f_n/∂u`.
-    law_d: Id,
-    law_d0: Id,
     /// The nodes the outputs, `D`'s scale and the domain guards need, children first.
-    order: Vec<Id>,
+    tape: Tape,
+    /// Each domain condition and the tape slot of its argument.
+    domain: Vec<(Guard, usize)>,
+    /// Tape slots of `D` and of its scale `∂f_n/∂u`.
+    law_d: usize,
+    law_d0: usize,
+    /// Tape slot of each output.
+    outputs: Vec<usize>,
+    symbols: usize,
+    /// Symbol index of each column read.
     slots: &'a [usize],
-    outputs: Vec<Id>,
 }
 
 /// A thread's buffers: symbol values, node values, the output line.
@@ -127,8 +130,8 @@ impl rowcsv::RowMap for Rows<'_> {
     type Tally = Summary;
     fn scratch(&self) -> Scratch {
         Scratch {
-            vals: vec![0.0; self.arena.symbols().len()],
-            nodes: vec![0.0; self.arena.len()],
+            vals: vec![0.0; self.symbols],
+            nodes: vec![0.0; self.tape.steps.len()],
             line: vec![0.0; self.outputs.len()],
         }
     }
@@ -136,15 +139,15 @@ impl rowcsv::RowMap for Rows<'_> {
         for (&k, &c) in self.slots.iter().zip(cells) {
             s.vals[k] = c;
         }
-        self.arena.eval_into(&self.order, &s.vals, &mut s.nodes);
-        for (l, o) in s.line.iter_mut().zip(&self.outputs) {
-            *l = s.nodes[o.index()];
+        self.tape.run(&s.vals, &mut s.nodes);
+        for (l, &o) in s.line.iter_mut().zip(&self.outputs) {
+            *l = s.nodes[o];
         }
         let status = if !cells.iter().all(|c| c.is_finite()) {
             1
-        } else if !self.domain.iter().all(|g| g.holds(s.nodes[g.arg().index()])) {
+        } else if !self.domain.iter().all(|(g, at)| g.holds(s.nodes[*at])) {
             2
-        } else if s.nodes[self.law_d.index()].abs().partial_cmp(&(D_MIN_RATIO * s.nodes[self.law_d0.index()].abs()))
+        } else if s.nodes[self.law_d].abs().partial_cmp(&(D_MIN_RATIO * s.nodes[self.law_d0].abs()))
             != Some(std::cmp::Ordering::Greater)
         {
             3
@@ -168,5 +171,138 @@ impl rowcsv::RowMap for Rows<'_> {
         if into.first_bad.is_none() {
             into.first_bad = later.first_bad.map(|r| r + offset);
         }
+    }
+}
+
+/// `Arena::eval_into` over a fixed set of nodes, compiled: one step per node, children first, in
+/// dense slots (step i writes slot i), so a row reads no `Node` and no boxed child list. Each
+/// step computes exactly what `eval_into` computes for its node, so values are bit-identical
+/// (test below): `Iterator::sum` folds from −0.0 and `product` from 1.0, and −0.0 + x = x and
+/// 1.0·x = x for every x, so starting the fold at the first child changes no bit.
+struct Tape {
+    steps: Vec<Step>,
+    /// Children of the sums and products, as slots.
+    args: Vec<u32>,
+    /// Node index → slot (`u32::MAX`: not on the tape).
+    slot: Vec<u32>,
+}
+
+#[derive(Clone, Copy)]
+enum Step {
+    Const(f64),
+    Sym(u32),
+    /// Two children (most sums and products of a law).
+    Add(u32, u32),
+    Mul(u32, u32),
+    /// Children `args[a..b]`, at least three.
+    Sum(u32, u32),
+    Prod(u32, u32),
+    Pow(u32, i32),
+    Call(fn(f64) -> f64, u32),
+}
+
+impl Tape {
+    /// The tape of `order` (children before parents, as `Arena::reachable` gives).
+    fn new(ar: &codegen::Arena, order: &[Id]) -> Tape {
+        let mut t = Tape { steps: Vec::with_capacity(order.len()), args: Vec::new(), slot: vec![u32::MAX; ar.len()] };
+        for &id in order {
+            let step = match ar.node(id) {
+                codegen::expr::Node::Const(b) => Step::Const(f64::from_bits(*b)),
+                codegen::expr::Node::Sym(k) => Step::Sym(*k),
+                codegen::expr::Node::Sum(ts) if ts.len() == 2 => {
+                    Step::Add(t.slot[ts[0].index()], t.slot[ts[1].index()])
+                }
+                codegen::expr::Node::Prod(ts) if ts.len() == 2 => {
+                    Step::Mul(t.slot[ts[0].index()], t.slot[ts[1].index()])
+                }
+                codegen::expr::Node::Sum(ts) | codegen::expr::Node::Prod(ts) if ts.is_empty() => {
+                    Step::Const(if matches!(ar.node(id), codegen::expr::Node::Sum(_)) { -0.0 } else { 1.0 })
+                }
+                codegen::expr::Node::Sum(ts) | codegen::expr::Node::Prod(ts) => {
+                    let a = t.args.len() as u32;
+                    t.args.extend(ts.iter().map(|c| t.slot[c.index()]));
+                    let b = t.args.len() as u32;
+                    if matches!(ar.node(id), codegen::expr::Node::Sum(_)) { Step::Sum(a, b) } else { Step::Prod(a, b) }
+                }
+                codegen::expr::Node::Pow(b, k) => Step::Pow(t.slot[b.index()], *k),
+                codegen::expr::Node::Call(f, z) => Step::Call(f.table().eval, t.slot[z.index()]),
+            };
+            t.slot[id.index()] = t.steps.len() as u32;
+            t.steps.push(step);
+        }
+        t
+    }
+
+    /// The slot of node `id`, which must be on the tape.
+    fn slot(&self, id: Id) -> usize {
+        self.slot[id.index()] as usize
+    }
+
+    /// Every step in order: `v[i]` is the value of step i (`v.len() == steps.len()`).
+    #[inline]
+    fn run(&self, symbols: &[f64], v: &mut [f64]) {
+        for (i, step) in self.steps.iter().enumerate() {
+            let x = match *step {
+                Step::Const(c) => c,
+                Step::Sym(k) => symbols.get(k as usize).copied().unwrap_or(f64::NAN),
+                Step::Add(a, b) => v[a as usize] + v[b as usize],
+                Step::Mul(a, b) => v[a as usize] * v[b as usize],
+                Step::Sum(a, b) => {
+                    let ts = &self.args[a as usize..b as usize];
+                    ts[1..].iter().fold(v[ts[0] as usize], |acc, &j| acc + v[j as usize])
+                }
+                Step::Prod(a, b) => {
+                    let ts = &self.args[a as usize..b as usize];
+                    ts[1..].iter().fold(v[ts[0] as usize], |acc, &j| acc * v[j as usize])
+                }
+                Step::Pow(j, k) => v[j as usize].powi(k),
+                Step::Call(f, j) => f(v[j as usize]),
+            };
+            v[i] = x;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tape gives `eval_into`'s bits on every node of every bundled law it evaluates.
+    #[test]
+    fn the_tape_is_eval_into() {
+        let models = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../controller/models")).unwrap();
+        let mut checked = 0;
+        for entry in models {
+            let path = entry.unwrap().path();
+            if path.extension().is_none_or(|e| e != "model") {
+                continue;
+            }
+            let src = std::fs::read_to_string(&path).unwrap();
+            let Ok(d) = Derived::from_source(&path.display().to_string(), &src) else { continue };
+            let mut roots: Vec<Id> = codegen::law_outputs(&d.law).iter().map(|o| o.1).collect();
+            roots.push(d.law.d0);
+            roots.extend(d.domain.iter().map(|g| g.arg()));
+            let order = d.arena.reachable(&roots);
+            let tape = Tape::new(&d.arena, &order);
+            let mut seed = 5u64;
+            for _ in 0..200 {
+                let syms: Vec<f64> = (0..d.arena.symbols().len())
+                    .map(|_| {
+                        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                        ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.3) * 40.0
+                    })
+                    .collect();
+                let mut want = vec![0.0; d.arena.len()];
+                d.arena.eval_into(&order, &syms, &mut want);
+                let mut got = vec![0.0; tape.steps.len()];
+                tape.run(&syms, &mut got);
+                for &id in &order {
+                    let (w, g) = (want[id.index()], got[tape.slot(id)]);
+                    assert!(w.to_bits() == g.to_bits() || (w.is_nan() && g.is_nan()), "{}: {w} vs {g}", path.display());
+                }
+            }
+            checked += 1;
+        }
+        assert!(checked >= 2, "bundled models evaluated: {checked}");
     }
 }

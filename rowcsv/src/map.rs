@@ -10,7 +10,7 @@
 //! record number, so that every later row and every error message is csv's own. A bad number
 //! in a plain block is reported as [`read`](RowReader::read) reports it.
 
-use super::{ReadError, Resume, RowReader, RowWriter, Source, newlines, read_more, trim};
+use super::{ReadError, Resume, RowReader, RowWriter, Source, newlines, parse_f64, read_more, trim};
 use std::collections::{BTreeMap, VecDeque};
 use std::io::{self, Read, Write};
 use std::sync::Mutex;
@@ -118,6 +118,8 @@ struct Handover<R> {
 struct Shape<'a> {
     fields: &'a [usize],
     header_fields: usize,
+    /// For each header field, the required column it fills (`usize::MAX`: none).
+    column: Vec<usize>,
 }
 
 /// A worker's own buffers.
@@ -145,7 +147,11 @@ impl<R: Read> RowReader<R> {
             && let Source::Raw { head, data, input, eof } = std::mem::replace(&mut self.src, Source::Empty)
         {
             let at = Resume { byte: head.len() as u64, line: 1 + newlines(&head), record: 1 };
-            let shape = Shape { fields: &self.fields, header_fields: self.header_fields };
+            let mut column = vec![usize::MAX; self.header_fields];
+            for (k, &f) in self.fields.iter().enumerate() {
+                column[f] = k;
+            }
+            let shape = Shape { fields: &self.fields, header_fields: self.header_fields, column };
             match map_blocks(map, &shape, &self.names, out, par, &mut total, &mut rows, at, data, input, eof)? {
                 None => return Ok((rows, total)),
                 Some(h) => {
@@ -367,6 +373,10 @@ fn worker<M: RowMap>(map: &M, shape: &Shape<'_>, jobs: &Mutex<Receiver<Job>>, do
 
 /// Maps the rows of one block (whole lines); returns how many, where the last one ended (see
 /// [`Mapped::last`]) and how the block ended.
+///
+/// A line is first walked field by field ([`walk`]); a line the walk cannot settle (a cell with
+/// spaces, one that is not a number, a wrong width) is split and parsed as [`read`] does, which
+/// also picks the error csv or `read` would report first.
 fn map_block<M: RowMap>(
     map: &M,
     shape: &Shape<'_>,
@@ -382,39 +392,75 @@ fn map_block<M: RowMap>(
     let Ok(text) = std::str::from_utf8(block) else { return (0, None, Outcome::Csv) };
     let (mut rows, mut at, mut lines, mut last) = (0, 0, 0u64, None);
     while at < block.len() {
-        let end = memchr::memchr(b'\n', &block[at..]).map_or(block.len(), |i| at + i);
-        let next = (end + 1).min(block.len());
-        lines += (end < block.len()) as u64;
-        if end == at {
+        if block[at] == b'\n' {
             // csv skips empty lines.
-            at = next;
+            at += 1;
+            lines += 1;
             continue;
         }
-        // One memchr per line, then its commas (about 1,300 instructions a row of the paper
-        // model; a `memchr2_iter` over the block and a word-at-a-time scan both cost more).
-        mem.ends.clear();
-        for c in memchr::memchr_iter(b',', &block[at..end]) {
-            mem.ends.push(at + c);
-            if mem.ends.len() >= shape.header_fields {
-                break;
+        let end = match walk(shape, block, at, &mut mem.cells) {
+            Some(end) => end,
+            None => {
+                let end = memchr::memchr(b'\n', &block[at..]).map_or(block.len(), |i| at + i);
+                mem.ends.clear();
+                for c in memchr::memchr_iter(b',', &block[at..end]) {
+                    mem.ends.push(at + c);
+                    if mem.ends.len() >= shape.header_fields {
+                        break;
+                    }
+                }
+                mem.ends.push(end);
+                if mem.ends.len() != shape.header_fields {
+                    return (rows, last, Outcome::Csv);
+                }
+                for (k, &f) in shape.fields.iter().enumerate() {
+                    let from = if f == 0 { at } else { mem.ends[f - 1] + 1 };
+                    let cell = trim(&text[from..mem.ends[f]]);
+                    match parse_f64(cell) {
+                        Some(x) => mem.cells[k] = x,
+                        None => return (rows, last, Outcome::Bad { column: k, text: cell.to_string() }),
+                    }
+                }
+                end
             }
-        }
-        mem.ends.push(end);
-        if mem.ends.len() != shape.header_fields {
-            return (rows, last, Outcome::Csv);
-        }
-        for (k, &f) in shape.fields.iter().enumerate() {
-            let from = if f == 0 { at } else { mem.ends[f - 1] + 1 };
-            let cell = trim(&text[from..mem.ends[f]]);
-            match cell.parse::<f64>() {
-                Ok(x) => mem.cells[k] = x,
-                Err(_) => return (rows, last, Outcome::Bad { column: k, text: cell.to_string() }),
-            }
-        }
+        };
         map.row(scratch, tally, rows, &mem.cells, &mut Line { buf: output, num: &mut mem.num });
         rows += 1;
-        at = next;
-        last = Some((next, lines));
+        lines += (end < block.len()) as u64;
+        at = (end + 1).min(block.len());
+        last = Some((at, lines));
     }
     (rows, last, Outcome::Done)
+}
+
+/// The usual line, in one pass: each required cell parsed where it starts (`fast-float2`'s
+/// partial parse, which also finds where it ends), each other cell skipped to its separator.
+/// Returns the line's end (its `\n`, or the block's end) when every required cell was a number
+/// followed directly by its separator and the line has the header's width; `None` sends the
+/// line to the careful path. A cell the partial parse reads up to its separator is the whole
+/// trimmed cell, and fast-float2 accepts it, so its value is [`parse_f64`]'s.
+#[inline]
+fn walk(shape: &Shape<'_>, block: &[u8], mut at: usize, cells: &mut [f64]) -> Option<usize> {
+    let n = shape.header_fields;
+    for f in 0..n {
+        let sep = if f + 1 == n { b'\n' } else { b',' };
+        let k = shape.column[f];
+        let stop = if k == usize::MAX {
+            at + memchr::memchr2(b',', b'\n', &block[at..]).unwrap_or(block.len() - at)
+        } else {
+            let (x, used) = fast_float2::parse_partial::<f64, _>(&block[at..]).ok()?;
+            cells[k] = x;
+            at + used
+        };
+        match block.get(stop) {
+            Some(&b) if b == sep => {}
+            None if f + 1 == n => return Some(stop),
+            _ => return None,
+        }
+        if f + 1 == n {
+            return Some(stop);
+        }
+        at = stop + 1;
+    }
+    None
 }
