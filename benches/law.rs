@@ -93,8 +93,19 @@ fn bench(c: &mut Criterion) {
     g.bench_function("generated (checked API)", |b| {
         b.iter(|| over(&pts, |x, (_, th, k, gn, r)| controller::evaluate::<controller::Ehs>(&x, th, k, gn, r).out.u))
     });
+    // The reference is written for the published model's own types: the same points, converted
+    // by name once, outside the timing.
+    use controller::models::published as p;
+    let ref_pts: Vec<(p::State, p::Params, p::Known, p::Gains, p::Reference)> =
+        pts.iter().map(|q| (q.0.to(), q.1.to(), q.2.to(), q.3.to(), q.4.to())).collect();
     g.bench_function("hand-written reference", |b| {
-        b.iter(|| over(&pts, |x, (_, th, k, gn, r)| controller::reference::law(&x, th, k, gn, r).u))
+        b.iter(|| {
+            let mut acc = 0.0;
+            for q in &ref_pts {
+                acc += controller::reference::law(&black_box(q.0), &q.1, &q.2, &q.3, &q.4).u;
+            }
+            acc
+        })
     });
     let d = codegen::Derived::from_source("ehs.model", MODEL).expect("paper model derives");
     let outs = codegen::law_outputs(&d.law);

@@ -12,6 +12,7 @@ fn main() {
         "tests/fixtures/ehs_wa_squared.model",
         "tests/fixtures/coupled.model",
         "tests/fixtures/domain_guards.model",
+        "tests/fixtures/ehs_published.model",
     ];
     if let Err(e) = codegen::Config::new().models(models).compile() {
         eprintln!("error: {e}");

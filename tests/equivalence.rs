@@ -7,7 +7,11 @@
 //! size; there the generated law must agree to 1e-10 relative. Elsewhere (near D = 0, or where u is
 //! a small difference of large terms) it must agree to within 100× the measured spread.
 
-use controller::{Gains, Known, LawOutput, Params, Reference, State};
+// Points in the published model's own types (those the reference is written for); the
+// generated law of `models/ehs.model` gets them converted by name, so that an edit of the model
+// file reaches `describes` below instead of breaking this file's build.
+use controller::Vector;
+use controller::models::published::{Gains, Known, LawOutput, Params, Reference, State};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
 const N: usize = 10_000;
@@ -61,6 +65,11 @@ fn values(o: &LawOutput) -> [f64; 9] {
     [o.u, o.alpha[0], o.alpha[1], o.alpha[2], o.e[0], o.e[1], o.e[2], o.e[3], o.d]
 }
 
+/// The same of the generated law's output.
+fn generated_values(o: &controller::LawOutput) -> [f64; 9] {
+    [o.u, o.alpha[0], o.alpha[1], o.alpha[2], o.e[0], o.e[1], o.e[2], o.e[3], o.d]
+}
+
 const NAMES: [&str; 9] = ["u", "alpha1", "alpha2", "alpha3", "e1", "e2", "e3", "e4", "D"];
 
 fn perturbed(p: &Point, rng: &mut StdRng) -> Point {
@@ -89,7 +98,8 @@ fn generated_law_equals_hand_written_reference() {
             skipped += 1; // outside the sqrt domain: both are NaN by definition
             continue;
         }
-        let gen_v = values(&controller::evaluate::<controller::Ehs>(&p.x, &p.th, &p.k, &p.g, &p.r).out);
+        let ev = controller::evaluate::<controller::Ehs>(&p.x.to(), &p.th.to(), &p.k.to(), &p.g.to(), &p.r.to());
+        let gen_v = generated_values(&ev.out);
         let ref_v = values(&controller::reference::law(&p.x, &p.th, &p.k, &p.g, &p.r));
         let mut spread = [0.0f64; 9];
         for _ in 0..4 {
@@ -142,7 +152,8 @@ fn generated_law_equals_interpreter() {
     let mut n = 0;
     for _ in 0..2_000 {
         let p = random_point(&mut rng);
-        let gen_v = values(&controller::evaluate::<controller::Ehs>(&p.x, &p.th, &p.k, &p.g, &p.r).out);
+        let ev = controller::evaluate::<controller::Ehs>(&p.x.to(), &p.th.to(), &p.k.to(), &p.g.to(), &p.r.to());
+        let gen_v = generated_values(&ev.out);
         let mut sym = vec![0.0; d.arena.symbols().len()];
         let named = [
             ("x1", p.x.x1),

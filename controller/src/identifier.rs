@@ -145,7 +145,9 @@ use nalgebra::{Matrix2, Matrix3, SMatrix, Vector2, Vector3};
 use core::marker::PhantomData;
 
 use crate::model::{Model, Vector};
-use crate::{Params, State};
+// The published model's own types (not those of the editable `models/ehs.model`): the
+// settings below name its parameters and states.
+use crate::models::published::{Params, State};
 
 /// Winsorisation of the error level: samples above 9·L (3σ of a Gaussian m) count as 9·L.
 const WINSOR: f64 = 9.0;

@@ -63,6 +63,15 @@ pub mod models {
     pub mod coupled {
         include!(concat!(env!("OUT_DIR"), "/coupled.rs"));
     }
+    /// The published model, frozen (`tests/fixtures/ehs_published.model`, a copy of
+    /// `models/ehs.model` as law.md gives it): the types of the code written by hand for it, the
+    /// reference law ([`crate::reference`]) and the paper's identifier ([`crate::identifier`]),
+    /// so that editing `models/ehs.model` (a parameter more, a state renamed) never breaks
+    /// their build; [`crate::reference::describes`] tells whether the edited model still is
+    /// this one.
+    pub mod published {
+        include!(concat!(env!("OUT_DIR"), "/ehs_published.rs"));
+    }
     /// Test fixture: sqrt, ln and a division that simplification removes, whose domain the
     /// law still checks (`tests/fixtures/domain_guards.model`).
     #[doc(hidden)]

@@ -42,6 +42,12 @@ pub trait Vector: Copy + Default + PartialEq + Debug + Send + Sync + 'static {
     fn by_name(&self, name: &str) -> Option<f64> {
         Self::index_of(name).map(|i| self.get(i))
     }
+    /// The same values in another struct, field by field by name (NaN for a name `self` lacks):
+    /// how values cross between two models' types (e.g. the editable `models/ehs.model` and the
+    /// frozen published model that the hand-written code uses).
+    fn to<W: Vector>(&self) -> W {
+        W::from_fn(|i| self.by_name(W::NAMES[i]).unwrap_or(f64::NAN))
+    }
     /// Every value is finite.
     fn all_finite(&self) -> bool {
         (0..Self::N).all(|i| self.get(i).is_finite())

@@ -40,7 +40,9 @@
 //! so is the stray ρ in its "2 p̂a C_d ρ g(·)³": ∂g/∂x4 = −x3 sigm'(x4)/(2g) has no density in it.
 //! The second derivative of sigm does not occur: u needs only first partials of α3.
 
-use crate::{Gains, Known, LawOutput, Params, Reference, State};
+// The published model's own types, not `crate::{State, …}` (those of `models/ehs.model`, which
+// a user may edit): this module is written for the published equations.
+use crate::models::published::{Gains, Known, LawOutput, Params, Reference, State};
 
 /// Below this value of |a·z| (= 2|y|, y = a·z/2) `sigm` uses `exp_m1`, above it `exp`; either
 /// way every quantity it forms stays free of cancellation.
@@ -187,9 +189,11 @@ pub fn describes<M: crate::model::Model>() -> Result<(), String> {
     use crate::model::Vector;
     let edit = format!(
         "{} no longer is the published model (law.md eq. 10): the hand-written reference \
-         (controller/src/reference.rs) describes the published model and needs the same edit (so do the \
-         identifier's regression in controller/src/identifier.rs and the physical conversion in \
-         sim/src/scenario.rs)",
+         (controller/src/reference.rs) and the paper identifier's regression (controller/src/identifier.rs) \
+         are written for the published model (frozen in controller/tests/fixtures/ehs_published.model, \
+         whose types they use, so they still build) and do not describe this one, nor does the physical \
+         conversion in sim/src/scenario.rs; the generated law is still checked against the interpreter, \
+         finite differences and the A-matrix identity",
         M::SOURCE
     );
     let same = |a: &[&str], b: &[&str]| a.len() == b.len() && a.iter().all(|n| b.contains(n));

@@ -6,6 +6,8 @@
 
 use controller::identifier::{Identifier, IdentifierError, IdentifierSettings, IdentifierStatus, SkipReason};
 use controller::{Known, Params, State};
+// The settings name the published model's parameters and states, in its own types.
+use controller::models::published::{Params as SettingsParams, State as SettingsState};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -416,8 +418,8 @@ fn bad_settings_are_rejected() {
     ));
 
     let cases: [(IdentifierSettings, &str); 14] = [
-        (IdentifierSettings { limits: State { x3: 0.0, ..s.limits }, ..s }, "limits"),
-        (IdentifierSettings { reset_prior_std: Params { wb: 0.0, ..s.reset_prior_std }, ..s }, "reset_prior_std"),
+        (IdentifierSettings { limits: SettingsState { x3: 0.0, ..s.limits }, ..s }, "limits"),
+        (IdentifierSettings { reset_prior_std: SettingsParams { wb: 0.0, ..s.reset_prior_std }, ..s }, "reset_prior_std"),
         (IdentifierSettings { p_reset_max: 10.0, ..s }, "p_reset_max"),
         (IdentifierSettings { svf_damping: 0.0, ..s }, "svf_damping"),
         (IdentifierSettings { lambda: 1.5, ..s }, "lambda"),
@@ -428,8 +430,8 @@ fn bad_settings_are_rejected() {
         (IdentifierSettings { trace_cap: 100.0, ..s }, "trace_cap"),
         (IdentifierSettings { svf_bandwidth: 1e5, ..s }, "svf_bandwidth"),
         (IdentifierSettings { reset_threshold: 0.5, ..s }, "reset_threshold"),
-        (IdentifierSettings { lower: Params { wa: 0.0, ..s.lower }, ..s }, "lower.wa"),
-        (IdentifierSettings { lower: Params { pa: -1.0, ..s.lower }, ..s }, "lower.pa"),
+        (IdentifierSettings { lower: SettingsParams { wa: 0.0, ..s.lower }, ..s }, "lower.wa"),
+        (IdentifierSettings { lower: SettingsParams { pa: -1.0, ..s.lower }, ..s }, "lower.pa"),
     ];
     for (bad, field) in cases {
         match Identifier::<controller::Ehs>::new(bad, k, n, i, H) {
@@ -439,7 +441,7 @@ fn bad_settings_are_rejected() {
             other => panic!("{field}: expected InvalidSetting, got {other:?}"),
         }
     }
-    let empty = IdentifierSettings { upper: Params { wb: -1.0, ..s.upper }, ..s };
+    let empty = IdentifierSettings { upper: SettingsParams { wb: -1.0, ..s.upper }, ..s };
     assert!(matches!(
         Identifier::<controller::Ehs>::new(empty, k, n, i, H).err(),
         Some(IdentifierError::InvalidBounds { field: "wb", .. })
@@ -526,7 +528,7 @@ fn bad_measurements_are_skipped() {
 /// plain reset to P0, which is measured and printed but not required to meet 50 ms.
 #[test]
 fn load_step_at_several_phases() {
-    let plain = IdentifierSettings { reset_prior_std: Params::default(), ..IdentifierSettings::default() };
+    let plain = IdentifierSettings { reset_prior_std: SettingsParams::default(), ..IdentifierSettings::default() };
     let mut times = Vec::new();
     for (k, ts) in [1.2, 1.37, 1.61, 1.83, 2.05, 2.31].into_iter().enumerate() {
         let mut line = format!("step at {ts} s:");

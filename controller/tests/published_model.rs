@@ -10,6 +10,8 @@ fn the_paper_model_file_is_the_published_model() {
         panic!("{e}");
     }
     describes::<EhsReordered>().expect("a reordering is the same model");
+    // The frozen copy whose types the hand-written code uses.
+    describes::<controller::models::published::EhsPublished>().expect("the frozen copy is the published model");
 }
 
 #[test]

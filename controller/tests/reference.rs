@@ -25,7 +25,8 @@
 //! (50, 150, 2000, 1.5e-4) and the paper's (50, 150, 40, 0.001), estimates nominal or ±30 %.
 
 use controller::reference::{law, sigm};
-use controller::{Gains, Known, LawOutput, Params, Reference, State};
+// The published model's own types, which the reference is written for.
+use controller::models::published::{Gains, Known, LawOutput, Params, Reference, State};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 use std::f64::consts::PI;
 

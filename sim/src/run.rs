@@ -8,7 +8,8 @@ use crate::signals::SignalError;
 use controller::adaptive::{AdaptiveError, AdaptiveSettings, GenericIdentifier, ParamSetting};
 use controller::identifier::{IdentifierError, IdentifierSettings};
 use controller::step::{Controller, ControllerError, Estimator};
-use controller::{LawStatus, LawValues, Model, Params, Vector};
+use controller::models::published::Params;
+use controller::{LawStatus, LawValues, Model, Vector};
 use std::fmt;
 
 /// Why a run could not start or was stopped.
@@ -80,7 +81,8 @@ pub struct RunResult {
     pub step_time: Option<f64>,
 }
 
-/// The identifier settings of a scenario: the defaults of `controller::identifier` with the
+/// The identifier settings of a scenario: the defaults of `controller::identifier` (whose box is
+/// named by the published model's parameters; the generic identifier reads it by name) with the
 /// scenario's λ, P0, SVF corner and projection box.
 pub fn identifier_settings<M: Model>(sc: &Scenario<M>) -> IdentifierSettings {
     let id = &sc.identifier;
