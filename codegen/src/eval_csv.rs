@@ -265,12 +265,20 @@ impl Tape {
 
 #[cfg(test)]
 mod tests {
+    #[allow(unused_imports)] // a bench includes this file; its `#[test]`s are not compiled there
     use super::*;
 
     /// The tape gives `eval_into`'s bits on every node of every bundled law it evaluates.
     #[test]
     fn the_tape_is_eval_into() {
-        let models = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../controller/models")).unwrap();
+        // This file is also compiled into the root package's tests (by path): find the models
+        // from either manifest directory.
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let dir = [root.join("../controller/models"), root.join("controller/models")]
+            .into_iter()
+            .find(|d| d.is_dir())
+            .expect("controller/models beside the crate");
+        let models = std::fs::read_dir(dir).unwrap();
         let mut checked = 0;
         for entry in models {
             let path = entry.unwrap().path();

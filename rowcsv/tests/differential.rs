@@ -116,19 +116,15 @@ fn canonical(rows: Vec<Vec<u64>>) -> Vec<Vec<u64>> {
         .collect()
 }
 
-/// splitmix64: a fixed, dependency-free stream of cases.
-struct Rng(u64);
+/// A fixed stream of cases (seeded `StdRng`).
+struct Rng(rand::rngs::StdRng);
 
 impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
+    fn new(seed: u64) -> Self {
+        Rng(rand::SeedableRng::seed_from_u64(seed))
     }
     fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
+        rand::Rng::random_range(&mut self.0, 0..n)
     }
     fn pick<'a>(&mut self, xs: &[&'a str]) -> &'a str {
         xs[self.below(xs.len())]
@@ -226,7 +222,7 @@ fn check(input: &[u8], required: &[&str], par: &Parallel) {
 fn map_rows_and_read_are_the_csv_loop_on_generated_inputs() {
     // The long run: `ROWCSV_CASES=1000000 ROWCSV_SEED=2 cargo test --release -p rowcsv --test differential`.
     let cases: usize = std::env::var("ROWCSV_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(4000);
-    let mut rng = Rng(std::env::var("ROWCSV_SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(7));
+    let mut rng = Rng::new(std::env::var("ROWCSV_SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(7));
     let requireds: [&[&str]; 4] = [&["a", "b"], &["b"], &["a", "b", "c"], &[]];
     let (mut plain_cases, mut mutated) = (0, 0);
     for case in 0..cases {
