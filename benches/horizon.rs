@@ -21,9 +21,11 @@ const SAMPLE_TIME: f64 = 1e-4;
 const PROBLEMS: usize = 2048;
 
 fn params() -> (Params, Known) {
+    // The bench's numbers in the published model's frozen types, carried over by name.
+    use controller::models::published as p;
     (
-        Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 },
-        Known { ra: 50.0, rb: 1.325, Ps: 70.0, a: 1e4 },
+        p::Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 }.to(),
+        p::Known { ra: 50.0, rb: 1.325, Ps: 70.0, a: 1e4 }.to(),
     )
 }
 

@@ -14,18 +14,21 @@ fn points() -> Vec<Point> {
             let w = 4.0 * std::f64::consts::PI;
             let a = 2.0 * std::f64::consts::PI;
             let (s, c) = (w * t).sin_cos();
+            // The paper's numbers in the published model's frozen types, carried over by name.
+            use controller::models::published as p;
             (
-                State { x1: a * s + 0.01, x2: a * w * c - 0.2, x3: 20.0 * s, x4: 0.05 * c },
-                Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 },
-                Known { ra: 50.0, rb: 1.325, Ps: 70.0, a: 1e4 },
-                Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 },
-                Reference {
+                p::State { x1: a * s + 0.01, x2: a * w * c - 0.2, x3: 20.0 * s, x4: 0.05 * c }.to(),
+                p::Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 }.to(),
+                p::Known { ra: 50.0, rb: 1.325, Ps: 70.0, a: 1e4 }.to(),
+                p::Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 }.to(),
+                p::Reference {
                     r0: a * s,
                     r1: a * w * c,
                     r2: -a * w * w * s,
                     r3: -a * w.powi(3) * c,
                     r4: a * w.powi(4) * s,
-                },
+                }
+                .to(),
             )
         })
         .collect()

@@ -9,7 +9,8 @@ use controller::identifier::{Identifier, IdentifierSettings};
 use controller::Vector;
 use controller::law::LawStatus;
 use controller::step::{Controller, Estimator, LimitConfig, StateLimit};
-use controller::{Ehs, Gains, Known, Params, Reference, State};
+// The frozen published model (not the editable `models/ehs.model`): these tests use its numbers.
+use controller::models::published::{EhsPublished as Ehs, Gains, Known, Params, Reference, State};
 use proptest::prelude::*;
 
 const TH: Params = Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 };

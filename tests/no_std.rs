@@ -10,7 +10,15 @@ use rand::{Rng, SeedableRng, rngs::StdRng};
 
 const N: usize = 5_000;
 
+/// Inputs in the published model's field order (`controller::models::published`, frozen);
+/// each build gets them by name ([`pick`]), so that a name added to `models/ehs.model` reaches
+/// both builds as NaN instead of breaking this file's build.
 type Inputs = ([f64; 4], [f64; 6], [f64; 4], [f64; 4], [f64; 5]);
+
+/// The values of `names`, taken by name from `values` in the order of `order` (NaN if absent).
+fn pick<const N: usize>(names: [&str; N], order: &[&str], values: &[f64]) -> [f64; N] {
+    core::array::from_fn(|i| order.iter().position(|n| *n == names[i]).map_or(f64::NAN, |j| values[j]))
+}
 
 fn random_inputs(rng: &mut StdRng) -> Inputs {
     let f = |rng: &mut StdRng| rng.random_range(0.5..1.5);
@@ -43,24 +51,26 @@ fn random_inputs(rng: &mut StdRng) -> Inputs {
 /// The std law (`controller::models::ehs`) on the inputs, in the model's field order.
 fn law_std(i: &Inputs) -> controller::LawOutput {
     use controller::models::ehs::{Gains, Known, Params, Reference, State, law};
+    use controller::models::published as p;
     law(
-        State::from_array(i.0),
-        Params::from_array(i.1),
-        Known::from_array(i.2),
-        Gains::from_array(i.3),
-        Reference::from_array(i.4),
+        State::from_array(pick(State::NAMES, &p::State::NAMES, &i.0)),
+        Params::from_array(pick(Params::NAMES, &p::Params::NAMES, &i.1)),
+        Known::from_array(pick(Known::NAMES, &p::Known::NAMES, &i.2)),
+        Gains::from_array(pick(Gains::NAMES, &p::Gains::NAMES, &i.3)),
+        Reference::from_array(pick(Reference::NAMES, &p::Reference::NAMES, &i.4)),
     )
 }
 
 /// The no_std law (`law_core`) on the inputs, in the model's field order.
 fn law_core(i: &Inputs) -> law_core::LawOutput {
+    use controller::models::published as p;
     use law_core::{Gains, Known, Params, Reference, State, law};
     law(
-        State::from_array(i.0),
-        Params::from_array(i.1),
-        Known::from_array(i.2),
-        Gains::from_array(i.3),
-        Reference::from_array(i.4),
+        State::from_array(pick(State::NAMES, &p::State::NAMES, &i.0)),
+        Params::from_array(pick(Params::NAMES, &p::Params::NAMES, &i.1)),
+        Known::from_array(pick(Known::NAMES, &p::Known::NAMES, &i.2)),
+        Gains::from_array(pick(Gains::NAMES, &p::Gains::NAMES, &i.3)),
+        Reference::from_array(pick(Reference::NAMES, &p::Reference::NAMES, &i.4)),
     )
 }
 
@@ -130,17 +140,18 @@ fn no_std_plant_matches_the_std_plant() {
         let inp = random_inputs(&mut rng);
         let u = rng.random_range(-10.0..10.0);
         let (x, th, k) = (inp.0, inp.1, inp.2);
+        use controller::models::published as p;
         let a = controller::models::ehs::plant(
-            controller::State::from_array(x),
-            controller::Params::from_array(th),
-            controller::Known::from_array(k),
+            controller::State::from_array(pick(controller::State::NAMES, &p::State::NAMES, &x)),
+            controller::Params::from_array(pick(controller::Params::NAMES, &p::Params::NAMES, &th)),
+            controller::Known::from_array(pick(controller::Known::NAMES, &p::Known::NAMES, &k)),
             u,
         )
         .to_array();
         let b = law_core::plant(
-            law_core::State::from_array(x),
-            law_core::Params::from_array(th),
-            law_core::Known::from_array(k),
+            law_core::State::from_array(pick(law_core::State::NAMES, &p::State::NAMES, &x)),
+            law_core::Params::from_array(pick(law_core::Params::NAMES, &p::Params::NAMES, &th)),
+            law_core::Known::from_array(pick(law_core::Known::NAMES, &p::Known::NAMES, &k)),
             u,
         )
         .to_array();

@@ -9,9 +9,11 @@
 //! free functions are checked against the trait and against closed forms.
 
 use controller::model::{JacobianValues, LawValues, Model, RegressionBlock, Vector};
+use controller::models::published;
 use controller::models::{
-    coupled::Coupled, dc_motor::DcMotor, ehs::Ehs, ehs_coulomb::EhsCoulomb, ehs_reordered::EhsReordered, ehs_wa_squared::EhsWaSquared,
-    second_order::SecondOrder, second_order_plus::SecondOrderPlus, third_order::ThirdOrder,
+    coupled::Coupled, dc_motor::DcMotor, ehs::Ehs, ehs_coulomb::EhsCoulomb, ehs_reordered::EhsReordered,
+    ehs_wa_squared::EhsWaSquared, second_order::SecondOrder, second_order_plus::SecondOrderPlus,
+    third_order::ThirdOrder,
 };
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
@@ -41,7 +43,7 @@ fn mild<M: Model>(rng: &mut StdRng) -> Point<M> {
 /// The paper model at the bench's scale (law.md; as codegen's paper-bench monitor test): true
 /// parameters, a ∈ {300, 1e4}, the default and the paper's gains, the reference 2π·sin(4πt).
 fn bench(rng: &mut StdRng) -> (Point<Ehs>, f64) {
-    use controller::{Gains, Known, Params, Reference, State};
+    use controller::Gains;
     let (a, g) = if rng.random_bool(0.5) {
         (300.0, Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 })
     } else {
@@ -51,16 +53,19 @@ fn bench(rng: &mut StdRng) -> (Point<Ehs>, f64) {
     let t: f64 = rng.random_range(0.0..1.0);
     let rk = |k: i32| amp * w.powi(k) * (w * t + k as f64 * std::f64::consts::FRAC_PI_2).sin();
     let p = Point {
-        x: State {
+        // The published model's numbers, written in its frozen types and carried over by name,
+        // so that a name added to `models/ehs.model` does not break this file's build.
+        x: published::State {
             x1: rng.random_range(-7.0..7.0),
             x2: rng.random_range(-60.0..60.0),
             x3: rng.random_range(-30.0..30.0),
             x4: rng.random_range(-0.2..0.2),
-        },
-        th: Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 },
-        k: Known { ra: 50.0, rb: 1.325, Ps: 70.0, a },
+        }
+        .to(),
+        th: published::Params { wa: 30.0, wb: 2.0, wc: 2.0, pa: 4.63e5, pb: 14.0, pc: 420.0 }.to(),
+        k: published::Known { ra: 50.0, rb: 1.325, Ps: 70.0, a }.to(),
         g,
-        r: Reference { r0: rk(0), r1: rk(1), r2: rk(2), r3: rk(3), r4: rk(4) },
+        r: published::Reference { r0: rk(0), r1: rk(1), r2: rk(2), r3: rk(3), r4: rk(4) }.to(),
         u: rng.random_range(-10.0..10.0),
     };
     (p, a)
@@ -141,7 +146,13 @@ fn signals_at<M: Model>(p: &Point<M>, phi: &M::Regressors, rng: &mut StdRng) {
             }
         };
         let name = <M::Regressors as Vector>::NAMES[i];
-        assert_eq!(v.to_bits(), phi.get(i).to_bits(), "{}: {name} = {} but its source {s:?} gives {v}", M::NAME, phi.get(i));
+        assert_eq!(
+            v.to_bits(),
+            phi.get(i).to_bits(),
+            "{}: {name} = {} but its source {s:?} gives {v}",
+            M::NAME,
+            phi.get(i)
+        );
     }
     let states: Vec<&str> = M::BLOCKS.iter().flat_map(|b| b.states.iter().copied()).collect();
     assert_eq!(states.len(), M::STATE_SIGNALS.len(), "{}", M::NAME);

@@ -5,9 +5,9 @@
 //! sensor noise) and never the plant's derivatives.
 
 use controller::identifier::{Identifier, IdentifierError, IdentifierSettings, IdentifierStatus, SkipReason};
-use controller::{Known, Params, State};
-// The settings name the published model's parameters and states, in its own types.
-use controller::models::published::{Params as SettingsParams, State as SettingsState};
+// The frozen published model (not the editable `models/ehs.model`): the paper identifier is
+// written for it, and these tests use its numbers.
+use controller::models::published::{EhsPublished, Known, Params, State};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -97,7 +97,7 @@ const BENCH_NOISE: Noise = Noise { x2: 0.05, x3: 0.05, x4: 2.65e-5 };
 struct Run {
     /// (t, estimates) at every sample.
     trace: Vec<(f64, Params)>,
-    id: Identifier,
+    id: Identifier<EhsPublished>,
     statuses_skipped: usize,
     in_bounds: bool,
     peak_u: f64,
@@ -116,7 +116,7 @@ fn simulate(
 ) -> Run {
     let k = known(a);
     let nominal = bench();
-    let mut id = match Identifier::<controller::Ehs>::new(settings, k, nominal, off_by_30(&nominal), H) {
+    let mut id = match Identifier::<EhsPublished>::new(settings, k, nominal, off_by_30(&nominal), H) {
         Ok(id) => id,
         Err(e) => panic!("identifier rejected default settings: {e}"),
     };
@@ -323,7 +323,7 @@ fn noisy_measurements_no_runaway() {
 fn synthetic_regression_recovers_theta() {
     let truth = bench();
     let settings = IdentifierSettings { alpha_max: 0.0, reset_enabled: false, ..IdentifierSettings::default() };
-    let mut id = match Identifier::<controller::Ehs>::new(settings, known(1e4), truth, off_by_30(&truth), 1e-3) {
+    let mut id = match Identifier::<EhsPublished>::new(settings, known(1e4), truth, off_by_30(&truth), 1e-3) {
         Ok(id) => id,
         Err(e) => panic!("{e}"),
     };
@@ -357,7 +357,7 @@ fn synthetic_regression_recovers_theta() {
 #[test]
 fn forgetting_schedule_and_covariance_cap() {
     let truth = bench();
-    let mut id = match Identifier::<controller::Ehs>::new(IdentifierSettings::default(), known(1e4), truth, truth, H) {
+    let mut id = match Identifier::<EhsPublished>::new(IdentifierSettings::default(), known(1e4), truth, truth, H) {
         Ok(id) => id,
         Err(e) => panic!("{e}"),
     };
@@ -383,43 +383,43 @@ fn good() -> (IdentifierSettings, Known, Params, Params) {
 #[test]
 fn bad_settings_are_rejected() {
     let (s, k, n, i) = good();
-    assert!(Identifier::<controller::Ehs>::new(s, k, n, i, H).is_ok());
+    assert!(Identifier::<EhsPublished>::new(s, k, n, i, H).is_ok());
 
     assert_eq!(
-        Identifier::<controller::Ehs>::new(s, k, n, i, 0.0).err(),
+        Identifier::<EhsPublished>::new(s, k, n, i, 0.0).err(),
         Some(IdentifierError::NonPositiveStep { h: 0.0 })
     );
     assert!(matches!(
-        Identifier::<controller::Ehs>::new(s, k, n, i, f64::NAN).err(),
+        Identifier::<EhsPublished>::new(s, k, n, i, f64::NAN).err(),
         Some(IdentifierError::NonPositiveStep { .. })
     ));
 
     let bad_nominal = Params { pb: 0.0, ..n };
     assert_eq!(
-        Identifier::<controller::Ehs>::new(s, k, bad_nominal, i, H).err(),
+        Identifier::<EhsPublished>::new(s, k, bad_nominal, i, H).err(),
         Some(IdentifierError::NonPositiveNominal { field: "pb", value: 0.0 })
     );
     let bad_nominal = Params { wa: -30.0, ..n };
     assert!(matches!(
-        Identifier::<controller::Ehs>::new(s, k, bad_nominal, i, H).err(),
+        Identifier::<EhsPublished>::new(s, k, bad_nominal, i, H).err(),
         Some(IdentifierError::NonPositiveNominal { field: "wa", .. })
     ));
 
     // wc bounds are [−10, 100] × 2 = [−20, 200]: 250 is outside.
     let bad_init = Params { wc: 250.0, ..i };
     assert_eq!(
-        Identifier::<controller::Ehs>::new(s, k, n, bad_init, H).err(),
+        Identifier::<EhsPublished>::new(s, k, n, bad_init, H).err(),
         Some(IdentifierError::InitialOutOfBounds { field: "wc", value: 250.0, lower: -20.0, upper: 200.0 })
     );
     let bad_init = Params { pa: f64::NAN, ..i };
     assert!(matches!(
-        Identifier::<controller::Ehs>::new(s, k, n, bad_init, H).err(),
+        Identifier::<EhsPublished>::new(s, k, n, bad_init, H).err(),
         Some(IdentifierError::InitialOutOfBounds { field: "pa", .. })
     ));
 
     let cases: [(IdentifierSettings, &str); 14] = [
-        (IdentifierSettings { limits: SettingsState { x3: 0.0, ..s.limits }, ..s }, "limits"),
-        (IdentifierSettings { reset_prior_std: SettingsParams { wb: 0.0, ..s.reset_prior_std }, ..s }, "reset_prior_std"),
+        (IdentifierSettings { limits: State { x3: 0.0, ..s.limits }, ..s }, "limits"),
+        (IdentifierSettings { reset_prior_std: Params { wb: 0.0, ..s.reset_prior_std }, ..s }, "reset_prior_std"),
         (IdentifierSettings { p_reset_max: 10.0, ..s }, "p_reset_max"),
         (IdentifierSettings { svf_damping: 0.0, ..s }, "svf_damping"),
         (IdentifierSettings { lambda: 1.5, ..s }, "lambda"),
@@ -430,25 +430,25 @@ fn bad_settings_are_rejected() {
         (IdentifierSettings { trace_cap: 100.0, ..s }, "trace_cap"),
         (IdentifierSettings { svf_bandwidth: 1e5, ..s }, "svf_bandwidth"),
         (IdentifierSettings { reset_threshold: 0.5, ..s }, "reset_threshold"),
-        (IdentifierSettings { lower: SettingsParams { wa: 0.0, ..s.lower }, ..s }, "lower.wa"),
-        (IdentifierSettings { lower: SettingsParams { pa: -1.0, ..s.lower }, ..s }, "lower.pa"),
+        (IdentifierSettings { lower: Params { wa: 0.0, ..s.lower }, ..s }, "lower.wa"),
+        (IdentifierSettings { lower: Params { pa: -1.0, ..s.lower }, ..s }, "lower.pa"),
     ];
     for (bad, field) in cases {
-        match Identifier::<controller::Ehs>::new(bad, k, n, i, H) {
+        match Identifier::<EhsPublished>::new(bad, k, n, i, H) {
             Err(IdentifierError::InvalidSetting { field: f, reason }) => {
                 assert_eq!(f, field, "wrong field reported ({reason})");
             }
             other => panic!("{field}: expected InvalidSetting, got {other:?}"),
         }
     }
-    let empty = IdentifierSettings { upper: SettingsParams { wb: -1.0, ..s.upper }, ..s };
+    let empty = IdentifierSettings { upper: Params { wb: -1.0, ..s.upper }, ..s };
     assert!(matches!(
-        Identifier::<controller::Ehs>::new(empty, k, n, i, H).err(),
+        Identifier::<EhsPublished>::new(empty, k, n, i, H).err(),
         Some(IdentifierError::InvalidBounds { field: "wb", .. })
     ));
     let bad_known = Known { Ps: 0.0, ..k };
     assert_eq!(
-        Identifier::<controller::Ehs>::new(s, bad_known, n, i, H).err(),
+        Identifier::<EhsPublished>::new(s, bad_known, n, i, H).err(),
         Some(IdentifierError::InvalidKnown { field: "Ps", value: 0.0 })
     );
     // Errors print which field and why.
@@ -463,7 +463,7 @@ fn bad_measurements_are_skipped() {
     let k = known(1e4);
     let nominal = bench();
     let mut id =
-        match Identifier::<controller::Ehs>::new(IdentifierSettings::default(), k, nominal, off_by_30(&nominal), H) {
+        match Identifier::<EhsPublished>::new(IdentifierSettings::default(), k, nominal, off_by_30(&nominal), H) {
             Ok(id) => id,
             Err(e) => panic!("{e}"),
         };
@@ -471,7 +471,7 @@ fn bad_measurements_are_skipped() {
     let mut x = [0.0; 4];
     let mut u = 0.0;
     let mut statuses = Vec::new();
-    let mut step = |id: &mut Identifier, x: &mut [f64; 4], u: &mut f64, t: f64| {
+    let mut step = |id: &mut Identifier<EhsPublished>, x: &mut [f64; 4], u: &mut f64, t: f64| {
         let s = id.update(&State::from_array(*x), *u);
         *u = input.at(t);
         *x = rk4(x, *u, H, &bench(), &k);
@@ -528,7 +528,7 @@ fn bad_measurements_are_skipped() {
 /// plain reset to P0, which is measured and printed but not required to meet 50 ms.
 #[test]
 fn load_step_at_several_phases() {
-    let plain = IdentifierSettings { reset_prior_std: SettingsParams::default(), ..IdentifierSettings::default() };
+    let plain = IdentifierSettings { reset_prior_std: Params::default(), ..IdentifierSettings::default() };
     let mut times = Vec::new();
     for (k, ts) in [1.2, 1.37, 1.61, 1.83, 2.05, 2.31].into_iter().enumerate() {
         let mut line = format!("step at {ts} s:");

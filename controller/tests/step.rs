@@ -5,7 +5,8 @@
 use controller::law::LawStatus;
 use controller::limits::Limit;
 use controller::step::{Controller, Estimator, LimitConfig, LimitMode, StateLimit};
-use controller::{Ehs, Gains, Known, Params, Reference, State};
+// The frozen published model (not the editable `models/ehs.model`): these tests use its numbers.
+use controller::models::published::{EhsPublished as Ehs, Gains, Known, Params, Reference, State};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 

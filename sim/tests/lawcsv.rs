@@ -1,6 +1,6 @@
 //! `ehs law`: the CSV front end of the compiled generated law.
 
-use controller::Ehs;
+use controller::{Ehs, Vector};
 use sim::lawcsv::{LawCsvError, input_columns};
 
 /// The paper model's input and output columns.
@@ -40,11 +40,16 @@ fn rows_match_the_checked_api_in_any_column_order() {
     assert_eq!(lines[0], "alpha1,alpha2,alpha3,e1,e2,e3,e4,u,D,status");
     let cells: Vec<&str> = lines[1].split(',').collect();
     assert_eq!(cells[9], "ok");
-    let x = controller::State { x1: ROW[0], x2: ROW[1], x3: ROW[2], x4: ROW[3] };
-    let th = controller::Params { wa: ROW[4], wb: ROW[5], wc: ROW[6], pa: ROW[7], pb: ROW[8], pc: ROW[9] };
-    let k = controller::Known { ra: ROW[10], rb: ROW[11], Ps: ROW[12], a: ROW[13] };
-    let g = controller::Gains { rho1: ROW[14], rho2: ROW[15], rho3: ROW[16], rho4: ROW[17] };
-    let r = controller::Reference { r0: ROW[18], r1: ROW[19], r2: ROW[20], r3: ROW[21], r4: ROW[22] };
+    // The row in the published model's frozen types, carried over by name (a name added to
+    // `models/ehs.model` then fails the comparison, not this file's build).
+    use controller::models::published as p;
+    let x: controller::State = p::State { x1: ROW[0], x2: ROW[1], x3: ROW[2], x4: ROW[3] }.to();
+    let th: controller::Params =
+        p::Params { wa: ROW[4], wb: ROW[5], wc: ROW[6], pa: ROW[7], pb: ROW[8], pc: ROW[9] }.to();
+    let k: controller::Known = p::Known { ra: ROW[10], rb: ROW[11], Ps: ROW[12], a: ROW[13] }.to();
+    let g: controller::Gains = p::Gains { rho1: ROW[14], rho2: ROW[15], rho3: ROW[16], rho4: ROW[17] }.to();
+    let r: controller::Reference =
+        p::Reference { r0: ROW[18], r1: ROW[19], r2: ROW[20], r3: ROW[21], r4: ROW[22] }.to();
     let ev = controller::evaluate::<controller::Ehs>(&x, &th, &k, &g, &r);
     let u: f64 = cells[7].parse().unwrap();
     assert_eq!(u.to_bits(), ev.out.u.to_bits(), "shortest round-trip text parses back exactly");
@@ -112,11 +117,12 @@ fn old_run(input: &[u8]) -> Result<String, String> {
                 .parse::<f64>()
                 .map_err(|_| format!("row {}, column `{}`: `{cell}` is not a number", r + 1, cols[k]))?;
         }
-        let x = controller::State { x1: v[0], x2: v[1], x3: v[2], x4: v[3] };
-        let th = controller::Params { wa: v[4], wb: v[5], wc: v[6], pa: v[7], pb: v[8], pc: v[9] };
-        let k = controller::Known { ra: v[10], rb: v[11], Ps: v[12], a: v[13] };
-        let g = controller::Gains { rho1: v[14], rho2: v[15], rho3: v[16], rho4: v[17] };
-        let re = controller::Reference { r0: v[18], r1: v[19], r2: v[20], r3: v[21], r4: v[22] };
+        use controller::models::published as p;
+        let x: controller::State = p::State { x1: v[0], x2: v[1], x3: v[2], x4: v[3] }.to();
+        let th: controller::Params = p::Params { wa: v[4], wb: v[5], wc: v[6], pa: v[7], pb: v[8], pc: v[9] }.to();
+        let k: controller::Known = p::Known { ra: v[10], rb: v[11], Ps: v[12], a: v[13] }.to();
+        let g: controller::Gains = p::Gains { rho1: v[14], rho2: v[15], rho3: v[16], rho4: v[17] }.to();
+        let re: controller::Reference = p::Reference { r0: v[18], r1: v[19], r2: v[20], r3: v[21], r4: v[22] }.to();
         let ev = controller::evaluate::<Ehs>(&x, &th, &k, &g, &re);
         let o = ev.out;
         let nums = [o.alpha[0], o.alpha[1], o.alpha[2], o.e[0], o.e[1], o.e[2], o.e[3], o.u, o.d];

@@ -1,7 +1,8 @@
 //! Plant: RK4 order, time-varying truth, load step timing, sensors.
 
 use approx::assert_relative_eq;
-use controller::{Ehs, Gains, Known, Params, Reference, State};
+// The frozen published model (not the editable `models/ehs.model`): these tests use its numbers.
+use controller::models::published::{EhsPublished as Ehs, Gains, Known, Params, Reference, State};
 
 /// Any positive gains: at e = 0 the state on the reference does not depend on them.
 const GAINS: Gains = Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 };
@@ -204,7 +205,7 @@ fn schedule_values() {
     const { assert!(TIME_EPS < 1e-6) };
 }
 
-fn noisy_config(seed: u64) -> PlantConfig {
+fn noisy_config(seed: u64) -> PlantConfig<Ehs> {
     let (p, k) = bench_params();
     let mut cfg = PlantConfig::<Ehs>::constant(p, k);
     cfg.noise = NoiseConfig { sigma: vec![1e-4, 0.05, 0.05, 2.65e-5], quantum: vec![0.0; 4], seed };

@@ -4,7 +4,9 @@
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-use controller::{Ehs, Params, State, Vector};
+use controller::Vector;
+// The frozen published model (not the editable `models/ehs.model`): these tests use its numbers.
+use controller::models::published::{EhsPublished as Ehs, Params, State};
 use sim::plot::{self, FigureOptions, FigureSet, PlotError};
 use sim::record::{Layout, Sample};
 

@@ -4,7 +4,9 @@
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
-use controller::{Ehs, Params, State, Vector};
+use controller::Vector;
+// The frozen published model (not the editable `models/ehs.model`): these tests use its numbers.
+use controller::models::published::{EhsPublished as Ehs, Params, State};
 use sim::record::{self, Layout, RecordError, Sample};
 use sim::report::{self, Report, ReportConfig, ReportError};
 
