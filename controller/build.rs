@@ -1,11 +1,8 @@
-//! Generates every model of `models/` (and the test fixtures the equivalence tests compile) into
-//! `OUT_DIR`: one `Config` call, see `codegen::Config`.
+//! Generates every model of `models/` (found there: a file added is generated on the next build)
+//! and the test fixtures the equivalence tests compile into `OUT_DIR`, with the registry
+//! `models.rs` that `controller::models` includes: one `codegen::Config` call.
 fn main() {
-    let models = [
-        "models/ehs.model",
-        "models/second_order.model",
-        "models/third_order.model",
-        "models/dc_motor.model",
+    let fixtures = [
         "tests/fixtures/ehs_reordered.model",
         "tests/fixtures/second_order_plus.model",
         "tests/fixtures/ehs_coulomb.model",
@@ -14,7 +11,8 @@ fn main() {
         "tests/fixtures/domain_guards.model",
         "tests/fixtures/ehs_published.model",
     ];
-    if let Err(e) = codegen::Config::new().models(models).compile() {
+    let config = codegen::Config::new().model_dir("models").fixtures(fixtures).registry("models.rs", "models");
+    if let Err(e) = config.compile() {
         eprintln!("error: {e}");
         std::process::exit(1);
     }

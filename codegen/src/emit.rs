@@ -638,7 +638,7 @@ fn trait_impls_text(
     ty_name: &str,
     model_name: &str,
     source_label: &str,
-    input_name: &str,
+    (input_name, input_doc): (&str, &str),
     na: usize,
     order: usize,
     regression_ok: bool,
@@ -680,12 +680,17 @@ fn trait_impls_text(
         );
     }
     o.push_str("}\n");
-    let (name, source, input) =
-        (Literal::string(model_name), Literal::string(source_label), Literal::string(input_name));
+    let (name, source, input, input_doc) = (
+        Literal::string(model_name),
+        Literal::string(source_label),
+        Literal::string(input_name),
+        Literal::string(input_doc),
+    );
     let _ = write!(
         o,
         "impl {t}::Model for {ty_name} {{\n    const NAME: &'static str = {name};\n    \
          const SOURCE: &'static str = {source};\n    const INPUT: &'static str = {input};\n    \
+         const INPUT_DOC: &'static str = {input_doc};\n    \
          const ORDER: usize = {order}usize;\n    type State = State;\n    type Params = Params;\n    \
          type Known = Known;\n    type Gains = Gains;\n    type Reference = Reference;\n    \
          type Output = LawOutput;\n    #[inline]\n    \
@@ -1183,6 +1188,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
     let ei_off: Vec<usize> = (na..na + order).collect();
     let (iu, id) = (na + order, na + order + 1);
     let ty_name = Ident::new(&iface.type_name, Span::call_site());
+    let input_doc = model.input.doc.clone();
     let model_name = std::path::Path::new(source_label)
         .file_stem()
         .map(|s| s.to_string_lossy().to_string())
@@ -1237,7 +1243,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
             &iface.type_name,
             &model_name,
             source_label,
-            &input_name,
+            (&input_name, &model.input.doc),
             na,
             order,
             programs.regression.is_ok(),
@@ -1289,6 +1295,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
                 const NAME: &'static str = #model_name;
                 const SOURCE: &'static str = #source_label;
                 const INPUT: &'static str = #input_name;
+                const INPUT_DOC: &'static str = #input_doc;
                 const ORDER: usize = #order;
                 type State = State;
                 type Params = Params;

@@ -37,6 +37,9 @@ pub enum Error {
     Model(ModelError),
     /// No output folder: not run by cargo as a build script, and none configured.
     NoOutDir,
+    /// A model file whose name cannot name its module in the registry ([`Config::registry`]):
+    /// not a Rust identifier, a keyword, or the name of another model or registry item.
+    ModelName { path: PathBuf, reason: String },
 }
 
 impl fmt::Display for Error {
@@ -47,6 +50,7 @@ impl fmt::Display for Error {
             Error::NoOutDir => {
                 write!(f, "no output folder: OUT_DIR is not set (call Config::out_dir outside build.rs)")
             }
+            Error::ModelName { path, reason } => write!(f, "{}: {reason}", path.display()),
         }
     }
 }
@@ -347,7 +351,8 @@ pub fn generate_source(label: &str, src: &str) -> Result<String, ModelError> {
 /// ```no_run
 /// // build.rs
 /// fn main() {
-///     if let Err(e) = codegen::Config::new().model("models/ehs.model").compile() {
+///     let config = codegen::Config::new().model_dir("models").registry("models.rs", "models");
+///     if let Err(e) = config.compile() {
 ///         eprintln!("error: {e}");
 ///         std::process::exit(1);
 ///     }
@@ -356,26 +361,48 @@ pub fn generate_source(label: &str, src: &str) -> Result<String, ModelError> {
 ///
 /// Each model `dir/name.model` becomes `OUT_DIR/name.rs` (written only if it changed), with a
 /// zero-sized type `Name` implementing the `Model` trait found at [`Config::traits`], and cargo
-/// is told to rerun when a model file changes.
+/// is told to rerun when a model file changes (or, for [`Config::model_dir`], when a file is
+/// added to the folder). With [`Config::registry`] one more file lists them all: a module per
+/// model (its doc taken from the model file's leading comment), `NAMES`, and a `with_model!`
+/// macro that calls a generic function with the model type of a name, so that a model file
+/// dropped into the folder is compiled, documented and reachable by name without a line of
+/// hand-written code.
 #[derive(Clone, Debug)]
 pub struct Config {
-    models: Vec<PathBuf>,
+    /// Model files in the order given; `true` for a registered model, `false` for a fixture.
+    models: Vec<(PathBuf, bool)>,
+    /// Folders whose `*.model` files are registered models (read at [`Config::compile`]).
+    dirs: Vec<PathBuf>,
     math: emit::Math,
     out_dir: Option<PathBuf>,
     traits: Option<String>,
     cargo: bool,
+    /// (file name in the output folder, path of the including module from the crate root).
+    registry: Option<(String, String)>,
 }
 
 impl Default for Config {
     fn default() -> Self {
         Config {
             models: Vec::new(),
+            dirs: Vec::new(),
             math: emit::Math::Std,
             out_dir: None,
             traits: Some(DEFAULT_TRAITS.into()),
             cargo: true,
+            registry: None,
         }
     }
+}
+
+/// A generated model, as the registry lists it.
+struct Generated {
+    path: PathBuf,
+    label: String,
+    module: String,
+    type_name: String,
+    doc: Vec<String>,
+    registered: bool,
 }
 
 impl Config {
@@ -384,15 +411,39 @@ impl Config {
         Config::default()
     }
 
-    /// Adds a model file.
+    /// Adds a model file (a registered model: in the registry's `NAMES` and `with_model!`).
     pub fn model(mut self, path: impl Into<PathBuf>) -> Config {
-        self.models.push(path.into());
+        self.models.push((path.into(), true));
         self
     }
 
-    /// Adds model files.
+    /// Adds model files (registered models).
     pub fn models<P: Into<PathBuf>>(mut self, paths: impl IntoIterator<Item = P>) -> Config {
-        self.models.extend(paths.into_iter().map(Into::into));
+        self.models.extend(paths.into_iter().map(|p| (p.into(), true)));
+        self
+    }
+
+    /// Adds every `*.model` file of `dir`, in file-name order, as registered models; cargo reruns
+    /// the build when a file of the folder changes or one is added or removed.
+    pub fn model_dir(mut self, dir: impl Into<PathBuf>) -> Config {
+        self.dirs.push(dir.into());
+        self
+    }
+
+    /// Adds model files that are generated (and get a hidden module in the registry) but are not
+    /// registered: test fixtures.
+    pub fn fixtures<P: Into<PathBuf>>(mut self, paths: impl IntoIterator<Item = P>) -> Config {
+        self.models.extend(paths.into_iter().map(|p| (p.into(), false)));
+        self
+    }
+
+    /// Also writes `file` into the output folder: one module per generated model, `NAMES` (the
+    /// registered models' `Model::NAME`s) and the `with_model!` macro. `module` is the path, from
+    /// the crate root, of the module that includes it (`include!(concat!(env!("OUT_DIR"),
+    /// "/models.rs"))` inside `pub mod models` → `"models"`); the macro names the model types
+    /// through it.
+    pub fn registry(mut self, file: &str, module: &str) -> Config {
+        self.registry = Some((file.to_string(), module.to_string()));
         self
     }
 
@@ -421,6 +472,26 @@ impl Config {
         self
     }
 
+    /// The model files: those of the folders first (each folder in file-name order), then the
+    /// listed ones.
+    fn model_files(&self) -> Result<Vec<(PathBuf, bool)>, Error> {
+        let mut files = Vec::new();
+        for dir in &self.dirs {
+            let entries = std::fs::read_dir(dir).map_err(|source| Error::Io { path: dir.clone(), source })?;
+            let mut found = Vec::new();
+            for e in entries {
+                let path = e.map_err(|source| Error::Io { path: dir.clone(), source })?.path();
+                if path.extension().is_some_and(|x| x == "model") && path.is_file() {
+                    found.push(path);
+                }
+            }
+            found.sort();
+            files.extend(found.into_iter().map(|p| (p, true)));
+        }
+        files.extend(self.models.iter().cloned());
+        Ok(files)
+    }
+
     /// Generates every model; returns the files (written or already current). Stops at the first
     /// model that fails, naming its file, line and column.
     pub fn compile(&self) -> Result<Vec<PathBuf>, Error> {
@@ -433,22 +504,127 @@ impl Config {
             // Without this line cargo watches only the listed models, and a model added to
             // build.rs would not be generated until one of them changes.
             println!("cargo:rerun-if-changed=build.rs");
+            // A folder is scanned whole: a model file added to it reruns the build.
+            for dir in &self.dirs {
+                println!("cargo:rerun-if-changed={}", dir.display());
+            }
         }
-        for path in &self.models {
+        let mut generated: Vec<Generated> = Vec::new();
+        for (path, registered) in self.model_files()? {
             if self.cargo {
                 println!("cargo:rerun-if-changed={}", path.display());
             }
-            let (label, src) = read_model(path)?;
-            let iface =
-                emit::Interface { type_name: type_name_of(&label), traits: self.traits.clone(), math: self.math };
-            let code = Derived::from_source(&label, &src)?.code_for(&label, &iface);
+            let (label, src) = read_model(&path)?;
             let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "model".into());
+            if self.registry.is_some() {
+                check_module_name(&path, &stem, &generated)?;
+            }
+            let type_name = type_name_of(&label);
+            let iface = emit::Interface { type_name: type_name.clone(), traits: self.traits.clone(), math: self.math };
+            let code = Derived::from_source(&label, &src)?.code_for(&label, &iface);
             let file = out.join(format!("{stem}.rs"));
             write_if_changed(&file, &code).map_err(|source| Error::Io { path: file.clone(), source })?;
+            written.push(file);
+            generated.push(Generated { path, label, module: stem, type_name, doc: leading_comment(&src), registered });
+        }
+        if let Some((name, module)) = &self.registry {
+            let file = out.join(name);
+            write_if_changed(&file, &registry_source(&generated, module))
+                .map_err(|source| Error::Io { path: file.clone(), source })?;
             written.push(file);
         }
         Ok(written)
     }
+}
+
+/// Items of the registry beside the model modules.
+const REGISTRY_ITEMS: [&str; 2] = ["NAMES", "published"];
+
+/// Refuses a model file name that cannot be its module's name in the registry.
+fn check_module_name(path: &Path, stem: &str, before: &[Generated]) -> Result<(), Error> {
+    let bad = |reason: String| Err(Error::ModelName { path: path.to_path_buf(), reason });
+    let suggestion: String =
+        stem.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '_' }).collect();
+    if syn::parse_str::<syn::Ident>(stem).is_err() || stem.starts_with("r#") {
+        return bad(format!(
+            "the file name `{stem}` names the model's module and `Model::NAME`, so it must be a Rust identifier \
+             that is not a keyword (letters, digits and `_`, not starting with a digit): rename the file, \
+             e.g. `{suggestion}.model`"
+        ));
+    }
+    if REGISTRY_ITEMS.contains(&stem) || model::is_reserved(stem) {
+        return bad(format!("the file name `{stem}` is reserved in the registry of models: rename the file"));
+    }
+    if let Some(other) = before.iter().find(|g| g.module == stem) {
+        return bad(format!(
+            "a second model named `{stem}` (the first is {}): model names must be unique",
+            other.path.display()
+        ));
+    }
+    Ok(())
+}
+
+/// The model file's leading `//` comment (not `///`, which documents a declaration), one entry
+/// per line without the slashes; blank lines end it.
+fn leading_comment(src: &str) -> Vec<String> {
+    let mut doc = Vec::new();
+    for line in src.lines() {
+        let t = line.trim_start();
+        match t.strip_prefix("//") {
+            Some(rest) if !rest.starts_with('/') && !rest.starts_with('!') => {
+                doc.push(rest.strip_prefix(' ').unwrap_or(rest).trim_end().to_string())
+            }
+            _ => break,
+        }
+    }
+    doc
+}
+
+/// The registry's text (see [`Config::registry`]).
+fn registry_source(models: &[Generated], module: &str) -> String {
+    use std::fmt::Write;
+    let mut s =
+        String::from("// @generated by codegen::Config::registry from the model files: edit those, not this.\n\n");
+    for g in models {
+        for line in &g.doc {
+            let _ = writeln!(s, "#[doc = {:?}]", format!(" {line}"));
+        }
+        if !g.doc.is_empty() {
+            s.push_str("#[doc = \"\"]\n");
+        }
+        let role = if g.registered { "Generated from" } else { "Test fixture, generated from" };
+        let _ = writeln!(s, "#[doc = {:?}]", format!(" {role} `{}`: the model type `{}`.", g.label, g.type_name));
+        if !g.registered {
+            s.push_str("#[doc(hidden)]\n");
+        }
+        let _ = writeln!(
+            s,
+            "pub mod {} {{\n    include!(concat!(env!(\"OUT_DIR\"), \"/{}.rs\"));\n}}\n",
+            g.module, g.module
+        );
+    }
+    let registered: Vec<&Generated> = models.iter().filter(|g| g.registered).collect();
+    s.push_str("/// `Model::NAME` of every registered model, in the order they were generated.\n");
+    let names: Vec<String> = registered.iter().map(|g| format!("{:?}", g.module)).collect();
+    let _ = writeln!(s, "pub const NAMES: &[&str] = &[{}];\n", names.join(", "));
+    s.push_str(
+        "/// Calls the generic function `f::<M>(args…)` with the registered model type `M` whose\n\
+         /// `Model::NAME` is `name`: `Some(result)`, or `None` when this build has no such model\n\
+         /// (the names are in `NAMES`).\n\
+         #[macro_export]\n\
+         macro_rules! with_model {\n    \
+             ($name:expr, $f:ident ( $($a:expr),* $(,)? )) => {\n        \
+                 match $name {\n",
+    );
+    for g in &registered {
+        let _ = writeln!(
+            s,
+            "            {:?} => ::core::option::Option::Some($f::<$crate::{module}::{}::{}>($($a),*)),",
+            g.module, g.module, g.type_name
+        );
+    }
+    s.push_str("            _ => ::core::option::Option::None,\n        }\n    };\n}\n");
+    s
 }
 
 /// Writes `contents` to `path` only if it differs, so unchanged output does not trigger

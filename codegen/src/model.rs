@@ -302,6 +302,12 @@ const RESERVED: [&str; 35] = [
     "union",
 ];
 
+/// Whether `name` is one of [`RESERVED`]: a Rust keyword syn takes for an identifier, or an item
+/// of the generated code.
+pub(crate) fn is_reserved(name: &str) -> bool {
+    RESERVED.contains(&name)
+}
+
 /// Deepest nesting of parentheses, calls and prefix operators (`-x`, `--x`) in a model
 /// expression. syn parses and drops expressions recursively: at this limit a model still parses
 /// and derives on a 2 MiB stack (Rust's default for a spawned thread, and a test's) in a debug

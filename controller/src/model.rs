@@ -135,6 +135,8 @@ pub trait Model: Copy + Default + Debug + Send + Sync + 'static {
     const SOURCE: &'static str;
     /// Name of the input.
     const INPUT: &'static str;
+    /// The input's `///` doc in the model file (its unit in brackets: `servovalve command [V]`).
+    const INPUT_DOC: &'static str;
     /// Order n of the chain.
     const ORDER: usize;
     type State: Vector;
