@@ -70,10 +70,16 @@ enum Cmd {
     },
     /// List the bundled scenarios.
     Scenarios,
-    /// Evaluate the compiled generated law row by row (columns: x1..x4, wa..pc, ra, rb, Ps, a, rho1..rho4, r0..r4).
+    /// Evaluate a compiled generated law row by row: input columns named after the model's states,
+    /// estimates, known constants, gains and r0..rn (for the paper's: x1..x4, wa..pc, ra, rb, Ps,
+    /// a, rho1..rho4, r0..r4), in any order; output the law's values and its status.
     Law {
         #[arg(long)]
         input: PathBuf,
+        /// The compiled model whose law is evaluated (`Model::NAME`: the file name of
+        /// controller/models/NAME.model).
+        #[arg(long, default_value = "ehs")]
+        model: String,
         /// Output CSV (stdout when absent).
         #[arg(long)]
         output: Option<PathBuf>,
@@ -91,17 +97,17 @@ macro_rules! say {
     ($($t:tt)*) => { say_line(&format!($($t)*)) };
 }
 
-fn law(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
+fn law<M: controller::Model>(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
     let file = std::fs::File::open(input).map_err(|e| format!("{}: {e}", input.display()))?;
     let in_err = |e: crate::lawcsv::LawCsvError| format!("{}: {e}", input.display());
     match output {
         // Written beside the target and renamed over it at the end: an error leaves it untouched.
         Some(p) => {
             let mut out = rowcsv::OutputFile::create(p, input)?;
-            crate::lawcsv::run::<controller::Ehs>(file, &mut out).map_err(in_err)?;
+            crate::lawcsv::run::<M>(file, &mut out).map_err(in_err)?;
             out.commit().map_err(|e| format!("{}: {e}", p.display()))
         }
-        None => match crate::lawcsv::run::<controller::Ehs>(file, std::io::stdout().lock()) {
+        None => match crate::lawcsv::run::<M>(file, std::io::stdout().lock()) {
             Ok(_) | Err(crate::lawcsv::LawCsvError::Closed) => Ok(()),
             Err(e) => Err(in_err(e)),
         },
@@ -136,15 +142,23 @@ fn model_of_scenario(name: &str) -> String {
     text.as_deref().and_then(crate::scenario::model_of).unwrap_or_else(|| "ehs".into())
 }
 
-/// Calls `$f::<M>(args)` with the compiled model called `$model`.
+/// Calls `$f::<M>(args)` with the compiled model called `$model` (the registry the controller's
+/// build generates from `controller/models/`: a model file added there is found by name).
 macro_rules! with_model {
     ($model:expr, $what:expr, $f:ident ( $($a:expr),* )) => {
-        match $model {
-            "ehs" => $f::<controller::Ehs>($($a),*),
-            "dc_motor" => $f::<controller::models::dc_motor::DcMotor>($($a),*),
-            other => Err(format!("{}: unknown model `{other}` (this build has: ehs, dc_motor)", $what)),
+        match controller::with_model!($model, $f($($a),*)) {
+            Some(result) => result,
+            None => Err(unknown_model($what, $model)),
         }
     };
+}
+
+/// The message for a model name this build does not have.
+fn unknown_model(what: &str, model: &str) -> String {
+    format!(
+        "{what}: unknown model `{model}` (this build has: {}; a file controller/models/NAME.model is built as model `NAME`)",
+        controller::models::NAMES.join(", ")
+    )
 }
 
 /// What `run_one` returns: the scenario's name, its report and its run health.
@@ -366,7 +380,7 @@ fn paper() -> Result<(), String> {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let res = match &cli.cmd {
-        Some(Cmd::Law { input, output }) => law(input, output.as_ref()),
+        Some(Cmd::Law { input, model, output }) => with_model!(model.as_str(), "--model", law(input, output.as_ref())),
         Some(Cmd::Run { scenario, out, sweep_seed, sweep_run }) => {
             let replay = sweep_seed.zip(*sweep_run);
             let stem = match replay {

@@ -504,6 +504,11 @@ pub fn write_non_adaptive_figures(
     write_figures_with(dir, run_name, layout, samples, step_time, FigureSet::NonAdaptive, &FigureOptions::default())
 }
 
+/// ` [rad]` from `[rad]` ("" for no unit).
+fn unit_suffix(unit: &str) -> String {
+    if unit.is_empty() { String::new() } else { format!(" {unit}") }
+}
+
 /// Writes the chosen figure set with explicit options.
 pub fn write_figures_with(
     dir: &Path,
@@ -549,10 +554,18 @@ pub fn write_figures_with(
     // second) when the run is long enough; the transient is then drawn clipped.
     let fit_from = |range: (f64, f64)| (range == full && full.1 - full.0 > 2.0).then_some(full.0 + 1.0);
 
+    // Names, units and words from the model's docs; the paper's figure numbers for its model.
+    let x1 = layout.states.first().map_or("x1", |n| n.as_str());
+    let x1_doc = layout.state_docs.first().map_or("", |d| d.as_str());
+    let (e1u, uu) = (unit_suffix(&layout.e1_unit()), unit_suffix(&layout.u_unit()));
+    let x1_what = Layout::what(x1, x1_doc);
+    let u_what = Layout::what(&layout.input, &layout.input_doc);
+    let u_name = layout.input.as_str();
+    let cf = |fig: &str| if layout.paper_model() { format!(" (cf. paper {fig})") } else { String::new() };
     let position = |range: (f64, f64), what: &str| Panel {
-        title: "Desired and actual position".into(),
+        title: format!("Desired and actual {x1_what}"),
         view: Some(what.into()),
-        y_label: "angle [rad]".into(),
+        y_label: format!("{x1}{e1u}"),
         x_range: range,
         y_range: None,
         fit_from: None,
@@ -565,7 +578,7 @@ pub fn write_figures_with(
                 dashed: false,
             },
             Line {
-                label: format!("actual {}", layout.states.first().map_or("x1", |n| n.as_str())),
+                label: format!("actual {x1}"),
                 points: series(s, range, mp, |s| s.x.first().copied().unwrap_or(f64::NAN)),
                 color: BLUE_,
                 width: 1,
@@ -578,7 +591,7 @@ pub fn write_figures_with(
     let error = |range: (f64, f64), what: &str| Panel {
         title: "Tracking error".into(),
         view: Some(what.into()),
-        y_label: "e1 = x1 − x1d [rad]".into(),
+        y_label: format!("e1 = {x1} − x1d{e1u}"),
         x_range: range,
         y_range: None,
         fit_from: fit_from(range),
@@ -595,14 +608,14 @@ pub fn write_figures_with(
     let control = |range: (f64, f64), what: &str| {
         let lines = vec![
             Line {
-                label: "u_law (before limits)".into(),
+                label: format!("{u_name}_law (before limits)"),
                 points: series(s, range, mp, |s| s.u_law),
                 color: ORANGE_,
                 width: 2,
                 dashed: false,
             },
             Line {
-                label: "u (sent to the valve)".into(),
+                label: format!("{u_name} (after the limits)"),
                 points: series(s, range, mp, |s| s.u),
                 color: BLUE_,
                 width: 1,
@@ -618,13 +631,13 @@ pub fn write_figures_with(
             let l = opts.u_limit;
             lo = lo.max(-1.5 * l).min(-1.1 * l);
             hi = hi.min(1.5 * l).max(1.1 * l);
-            hlines.push((l, format!("±{} V limit", short(l))));
+            hlines.push((l, format!("±{}{uu} limit", short(l))));
             hlines.push((-l, String::new()));
         }
         Panel {
             title: "Control signal".into(),
             view: Some(what.into()),
-            y_label: "valve command [V]".into(),
+            y_label: format!("{u_what}{uu}"),
             x_range: range,
             y_range: Some((lo, hi)),
             fit_from: None,
@@ -646,25 +659,25 @@ pub fn write_figures_with(
         FigureSet::Adaptive => {
             emit(
                 "fig4_position.png",
-                format!("{run_name}: desired vs actual position (cf. paper Fig. 4)"),
+                format!("{run_name}: desired vs actual {x1}{}", cf("Fig. 4")),
                 (2, 1),
                 vec![position(full, "whole run"), position(zoom, zoom_what)],
             )?;
             emit(
                 "fig5_error.png",
-                format!("{run_name}: tracking error (cf. paper Fig. 4)"),
+                format!("{run_name}: tracking error{}", cf("Fig. 4")),
                 (2, 1),
                 vec![error(full, "whole run"), error(zoom, zoom_what)],
             )?;
             emit(
                 "fig6_control.png",
-                format!("{run_name}: control signal (cf. paper Fig. 5)"),
+                format!("{run_name}: control signal{}", cf("Fig. 5")),
                 (2, 1),
                 vec![control(full, "whole run"), control(zoom, zoom_what)],
             )?;
             emit(
                 "fig7_estimates.png",
-                format!("{run_name}: parameter estimates vs truth (cf. paper Figs. 6–7)"),
+                format!("{run_name}: parameter estimates vs truth{}", cf("Figs. 6–7")),
                 (layout.params.len().div_ceil(2).max(1), 2),
                 estimate_panels(layout, s, full, mp, step),
             )?;
@@ -710,13 +723,13 @@ pub fn write_figures_with(
         FigureSet::NonAdaptive => {
             emit(
                 "fig8_position.png",
-                format!("{run_name}: non-adaptive, position and tracking error (cf. paper Fig. 8)"),
+                format!("{run_name}: non-adaptive, {x1} and tracking error{}", cf("Fig. 8")),
                 (2, 1),
                 vec![position(full, "whole run"), error(full, "whole run")],
             )?;
             emit(
                 "fig9_control.png",
-                format!("{run_name}: non-adaptive, control signal (cf. paper Fig. 9)"),
+                format!("{run_name}: non-adaptive, control signal{}", cf("Fig. 9")),
                 (2, 1),
                 vec![control(full, "whole run"), control(zoom, zoom_what)],
             )?;

@@ -38,6 +38,9 @@ pub struct Layout {
     pub state_docs: Vec<String>,
     pub params: Vec<String>,
     pub param_docs: Vec<String>,
+    /// The input's name and doc (`u`, `servovalve command [V]`).
+    pub input: String,
+    pub input_doc: String,
 }
 
 impl Layout {
@@ -50,7 +53,34 @@ impl Layout {
             state_docs: v(M::State::DOCS),
             params: v(M::Params::NAMES),
             param_docs: v(M::Params::DOCS),
+            input: M::INPUT.to_string(),
+            input_doc: M::INPUT_DOC.to_string(),
         }
+    }
+
+    /// The unit of the first state (and so of e1) as its doc gives it in brackets (`[rad]`),
+    /// or "" when the doc has none.
+    pub fn e1_unit(&self) -> String {
+        unit_of(self.state_docs.first().map_or("", String::as_str))
+    }
+
+    /// The input's unit (`[V]`), or "".
+    pub fn u_unit(&self) -> String {
+        unit_of(&self.input_doc)
+    }
+
+    /// What a doc says a name is, without its symbol and unit (`θp, motor shaft angle [rad]` →
+    /// `motor shaft angle`), or the name when the doc says nothing more.
+    pub fn what(name: &str, doc: &str) -> String {
+        let body = doc.split('[').next().unwrap_or("").trim();
+        let what = body.split_once(',').map_or(body, |(_, rest)| rest).trim();
+        if what.is_empty() { name.to_string() } else { what.to_string() }
+    }
+
+    /// Whether the model estimates the paper's parameters (its figures and table then cite the
+    /// paper's).
+    pub fn paper_model(&self) -> bool {
+        crate::report::paper::PARAMS.iter().all(|p| self.params.iter().any(|q| q == p))
     }
 
     /// The columns of `timeseries.csv`, in the order they are written: `t`, each state, `x1d`,
@@ -65,6 +95,11 @@ impl Layout {
         c.extend(["u_law", "d", "monitor", "mismatch"].map(String::from));
         c
     }
+}
+
+/// The last bracketed part of a doc (`θp, motor shaft angle [rad]` → `[rad]`), or "".
+pub fn unit_of(doc: &str) -> String {
+    doc.rfind('[').and_then(|a| doc[a..].find(']').map(|b| doc[a..=a + b].to_string())).unwrap_or_default()
 }
 
 /// One row of a run's time series (states and parameters in the [`Layout`]'s order).

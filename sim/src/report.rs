@@ -124,6 +124,13 @@ impl ParamTimes {
 /// gives the exact definitions.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Report {
+    /// The model's name, and the units of e1 and u from its docs (`[rad]`, `[V]`; "" if none).
+    pub model: String,
+    pub e1_unit: String,
+    pub u_unit: String,
+    /// Whether the model estimates the paper's parameters: then the table shows the paper's
+    /// figures beside the run's.
+    pub paper_model: bool,
     /// Number of samples.
     pub n_samples: usize,
     /// First logged time \[s\].
@@ -327,6 +334,10 @@ impl Report {
         };
 
         let mut r = Report {
+            model: layout.model.clone(),
+            e1_unit: layout.e1_unit(),
+            u_unit: layout.u_unit(),
+            paper_model: layout.paper_model(),
             n_samples: samples.len(),
             t_start: t0,
             t_end,
@@ -433,6 +444,12 @@ pub fn fmt_num(v: Option<f64>) -> String {
     }
 }
 
+/// `10 V` from a limit and a unit `[V]` (the bare number without a unit).
+fn limit_text(limit: f64, unit: &str) -> String {
+    let u = unit.trim_start_matches('[').trim_end_matches(']');
+    if u.is_empty() { format!("{limit}") } else { format!("{limit} {u}") }
+}
+
 /// A Markdown table (aligned, also readable as plain text) of each run's metrics next to the
 /// paper's reported figures, followed by the window definitions of the first run's config.
 pub fn table(runs: &[(&str, &Report)]) -> String {
@@ -460,20 +477,24 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
             fmt_num(r.reconvergence_after_step.as_ref().and_then(|p| p.get(name)))
         });
     }
+    // Units from the model's docs (the first state's for e1, the input's for u).
+    let first = runs.first().map(|(_, r)| *r);
+    let unit = |u: Option<&String>| u.filter(|u| !u.is_empty()).map(|u| format!(" {u}")).unwrap_or_default();
+    let e1u = unit(first.map(|r| &r.e1_unit));
+    let uu = unit(first.map(|r| &r.u_unit));
     // Absolute values are written abs(·): a '|' would split a Markdown cell.
-    add(format!("max abs(e1) in {w} s after step [rad]"), "≈ π/40 ≈ 0.0785", &|r| {
-        fmt_num(r.max_abs_e1_after_step)
-    });
-    add(format!("max abs(e1) in {w} s before step [rad]"), "—", &|r| fmt_num(r.pre_step_max_abs_e1));
-    add("recovery threshold [rad]".into(), "—", &|r| fmt_num(r.recovery_threshold));
+    add(format!("max abs(e1) in {w} s after step{e1u}"), "≈ π/40 ≈ 0.0785", &|r| fmt_num(r.max_abs_e1_after_step));
+    add(format!("max abs(e1) in {w} s before step{e1u}"), "—", &|r| fmt_num(r.pre_step_max_abs_e1));
+    add(format!("recovery threshold{e1u}"), "—", &|r| fmt_num(r.recovery_threshold));
     add("recovery time [s]".into(), "0.07", &|r| fmt_num(r.recovery_time));
-    add(format!("u peak in {w} s after step [V]"), "−0.34", &|r| fmt_num(r.u_peak_after_step));
-    add(format!("u peak in {w} s before step [V]"), "—", &|r| fmt_num(r.u_peak_before_step));
-    add(format!("RMS e1 before step, from t0+{} s [rad]", c.transient), "—", &|r| fmt_num(r.rms_e1_before_step));
-    add("RMS e1 after step [rad]".into(), "—", &|r| fmt_num(r.rms_e1_after_step));
-    add("max abs(e1) overall [rad]".into(), "non-adaptive: tracking lost", &|r| fmt_num(r.max_abs_e1));
-    add("max abs(u) [V]".into(), "—", &|r| fmt_num(r.max_abs_u));
-    add(format!("u at ±{} V limit [% of samples]", c.u_limit), "non-adaptive: saturated", &|r| {
+    add(format!("u peak in {w} s after step{uu}"), "−0.34", &|r| fmt_num(r.u_peak_after_step));
+    add(format!("u peak in {w} s before step{uu}"), "—", &|r| fmt_num(r.u_peak_before_step));
+    add(format!("RMS e1 before step, from t0+{} s{e1u}", c.transient), "—", &|r| fmt_num(r.rms_e1_before_step));
+    add(format!("RMS e1 after step{e1u}"), "—", &|r| fmt_num(r.rms_e1_after_step));
+    add(format!("max abs(e1) overall{e1u}"), "non-adaptive: tracking lost", &|r| fmt_num(r.max_abs_e1));
+    add(format!("max abs(u){uu}"), "—", &|r| fmt_num(r.max_abs_u));
+    let limit = limit_text(c.u_limit, first.map_or("", |r| r.u_unit.as_str()));
+    add(format!("u at ±{limit} limit [% of samples]"), "non-adaptive: saturated", &|r| {
         fmt_num(Some(100.0 * r.saturation_fraction))
     });
     add("min D".into(), "—", &|r| fmt_num(r.d_min));
@@ -483,21 +504,39 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
         format!("{} / {}", r.n_samples, fmt_num(Some(r.t_end - r.t_start)))
     });
 
+    // The paper's figures describe the paper's model only: another model's table has no such column.
+    let paper_column = first.is_some_and(|r| r.paper_model);
     let mut header = vec!["metric".to_string(), "paper".to_string()];
     header.extend(runs.iter().map(|(n, _)| n.to_string()));
+    if !paper_column {
+        header.remove(1);
+        for row in &mut rows {
+            row.1.clear();
+        }
+    }
+    let left = if paper_column { 2 } else { 1 };
+    // Each row's cells: the label, the paper's figure if shown, the runs' values.
+    let cells_of = |label: &'_ str, paper: &'_ str, vals: &[String]| -> Vec<String> {
+        let mut c = vec![label.to_string()];
+        if paper_column {
+            c.push(paper.to_string());
+        }
+        c.extend(vals.iter().cloned());
+        c
+    };
+    let body: Vec<Vec<String>> = rows.iter().map(|(l, p, v)| cells_of(l, p, v)).collect();
     let ncol = header.len();
     let mut widths: Vec<usize> = header.iter().map(|h| h.chars().count()).collect();
-    for (label, paper, vals) in &rows {
-        let cells = std::iter::once(label).chain(std::iter::once(paper)).chain(vals.iter());
-        for (i, cell) in cells.enumerate() {
+    for row in &body {
+        for (i, cell) in row.iter().enumerate() {
             widths[i] = widths[i].max(cell.chars().count());
         }
     }
-    let line = |cells: &[&str]| {
+    let line = |cells: &[String]| {
         let mut s = String::from("|");
         for (i, cell) in cells.iter().enumerate() {
             let pad = widths[i] - cell.chars().count();
-            if i < 2 {
+            if i < left {
                 s += &format!(" {cell}{} |", " ".repeat(pad));
             } else {
                 s += &format!(" {}{cell} |", " ".repeat(pad));
@@ -506,24 +545,25 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
         s.push('\n');
         s
     };
-    let mut out = line(&header.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut out = line(&header);
     out.push('|');
     for (i, wd) in widths.iter().enumerate().take(ncol) {
         let dashes = "-".repeat(*wd);
-        out += &if i < 2 { format!(" {dashes} |") } else { format!(" {}: |", &dashes[..wd - 1]) };
+        out += &if i < left { format!(" {dashes} |") } else { format!(" {}: |", &dashes[..wd - 1]) };
     }
     out.push('\n');
-    for (label, paper, vals) in &rows {
-        let mut cells = vec![label.as_str(), paper.as_str()];
-        cells.extend(vals.iter().map(String::as_str));
-        out += &line(&cells);
+    for row in &body {
+        out += &line(row);
     }
     out += &format!(
         "\nWindows: convergence = first time the estimate enters ±{band} % of the truth and stays until the \
          step (or the end); max abs(e1) and u peak after the step over [ts, ts+{w}] s; pre-step max over \
          [ts−{w}, ts) s; recovery = until abs(e1) ≤ max(pre-step max, {} × post-step peak) for {} s; RMS \
-         before over [t0+{}, ts) s, after over [ts, end]. Paper: Kaddissi et al. 2011, Figs. 4–9.\n",
-        c.recovery_fraction, c.hold, c.transient,
+         before over [t0+{}, ts) s, after over [ts, end].{}\n",
+        c.recovery_fraction,
+        c.hold,
+        c.transient,
+        if paper_column { " Paper: Kaddissi et al. 2011, Figs. 4–9." } else { "" },
     );
     out
 }

@@ -65,13 +65,15 @@ pub const MAX_COMPUTE_SECONDS: f64 = 600.0;
 /// The bench defaults of the paper model, documented key by key.
 pub const BENCH_TOML: &str = include_str!("../scenarios/bench.toml");
 
-/// The bench file of each model (by `Model::NAME`): the numbers a scenario of that model
-/// starts from. A model without one needs scenarios that give every value themselves.
-pub const BENCHES: &[(&str, &str)] = &[
-    ("ehs", BENCH_TOML),
-    ("ehs_reordered", BENCH_TOML),
-    ("ehs_coulomb", BENCH_TOML),
-    ("dc_motor", include_str!("../scenarios/dc-motor-bench.toml")),
+/// The bench file of each model (by `Model::NAME`): (label, text), the numbers a scenario of that
+/// model starts from. A model without one (a model file just added to `controller/models/`)
+/// needs scenarios that give every value themselves: a missing one is refused naming the key
+/// and the bench file to copy.
+pub const BENCHES: &[(&str, &str, &str)] = &[
+    ("ehs", BENCH_LABEL, BENCH_TOML),
+    ("ehs_reordered", BENCH_LABEL, BENCH_TOML),
+    ("ehs_coulomb", BENCH_LABEL, BENCH_TOML),
+    ("dc_motor", "scenarios/dc-motor-bench.toml (bundled)", include_str!("../scenarios/dc-motor-bench.toml")),
 ];
 
 /// The model a scenario text names (`model = "…"`, default `ehs`), read before it is resolved
@@ -83,7 +85,12 @@ pub fn model_of(text: &str) -> Option<String> {
 
 /// The bench text of model `name`, if it has one.
 pub fn bench_for(name: &str) -> Option<&'static str> {
-    BENCHES.iter().find(|(n, _)| *n == name).map(|b| b.1)
+    BENCHES.iter().find(|b| b.0 == name).map(|b| b.2)
+}
+
+/// How errors name the bench file of model `name` (None: it has none).
+fn bench_label(name: &str) -> Option<&'static str> {
+    BENCHES.iter().find(|b| b.0 == name).map(|b| b.1)
 }
 
 /// Scenarios bundled in the binary: (name, file text).
@@ -934,7 +941,8 @@ impl<M: Model> Scenario<M> {
     /// `base_dir` (the current directory if `None`).
     pub fn from_toml_str(text: &str, file: &str, base_dir: Option<&Path>) -> Result<Self, ScenarioError> {
         let bench_text = bench_for(M::NAME).unwrap_or("");
-        let bench: Tables = toml::from_str(bench_text).map_err(|e| toml_error(&e, BENCH_LABEL, bench_text))?;
+        let bench_file = bench_label(M::NAME).unwrap_or(BENCH_LABEL);
+        let bench: Tables = toml::from_str(bench_text).map_err(|e| toml_error(&e, bench_file, bench_text))?;
         let sf: ScenarioFile = toml::from_str(text).map_err(|e| toml_error(&e, file, text))?;
         if let Some((key, pos, x)) = out_of_magnitude(text) {
             let (line, col) = line_col(text, pos);
@@ -963,7 +971,7 @@ impl<M: Model> Scenario<M> {
         let (name, description, duration, over) = sf.split();
         let mut t = bench;
         t.merge_deep(over);
-        let r = Resolver { file, text, bench: bench_text, base_dir };
+        let r = Resolver { file, text, bench: bench_text, bench_file: bench_label(M::NAME), model: M::NAME, base_dir };
         r.resolve::<M>(name, description, duration, t)
     }
 
@@ -1052,8 +1060,11 @@ fn make_generator(
 struct Resolver<'a> {
     file: &'a str,
     text: &'a str,
-    /// The model's bench text (values not in the scenario come from there).
+    /// The model's bench text (values not in the scenario come from there; empty if none).
     bench: &'a str,
+    /// How errors name the bench file (None: the model has none).
+    bench_file: Option<&'a str>,
+    model: &'a str,
     base_dir: Option<&'a Path>,
 }
 
@@ -1078,7 +1089,8 @@ impl Resolver<'_> {
             None => {
                 if let Some((l, c)) = at(self.bench, true) {
                     message.push_str(&format!(
-                        " (the value is the bench's, {BENCH_LABEL}:{l}:{c}: the scenario does not set `{key}`)"
+                        " (the value is the bench's, {}:{l}:{c}: the scenario does not set `{key}`)",
+                        self.bench_file.unwrap_or(BENCH_LABEL)
                     ));
                 }
                 at(self.text, false).unwrap_or((1, 1))
@@ -1088,7 +1100,17 @@ impl Resolver<'_> {
     }
 
     fn req<T: Clone>(&self, v: &Option<T>, key: &str) -> Result<T, ScenarioError> {
-        v.clone().ok_or_else(|| self.invalid(key, "missing required value (not in the scenario nor in bench.toml)"))
+        v.clone().ok_or_else(|| {
+            let message = match self.bench_file {
+                Some(b) => format!("missing required value (not in the scenario nor in {b})"),
+                None => format!(
+                    "missing required value: model `{}` has no bench file, so its scenarios give every value \
+                     (every key of scenarios/dc-motor-bench.toml, with this model's names)",
+                    self.model
+                ),
+            };
+            self.invalid(key, message)
+        })
     }
 
     fn positive(&self, v: f64, key: &str) -> Result<f64, ScenarioError> {

@@ -1,0 +1,111 @@
+//! A model registered only by its file in `controller/models/` runs through `ehs run` and
+//! `ehs law --model`, with the report and figures named from its own docs (no paper column,
+//! no paper units); a model without a bench file needs every value in its scenario and says so.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+const FULL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/second-order-full.toml");
+
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ehs-registry-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("dir");
+    dir
+}
+
+#[test]
+fn a_model_with_no_hand_written_line_runs_end_to_end() {
+    let dir = scratch("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_ehs")).args(["run", FULL, "--out"]).arg(&dir).output().expect("ehs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&out.stderr));
+    let report = std::fs::read_to_string(dir.join("report.json")).expect("report");
+    let json: serde_json::Value = serde_json::from_str(&report).expect("json");
+    let r = &json["report"];
+    assert_eq!(r["model"], "second_order", "{report}");
+    // Both estimates identified, tracking tight (the scenario's own numbers).
+    for p in ["k", "c"] {
+        let t = r["convergence_time"][p].as_f64().unwrap_or(f64::INFINITY);
+        assert!(t < 1.0, "{p} converged at {t} s\n{report}");
+    }
+    assert!(r["max_abs_e1"].as_f64().expect("e1") < 1e-3, "{report}");
+    // The model's docs give no units: no paper units, no paper column.
+    assert!(!stdout.contains("[rad]") && !stdout.contains("paper"), "{stdout}");
+    let header = stdout.lines().find(|l| l.starts_with("| metric")).expect("table");
+    assert_eq!(header.matches('|').count(), 3, "metric and one run: {header}");
+    let csv = std::fs::read_to_string(dir.join("timeseries.csv")).expect("csv");
+    assert!(csv.starts_with("t,q,w,x1d,e1,u,k_hat,c_hat,k,c,"), "{}", &csv[..80]);
+    assert!(dir.join("fig7_estimates.png").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_missing_value_of_a_model_without_bench_names_the_key_and_the_reason() {
+    let dir = scratch("missing");
+    let text = std::fs::read_to_string(FULL).expect("fixture");
+    let cut: String = text.lines().filter(|l| !l.starts_with("u_max")).map(|l| format!("{l}\n")).collect();
+    let file = dir.join("cut.toml");
+    std::fs::write(&file, cut).expect("scenario");
+    let out = Command::new(env!("CARGO_BIN_EXE_ehs"))
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.join("o"))
+        .output()
+        .expect("ehs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("key `controller.u_max`") && err.contains("model `second_order` has no bench file"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn an_unknown_model_lists_the_registered_ones() {
+    let dir = scratch("unknown");
+    let file = dir.join("x.toml");
+    std::fs::write(&file, "model = \"maglev\"\nname = \"x\"\ndescription = \"x\"\nduration = 1.0\n").expect("scenario");
+    let out = Command::new(env!("CARGO_BIN_EXE_ehs")).arg("run").arg(&file).output().expect("ehs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    for name in controller::models::NAMES {
+        assert!(err.contains(name), "{err}");
+    }
+    assert!(err.contains("unknown model `maglev`") && err.contains("controller/models/NAME.model"), "{err}");
+    let law = Command::new(env!("CARGO_BIN_EXE_ehs"))
+        .args(["law", "--model", "maglev", "--input"])
+        .arg(&file)
+        .output()
+        .expect("ehs");
+    assert!(String::from_utf8_lossy(&law.stderr).contains("--model: unknown model `maglev`"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn ehs_law_evaluates_the_named_model() {
+    let dir = scratch("law");
+    let input = dir.join("in.csv");
+    std::fs::write(&input, "q,w,k,c,m,rho1,rho2,r0,r1,r2\n0.1,0.0,4.0,0.5,2.0,10.0,20.0,0.0,0.0,0.0\n").expect("csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_ehs"))
+        .args(["law", "--model", "second_order", "--input"])
+        .arg(&input)
+        .output()
+        .expect("ehs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let row: Vec<&str> = lines.next().expect("row").split(',').collect();
+    let u = row[header.iter().position(|h| *h == "u").expect("u column")].parse::<f64>().expect("number");
+    // The same law through the generated function.
+    use controller::models::second_order as so;
+    let v = so::law(
+        so::State { q: 0.1, w: 0.0 },
+        so::Params { k: 4.0, c: 0.5 },
+        so::Known { m: 2.0 },
+        so::Gains { rho1: 10.0, rho2: 20.0 },
+        so::Reference { r0: 0.0, r1: 0.0, r2: 0.0 },
+    );
+    assert_eq!(u, v.u);
+    std::fs::remove_dir_all(&dir).ok();
+}
