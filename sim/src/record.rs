@@ -95,6 +95,33 @@ impl Layout {
         c.extend(["u_law", "d", "monitor", "mismatch"].map(String::from));
         c
     }
+
+    /// Why `timeseries.csv` could not name its columns, if it cannot: a name of the model equal
+    /// to one of the fixed columns (`t`, `x1d`, `e1`, `u`, `u_law`, `d`, `monitor`,
+    /// `mismatch`) or to another's `<p>_hat` would give two columns one name.
+    pub fn column_clash(&self) -> Option<String> {
+        let cols = self.columns();
+        let (i, dup) = cols.iter().enumerate().find(|(i, c)| cols[..*i].contains(c))?;
+        let first = cols.iter().position(|c| c == dup).unwrap_or(0);
+        let role = |k: usize| -> String {
+            let n = self.states.len();
+            let p = self.params.len();
+            match k {
+                0 => "the time".into(),
+                k if k <= n => format!("state `{}`", self.states[k - 1]),
+                k if k <= n + 3 => format!("the fixed column `{}`", cols[k]),
+                k if k <= n + 3 + p => format!("the estimate of `{}`", self.params[k - n - 4]),
+                k if k <= n + 3 + 2 * p => format!("estimated parameter `{}`", self.params[k - n - 4 - p]),
+                _ => format!("the fixed column `{}`", cols[k]),
+            }
+        };
+        Some(format!(
+            "model `{}`: timeseries.csv would have two columns `{dup}` ({} and {}): rename one in the model file",
+            self.model,
+            role(first),
+            role(i)
+        ))
+    }
 }
 
 /// The last bracketed part of a doc (`θp, motor shaft angle [rad]` → `[rad]`), or "".

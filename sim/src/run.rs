@@ -20,6 +20,8 @@ pub enum RunError {
     Identifier(IdentifierError),
     Adaptive(AdaptiveError),
     Controller(ControllerError),
+    /// The model's names cannot name the logged columns (see `Layout::column_clash`).
+    Columns(String),
     /// The model's chain is longer than the reference generators' smoothness.
     Order {
         model: &'static str,
@@ -35,6 +37,7 @@ impl fmt::Display for RunError {
             RunError::Identifier(e) => write!(f, "identifier: {e}"),
             RunError::Adaptive(e) => write!(f, "identifier: {e}"),
             RunError::Controller(e) => write!(f, "controller: {e}"),
+            RunError::Columns(why) => write!(f, "{why}"),
             RunError::Order { model, order } => write!(
                 f,
                 "model `{model}` has order {order}: its law needs r0..r{order}, the reference generators give r0..r{}",
@@ -161,6 +164,10 @@ pub fn run_with<M: Model>(
     let h = sc.sample_time;
     if M::ORDER > crate::signals::MAX_ORDER {
         return Err(RunError::Order { model: M::NAME, order: M::ORDER });
+    }
+    // Before any work: a log whose columns cannot all be named is refused up front.
+    if log && let Some(why) = Layout::of::<M>().column_clash() {
+        return Err(RunError::Columns(why));
     }
     let mut plant = Plant::new(&sc.plant, sc.x0, controller::plant_rhs::<M>).map_err(RunError::Plant)?;
     let mut refgen = sc.reference_generator().map_err(RunError::Signal)?;

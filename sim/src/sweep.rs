@@ -491,7 +491,17 @@ impl<M: Model> Plan<M> {
             *csv = toml::Value::String(abs.display().to_string());
         }
         let hash = scenario_hash(M::NAME, &source.text);
-        Ok(Plan { arg: arg.to_string(), source, base, scenario, seed, hash })
+        let plan = Plan { arg: arg.to_string(), source, base, scenario, seed, hash };
+        // Before any run: runs.csv must be able to name every column.
+        let cols = plan.columns();
+        if let Some((_, dup)) = cols.iter().enumerate().find(|(i, c)| cols[..*i].contains(c)) {
+            return Err(format!(
+                "{}: runs.csv would have two columns `{dup}` (model `{}`'s names against the draws and metrics): rename one in the model file",
+                plan.source.label,
+                M::NAME
+            ));
+        }
+        Ok(plan)
     }
 
     pub fn settings(&self) -> &SweepSettings {

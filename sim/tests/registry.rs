@@ -109,3 +109,32 @@ fn ehs_law_evaluates_the_named_model() {
     assert_eq!(u, v.u);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A layout of the given names (docs empty).
+fn layout(states: &[&str], params: &[&str]) -> sim::record::Layout {
+    let v = |s: &[&str]| s.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+    sim::record::Layout {
+        model: "probe".into(),
+        states: v(states),
+        state_docs: vec![String::new(); states.len()],
+        params: v(params),
+        param_docs: vec![String::new(); params.len()],
+        input: "u".into(),
+        input_doc: String::new(),
+    }
+}
+
+#[test]
+fn a_model_name_equal_to_a_logged_column_is_refused_naming_both() {
+    // Found with a probe model whose damping was called `d`: the run simulated, then writing
+    // timeseries.csv failed. Now `run_with` refuses it before the first step.
+    assert_eq!(layout(&["p", "v"], &["a", "b"]).column_clash(), None);
+    let why = layout(&["p", "v"], &["a", "d"]).column_clash().expect("clash");
+    assert!(why.contains("two columns `d`") && why.contains("estimated parameter `d`"), "{why}");
+    let why = layout(&["k_hat", "v"], &["k"]).column_clash().expect("clash");
+    assert!(why.contains("state `k_hat`") && why.contains("the estimate of `k`"), "{why}");
+    let why = layout(&["t", "v"], &["k"]).column_clash().expect("clash");
+    assert!(why.contains("two columns `t`") && why.contains("state `t`"), "{why}");
+    let why = layout(&["x", "monitor"], &["k"]).column_clash().expect("clash");
+    assert!(why.contains("state `monitor`") && why.contains("fixed column `monitor`"), "{why}");
+}
