@@ -19,6 +19,7 @@
 
 // Ids and nodes hash fast and need no protection from adversarial keys: FxHash, not SipHash.
 type IndexMap<K, V> = indexmap::IndexMap<K, V, rustc_hash::FxBuildHasher>;
+type IndexSet<K> = indexmap::IndexSet<K, rustc_hash::FxBuildHasher>;
 use std::fmt;
 
 /// Index of a node in the [`Arena`].
@@ -187,8 +188,9 @@ impl fmt::Display for ExprError {
 /// smart constructors, which keep the canonical forms described in the module docs.
 #[derive(Clone, Debug, Default)]
 pub struct Arena {
-    nodes: Vec<Node>,
-    index: IndexMap<Node, Id>,
+    /// The nodes in creation order (an `Id` is the position), hashed once for hash-consing: one
+    /// copy of each node, no clone on insertion.
+    nodes: IndexSet<Node>,
     symbols: Vec<String>,
     /// Symbol name → index into `symbols` (a model may have thousands of `let` names).
     symbol_ids: IndexMap<String, u32>,
@@ -237,18 +239,16 @@ impl Arena {
     }
 
     fn intern(&mut self, node: Node) -> Id {
-        if let Some(&id) = self.index.get(&node) {
-            return id;
-        }
-        let id = Id(self.nodes.len() as u32);
-        self.edges += match &node {
+        let edges = match &node {
             Node::Sum(xs) | Node::Prod(xs) => xs.len(),
             Node::Pow(..) | Node::Call(..) => 1,
             Node::Const(_) | Node::Sym(_) => 0,
         };
-        self.nodes.push(node.clone());
-        self.index.insert(node, id);
-        id
+        let (i, new) = self.nodes.insert_full(node);
+        if new {
+            self.edges += edges;
+        }
+        Id(i as u32)
     }
 
     /// The symbol named `name`, registered on first use.
