@@ -1113,8 +1113,9 @@ impl Summary {
             writeln!(o, "| bounded (ran to the end, states finite and within their bounds) | {} |", pct(self.bounded));
         let _ = writeln!(
             o,
-            "| max abs(e1) after the transients ≤ {} rad | {} |",
+            "| max abs(e1) after the transients ≤ {}{} | {} |",
             f(Some(self.tolerance)),
+            e1_units::<M>().1,
             pct(self.within_tol)
         );
         let _ = writeln!(
@@ -1131,10 +1132,11 @@ impl Summary {
         );
         let _ =
             writeln!(o, "\n| over the bounded runs | n | min | median | p90 | max |\n|---|---:|---:|---:|---:|---:|");
+        let eu = e1_units::<M>().0;
         for (name, d) in [
-            ("max abs(e1) after the transients [rad]", &self.max_e1_after),
-            ("RMS e1 after the transients [rad]", &self.rms_e1_after),
-            ("convergence of all estimates [s]", &self.convergence),
+            (format!("max abs(e1) after the transients{eu}"), &self.max_e1_after),
+            (format!("RMS e1 after the transients{eu}"), &self.rms_e1_after),
+            ("convergence of all estimates [s]".to_string(), &self.convergence),
         ] {
             let _ = writeln!(o, "| {name} | {} | {} | {} | {} | {} |", d.n, f(d.min), f(d.median), f(d.p90), f(d.max));
         }
@@ -1156,7 +1158,7 @@ impl Summary {
         );
         let _ = writeln!(
             o,
-            "| run | bounded | max abs(e1) after [rad] | RMS e1 after [rad] | replay | why |\n|---:|---|---:|---:|---|---|"
+            "| run | bounded | max abs(e1) after{eu} | RMS e1 after{eu} | replay | why |\n|---:|---|---:|---:|---|---|"
         );
         for w in &self.worst {
             let _ = writeln!(
@@ -1172,6 +1174,17 @@ impl Summary {
             );
         }
         o
+    }
+}
+
+/// The unit of e1 (the first state's, from its doc) as ` [rad]` and ` rad` ("" when the doc has
+/// none).
+fn e1_units<M: Model>() -> (String, String) {
+    let u = crate::record::Layout::of::<M>().e1_unit();
+    if u.is_empty() {
+        (String::new(), String::new())
+    } else {
+        (format!(" {u}"), format!(" {}", u.trim_start_matches('[').trim_end_matches(']')))
     }
 }
 
@@ -1198,16 +1211,16 @@ fn finish<M: Model>(plan: &Plan<M>, meta: &Meta, rows: &[Row], out: &Path) -> Re
         crate::plot::write_histogram(
             &out.join("hist_max_e1_after.png"),
             &format!("{name}: max abs(e1) after the transients, {} runs", meta.runs),
-            "max abs(e1) after the transients [rad] (log scale)",
+            &format!("max abs(e1) after the transients{} (log scale)", e1_units::<M>().0),
             &e1,
             true,
-            Some((tol, format!("tolerance {} rad", crate::report::fmt_num(Some(tol))))),
+            Some((tol, format!("tolerance {}{}", crate::report::fmt_num(Some(tol)), e1_units::<M>().1))),
             &note(e1.len()),
         ),
         crate::plot::write_histogram(
             &out.join("hist_rms_e1_after.png"),
             &format!("{name}: RMS e1 after the transients, {} runs", meta.runs),
-            "RMS e1 after the transients [rad] (log scale)",
+            &format!("RMS e1 after the transients{} (log scale)", e1_units::<M>().0),
             &rms,
             true,
             None,
