@@ -65,16 +65,24 @@ pub const MAX_COMPUTE_SECONDS: f64 = 600.0;
 /// The bench defaults of the paper model, documented key by key.
 pub const BENCH_TOML: &str = include_str!("../scenarios/bench.toml");
 
+/// What `build.rs` found in `scenarios/`: [`FOUND_BENCHES`] and [`FOUND_SCENARIOS`].
+mod found {
+    include!(concat!(env!("OUT_DIR"), "/scenarios.rs"));
+}
+pub use found::{FOUND_BENCHES, FOUND_SCENARIOS};
+
+/// Models that take another model's bench file: the paper model's test variants.
+const BENCH_OF: &[(&str, &str)] = &[("ehs_reordered", "ehs"), ("ehs_coulomb", "ehs")];
+
 /// The bench file of each model (by `Model::NAME`): (label, text), the numbers a scenario of that
-/// model starts from. A model without one (a model file just added to `controller/models/`)
-/// needs scenarios that give every value themselves: a missing one is refused naming the key
-/// and the bench file to copy.
-pub const BENCHES: &[(&str, &str, &str)] = &[
-    ("ehs", BENCH_LABEL, BENCH_TOML),
-    ("ehs_reordered", BENCH_LABEL, BENCH_TOML),
-    ("ehs_coulomb", BENCH_LABEL, BENCH_TOML),
-    ("dc_motor", "scenarios/dc-motor-bench.toml (bundled)", include_str!("../scenarios/dc-motor-bench.toml")),
-];
+/// model starts from; `scenarios/bench.toml` for the paper's, `scenarios/NAME-bench.toml` for
+/// model `NAME` (found by `build.rs`). A model without one (a model file just added to
+/// `controller/models/`) needs scenarios that give every value themselves: a missing one is
+/// refused naming the key and the bench file to write.
+fn bench_entry(name: &str) -> Option<&'static (&'static str, &'static str, &'static str)> {
+    let name = BENCH_OF.iter().find(|(m, _)| *m == name).map_or(name, |(_, b)| b);
+    FOUND_BENCHES.iter().find(|b| b.0 == name)
+}
 
 /// The model a scenario text names (`model = "…"`, default `ehs`), read before it is resolved
 /// so a caller can pick the model type; None when the text is not TOML.
@@ -85,27 +93,17 @@ pub fn model_of(text: &str) -> Option<String> {
 
 /// The bench text of model `name`, if it has one.
 pub fn bench_for(name: &str) -> Option<&'static str> {
-    BENCHES.iter().find(|b| b.0 == name).map(|b| b.2)
+    bench_entry(name).map(|b| b.2)
 }
 
 /// How errors name the bench file of model `name` (None: it has none).
 fn bench_label(name: &str) -> Option<&'static str> {
-    BENCHES.iter().find(|b| b.0 == name).map(|b| b.1)
+    bench_entry(name).map(|b| b.1)
 }
 
-/// Scenarios bundled in the binary: (name, file text).
-pub const BUNDLED: &[(&str, &str)] = &[
-    ("paper-adaptive", include_str!("../scenarios/paper-adaptive.toml")),
-    ("paper-adaptive-noisy", include_str!("../scenarios/paper-adaptive-noisy.toml")),
-    ("paper-nonadaptive", include_str!("../scenarios/paper-nonadaptive.toml")),
-    ("paper-gains", include_str!("../scenarios/paper-gains.toml")),
-    ("beta-drop", include_str!("../scenarios/beta-drop.toml")),
-    ("supply-drop", include_str!("../scenarios/supply-drop.toml")),
-    ("valve-limits", include_str!("../scenarios/valve-limits.toml")),
-    ("rest-noise", include_str!("../scenarios/rest-noise.toml")),
-    ("dc-motor", include_str!("../scenarios/dc-motor.toml")),
-    ("dc-motor-load-step", include_str!("../scenarios/dc-motor-load-step.toml")),
-];
+/// Scenarios bundled in the binary: (name, file text), every scenario file of `scenarios/` (a
+/// file added there is bundled on the next build), in file-name order.
+pub const BUNDLED: &[(&str, &str)] = FOUND_SCENARIOS;
 
 /// Names of the bundled scenarios, in the order of [`BUNDLED`].
 pub fn bundled_names() -> Vec<&'static str> {
@@ -1105,8 +1103,10 @@ impl Resolver<'_> {
                 Some(b) => format!("missing required value (not in the scenario nor in {b})"),
                 None => format!(
                     "missing required value: model `{}` has no bench file, so its scenarios give every value \
-                     (every key of scenarios/dc-motor-bench.toml, with this model's names)",
-                    self.model
+                     (every key of sim/scenarios/dc-motor-bench.toml, with this model's names; as \
+                     sim/scenarios/{}-bench.toml it becomes the model's bench on the next build)",
+                    self.model,
+                    self.model.replace('_', "-")
                 ),
             };
             self.invalid(key, message)

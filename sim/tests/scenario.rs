@@ -29,20 +29,42 @@ fn every_bundled_scenario_loads() {
         assert!(names.contains(&n), "{n} not bundled");
     }
     for n in names {
-        // Each bundled scenario names its model (default the paper's).
+        // Each bundled scenario names its model (default the paper's), loaded as that model.
         let text = sim::scenario::BUNDLED.iter().find(|(b, _)| *b == n).map(|b| b.1).expect("bundled text");
-        if sim::scenario::model_of(text).as_deref() == Some("dc_motor") {
-            let s = Scenario::<controller::models::dc_motor::DcMotor>::load(n).expect("dc motor scenario");
-            assert_eq!(s.name, n);
-            continue;
-        }
-        let s = load(n);
-        assert_eq!(s.name, n, "the file's name field matches its bundled name");
-        assert!(!s.description.is_empty());
-        assert!(s.duration > 0.0);
-        assert!(s.origin.contains(n));
-        s.reference_generator().expect("reference");
+        let model = sim::scenario::model_of(text).expect("TOML");
+        controller::with_model!(model.as_str(), check_bundled(n)).unwrap_or_else(|| panic!("{n}: model {model}"));
     }
+}
+
+/// A bundled scenario of model `M` loads, is named after its file and builds its reference.
+fn check_bundled<M: controller::Model>(n: &str) {
+    let s = Scenario::<M>::load(n).unwrap_or_else(|e| panic!("{n}: {e}"));
+    assert_eq!(s.name, n, "the file's name field matches its bundled name");
+    assert!(!s.description.is_empty());
+    assert!(s.duration > 0.0);
+    assert!(s.origin.contains(n));
+    s.reference_generator().expect("reference");
+}
+
+#[test]
+fn bench_files_and_scenarios_are_the_files_of_the_folder() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios");
+    let mut stems: Vec<String> = std::fs::read_dir(dir)
+        .expect("scenarios folder")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .map(|p| p.file_stem().expect("stem").to_string_lossy().to_string())
+        .collect();
+    stems.sort();
+    let (benches, scenarios): (Vec<String>, Vec<String>) =
+        stems.into_iter().partition(|s| s == "bench" || s.ends_with("-bench"));
+    assert_eq!(bundled_names(), scenarios.iter().map(String::as_str).collect::<Vec<_>>());
+    let models: Vec<&str> = sim::scenario::FOUND_BENCHES.iter().map(|b| b.0).collect();
+    assert_eq!(models.len(), benches.len());
+    assert!(models.contains(&"ehs") && models.contains(&"dc_motor"), "{models:?}");
+    // The paper's variants take its bench.
+    assert_eq!(sim::scenario::bench_for("ehs_coulomb"), Some(BENCH_TOML));
+    assert_eq!(sim::scenario::bench_for("no_such_model"), None);
 }
 
 #[test]
