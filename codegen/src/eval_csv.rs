@@ -68,10 +68,10 @@ impl<'d, R: Read> EvalCsv<'d, R> {
         let slots: Vec<usize> = (0..symbols.len()).filter(|&k| symbols[k] != d.model.input.name).collect();
         let names: Vec<&str> = slots.iter().map(|&k| symbols[k].as_str()).collect();
         let rd = rowcsv::RowReader::new(input, &names)?;
-        Ok(EvalCsv { d, rd, slots, outputs: codegen::law_outputs(&d.law) })
+        Ok(EvalCsv { d, rd, slots, outputs: codegen::csv_outputs(&d.law) })
     }
 
-    /// Writes the header (`alpha1.., e1.., d, u, status`) and one row per input row (parsed and
+    /// Writes the header (`alpha1.., e1.., u, D, status`, as `ehs law`) and one row per input row (parsed and
     /// evaluated on every core, written in input order), the status the checked API would give
     /// it (see [`STATUSES`]); returns the count of each.
     pub fn run(self, output: impl Write) -> Result<Summary, EvalError> {

@@ -316,6 +316,16 @@ pub fn law_outputs(law: &Law) -> Vec<(String, Id)> {
     out
 }
 
+/// The value columns of `codegen eval`: α1.., e1.., `u`, `D` — the names and order of the
+/// generated `LawOutput::NAMES`, so `codegen eval` and `ehs law` write the same header.
+pub fn csv_outputs(law: &Law) -> Vec<(String, Id)> {
+    let mut out = law_outputs(law);
+    out.retain(|o| o.0 != "d" && o.0 != "u");
+    out.push(("u".to_string(), law.u));
+    out.push(("D".to_string(), law.d));
+    out
+}
+
 /// The outputs of the emitted law program: [`law_outputs`], then `d0` = ∂f_n/∂u (the scale the
 /// checked API measures D against; not a column of `codegen eval`).
 pub fn program_outputs(law: &Law) -> Vec<(String, Id)> {

@@ -22,7 +22,7 @@ enum Cmd {
     /// Evaluate the derived law with the interpreter, one output row per input row.
     ///
     /// Input columns are named as the model's symbols (states, estimated, known, gains, r0..rn),
-    /// in any order; output columns: alpha1.., e1.., d, u, status. The status is the checked
+    /// in any order; output columns: alpha1.., e1.., u, D, status (as `ehs law`). The status is the checked
     /// API's: ok, non-finite-input, sqrt-domain (a sqrt, ln or divisor of the model out of its
     /// domain), singular-D, non-finite-output. Every row is written; exit 1 with a summary on
     /// stderr when any row is not ok, 2 on an error (nothing written to --output).

@@ -86,7 +86,7 @@ fn old_eval(d: &Derived, input: &Path) -> Result<String, String> {
             headers.iter().position(|h| h == s).ok_or_else(|| format!("{}: missing column `{s}`", input.display()))?;
         cols.push(Some(i));
     }
-    let outputs = codegen::law_outputs(&d.law);
+    let outputs = codegen::csv_outputs(&d.law);
     let names: Vec<&str> = outputs.iter().map(|o| o.0.as_str()).collect();
     let mut out = names.join(",") + ",status\n";
     let last = outputs.iter().map(|o| o.1).max().unwrap_or(codegen::Id(0));
