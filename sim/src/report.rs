@@ -510,9 +510,6 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
     header.extend(runs.iter().map(|(n, _)| n.to_string()));
     if !paper_column {
         header.remove(1);
-        for row in &mut rows {
-            row.1.clear();
-        }
     }
     let left = if paper_column { 2 } else { 1 };
     // Each row's cells: the label, the paper's figure if shown, the runs' values.
