@@ -110,7 +110,7 @@ impl Func {
 }
 
 /// One node of the arena.
-#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Node {
     /// A constant, as canonical `f64` bits (never NaN, never −0).
     Const(u64),
@@ -120,6 +120,54 @@ pub enum Node {
     Prod(Box<[Id]>),
     Pow(Id, i32),
     Call(Func, Id),
+}
+
+/// A node by reference: what hash-consing looks up, so that a node that already exists is found
+/// from a slice of children without boxing them first. `Node`'s hash is its key's, so the two
+/// hash alike by construction.
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+enum NodeKey<'a> {
+    Const(u64),
+    Sym(u32),
+    Sum(&'a [Id]),
+    Prod(&'a [Id]),
+    Pow(Id, i32),
+    Call(Func, Id),
+}
+
+/// A node's kind and scalar fields (see [`Arena::shape`]).
+#[derive(Clone, Copy)]
+enum Shape {
+    Leaf,
+    Sum,
+    Prod,
+    Pow(Id, i32),
+    Call(Func, Id),
+}
+
+impl Node {
+    fn key(&self) -> NodeKey<'_> {
+        match self {
+            Node::Const(b) => NodeKey::Const(*b),
+            Node::Sym(k) => NodeKey::Sym(*k),
+            Node::Sum(xs) => NodeKey::Sum(xs),
+            Node::Prod(xs) => NodeKey::Prod(xs),
+            Node::Pow(b, k) => NodeKey::Pow(*b, *k),
+            Node::Call(f, z) => NodeKey::Call(*f, *z),
+        }
+    }
+}
+
+impl std::hash::Hash for Node {
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        self.key().hash(state)
+    }
+}
+
+impl indexmap::Equivalent<Node> for NodeKey<'_> {
+    fn equivalent(&self, node: &Node) -> bool {
+        *self == node.key()
+    }
 }
 
 /// Where a partial function of a model is defined: `sqrt(z)` needs z ≥ 0, `ln(z)` z > 0, a
@@ -200,6 +248,11 @@ pub struct Arena {
     edges: usize,
     /// c·t → t for the products with a constant c that [`Arena::split_coef`] has split.
     coef_free: IndexMap<Id, Id>,
+    /// Cleared working lists and maps of the constructors, reused instead of allocated per call
+    /// (the constructors recurse, so each takes its own from the pool and gives it back).
+    lists: Vec<Vec<Id>>,
+    maps: Vec<IndexMap<Id, f64>>,
+    exps: Vec<IndexMap<Id, i32>>,
 }
 
 fn canon_bits(v: f64) -> u64 {
@@ -249,6 +302,47 @@ impl Arena {
             self.edges += edges;
         }
         Id(i as u32)
+    }
+
+    /// The sum (`sum`) or product of canonical, sorted `xs`: looked up by slice, boxed only
+    /// when new (most constructions find an existing node).
+    fn intern_list(&mut self, sum: bool, xs: &[Id]) -> Id {
+        let key = if sum { NodeKey::Sum(xs) } else { NodeKey::Prod(xs) };
+        if let Some(i) = self.nodes.get_index_of(&key) {
+            return Id(i as u32);
+        }
+        let boxed: Box<[Id]> = xs.into();
+        self.intern(if sum { Node::Sum(boxed) } else { Node::Prod(boxed) })
+    }
+
+    /// What a recursive pass needs to know of a node without cloning its children.
+    fn shape(&self, id: Id) -> Shape {
+        match self.nodes[id.index()] {
+            Node::Const(_) | Node::Sym(_) => Shape::Leaf,
+            Node::Sum(_) => Shape::Sum,
+            Node::Prod(_) => Shape::Prod,
+            Node::Pow(b, k) => Shape::Pow(b, k),
+            Node::Call(f, z) => Shape::Call(f, z),
+        }
+    }
+
+    fn take_list(&mut self) -> Vec<Id> {
+        self.lists.pop().unwrap_or_default()
+    }
+
+    fn give_list(&mut self, mut v: Vec<Id>) {
+        v.clear();
+        self.lists.push(v);
+    }
+
+    /// The children of a sum or product into a pooled list (empty for other nodes), so that a
+    /// recursive pass can construct while it walks them without cloning the node.
+    fn children_list(&mut self, id: Id) -> Vec<Id> {
+        let mut v = self.take_list();
+        if let Node::Sum(xs) | Node::Prod(xs) = &self.nodes[id.index()] {
+            v.extend_from_slice(xs);
+        }
+        v
     }
 
     /// The symbol named `name`, registered on first use.
@@ -306,9 +400,10 @@ impl Arena {
         if let Some(&rest) = self.coef_free.get(&id) {
             return (c, Some(rest));
         }
-        let Node::Prod(fs) = self.node(id) else { unreachable!("matched above") };
-        let rest = fs[1..].to_vec();
-        let rest = self.prod_of(rest);
+        let mut fs = self.children_list(id);
+        fs.remove(0);
+        let rest = self.prod_of(&mut fs);
+        self.give_list(fs);
         self.coef_free.insert(id, rest);
         (c, Some(rest))
     }
@@ -331,13 +426,13 @@ impl Arena {
     }
 
     /// Canonical product of already-canonical non-constant factors (no collection needed).
-    fn prod_of(&mut self, mut fs: Vec<Id>) -> Id {
+    fn prod_of(&mut self, fs: &mut [Id]) -> Id {
         match fs.len() {
             0 => self.num(1.0),
             1 => fs[0],
             _ => {
                 fs.sort();
-                self.intern(Node::Prod(fs.into_boxed_slice()))
+                self.intern_list(false, fs)
             }
         }
     }
@@ -345,10 +440,11 @@ impl Arena {
     /// Σ terms, with flattening and collection of like terms.
     pub fn add(&mut self, terms: &[Id]) -> Id {
         let mut constant = 0.0;
-        let mut coefs: IndexMap<Id, f64> = IndexMap::default();
-        let mut stack: Vec<Id> = terms.iter().rev().copied().collect();
+        let mut coefs = self.maps.pop().unwrap_or_default();
+        let mut stack = self.take_list();
+        stack.extend(terms.iter().rev().copied());
         while let Some(t) = stack.pop() {
-            if let Node::Sum(ts) = self.node(t) {
+            if let Node::Sum(ts) = &self.nodes[t.index()] {
                 stack.extend(ts.iter().rev().copied());
                 continue;
             }
@@ -357,34 +453,39 @@ impl Arena {
                 // c·(a + b) → c·a + c·b: constants distribute over sums, so that s − s = 0
                 // and like terms meet across nesting.
                 (c, Some(rest)) if matches!(self.node(rest), Node::Sum(_)) => {
-                    let Node::Sum(inner) = self.node(rest).clone() else { continue };
+                    let inner = self.children_list(rest);
                     let k = self.num(c);
                     for &it in inner.iter().rev() {
                         let scaled = self.mul(&[k, it]);
                         stack.push(scaled);
                     }
+                    self.give_list(inner);
                 }
                 (c, Some(rest)) => *coefs.entry(rest).or_insert(0.0) += c,
             }
         }
-        let mut out: Vec<Id> = Vec::new();
+        // The stack is empty: it collects the terms.
+        let mut out = stack;
         if constant != 0.0 {
             out.push(self.num(constant));
         }
-        for (rest, c) in coefs {
+        for (rest, c) in coefs.drain(..) {
             if c == 0.0 {
                 continue;
             }
             out.push(self.scale(c, rest));
         }
-        match out.len() {
+        self.maps.push(coefs);
+        let id = match out.len() {
             0 => self.num(0.0),
             1 => out[0],
             _ => {
                 out.sort();
-                self.intern(Node::Sum(out.into_boxed_slice()))
+                self.intern_list(true, &out)
             }
-        }
+        };
+        self.give_list(out);
+        id
     }
 
     /// The factors (base, power) that every term of a sum carries, with the least power common
@@ -417,13 +518,16 @@ impl Arena {
             return t;
         }
         let k = self.num(c);
-        let mut fs = vec![k];
-        match self.node(t) {
+        let mut fs = self.take_list();
+        fs.push(k);
+        match &self.nodes[t.index()] {
             Node::Prod(ts) => fs.extend(ts.iter().copied()),
             _ => fs.push(t),
         }
         fs[1..].sort();
-        self.intern(Node::Prod(fs.into_boxed_slice()))
+        let id = self.intern_list(false, &fs);
+        self.give_list(fs);
+        id
     }
 
     pub fn sub(&mut self, a: Id, b: Id) -> Id {
@@ -438,11 +542,22 @@ impl Arena {
 
     /// Π factors, with flattening, constant folding and collection of powers.
     pub fn mul(&mut self, factors: &[Id]) -> Id {
+        let mut exps = self.exps.pop().unwrap_or_default();
+        let mut list = self.take_list();
+        let id = self.mul_with(factors, &mut exps, &mut list);
+        exps.clear();
+        self.exps.push(exps);
+        self.give_list(list);
+        id
+    }
+
+    /// [`Arena::mul`] with its working map and list (both empty) from the pool.
+    fn mul_with(&mut self, factors: &[Id], exps: &mut IndexMap<Id, i32>, list: &mut Vec<Id>) -> Id {
         let mut constant = 1.0;
-        let mut exps: IndexMap<Id, i32> = IndexMap::default();
-        let mut stack: Vec<Id> = factors.iter().rev().copied().collect();
+        let stack = list;
+        stack.extend(factors.iter().rev().copied());
         while let Some(f) = stack.pop() {
-            match self.node(f) {
+            match &self.nodes[f.index()] {
                 Node::Prod(fs) => {
                     stack.extend(fs.iter().rev().copied());
                     continue;
@@ -456,14 +571,19 @@ impl Arena {
             // A factor whose terms are all negative, −(a + b), contributes its sign to the
             // coefficient: the product then holds (a + b), which a sum subtracts.
             if matches!(self.node(f), Node::Sum(ts) if ts.iter().all(|&t| self.coef_of(t) < 0.0)) {
-                if let Node::Sum(ts) = self.node(f).clone() {
-                    constant = -constant;
-                    let m = self.num(-1.0);
-                    let flipped: Vec<Id> = ts.iter().map(|&t| self.mul(&[m, t])).collect();
-                    let pos = self.add(&flipped);
-                    *exps.entry(pos).or_insert(0) += 1;
-                    continue;
+                let ts = self.children_list(f);
+                constant = -constant;
+                let m = self.num(-1.0);
+                let mut flipped = self.take_list();
+                for &t in &ts {
+                    let x = self.mul(&[m, t]);
+                    flipped.push(x);
                 }
+                let pos = self.add(&flipped);
+                self.give_list(flipped);
+                self.give_list(ts);
+                *exps.entry(pos).or_insert(0) += 1;
+                continue;
             }
             let (base, k) = self.split_pow(f);
             *exps.entry(base).or_insert(0) += k;
@@ -491,7 +611,7 @@ impl Arena {
                     })
                     .collect();
                 let mut all: Vec<Id> = vec![self.num(constant)];
-                for (&b, &k) in &exps {
+                for (&b, &k) in exps.iter() {
                     if b != s {
                         all.push(self.pow(b, k));
                     }
@@ -501,8 +621,9 @@ impl Arena {
                 return self.mul(&all);
             }
         }
-        let mut fs: Vec<Id> = Vec::new();
-        for (base, k) in exps {
+        // The stack is empty: it collects the factors.
+        let fs = stack;
+        for (base, k) in exps.drain(..) {
             if k == 0 {
                 continue;
             }
@@ -525,9 +646,8 @@ impl Arena {
         if fs.iter().any(|&f| matches!(self.node(f), Node::Const(_))) || has_dup_bases(self, &fs) {
             // Rare re-collection after folding; recurse once on the flat list.
             let k = self.num(constant);
-            let mut all = vec![k];
-            all.extend(fs);
-            return self.mul(&all);
+            fs.insert(0, k);
+            return self.mul(fs);
         }
         if !constant.is_finite() {
             return self.num(constant);
@@ -539,13 +659,9 @@ impl Arena {
             return self.prod_of(fs);
         }
         fs.sort();
-        if fs.len() == 1 && constant == 1.0 {
-            return fs[0];
-        }
         let k = self.num(constant);
-        let mut all = vec![k];
-        all.extend(fs);
-        self.intern(Node::Prod(all.into_boxed_slice()))
+        fs.insert(0, k);
+        self.intern_list(false, fs)
     }
 
     pub fn div(&mut self, a: Id, b: Id) -> Id {
@@ -561,9 +677,11 @@ impl Arena {
         if k == 1 {
             return base;
         }
-        match self.node(base).clone() {
-            Node::Const(b) => self.num(f64::from_bits(b).powi(k)),
-            Node::Pow(b, j) => match j.checked_mul(k) {
+        if let Some(c) = self.as_const(base) {
+            return self.num(c.powi(k));
+        }
+        match self.shape(base) {
+            Shape::Pow(b, j) => match j.checked_mul(k) {
                 Some(m) => self.pow(b, m),
                 None => {
                     if self.error.is_none() {
@@ -572,12 +690,20 @@ impl Arena {
                     self.num(0.0)
                 }
             },
-            Node::Prod(fs) => {
-                let ps: Vec<Id> = fs.iter().map(|&f| self.pow(f, k)).collect();
-                self.mul(&ps)
+            Shape::Prod => {
+                let fs = self.children_list(base);
+                let mut ps = self.take_list();
+                for &f in &fs {
+                    let p = self.pow(f, k);
+                    ps.push(p);
+                }
+                let out = self.mul(&ps);
+                self.give_list(ps);
+                self.give_list(fs);
+                out
             }
             // sqrt(z)^(2m) = z^m (z ≥ 0 wherever sqrt(z) is real).
-            Node::Call(Func::Sqrt, z) if k % 2 == 0 => self.pow(z, k / 2),
+            Shape::Call(Func::Sqrt, z) if k % 2 == 0 => self.pow(z, k / 2),
             _ => self.intern(Node::Pow(base, k)),
         }
     }
@@ -640,27 +766,42 @@ impl Arena {
         let d = if e < min {
             self.num(0.0)
         } else {
-            match self.node(e).clone() {
-                Node::Const(_) | Node::Sym(_) => self.num(0.0),
-                Node::Sum(ts) => {
-                    let ds: Vec<Id> = ts.iter().map(|&t| self.dir_rec(t, min, memo)).collect();
-                    self.add(&ds)
+            match self.shape(e) {
+                Shape::Leaf => self.num(0.0),
+                Shape::Sum => {
+                    let ts = self.children_list(e);
+                    let mut ds = self.take_list();
+                    for &t in &ts {
+                        let d = self.dir_rec(t, min, memo);
+                        ds.push(d);
+                    }
+                    let d = self.add(&ds);
+                    self.give_list(ds);
+                    self.give_list(ts);
+                    d
                 }
-                Node::Prod(fs) => {
-                    let mut terms = Vec::new();
+                Shape::Prod => {
+                    let fs = self.children_list(e);
+                    let mut terms = self.take_list();
+                    let mut others = self.take_list();
                     for i in 0..fs.len() {
                         let di = self.dir_rec(fs[i], min, memo);
                         if self.is_zero(di) {
                             continue;
                         }
-                        let mut others: Vec<Id> =
-                            fs.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, &f)| f).collect();
+                        others.clear();
+                        others.extend(fs.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, &f)| f));
                         others.push(di);
-                        terms.push(self.mul(&others));
+                        let t = self.mul(&others);
+                        terms.push(t);
                     }
-                    self.add(&terms)
+                    let d = self.add(&terms);
+                    self.give_list(others);
+                    self.give_list(terms);
+                    self.give_list(fs);
+                    d
                 }
-                Node::Pow(b, k) => {
+                Shape::Pow(b, k) => {
                     let db = self.dir_rec(b, min, memo);
                     if self.is_zero(db) {
                         self.num(0.0)
@@ -670,7 +811,7 @@ impl Arena {
                         self.mul(&[kk, p, db])
                     }
                 }
-                Node::Call(f, z) => {
+                Shape::Call(f, z) => {
                     let dz = self.dir_rec(z, min, memo);
                     if self.is_zero(dz) {
                         self.num(0.0)
@@ -695,21 +836,25 @@ impl Arena {
         if let Some(&d) = memo.get(&e) {
             return d;
         }
-        let out = match self.node(e).clone() {
-            Node::Const(_) | Node::Sym(_) => e,
-            Node::Sum(ts) => {
-                let xs: Vec<Id> = ts.iter().map(|&t| self.subst_rec(t, memo)).collect();
-                self.add(&xs)
+        let out = match self.shape(e) {
+            Shape::Leaf => e,
+            shape @ (Shape::Sum | Shape::Prod) => {
+                let ts = self.children_list(e);
+                let mut xs = self.take_list();
+                for &t in &ts {
+                    let x = self.subst_rec(t, memo);
+                    xs.push(x);
+                }
+                let out = if matches!(shape, Shape::Sum) { self.add(&xs) } else { self.mul(&xs) };
+                self.give_list(xs);
+                self.give_list(ts);
+                out
             }
-            Node::Prod(fs) => {
-                let xs: Vec<Id> = fs.iter().map(|&t| self.subst_rec(t, memo)).collect();
-                self.mul(&xs)
-            }
-            Node::Pow(b, k) => {
+            Shape::Pow(b, k) => {
                 let x = self.subst_rec(b, memo);
                 self.pow(x, k)
             }
-            Node::Call(f, z) => {
+            Shape::Call(f, z) => {
                 let x = self.subst_rec(z, memo);
                 self.call(f, x)
             }
@@ -779,6 +924,13 @@ impl Arena {
 }
 
 fn has_dup_bases(ar: &Arena, fs: &[Id]) -> bool {
+    // Pairwise for the usual short products (no allocation on every `mul`), sorted past that.
+    if fs.len() <= 16 {
+        return (1..fs.len()).any(|i| {
+            let b = ar.split_pow(fs[i]).0;
+            fs[..i].iter().any(|&f| ar.split_pow(f).0 == b)
+        });
+    }
     let mut bases: Vec<Id> = fs.iter().map(|&f| ar.split_pow(f).0).collect();
     bases.sort();
     bases.windows(2).any(|w| w[0] == w[1])
