@@ -147,9 +147,12 @@ impl rowcsv::RowMap for Rows<'_> {
             1
         } else if !self.domain.iter().all(|(g, at)| g.holds(s.nodes[*at])) {
             2
-        } else if s.nodes[self.law_d].abs().partial_cmp(&(D_MIN_RATIO * s.nodes[self.law_d0].abs()))
-            != Some(std::cmp::Ordering::Greater)
+        } else if s.nodes[self.law_d].is_finite()
+            && s.nodes[self.law_d0].is_finite()
+            && s.nodes[self.law_d].abs().partial_cmp(&(D_MIN_RATIO * s.nodes[self.law_d0].abs()))
+                != Some(std::cmp::Ordering::Greater)
         {
+            // As `controller::law::evaluate`: an infinite or NaN D is a non-finite output.
             3
         } else if !s.line.iter().all(|v| v.is_finite()) {
             4

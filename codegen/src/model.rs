@@ -602,7 +602,7 @@ impl Model {
         }
         let mut model =
             Model { file: file.to_string(), states, input, estimated, known, gains, helpers, equations: ordered };
-        model.infer_chain();
+        model.infer_chain()?;
         Ok(model)
     }
 
@@ -612,29 +612,91 @@ impl Model {
     /// stays paired with the i-th name of the `states` line. When the equations do not define a
     /// unique chain the declared order is kept, and the strict-feedback checks of
     /// [`crate::backstep::derive`] report what is wrong with it.
-    fn infer_chain(&mut self) {
+    fn infer_chain(&mut self) -> Result<(), ModelError> {
         let mut scratch = Arena::new();
-        let Ok(low) = self.lower(&mut scratch) else { return };
+        // A model that does not lower fails with its own error in `lower` later.
+        let Ok(low) = self.lower(&mut scratch) else { return Ok(()) };
         let n = self.states.len();
         let uses = |i: usize, s: Id| scratch.depends_on(low.rhs[i], s);
         let mut left: Vec<usize> = (0..n).collect();
         let mut chain: Vec<usize> = Vec::with_capacity(n);
         let mut next = low.input;
+        let mut next_name = self.input.name.clone();
         while !left.is_empty() {
             let hits: Vec<usize> = left.iter().copied().filter(|&i| uses(i, next)).collect();
-            let [i] = hits[..] else { return };
+            // In a strict-feedback chain the walk back from the input is unique in every
+            // declaration order (only f_n uses u; of the rest only f_(i-1) uses x_i), so a walk
+            // that stops here is a model that no order of its `states` line makes a chain: the
+            // diagnosis is given here, the same whatever that order.
+            let i = match hits[..] {
+                [i] => i,
+                // No equation uses the input: the checks in chain order say so at the last one.
+                [] if chain.is_empty() => return Ok(()),
+                [] => {
+                    let mut left = left.clone();
+                    left.sort_by_key(|&j| (self.equation_loc(j).line, self.equation_loc(j).column));
+                    let names: Vec<String> = left.iter().map(|&j| format!("`{}`", self.states[j].name)).collect();
+                    let which = match names.len() {
+                        1 => format!("equation for {} has no term", names[0]),
+                        _ => format!("none of the equations for {} has a term", names.join(", ")),
+                    };
+                    return Err(self.chain_error(
+                        self.equation_loc(left[0]),
+                        format!(
+                            "{which} with the factor `{next_name}`: in a strict-feedback chain the equation of \
+                             the state before `{next_name}` must contain it (dot x_i = … + x_(i+1)·b_i)"
+                        ),
+                    ));
+                }
+                _ => {
+                    // In file order, so that the message does not depend on the `states` line.
+                    let mut hits = hits;
+                    hits.sort_by_key(|&j| (self.equation_loc(j).line, self.equation_loc(j).column));
+                    let names: Vec<String> = hits.iter().map(|&j| format!("`{}`", self.states[j].name)).collect();
+                    let at = self.equation_loc(hits[0]);
+                    let what = if chain.is_empty() {
+                        format!(
+                            "the equations for {} each use the input `{next_name}`: in a strict-feedback chain only \
+                             the last equation may",
+                            names.join(", ")
+                        )
+                    } else {
+                        let tail: Vec<&str> = chain.iter().rev().map(|&j| self.states[j].name.as_str()).collect();
+                        format!(
+                            "the equations for {} each use `{next_name}` (the chain ends {} → {}): in a \
+                             strict-feedback chain only the equation of the state just before `{next_name}` may \
+                             use it",
+                            names.join(", "),
+                            tail.join(" → "),
+                            self.input.name
+                        )
+                    };
+                    return Err(self.chain_error(at, what));
+                }
+            };
             chain.push(i);
             left.retain(|&j| j != i);
             next = low.states[i];
+            next_name = self.states[i].name.clone();
         }
         chain.reverse();
         if chain.iter().enumerate().all(|(k, &i)| k == i) {
-            return;
+            return Ok(());
         }
         self.states = chain.iter().map(|&i| self.states[i].clone()).collect();
         self.gains = chain.iter().map(|&i| self.gains[i].clone()).collect();
         let mut eqs: Vec<Option<Equation>> = std::mem::take(&mut self.equations).into_iter().map(Some).collect();
         self.equations = chain.iter().filter_map(|&i| eqs[i].take()).collect();
+        Ok(())
+    }
+
+    /// Where the equation of the i-th declared state is (`dot name`).
+    fn equation_loc(&self, i: usize) -> Loc {
+        self.equations.get(i).map_or(self.states[i].loc, |e| e.state.loc)
+    }
+
+    fn chain_error(&self, loc: Loc, message: String) -> ModelError {
+        ModelError { file: self.file.clone(), loc, message }
     }
 
     /// Estimated, known and `let` names in the order they first appear in the equations (chain
@@ -749,16 +811,20 @@ impl Model {
         let reference = (0..=self.order()).map(|k| ar.sym(&format!("r{k}"))).collect();
 
         let mut scope = Scope::new(&self.file);
-        for d in self.states.iter().chain([&self.input]).chain(&self.estimated).chain(&self.known).chain(&self.gains) {
+        // The gains are the controller's design: the plant's equations cannot use them (the
+        // emitted plant, its Jacobian and regressors take no gains).
+        for d in self.states.iter().chain([&self.input]).chain(&self.estimated).chain(&self.known) {
             let id = ar.sym(&d.name);
             scope.globals.insert(d.name.clone(), id);
         }
+        scope.gains = self.gains.iter().map(|d| d.name.clone()).collect();
         // Each helper body is checked (names, arity) where it is declared, in a scratch arena
         // that sees only what is declared above it: parameters and `let` names are fresh
         // symbols there (`z#param`, no model symbol can be named so), so nothing is evaluated
         // at a dummy value. One checker grows with the helpers (linear in their number).
         let mut scratch = Arena::new();
         let mut checker = Scope::new(&self.file);
+        checker.gains = scope.gains.clone();
         for name in scope.globals.keys() {
             checker.globals.insert(name.clone(), scratch.sym(name));
         }
@@ -831,6 +897,8 @@ struct Scope<'a> {
     calls: RefCell<IndexMap<(String, Vec<Id>), Id>>,
     /// See [`Lowered::guards`].
     guards: RefCell<IndexMap<Guard, ()>>,
+    /// The backstepping gains: declared, but the controller's, so an equation cannot use them.
+    gains: Vec<String>,
 }
 
 const MAX_INLINE_DEPTH: usize = 32;
@@ -855,6 +923,7 @@ impl<'a> Scope<'a> {
             built: RefCell::new(IndexMap::new()),
             calls: RefCell::new(IndexMap::new()),
             guards: RefCell::new(IndexMap::new()),
+            gains: Vec::new(),
         }
     }
 
@@ -938,6 +1007,15 @@ impl<'a> Scope<'a> {
                 }
                 if is_reference_name(&name) {
                     return Err(self.err(id.span(), format!("`{name}` {RESERVED_HINT}; the model cannot use it")));
+                }
+                if self.gains.contains(&name) {
+                    return Err(self.err(
+                        id.span(),
+                        format!(
+                            "`{name}` is a backstepping gain (declared in `gains`): gains belong to the controller, \
+                             the plant's equations and helpers cannot use them (declare a `known` constant instead)"
+                        ),
+                    ));
                 }
                 Err(self.err(id.span(), format!("unknown name `{name}` (not declared above this point)")))
             }

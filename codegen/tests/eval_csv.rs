@@ -111,8 +111,10 @@ fn old_eval(d: &Derived, input: &Path) -> Result<String, String> {
             "non-finite-input"
         } else if g2.is_nan() || g2 < 0.0 {
             "sqrt-domain"
-        } else if v[d.law.d.index()].abs().partial_cmp(&(1e-3 * v[d.law.d0.index()].abs()))
-            != Some(std::cmp::Ordering::Greater)
+        } else if v[d.law.d.index()].is_finite()
+            && v[d.law.d0.index()].is_finite()
+            && v[d.law.d.index()].abs().partial_cmp(&(1e-3 * v[d.law.d0.index()].abs()))
+                != Some(std::cmp::Ordering::Greater)
         {
             "singular-D"
         } else if !outputs.iter().all(|o| v[o.1.index()].is_finite()) {
@@ -352,5 +354,32 @@ fn an_uncreatable_output_is_named_and_a_closed_pipe_is_not_an_error() {
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// A divisor of the model at zero whose ∞ reaches D (`u / x1` at x1 = 0: D = 1/x1) is a
+/// non-finite output, not a singular D: singular-D means a finite D too small for the input's
+/// gain. At x1 = 0.5 the same model is ok, and a finite D at 0 is singular-D.
+#[test]
+fn an_infinite_or_nan_d_is_a_non_finite_output_not_a_singular_one() {
+    let d = dir("inf-d");
+    let model = d.join("pole.model");
+    std::fs::write(
+        &model,
+        "states x1, x2;\ninput u;\nestimated p;\nknown c;\ngains rho1, rho2;\n\
+         dot x1 = x2;\ndot x2 = c * u / x1 + p;\n",
+    )
+    .unwrap();
+    let input = d.join("rows.csv");
+    std::fs::write(
+        &input,
+        "x1,x2,p,c,rho1,rho2,r0,r1,r2\n0,0.1,1,2,10,10,0.1,0,0\n0.5,0.1,1,2,10,10,0.1,0,0\n0.5,0.1,1,0,10,10,0.1,0,0\n",
+    )
+    .unwrap();
+    let o = codegen(&["eval".as_ref(), model.as_os_str(), "--input".as_ref(), input.as_os_str()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    let statuses: Vec<&str> = out.lines().skip(1).map(|l| l.rsplit(',').next().unwrap()).collect();
+    assert_eq!(statuses, ["non-finite-output", "ok", "singular-D"], "{out}");
+    assert_eq!(o.status.code(), Some(1), "rows not ok: exit 1");
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -41,6 +41,8 @@ const CASES: &[Row] = &[
     ("fn_body_error.model", 6, 13, "`^` is XOR"),
     ("reserved_decl.model", 4, 12, "`r1` is reserved"),
     ("reserved_use.model", 7, 21, "`r0` is reserved"),
+    ("gain_in_equation.model", 7, 18, "`rho1` is a backstepping gain (declared in `gains`)"),
+    ("gain_in_helper.model", 6, 15, "`rho2` is a backstepping gain (declared in `gains`)"),
     ("shadow_builtin.model", 4, 10, "`tanh` shadows the builtin function"),
     ("keyword_name.model", 4, 10, "expected identifier, found keyword `type`"),
     // Declarations and equations.
@@ -72,9 +74,9 @@ const CASES: &[Row] = &[
     ("exp_overflow.model", 7, 24, "`exp(1000)` is not a finite number"),
     ("ln_zero.model", 7, 23, "`ln(0)` is not a finite number"),
     // Not a strict-feedback chain (reported at the equation: `dot <state>`).
-    ("not_strict.model", 6, 5, "equation for `x1` depends on `x3`: not a strict-feedback chain"),
-    ("input_early.model", 7, 5, "equation for `x2` depends on the input `u`"),
-    ("input_via_let.model", 8, 5, "equation for `x2` depends on the input `u`"),
+    ("not_strict.model", 6, 5, "the equations for `x1`, `x2` each use `x3` (the chain ends x3 → u)"),
+    ("input_early.model", 7, 5, "the equations for `x2`, `x3` each use the input `u`"),
+    ("input_via_let.model", 8, 5, "the equations for `x2`, `x3` each use the input `u`"),
     ("no_factor.model", 6, 5, "`sin(x2)` is a function of `x2`: f1 cannot be written φ + x2·b"),
     ("no_coupling.model", 6, 5, "has no term with the factor `x2`"),
     ("no_input.model", 7, 5, "the last equation (for `x2`) does not depend on the input `u`"),
@@ -211,4 +213,26 @@ fn the_check_itself_detects_mistakes() {
     assert!(check_row(&("xor.model", 9, 17, "`^` is XOR"), false).is_some());
     assert!(check_row(&("xor.model", 8, 17, "dereference"), false).is_some());
     assert!(check_row(&("xor.model", 8, 17, "`^` is XOR"), false).is_none());
+}
+
+/// A model that no order of its `states` line makes a chain gets one diagnosis, the same for
+/// every order of that line (the chain is inferred from the equations, so the message must not
+/// depend on the declaration order either).
+#[test]
+fn a_broken_chain_is_diagnosed_alike_in_every_declaration_order() {
+    let body = "input u;\nestimated p;\nknown c;\ngains rho1, rho2, rho3;\n\
+                dot x1 = x2 + p * x3;\ndot x2 = x3;\ndot x3 = c * u;\n";
+    let orders = ["x1, x2, x3", "x1, x3, x2", "x2, x1, x3", "x2, x3, x1", "x3, x1, x2", "x3, x2, x1"];
+    let errors: Vec<String> = orders
+        .iter()
+        .map(|o| derive("chain.model", &format!("states {o};\n{body}")).expect_err("not a chain").to_string())
+        .collect();
+    assert!(
+        errors[0].contains("chain.model:6:5: the equations for `x1`, `x2` each use `x3`"),
+        "diagnosis: {}",
+        errors[0]
+    );
+    for (o, e) in orders.iter().zip(&errors) {
+        assert_eq!(e, &errors[0], "states {o}");
+    }
 }

@@ -18,7 +18,7 @@ pub enum LawStatus {
     /// Ps − x3·sigm(x4) < 0, g is not real), or a divisor of the model that simplification
     /// cancelled (`q / q`) is zero: the model, as written, is undefined there.
     SqrtDomain,
-    /// |D| ≤ D_MIN_RATIO·|∂f_n/∂u|: the affine equation for u has (almost) no solution.
+    /// |D| ≤ D_MIN_RATIO·|∂f_n/∂u|, both finite: the affine equation for u has (almost) no solution.
     SingularD,
     /// The inputs were finite but an output overflowed (e.g. g = 0 or an estimate wa = 0).
     NonFiniteOutput,
@@ -75,7 +75,9 @@ pub fn evaluate<M: Model>(x: &M::State, th: &M::Params, k: &M::Known, g: &M::Gai
         LawStatus::NonFiniteInput
     } else if !v.domain_ok() {
         LawStatus::SqrtDomain
-    } else if !(v.d().abs() > D_MIN_RATIO * v.d0().abs()) {
+    } else if v.d().is_finite() && v.d0().is_finite() && !(v.d().abs() > D_MIN_RATIO * v.d0().abs()) {
+        // An infinite or NaN D is no singular coefficient but a non-finite output (a divisor
+        // of the model at zero whose ∞ reaches D): the next test says so.
         LawStatus::SingularD
     } else if !v.all_finite() {
         LawStatus::NonFiniteOutput
