@@ -97,21 +97,26 @@ macro_rules! say {
     ($($t:tt)*) => { say_line(&format!($($t)*)) };
 }
 
-fn law<M: controller::Model>(input: &PathBuf, output: Option<&PathBuf>) -> Result<(), String> {
+/// `ehs law`: `Ok(Some(summary))` when every row was written but some are not `ok` (exit 1,
+/// as `codegen eval`), `Ok(None)` when all are.
+fn law<M: controller::Model>(input: &PathBuf, output: Option<&PathBuf>) -> Result<Option<String>, String> {
     let file = std::fs::File::open(input).map_err(|e| format!("{}: {e}", input.display()))?;
     let in_err = |e: crate::lawcsv::LawCsvError| format!("{}: {e}", input.display());
-    match output {
+    let summary = match output {
         // Written beside the target and renamed over it at the end: an error leaves it untouched.
         Some(p) => {
             let mut out = rowcsv::OutputFile::create(p, input)?;
-            crate::lawcsv::run::<M>(file, &mut out).map_err(in_err)?;
-            out.commit().map_err(|e| format!("{}: {e}", p.display()))
+            let s = crate::lawcsv::run::<M>(file, &mut out).map_err(in_err)?;
+            out.commit().map_err(|e| format!("{}: {e}", p.display()))?;
+            s
         }
         None => match crate::lawcsv::run::<M>(file, std::io::stdout().lock()) {
-            Ok(_) | Err(crate::lawcsv::LawCsvError::Closed) => Ok(()),
-            Err(e) => Err(in_err(e)),
+            Ok(s) => s,
+            Err(crate::lawcsv::LawCsvError::Closed) => return Ok(None),
+            Err(e) => return Err(in_err(e)),
         },
-    }
+    };
+    Ok((summary.failed() > 0).then(|| format!("{}: {}", input.display(), summary.describe())))
 }
 
 /// Removes what an earlier run left in `dir` (its time series, report and figures: the files
@@ -380,7 +385,17 @@ fn paper() -> Result<(), String> {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let res = match &cli.cmd {
-        Some(Cmd::Law { input, model, output }) => with_model!(model.as_str(), "--model", law(input, output.as_ref())),
+        Some(Cmd::Law { input, model, output }) => {
+            match with_model!(model.as_str(), "--model", law(input, output.as_ref())) {
+                // Every row written, some not usable: said on stderr, exit 1 (as `codegen eval`).
+                Ok(Some(summary)) => {
+                    eprintln!("ehs: {summary}");
+                    return ExitCode::from(1);
+                }
+                Ok(None) => Ok(()),
+                Err(e) => Err(e),
+            }
+        }
         Some(Cmd::Run { scenario, out, sweep_seed, sweep_run }) => {
             let replay = sweep_seed.zip(*sweep_run);
             let stem = match replay {

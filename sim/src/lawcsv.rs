@@ -106,29 +106,84 @@ impl LawCsvError {
     }
 }
 
+/// The statuses in the checked API's order of precedence (the index of [`Summary::counts`]).
+pub const STATUSES: [LawStatus; 5] = [
+    LawStatus::Ok,
+    LawStatus::NonFiniteInput,
+    LawStatus::SqrtDomain,
+    LawStatus::SingularD,
+    LawStatus::NonFiniteOutput,
+];
+
+/// What the rows were: counts by [`STATUSES`] index and the first row (1-based) that is not ok
+/// (as `codegen eval`'s summary, so the two tools report alike).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Summary {
+    pub rows: usize,
+    pub counts: [usize; 5],
+    pub first_bad: Option<usize>,
+}
+
+impl Summary {
+    /// Rows that are not `ok`.
+    pub fn failed(&self) -> usize {
+        self.rows - self.counts[0]
+    }
+
+    /// `3 of 10 rows not ok (sqrt-domain 2, non-finite-output 1), first at row 4`
+    pub fn describe(&self) -> String {
+        let parts: Vec<String> = (1..5)
+            .filter(|&k| self.counts[k] > 0)
+            .map(|k| format!("{} {}", STATUSES[k].as_str(), self.counts[k]))
+            .collect();
+        format!(
+            "{} of {} rows not ok ({}), first at row {}",
+            self.failed(),
+            self.rows,
+            parts.join(", "),
+            self.first_bad.unwrap_or(0)
+        )
+    }
+}
+
 /// Evaluates the law of `M` on each row: the [`rowcsv::RowMap`] of [`run`].
 struct LawRows<M>(std::marker::PhantomData<fn() -> M>);
 
 impl<M: Model> rowcsv::RowMap for LawRows<M> {
     /// The output values of one row.
     type Scratch = Vec<f64>;
-    type Tally = ();
+    /// Rows, counts and first bad row (1-based) of a run of rows.
+    type Tally = Summary;
     fn scratch(&self) -> Vec<f64> {
         vec![0.0; M::Output::N]
     }
-    fn row(&self, nums: &mut Vec<f64>, _: &mut (), _: usize, v: &[f64], line: &mut rowcsv::Line<'_>) {
+    fn row(&self, nums: &mut Vec<f64>, summary: &mut Summary, _: usize, v: &[f64], line: &mut rowcsv::Line<'_>) {
         let (o, status) = evaluate_row::<M>(v);
         for (i, n) in nums.iter_mut().enumerate() {
             *n = o.get(i);
         }
+        summary.rows += 1;
+        summary.counts[STATUSES.iter().position(|s| *s == status).unwrap_or(0)] += 1;
+        if status != LawStatus::Ok && summary.first_bad.is_none() {
+            summary.first_bad = Some(summary.rows);
+        }
         line.write(nums, &[status.as_str()]);
     }
-    fn merge(&self, _: &mut (), _: (), _: usize) {}
+    fn merge(&self, into: &mut Summary, later: Summary, offset: usize) {
+        into.rows += later.rows;
+        for (a, b) in into.counts.iter_mut().zip(later.counts) {
+            *a += b;
+        }
+        if into.first_bad.is_none() {
+            into.first_bad = later.first_bad.map(|r| r + offset);
+        }
+    }
 }
 
 /// Reads rows from `input`, writes one output row per input row to `output`, for model `M`:
 /// rows are parsed and evaluated on every core, written in input order (`rowcsv::map_rows`).
-pub fn run<M: Model>(input: impl Read, output: impl Write) -> Result<usize, LawCsvError> {
+/// Returns what the rows were (every row is written, whatever its status).
+pub fn run<M: Model>(input: impl Read, output: impl Write) -> Result<Summary, LawCsvError> {
     let cols = input_columns::<M>();
     let rd = rowcsv::RowReader::new(input, &cols).map_err(|e| LawCsvError::from_read(e, &cols))?;
     let io = |e: std::io::Error| {
@@ -136,12 +191,12 @@ pub fn run<M: Model>(input: impl Read, output: impl Write) -> Result<usize, LawC
     };
     let mut out = rowcsv::RowWriter::new(output);
     out.header(&output_columns::<M>()).map_err(io)?;
-    let (rows, ()) = rd
+    let (_, summary) = rd
         .map_rows(&LawRows::<M>(std::marker::PhantomData), &mut out, &rowcsv::Parallel::default())
         .map_err(|e| match e {
             rowcsv::Stop::Read(e) => LawCsvError::from_read(e, &cols),
             rowcsv::Stop::Write(e) => io(e),
         })?;
     out.finish().map_err(io)?;
-    Ok(rows)
+    Ok(summary)
 }

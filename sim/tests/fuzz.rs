@@ -208,7 +208,8 @@ fn law_csv(bytes: &[u8]) {
     let started = Instant::now();
     let mut out = Vec::new();
     match sim::lawcsv::run::<Ehs>(bytes, &mut out) {
-        Ok(rows) => {
+        Ok(summary) => {
+            let rows = summary.rows;
             // one output row per input row, after the header
             let text = String::from_utf8(out).expect("utf-8 output");
             assert_eq!(text.lines().count(), rows + 1);

@@ -149,3 +149,28 @@ fn a_reader_that_stops_early_is_not_an_error() {
     assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Rows that are not `ok` are all written, then said on stderr with exit 1, as `codegen eval`
+/// does; all `ok`: exit 0 and nothing on stderr.
+#[test]
+fn rows_that_are_not_ok_exit_1_with_a_summary() {
+    let d = dir("status");
+    let good = d.join("good.csv");
+    std::fs::write(&good, format!("{HEADER}\n{ROW}\n{ROW}\n")).unwrap();
+    let o = ehs(&[&good]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(o.stderr.is_empty());
+    // Row 2: a NaN cell; row 3: Ps = 0 with x3 = 10 (negative square-root argument).
+    let bad_ps = ROW.replace(",70,1e4,", ",0,1e4,");
+    let bad = d.join("bad.csv");
+    std::fs::write(&bad, format!("{HEADER}\n{ROW}\n{}\n{bad_ps}\n", ROW.replacen("0.1", "nan", 1))).unwrap();
+    let out = d.join("out.csv");
+    let o = ehs(&[&bad, &out]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.csv: 2 of 3 rows not ok (non-finite-input 1, sqrt-domain 1), first at row 2"), "{err}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let statuses: Vec<&str> = text.lines().skip(1).map(|l| l.rsplit(',').next().unwrap()).collect();
+    assert_eq!(statuses, ["ok", "non-finite-input", "sqrt-domain"]);
+    let _ = std::fs::remove_dir_all(&d);
+}

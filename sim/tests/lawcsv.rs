@@ -9,7 +9,7 @@ fn input_cols() -> Vec<&'static str> {
 }
 
 fn run(i: impl std::io::Read + Send, o: impl std::io::Write) -> Result<usize, LawCsvError> {
-    sim::lawcsv::run::<Ehs>(i, o)
+    sim::lawcsv::run::<Ehs>(i, o).map(|s| s.rows)
 }
 
 const ROW: [f64; 23] = [

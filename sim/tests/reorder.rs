@@ -37,8 +37,8 @@ fn ehs_law_is_byte_identical_for_the_reordered_model() {
         text += &(row.join(",") + "\n");
     }
     let (mut a, mut b) = (Vec::new(), Vec::new());
-    assert_eq!(sim::lawcsv::run::<Ehs>(text.as_bytes(), &mut a).expect("paper"), 500);
-    assert_eq!(sim::lawcsv::run::<EhsReordered>(text.as_bytes(), &mut b).expect("reordered"), 500);
+    assert_eq!(sim::lawcsv::run::<Ehs>(text.as_bytes(), &mut a).expect("paper").rows, 500);
+    assert_eq!(sim::lawcsv::run::<EhsReordered>(text.as_bytes(), &mut b).expect("reordered").rows, 500);
     assert_eq!(String::from_utf8(a).expect("utf-8"), String::from_utf8(b).expect("utf-8"));
 }
 
