@@ -80,7 +80,10 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<bool, 
         Err(eval_csv::EvalError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe && output.is_none() => {
             Ok(true)
         }
-        Err(eval_csv::EvalError::Write(e)) => Err(e.to_string()),
+        // The output's error (a full disk), named by the output, not the input.
+        Err(eval_csv::EvalError::Write(e)) => {
+            Err(format!("{}: {e}", output.map_or_else(|| "stdout".to_string(), |p| p.display().to_string())))
+        }
         Err(eval_csv::EvalError::Read(e)) => Err(in_err(&e)),
     }
 }

@@ -481,7 +481,8 @@ impl OutputFile {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp) {
                 Ok(f) => break (tmp, f),
                 Err(e) if e.kind() == io::ErrorKind::AlreadyExists && attempt < 100 => attempt += 1,
-                Err(e) => return Err(format!("{}: {e}", tmp.display())),
+                // Named by the output asked for, not the temporary beside it.
+                Err(e) => return Err(format!("{}: {e}", path.display())),
             }
         };
         if let Some(m) = existing {

@@ -106,13 +106,18 @@ fn law<M: controller::Model>(input: &PathBuf, output: Option<&PathBuf>) -> Resul
         // Written beside the target and renamed over it at the end: an error leaves it untouched.
         Some(p) => {
             let mut out = rowcsv::OutputFile::create(p, input)?;
-            let s = crate::lawcsv::run::<M>(file, &mut out).map_err(in_err)?;
+            // A write error is the output's (a full disk), named by its path, not the input's.
+            let s = crate::lawcsv::run::<M>(file, &mut out).map_err(|e| match e {
+                crate::lawcsv::LawCsvError::Io(m) => format!("{}: {m}", p.display()),
+                e => in_err(e),
+            })?;
             out.commit().map_err(|e| format!("{}: {e}", p.display()))?;
             s
         }
         None => match crate::lawcsv::run::<M>(file, std::io::stdout().lock()) {
             Ok(s) => s,
             Err(crate::lawcsv::LawCsvError::Closed) => return Ok(None),
+            Err(crate::lawcsv::LawCsvError::Io(m)) => return Err(format!("stdout: {m}")),
             Err(e) => return Err(in_err(e)),
         },
     };
@@ -125,17 +130,22 @@ fn law<M: controller::Model>(input: &PathBuf, output: Option<&PathBuf>) -> Resul
 fn remove_previous_outputs(dir: &std::path::Path) -> Result<(), String> {
     let Ok(entries) = std::fs::read_dir(dir) else { return Ok(()) };
     for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().to_string();
-        let ours = name == "timeseries.csv"
-            || name == "report.json"
-            || name == "metrics.csv"
-            || name == "limits.png"
-            || (name.starts_with("fig") && name.ends_with(".png"));
-        if ours && e.path().is_file() {
+        if run_writes(std::path::Path::new(&e.file_name())) && e.path().is_file() {
             std::fs::remove_file(e.path()).map_err(|err| format!("{}: {err}", e.path().display()))?;
         }
     }
     Ok(())
+}
+
+/// Whether `ehs run` writes (or clears) `rel` in its output folder: its time series, report,
+/// metrics and figures.
+fn run_writes(rel: &std::path::Path) -> bool {
+    let Some(name) = rel.to_str() else { return false };
+    name == "timeseries.csv"
+        || name == "report.json"
+        || name == "metrics.csv"
+        || name == "limits.png"
+        || (name.starts_with("fig") && name.ends_with(".png") && !name.contains('/'))
 }
 
 /// The model a scenario names (`model = "…"`, default the paper's).
@@ -195,6 +205,12 @@ fn run_model<M: controller::Model>(
     if let Some(w) = check.as_ref().and_then(|c| c.warning.as_ref()) {
         eprintln!("warning: {}: {w}", sc.name);
     }
+    // Before the folder is touched: none of the run's inputs may be among what it writes there.
+    let mut inputs = sc.inputs.clone();
+    if std::path::Path::new(name).is_file() {
+        inputs.push(PathBuf::from(name));
+    }
+    crate::outputs::refuse_inputs_in(dir, &inputs, run_writes, "--out")?;
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     remove_previous_outputs(dir)?;
     let label = sc.name.clone();
@@ -308,6 +324,13 @@ fn sweep_model<M: controller::Model>(
 }
 
 fn sweep_merge(dirs: &[PathBuf], out: &std::path::Path, worst: Option<usize>) -> Result<(), String> {
+    if let Some(d) = crate::outputs::is_one_of(out, dirs) {
+        return Err(format!(
+            "--out {}: is the shard folder {} that this merge reads; write the merge elsewhere",
+            out.display(),
+            d.display()
+        ));
+    }
     let shards = dirs.iter().map(|d| crate::sweep::read_shard(d)).collect::<Result<Vec<_>, _>>()?;
     let model = shards.first().map(|s| s.meta.model.clone()).unwrap_or_default();
     let text = with_model!(model.as_str(), "sweep-merge", merge_model(&shards, out, worst))?;

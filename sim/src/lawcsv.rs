@@ -65,6 +65,7 @@ pub enum LawCsvError {
     },
     /// The CSV itself is malformed (e.g. a row with too few fields).
     Csv(String),
+    /// Writing the output failed (the caller names the output).
     Io(String),
     /// The reader closed the output (`ehs law … | head`): not a failure of the input.
     Closed,

@@ -2,6 +2,7 @@
 
 pub mod cli;
 pub mod lawcsv;
+pub mod outputs;
 pub mod plant;
 pub mod plot;
 pub mod record;

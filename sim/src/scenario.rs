@@ -812,6 +812,9 @@ pub struct Scenario<M: Model = Ehs> {
     pub description: String,
     /// Where it came from: `scenarios/NAME.toml (bundled)` or the file path.
     pub origin: String,
+    /// The files it was read from: the scenario file (not for a bundled one) and a reference
+    /// CSV, so that a command can refuse to write its outputs over them.
+    pub inputs: Vec<PathBuf>,
     /// Run length \[s\].
     pub duration: f64,
     /// Control period and RK4 step h \[s\].
@@ -969,7 +972,15 @@ impl<M: Model> Scenario<M> {
         let (name, description, duration, over) = sf.split();
         let mut t = bench;
         t.merge_deep(over);
-        let r = Resolver { file, text, bench: bench_text, bench_file: bench_label(M::NAME), model: M::NAME, base_dir };
+        let r = Resolver {
+            file,
+            text,
+            bench: bench_text,
+            bench_file: bench_label(M::NAME),
+            model: M::NAME,
+            base_dir,
+            inputs: Default::default(),
+        };
         r.resolve::<M>(name, description, duration, t)
     }
 
@@ -1064,6 +1075,8 @@ struct Resolver<'a> {
     bench_file: Option<&'a str>,
     model: &'a str,
     base_dir: Option<&'a Path>,
+    /// Files read while resolving (a reference CSV): [`Scenario::inputs`].
+    inputs: std::cell::RefCell<Vec<PathBuf>>,
 }
 
 /// Fieldwise product.
@@ -1439,6 +1452,7 @@ impl Resolver<'_> {
                             Some(d) if p.is_relative() => d.join(p),
                             _ => p,
                         };
+                        self.inputs.borrow_mut().push(p.clone());
                         Waveform::Table(
                             Table::from_csv_path(&p)
                                 .map_err(|error| ScenarioError::Signal { key: "reference.csv".into(), error })?,
@@ -1764,6 +1778,12 @@ impl Resolver<'_> {
             name,
             description,
             origin: self.file.to_string(),
+            inputs: {
+                // A scenario read from a file has a base folder; a bundled one or text has none.
+                let mut v: Vec<PathBuf> = self.base_dir.map(|_| PathBuf::from(self.file)).into_iter().collect();
+                v.extend(self.inputs.take());
+                v
+            },
             duration,
             sample_time: h,
             output_interval: out,

@@ -698,6 +698,15 @@ pub struct Meta {
     pub worst: usize,
 }
 
+/// Most runs one invocation (a whole sweep, or one shard of it) makes: their metrics stay in
+/// memory (well under 1 kB a run) until `runs.csv` is written. Past it, `--shard K/N`.
+pub const MAX_RUNS: u64 = 1_000_000;
+
+/// Most computing time one invocation may be estimated to need, over all its threads
+/// (the scenario's [`crate::scenario::Scenario::estimate`] of one run × its runs) \[s\]: 8 hours
+/// of one core. Past it, `--shard K/N` splits the sweep into invocations a batch scheduler runs.
+pub const MAX_SWEEP_COMPUTE_SECONDS: f64 = 8.0 * 3600.0;
+
 /// Options of `ehs sweep`.
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -720,6 +729,12 @@ const OUTPUTS: [&str; 8] = [
     "hist_rms_e1_after.png",
     "hist_convergence.png",
 ];
+
+/// Whether a sweep writes (or clears) `rel` in its output folder ([`OUTPUTS`], `worst/run-*.toml`).
+pub fn sweep_writes(rel: &Path) -> bool {
+    let Some(name) = rel.to_str() else { return false };
+    OUTPUTS.contains(&name) || (name.starts_with("worst/run-") && name.ends_with(".toml"))
+}
 
 fn io<E: std::fmt::Display>(p: &Path) -> impl Fn(E) -> String + '_ {
     move |e| format!("{}: {e}", p.display())
@@ -775,11 +790,41 @@ pub fn sweep<M: Model>(plan: &Plan<M>, opts: &Options, out: &Path) -> Result<Str
     if opts.jobs == Some(0) {
         return Err("--jobs 0: give at least one thread".into());
     }
+    // Before any run: the folder the results go to must not hold the sweep's own inputs.
+    let mut inputs = plan.scenario.inputs.clone();
+    if Path::new(&plan.arg).is_file() {
+        inputs.push(plan.arg.clone().into());
+    }
+    crate::outputs::refuse_inputs_in(out, &inputs, sweep_writes, "--out")?;
+    // Before any work (or allocation): how many runs this invocation makes and what they cost.
+    let n = opts.runs.saturating_sub(opts.shard.index).div_ceil(opts.shard.count);
+    let split = "split the sweep with --shard K/N (the shards run the same seeds; `ehs sweep-merge` joins them)";
+    if n > MAX_RUNS {
+        return Err(format!(
+            "--runs {}: this invocation would make {n} runs, more than the {MAX_RUNS} one invocation holds; {split}",
+            opts.runs
+        ));
+    }
+    let per_run = plan.scenario.estimate().seconds;
+    let total = per_run * n as f64;
+    if total > MAX_SWEEP_COMPUTE_SECONDS {
+        return Err(format!(
+            "--runs {}: estimated at most {total:.0} s of computing ({n} runs × {per_run:.3} s), above the \
+             {MAX_SWEEP_COMPUTE_SECONDS:.0} s one invocation may take; {split}, or shorten the scenario",
+            opts.runs
+        ));
+    }
     let ks: Vec<u64> = opts.shard.runs(opts.runs).collect();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.jobs.unwrap_or(0))
         .build()
         .map_err(|e| format!("thread pool: {e}"))?;
+    eprintln!(
+        "{}: {n} runs, estimated at most {total:.0} s of computing ({:.0} s on {} threads)",
+        plan.scenario.name,
+        total / pool.current_num_threads().max(1) as f64,
+        pool.current_num_threads()
+    );
     let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         let b = ProgressBar::with_draw_target(Some(ks.len() as u64), ProgressDrawTarget::stderr());
         if let Ok(style) =

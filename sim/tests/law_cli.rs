@@ -174,3 +174,24 @@ fn rows_that_are_not_ok_exit_1_with_a_summary() {
     assert_eq!(statuses, ["ok", "non-finite-input", "sqrt-domain"]);
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// A failed write is the output's: named by the output asked for (not the input, not the
+/// temporary file beside it).
+#[test]
+fn a_write_error_names_the_output() {
+    let d = dir("full");
+    let input = d.join("rows.csv");
+    std::fs::write(&input, format!("{HEADER}\n{ROW}\n")).unwrap();
+    let nowhere = d.join("no-such-dir").join("o.csv");
+    let o = ehs(&[&input, &nowhere]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(err.contains(&format!("{}:", nowhere.display())) && !err.contains(".tmp"), "{err}");
+    if Path::new("/dev/full").exists() {
+        let o = ehs(&[&input, Path::new("/dev/full")]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(err.starts_with("ehs: /dev/full: ") && !err.contains("rows.csv"), "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -172,6 +172,11 @@ fn bad_arguments_are_clear_errors() {
     assert!(e.contains("is not K/N"), "{e}");
     let e = err(&["sweep", "paper-adaptive", "--runs", "0"]);
     assert!(e.contains("--runs") && e.contains("0 is not in 1.."), "{e}");
+    // Too many runs, or too long, is refused before any work, naming --runs and the remedy.
+    let e = err(&["sweep", "paper-adaptive", "--runs", "18446744073709551615"]);
+    assert!(e.contains("--runs 18446744073709551615") && e.contains("more than the 1000000") && e.contains("--shard"), "{e}");
+    let e = err(&["sweep", "paper-adaptive", "--runs", "100000"]);
+    assert!(e.contains("--runs 100000: estimated at most") && e.contains("--shard K/N"), "{e}");
     let e = err(&["sweep", "paper-adaptive", "--runs", "2", "--jobs", "0"]);
     assert!(e.contains("--jobs"), "{e}");
     let e = err(&["run", "paper-adaptive", "--sweep-seed", "1"]);
