@@ -101,17 +101,12 @@ impl Schedule {
     /// f(t).
     pub fn value(&self, t: f64) -> f64 {
         match self {
-            Schedule::Steps(p) => {
-                let mut f = 1.0;
-                for &(ti, fi) in p {
-                    if ti <= t {
-                        f = fi;
-                    } else {
-                        break;
-                    }
-                }
-                f
-            }
+            // The last step at or before t (times are non-decreasing): a binary search, so that
+            // checking every point of a long schedule is n·log n, not n².
+            Schedule::Steps(p) => match p.partition_point(|&(ti, _)| ti <= t) {
+                0 => 1.0,
+                i => p[i - 1].1,
+            },
             Schedule::Linear(p) => {
                 let (Some(first), Some(last)) = (p.first(), p.last()) else {
                     return 1.0;

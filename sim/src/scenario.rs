@@ -288,6 +288,33 @@ impl MergeField for Points {}
 #[derive(Default, Clone, Debug, PartialEq)]
 struct Points(Vec<(f64, f64)>);
 
+/// A range `[lo, hi]` of a sweep: exactly two numbers, a third is an error, never dropped.
+#[derive(Default, Clone, Copy, Debug, PartialEq)]
+struct Range2([f64; 2]);
+
+impl<'de> Deserialize<'de> for Range2 {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::{Error, IgnoredAny, SeqAccess, Visitor};
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Range2;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "a range [lo, hi] (2 numbers)")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<Range2, A::Error> {
+                let lo = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(0, &self))?;
+                let hi = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(1, &self))?;
+                let mut n = 2;
+                while a.next_element::<IgnoredAny>()?.is_some() {
+                    n += 1;
+                }
+                if n > 2 { Err(Error::invalid_length(n, &self)) } else { Ok(Range2([lo, hi])) }
+            }
+        }
+        d.deserialize_seq(V)
+    }
+}
+
 impl<'de> Deserialize<'de> for Points {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         /// One item, refused inside its own span (so the error points at it).
@@ -483,18 +510,18 @@ table!(IdentifierT {
 });
 
 // One perturbation of `[sweep.steps.NAME]` / `[sweep.drops.NAME]`: ranges [lo, hi].
-table!(ChangeT { size: [f64; 2], time: [f64; 2], ramp: f64 });
-impl MergeField for [f64; 2] {}
+table!(ChangeT { size: Range2, time: Range2, ramp: f64 });
+impl MergeField for Range2 {}
 /// The sets of `[sweep]` replace the bench's whole (`{}` = none), like `sim.state_limits`.
 impl MergeField for Named<ChangeT> {}
-impl MergeField for Named<[f64; 2]> {}
+impl MergeField for Named<Range2> {}
 
 table!(SweepT {
     initial_error: f64,
     initial_errors: Named<f64>,
     steps: Named<ChangeT>,
     drops: Named<ChangeT>,
-    noise_sigma: Named<[f64; 2]>,
+    noise_sigma: Named<Range2>,
     reseed: bool,
     transient: f64,
     tolerance: f64,
@@ -783,6 +810,10 @@ pub struct SweepSettings {
     /// |x| bound per state (model order) for "bounded": `sweep.bounds`, else the state's
     /// `identifier.state_limits`, else infinity (finiteness only).
     pub bounds: Vec<f64>,
+    /// Why `ehs sweep` cannot judge this scenario (a transient window or a drawn step time
+    /// that does not fit in the run), with the key and its file:line:col; `None` when it can.
+    /// Kept, not raised, at load: `ehs run` of the same short scenario is fine.
+    pub problem: Option<String>,
 }
 
 /// The smooth reference.
@@ -1135,15 +1166,40 @@ impl Resolver<'_> {
     }
 
     /// A truth schedule table; absent (a bench without it) means constant 1.
-    fn schedule(&self, s: &Option<ScheduleT>, table: &str) -> Result<Schedule, ScenarioError> {
+    /// A truth schedule of a run of `duration` s. Steps (kind `steps`) must be at distinct times
+    /// ≥ 0 (a second step at one time would hide the first), and those the scenario itself
+    /// gives must fall inside the run (a step after the end would never act: the bench's
+    /// defaults may, a short scenario over them keeps them silently).
+    fn schedule(&self, s: &Option<ScheduleT>, table: &str, duration: f64) -> Result<Schedule, ScenarioError> {
         let Some(s) = s.clone() else { return Ok(Schedule::constant()) };
         let kind = self.req(&s.kind, &format!("{table}.kind"))?;
         let points = self.req(&s.points, &format!("{table}.points"))?.0;
+        let key = format!("{table}.points");
+        if kind == SchedKind::Steps {
+            let ours = locate(self.text, &key).is_some_and(|(_, exact)| exact);
+            for (i, &(t, _)) in points.iter().enumerate() {
+                if t < 0.0 {
+                    return Err(self.invalid(&key, format!("point {i}: a step at {t} s is before the start (t ≥ 0)")));
+                }
+                if i > 0 && t == points[i - 1].0 {
+                    return Err(self.invalid(
+                        &key,
+                        format!("point {i}: a second step at {t} s (the first would never act): one step per time"),
+                    ));
+                }
+                if ours && t >= duration {
+                    return Err(self.invalid(
+                        &key,
+                        format!("point {i}: a step at {t} s is not inside the run [0, {duration}) s (`duration`)"),
+                    ));
+                }
+            }
+        }
         let sch = match kind {
             SchedKind::Steps => Schedule::Steps(points),
             SchedKind::Linear => Schedule::Linear(points),
         };
-        sch.validate().map_err(|e| self.invalid(&format!("{table}.points"), e))?;
+        sch.validate().map_err(|e| self.invalid(&key, e))?;
         Ok(sch)
     }
 
@@ -1244,6 +1300,12 @@ impl Resolver<'_> {
         if duration < h {
             return Err(self.invalid("duration", format!("{duration} s is shorter than one sample ({h} s)")));
         }
+        if out > duration {
+            return Err(self.invalid(
+                "sim.output_interval",
+                format!("{out} s is longer than the run (duration = {duration} s): only its first sample would be logged"),
+            ));
+        }
         // Resources, estimated before any work: steps to integrate and samples to keep in memory
         // (and write to timeseries.csv, ≈ 400 bytes a row for the paper model).
         let steps = duration / h;
@@ -1316,7 +1378,7 @@ impl Resolver<'_> {
         };
         // The paper bench's tables: load on wc (and, through the friction coupling, wb), the
         // bulk modulus on pa, pb, pc, the supply on Ps.
-        let load = self.schedule(&t.load, "load")?;
+        let load = self.schedule(&t.load, "load", duration)?;
         let k = match &t.friction {
             Some(fr) => {
                 self.finite(self.req(&fr.load_coupling, "friction.load_coupling")?, "friction.load_coupling")?
@@ -1345,19 +1407,19 @@ impl Resolver<'_> {
                 push(self, "wb", "friction.load_coupling", load.affine(k))?;
             }
         }
-        let beta = self.schedule(&t.beta, "beta")?;
+        let beta = self.schedule(&t.beta, "beta", duration)?;
         if !beta.is_constant() {
             for n in ["pa", "pb", "pc"] {
                 push(self, n, "beta", beta.clone())?;
             }
         }
-        let supply = self.schedule(&t.supply, "supply")?;
+        let supply = self.schedule(&t.supply, "supply", duration)?;
         if !supply.is_constant() {
             push(self, "Ps", "supply", supply)?;
         }
         for (target, st) in t.factors.clone().unwrap_or_default().0 {
             let key = format!("factors.{target}");
-            let sch = self.schedule(&Some(st), &key)?;
+            let sch = self.schedule(&Some(st), &key, duration)?;
             push(self, &target, &key, sch)?;
         }
         // Every truth, after every step of every schedule acting on it, keeps the sign of its
@@ -1459,12 +1521,30 @@ impl Resolver<'_> {
                         )
                     }
                 };
-                let wkey = match kind {
-                    RefKind::Steps => "reference.steps",
-                    RefKind::Ramp => "reference.start",
-                    _ => "reference.csv",
+                // The key of the value the check refuses (the first that is wrong).
+                let bad = |x: f64| !x.is_finite();
+                let wkey = match &waveform {
+                    Waveform::Steps { initial, .. } if bad(*initial) => "reference.initial",
+                    Waveform::Steps { .. } => "reference.steps",
+                    Waveform::Ramp { initial, .. } if bad(*initial) => "reference.initial",
+                    Waveform::Ramp { start, .. } if bad(*start) => "reference.start",
+                    Waveform::Ramp { slope, .. } if bad(*slope) => "reference.slope",
+                    Waveform::Ramp { stop: Some(_), .. } => "reference.stop",
+                    Waveform::Ramp { .. } => "reference.start",
+                    Waveform::Table(_) => "reference.csv",
                 };
                 waveform.validate().map_err(|e| self.invalid(wkey, e.to_string()))?;
+                // Steps the scenario itself gives must fall inside the run (one after the end
+                // would never act; the bench's may, under a short scenario).
+                if let Waveform::Steps { steps, .. } = &waveform
+                    && locate(self.text, "reference.steps").is_some_and(|(_, exact)| exact)
+                    && let Some((i, &(t, _))) = steps.iter().enumerate().find(|(_, p)| p.0 >= duration)
+                {
+                    return Err(self.invalid(
+                        "reference.steps",
+                        format!("point {i}: a step at {t} s is not inside the run [0, {duration}) s (`duration`)"),
+                    ));
+                }
                 ReferenceSpec::Filtered { waveform, omega }
             }
         };
@@ -1489,8 +1569,18 @@ impl Resolver<'_> {
                     start,
                     ramp,
                 };
-                let key =
-                    if start.is_finite() && start >= 0.0 { "reference.sine_ramp" } else { "reference.sine_start" };
+                let s = &fs.sine;
+                let key = if !s.amplitude.is_finite() {
+                    "reference.amplitude"
+                } else if !(s.frequency.is_finite() && s.frequency > 0.0) {
+                    "reference.frequency"
+                } else if !s.phase.is_finite() {
+                    "reference.phase"
+                } else if start.is_finite() && start >= 0.0 {
+                    "reference.sine_ramp"
+                } else {
+                    "reference.sine_start"
+                };
                 fs.validate().map_err(|e| self.invalid(key, e.to_string()))?;
                 Some(fs)
             }
@@ -1732,7 +1822,8 @@ impl Resolver<'_> {
             projection_max: pmax,
         };
 
-        let sweep = self.sweep::<M>(&t.sweep.clone().unwrap_or_default(), pmin, pmax, &identifier.state_limits)?;
+        let sweep =
+            self.sweep::<M>(&t.sweep.clone().unwrap_or_default(), pmin, pmax, &identifier.state_limits, duration)?;
 
         if mode == ControllerMode::Adaptive {
             // The identifier's fixed settings, as limits on the scenario keys that meet them.
@@ -1810,10 +1901,11 @@ impl Resolver<'_> {
         pmin: f64,
         pmax: f64,
         plausible: &[(&str, f64)],
+        duration: f64,
     ) -> Result<SweepSettings, ScenarioError> {
         let range =
-            |r: [f64; 2], key: &str, lo_min: f64, hi_max: f64, what: &str| -> Result<(f64, f64), ScenarioError> {
-                let [lo, hi] = r;
+            |r: Range2, key: &str, lo_min: f64, hi_max: f64, what: &str| -> Result<(f64, f64), ScenarioError> {
+                let [lo, hi] = r.0;
                 if !(lo.is_finite() && hi.is_finite() && lo >= lo_min && lo <= hi && hi <= hi_max) {
                     return Err(self.invalid(key, format!("[{lo}, {hi}] must be a range {what} (lo ≤ hi)")));
                 }
@@ -1956,6 +2048,36 @@ impl Resolver<'_> {
                 _ => bounds.get(i),
             }
         });
+        // What a sweep of this run could not judge: a transient window as long as the run, or
+        // a change drawn after its end (the bench's ranges are for its own 20 s runs).
+        let problem = if transient >= duration {
+            Some(self.invalid(
+                "sweep.transient",
+                format!(
+                    "{transient} s is not shorter than the run (duration = {duration} s): no sample would be \
+                     judged after the transient; give a shorter sweep.transient"
+                ),
+            ))
+        } else {
+            changes.iter().find(|c| c.time.1 >= duration).map(|c| {
+                let keys = ["steps", "drops"].map(|k| format!("sweep.{k}.{}.time", c.name));
+                let exact = |text: &str, k: &str| locate(text, k).is_some_and(|(_, e)| e);
+                let key = keys
+                    .iter()
+                    .find(|k| exact(self.text, k))
+                    .or_else(|| keys.iter().find(|k| exact(self.bench, k)))
+                    .unwrap_or(&keys[0])
+                    .clone();
+                self.invalid(
+                    &key,
+                    format!(
+                        "[{}, {}] s: a change drawn at or after the end of the run (duration = {duration} s) never \
+                         acts; give times inside the run",
+                        c.time.0, c.time.1
+                    ),
+                )
+            })
+        };
         Ok(SweepSettings {
             initial_error,
             changes,
@@ -1965,6 +2087,7 @@ impl Resolver<'_> {
             tolerance,
             band,
             bounds: bounds.collect(),
+            problem: problem.map(|e| e.to_string()),
         })
     }
 

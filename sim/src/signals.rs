@@ -424,8 +424,10 @@ impl Table {
     }
 
     /// Parses CSV text with columns `t, value` (t in s). A first line that does not parse as
-    /// numbers is taken as a header; lines starting with `#` are comments; blank lines are
-    /// skipped. Errors name `source` and the 1-based line.
+    /// numbers is a header that names the columns: the time `t` (or `time`, a unit in brackets
+    /// allowed) and the value, in either order (read by name, not position; any other header is
+    /// an error); lines starting with `#` are comments; blank lines are skipped. Errors name
+    /// `source` and the 1-based line.
     pub fn from_csv_str(text: &str, source: &str) -> Result<Self, SignalError> {
         let mut rdr = csv::ReaderBuilder::new()
             .has_headers(false)
@@ -435,6 +437,13 @@ impl Table {
             .from_reader(text.as_bytes());
         let mut points: Vec<(f64, f64)> = Vec::new();
         let mut first = true;
+        // A header binds the columns by name: (time column, value column).
+        let mut cols = (0usize, 1usize);
+        let is_time = |f: &str| {
+            let n = f.trim().to_ascii_lowercase();
+            let base = n.split(['[', '(']).next().unwrap_or("").trim().to_string();
+            base == "t" || base == "time"
+        };
         for rec in rdr.records() {
             let rec = rec.map_err(|e| SignalError::Csv {
                 source: source.to_string(),
@@ -448,16 +457,29 @@ impl Table {
             }
             let was_first = first;
             first = false;
+            if was_first && rec.iter().any(|f| f.parse::<f64>().is_err()) {
+                // The header: two columns, one of them the time (`t` or `time`, a unit in
+                // brackets allowed), in either order; read by name, never by position.
+                let names: Vec<&str> = rec.iter().collect();
+                cols = match names[..] {
+                    [a, b] if is_time(a) && !is_time(b) => (0, 1),
+                    [a, b] if is_time(b) && !is_time(a) => (1, 0),
+                    _ => {
+                        return Err(err(format!(
+                            "header `{}`: give two columns, the time named `t` (or `time`) and the value, in \
+                             either order",
+                            names.join(",")
+                        )));
+                    }
+                };
+                continue;
+            }
             if rec.len() != 2 {
-                if was_first && rec.iter().any(|f| f.parse::<f64>().is_err()) {
-                    continue; // header
-                }
                 return Err(err(format!("expected 2 columns (t, value), found {}", rec.len())));
             }
-            let (ft, fv) = (&rec[0], &rec[1]);
+            let (ft, fv) = (&rec[cols.0], &rec[cols.1]);
             let (t, v) = match (ft.parse::<f64>(), fv.parse::<f64>()) {
                 (Ok(t), Ok(v)) => (t, v),
-                _ if was_first => continue, // header
                 (Err(_), _) => return Err(err(format!("time `{ft}` is not a number"))),
                 (_, Err(_)) => return Err(err(format!("value `{fv}` is not a number"))),
             };
@@ -569,6 +591,11 @@ impl Waveform {
                     }
                     if i > 0 && t < steps[i - 1].0 {
                         return bad(format!("steps: point {i} time {t} s is before the previous {} s", steps[i - 1].0));
+                    }
+                    if i > 0 && t == steps[i - 1].0 {
+                        return bad(format!(
+                            "steps: point {i}: a second step at {t} s (the first would never act): one step per time"
+                        ));
                     }
                 }
                 Ok(())

@@ -481,6 +481,11 @@ impl<M: Model> Plan<M> {
     pub fn new(arg: &str, source: Source, seed: u64) -> Result<Self, String> {
         let scenario = Scenario::<M>::from_toml_str(&source.text, &source.label, source.base_dir.as_deref())
             .map_err(|e| e.to_string())?;
+        // What `ehs run` accepts but a sweep cannot judge (a transient or a change time past
+        // the end of a short run), refused before the first run.
+        if let Some(p) = &scenario.sweep.problem {
+            return Err(p.clone());
+        }
         let mut base: toml::Table = toml::from_str(&source.text).map_err(|e| format!("{}: {e}", source.label))?;
         if let Some(dir) = &source.base_dir
             && let Some(csv) = base.get_mut("reference").and_then(|r| r.get_mut("csv"))

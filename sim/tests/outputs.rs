@@ -74,7 +74,7 @@ fn ehs_run_refuses_an_out_folder_holding_its_inputs() {
 fn ehs_sweep_and_merge_refuse_to_write_over_what_they_read() {
     let d = tmp("sweep");
     std::fs::write(d.join("ref.csv"), REF_CSV).unwrap();
-    let sc = scenario("ref.csv") + "[sweep]\ntransient = 0.1\n";
+    let sc = scenario("ref.csv") + "[sweep]\ntransient = 0.1\nsteps = {}\ndrops = {}\n";
     std::fs::write(d.join("runs.csv"), &sc).unwrap();
     let o = ehs(&["sweep", s(&d.join("runs.csv")), "--runs", "2", "--out", s(&d)]);
     refused(&o, "runs.csv");

@@ -400,3 +400,19 @@ fn faded_sine_is_c4_through_its_onset() {
     let bad = FadedSine { ramp: 0.0, ..f };
     assert!(bad.validate().unwrap_err().to_string().contains("fade-in"));
 }
+
+/// A header binds the columns by name, in either order (`value,t` was read by position: t
+/// taken from the values); one that names no time column is refused at its line.
+#[test]
+fn a_csv_header_binds_the_columns_by_name() {
+    let direct = Table::from_csv_str("t,value\n0,0\n0.05,1\n", "ref.csv").expect("t,value");
+    let swapped = Table::from_csv_str("value,t\n0,0\n1,0.05\n", "ref.csv").expect("value,t");
+    assert_eq!(swapped.points(), direct.points());
+    let units = Table::from_csv_str("Time [s], value [rad]\n0,0\n0.05,1\n", "ref.csv").expect("with units");
+    assert_eq!(units.points(), direct.points());
+    for bad in ["x,y\n0,0\n1,1\n", "t,time\n0,0\n1,1\n", "t,value,extra\n0,0,0\n"] {
+        let (line, msg) = csv_err(bad);
+        assert_eq!(line, 1, "{bad}");
+        assert!(msg.contains("the time named `t`"), "{bad}: {msg}");
+    }
+}

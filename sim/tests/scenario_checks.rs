@@ -1,0 +1,113 @@
+//! Scenario values that used to be dropped, ignored or refused only after the simulation:
+//! each is refused at load, naming its key at the scenario's file:line:col (or, for what only a
+//! sweep cannot judge, when the sweep is planned).
+
+use controller::Ehs;
+use sim::scenario::{Scenario, Source};
+
+fn header(extra: &str) -> String {
+    format!("name = \"t\"\ndescription = \"d\"\nduration = 0.2\n{extra}")
+}
+
+fn refused(extra: &str, at: &str, key: &str, says: &str) {
+    let text = header(extra);
+    let e = Scenario::<Ehs>::from_toml_str(&text, "t.toml", None).expect_err(extra).to_string();
+    assert!(e.starts_with(&format!("t.toml:{at}:")), "{extra}: located at {at}: {e}");
+    assert!(e.contains(&format!("`{key}`")), "{extra}: names `{key}`: {e}");
+    assert!(e.contains(says), "{extra}: says `{says}`: {e}");
+}
+
+#[test]
+fn values_that_were_dropped_or_ignored_are_refused_at_their_key() {
+    // A third number of a [lo, hi] range (it was dropped).
+    refused(
+        "[sweep]\nnoise_sigma = { x2 = [0.04, 0.05, 0.0] }\n",
+        "5:22",
+        "sweep.noise_sigma.x2",
+        "invalid length 3, expected a range [lo, hi] (2 numbers)",
+    );
+    refused(
+        "[sweep.steps.load]\nsize = [5.0, 15.0, 99.0]\ntime = [0.0, 0.1]\n",
+        "5:8",
+        "sweep.steps.load.size",
+        "invalid length 3",
+    );
+    // Two steps at one time (the first never acted), and a step before the start.
+    refused(
+        "[load]\nkind = \"steps\"\npoints = [[0.1, 2.0], [0.1, 3.0]]\n",
+        "6:1",
+        "load.points",
+        "a second step at 0.1 s",
+    );
+    refused("[load]\nkind = \"steps\"\npoints = [[-1.0, 2.0]]\n", "6:1", "load.points", "before the start");
+    refused(
+        "[factors.wa]\nkind = \"steps\"\npoints = [[0.05, 2.0], [0.05, 3.0]]\n",
+        "6:1",
+        "factors.wa.points",
+        "a second step",
+    );
+    refused(
+        "[reference]\nkind = \"steps\"\ninitial = 0.0\nsteps = [[0.1, 1.0], [0.1, 2.0]]\n",
+        "7:1",
+        "reference.steps",
+        "a second step at 0.1 s",
+    );
+    // Events the scenario sets after its own end (they never happened, silently).
+    refused("[load]\nkind = \"steps\"\npoints = [[5.0, 10.0]]\n", "6:1", "load.points", "not inside the run [0, 0.2)");
+    refused(
+        "[reference]\nkind = \"steps\"\ninitial = 0.0\nsteps = [[5.0, 1.0]]\n",
+        "7:1",
+        "reference.steps",
+        "not inside the run",
+    );
+    // A log interval longer than the run (one sample logged, a report of zeros).
+    refused("[sim]\noutput_interval = 100.0\n", "5:1", "sim.output_interval", "longer than the run");
+}
+
+#[test]
+fn a_bad_reference_value_is_named_by_its_own_key() {
+    refused(
+        "[reference]\nkind = \"steps\"\ninitial = nan\nsteps = [[0.1, 1.0]]\n",
+        "6:1",
+        "reference.initial",
+        "initial value NaN",
+    );
+    refused(
+        "[reference]\nkind = \"ramp\"\ninitial = 0.0\nstart = 0.0\nslope = nan\n",
+        "8:1",
+        "reference.slope",
+        "must be finite",
+    );
+    refused(
+        "[reference]\nkind = \"steps\"\ninitial = 0.0\nsteps = [[0.05, 1.0]]\nsine_start = 0.1\nsine_ramp = 0.05\namplitude = nan\n",
+        "10:1",
+        "reference.amplitude",
+        "amplitude",
+    );
+}
+
+#[test]
+fn what_only_a_sweep_cannot_judge_is_refused_when_the_sweep_is_planned() {
+    // `ehs run` of this short scenario is fine; a sweep over it would judge nothing (the
+    // default 1 s transient) or draw the bench's load step after its end.
+    let run_ok = header("");
+    Scenario::<Ehs>::from_toml_str(&run_ok, "t.toml", None).expect("runs");
+    let plan = |text: &str| {
+        let src = Source { text: text.to_string(), label: "t.toml".into(), base_dir: None };
+        sim::sweep::Plan::<Ehs>::new("t.toml", src, 1).map(|_| ()).expect_err(text)
+    };
+    let e = plan(&run_ok);
+    assert!(
+        e.starts_with("t.toml:") && e.contains("`sweep.transient`") && e.contains("not shorter than the run"),
+        "{e}"
+    );
+    let e = plan(&header("[sweep]\ntransient = 0.05\n"));
+    assert!(e.contains("`sweep.steps.load.time`") && e.contains("bench") && e.contains("never"), "{e}");
+    let e = plan(&header(
+        "[sweep]\ntransient = 0.05\nsteps = {}\n[sweep.drops.supply]\nsize = [0.0, 0.1]\ntime = [0.1, 0.3]\nramp = 0.01\n",
+    ));
+    assert!(e.starts_with("t.toml:9:") && e.contains("`sweep.drops.supply.time`"), "{e}");
+    let ok = header("[sweep]\ntransient = 0.05\nsteps = {}\ndrops = {}\n");
+    let src = Source { text: ok.clone(), label: "t.toml".into(), base_dir: None };
+    sim::sweep::Plan::<Ehs>::new("t.toml", src, 1).expect("a sweep it can judge");
+}
