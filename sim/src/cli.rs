@@ -150,11 +150,23 @@ fn run_writes(rel: &std::path::Path) -> bool {
 
 /// The model a scenario names (`model = "…"`, default the paper's).
 fn model_of_scenario(name: &str) -> String {
-    let text = match crate::scenario::BUNDLED.iter().find(|(n, _)| *n == name) {
+    scenario_text(name).as_deref().and_then(crate::scenario::model_of).unwrap_or_else(|| "ehs".into())
+}
+
+fn scenario_text(name: &str) -> Option<String> {
+    match crate::scenario::BUNDLED.iter().find(|(n, _)| *n == name) {
         Some((_, t)) => Some(t.to_string()),
         None => std::fs::read_to_string(name).ok(),
-    };
-    text.as_deref().and_then(crate::scenario::model_of).unwrap_or_else(|| "ehs".into())
+    }
+}
+
+/// How a message names the scenario's choice of model: `file:line:col: key `model`` where the
+/// file sets it, else the scenario.
+fn model_label(name: &str) -> String {
+    match scenario_text(name).as_deref().and_then(crate::scenario::model_key_at) {
+        Some((line, col)) => format!("{name}:{line}:{col}: key `model`"),
+        None => name.to_string(),
+    }
 }
 
 /// Calls `$f::<M>(args)` with the compiled model called `$model` (the registry the controller's
@@ -183,7 +195,7 @@ type RunOutcome = (String, crate::report::Report, crate::report::Health);
 fn run_one(name: &str, dir: &std::path::Path, replay: Option<(u64, u64)>) -> Result<RunOutcome, String> {
     // The scenario names its model: pick the compiled one.
     let model = model_of_scenario(name);
-    with_model!(model.as_str(), name, run_model(name, dir, replay))
+    with_model!(model.as_str(), &model_label(name), run_model(name, dir, replay))
 }
 
 /// Runs one scenario of model `M` into `dir` and returns its report.
@@ -210,6 +222,7 @@ fn run_model<M: controller::Model>(
     if std::path::Path::new(name).is_file() {
         inputs.push(PathBuf::from(name));
     }
+    crate::outputs::check_folder(dir)?;
     crate::outputs::refuse_inputs_in(dir, &inputs, run_writes, "--out")?;
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     remove_previous_outputs(dir)?;
@@ -324,6 +337,7 @@ fn sweep_model<M: controller::Model>(
 }
 
 fn sweep_merge(dirs: &[PathBuf], out: &std::path::Path, worst: Option<usize>) -> Result<(), String> {
+    crate::outputs::check_folder(out)?;
     if let Some(d) = crate::outputs::is_one_of(out, dirs) {
         return Err(format!(
             "--out {}: is the shard folder {} that this merge reads; write the merge elsewhere",
@@ -460,7 +474,7 @@ pub fn main() -> ExitCode {
                 worst: *worst,
             };
             let model = model_of_scenario(scenario);
-            with_model!(model.as_str(), scenario, sweep_model(scenario, &opts, &dir))
+            with_model!(model.as_str(), &model_label(scenario), sweep_model(scenario, &opts, &dir))
         }
         Some(Cmd::SweepMerge { dirs, out, worst }) => sweep_merge(dirs, out, *worst),
         Some(Cmd::Scenarios) => {

@@ -63,3 +63,14 @@ pub fn refuse_inputs_in(
 pub fn is_one_of(out: &Path, dirs: &[PathBuf]) -> Option<PathBuf> {
     dirs.iter().find(|d| rowcsv::same_file(out, d)).cloned()
 }
+
+/// Refuses an `--out` that exists and is not a folder (a file given by mistake), before any
+/// work: `create_dir_all` would fail only after the run, with "File exists".
+pub fn check_folder(dir: &Path) -> Result<(), String> {
+    match std::fs::metadata(dir) {
+        Ok(m) if !m.is_dir() => {
+            Err(format!("--out {}: is a file, not a folder: give a folder for the outputs", dir.display()))
+        }
+        _ => Ok(()),
+    }
+}

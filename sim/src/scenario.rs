@@ -84,6 +84,11 @@ fn bench_entry(name: &str) -> Option<&'static (&'static str, &'static str, &'sta
     FOUND_BENCHES.iter().find(|b| b.0 == name)
 }
 
+/// Where a scenario text sets `model` (1-based line and column), for messages about it.
+pub fn model_key_at(text: &str) -> Option<(usize, usize)> {
+    locate(text, "model").filter(|(_, exact)| *exact).map(|(span, _)| line_col(text, span.start))
+}
+
 /// The model a scenario text names (`model = "…"`, default `ehs`), read before it is resolved
 /// so a caller can pick the model type; None when the text is not TOML.
 pub fn model_of(text: &str) -> Option<String> {
@@ -261,6 +266,17 @@ fn toml_error(e: &toml::de::Error, file: &str, text: &str) -> ScenarioError {
     {
         key = if key.is_empty() { field.to_string() } else { format!("{key}.{field}") };
     }
+    // "duplicate key" names no key: the span is the second occurrence.
+    let message = match message.as_str() {
+        "duplicate key" => {
+            let k = text.get(span.clone()).unwrap_or("").trim().trim_matches('"').to_string();
+            if key.is_empty() {
+                key = k.clone();
+            }
+            format!("duplicate key: `{k}` is set a second time here (a key appears once in its table)")
+        }
+        _ => message,
+    };
     ScenarioError::Toml { file: file.to_string(), line, col, key, message }
 }
 
@@ -672,6 +688,9 @@ pub struct Physical {
 /// pc = 420 bar/rad, wa = 30, wb = 2 s⁻¹, wc = 2 s⁻². This conversion is the published model's
 /// physics written by hand: a model is bound to it by these names, and a bench for another model
 /// gives `[params]` and `[known]` by name instead of `[physical]`.
+/// The names [`physical_values`] gives values to.
+pub const PHYSICAL_NAMES: [&str; 10] = ["wa", "wb", "wc", "pa", "pb", "pc", "ra", "rb", "Ps", "a"];
+
 pub fn physical_values(p: &Physical) -> [(&'static str, f64); 10] {
     let two_beta_over_v = 2.0 * p.bulk_modulus / p.volume;
     [
@@ -1253,6 +1272,19 @@ impl Resolver<'_> {
 
         // physical (the paper's bench) → named values; `[params]` and `[known]` by name on top
         let physical = match &t.physical {
+            Some(_) if !PHYSICAL_NAMES.iter().all(|n| M::Params::index_of(n).is_some() || M::Known::index_of(n).is_some()) => {
+                return Err(self.invalid(
+                    "physical",
+                    format!(
+                        "[physical] gives the paper bench's parameters ({}); model `{}` has other names: give its \
+                         [params] ({}) and [known] ({}) by name instead",
+                        PHYSICAL_NAMES.join(", "),
+                        M::NAME,
+                        M::Params::NAMES.join(", "),
+                        M::Known::NAMES.join(", ")
+                    ),
+                ));
+            }
             Some(ph) => {
                 macro_rules! phys {
                     ($($f:ident),*) => { Physical { $($f: self.positive(self.req(&ph.$f, concat!("physical.", stringify!($f)))?, concat!("physical.", stringify!($f)))?),* } };
@@ -1484,6 +1516,7 @@ impl Resolver<'_> {
         // reference
         let rf = t.reference.clone().unwrap_or_default();
         let kind = self.req(&rf.kind, "reference.kind")?;
+        let ref_kind = kind;
         let reference = match kind {
             RefKind::Sine => ReferenceSpec::Sine(Sine {
                 amplitude: self.finite(self.req(&rf.amplitude, "reference.amplitude")?, "reference.amplitude")?,
@@ -1703,11 +1736,34 @@ impl Resolver<'_> {
                 .map_err(|error| ScenarioError::Signal { key: "reference".into(), error })?;
             let mut r = M::Reference::default();
             gen_.fill(|k, v| r.set(k, v), M::Reference::N);
-            state_on_reference::<M>(&r, &plant.truth_at(0.0), &plant.known_at(0.0), &gains).map_err(|e| {
+            let (th0, k0) = (plant.truth_at(0.0), plant.known_at(0.0));
+            state_on_reference::<M>(&r, &th0, &k0, &gains).map_err(|e| {
+                // A zero truth or constant is the usual cause (a divisor of the law): named,
+                // and pointed at where the scenario sets it.
+                let zeros: Vec<(String, &str)> = (0..M::Params::N)
+                    .filter(|&i| th0.get(i) == 0.0)
+                    .map(|i| (format!("params.{}", M::Params::NAMES[i]), M::Params::NAMES[i]))
+                    .chain(
+                        (0..M::Known::N)
+                            .filter(|&i| k0.get(i) == 0.0)
+                            .map(|i| (format!("known.{}", M::Known::NAMES[i]), M::Known::NAMES[i])),
+                    )
+                    .collect();
+                let key = zeros
+                    .iter()
+                    .find(|(k, _)| locate(self.text, k).is_some_and(|(_, exact)| exact))
+                    .map_or("sim.start_on_reference".to_string(), |(k, _)| k.clone());
+                let zero_note = if zeros.is_empty() {
+                    String::new()
+                } else {
+                    let names: Vec<&str> = zeros.iter().map(|z| z.1).collect();
+                    format!("; the truth at t = 0 has {} = 0", names.join(" = "))
+                };
                 self.invalid(
-                    "sim.start_on_reference",
+                    &key,
                     format!(
-                        "no finite x(0) on the reference at t = 0 ({e}): check [reference], [dither] and the gains"
+                        "no finite x(0) on the reference at t = 0 ({e}){zero_note}: check [params], [known] and \
+                         their factors, [reference], [dither] and the gains"
                     ),
                 )
             })?
@@ -1863,6 +1919,56 @@ impl Resolver<'_> {
                         nominal.get(i)
                     ),
                 ));
+            }
+        }
+        // A key the scenario sets that the run would not read is refused, never ignored: what
+        // it asks for (a csv file, a horizon, estimate factors) would silently not happen.
+        {
+            let sine = ref_kind == RefKind::Sine;
+            let added_sine = rf.sine_start.is_some();
+            let limited = matches!(lmode, LimitMode::Projection | LimitMode::Horizon);
+            let adaptive = mode == ControllerMode::Adaptive;
+            let kind_name = match ref_kind {
+                RefKind::Sine => "sine",
+                RefKind::Steps => "steps",
+                RefKind::Ramp => "ramp",
+                _ => "csv",
+            };
+            let of_kind = |k: &str| format!("reference.kind = \"{kind_name}\" does not read it (it is for kind = \"{k}\")");
+            let checks: Vec<(&str, bool, String)> = vec![
+                ("reference.csv", ref_kind == RefKind::Csv, of_kind("csv")),
+                ("reference.steps", ref_kind == RefKind::Steps, of_kind("steps")),
+                ("reference.initial", matches!(ref_kind, RefKind::Steps | RefKind::Ramp), of_kind("steps\" or \"ramp")),
+                ("reference.start", ref_kind == RefKind::Ramp, of_kind("ramp")),
+                ("reference.slope", ref_kind == RefKind::Ramp, of_kind("ramp")),
+                ("reference.stop", ref_kind == RefKind::Ramp, of_kind("ramp")),
+                ("reference.prefilter_omega", !sine, of_kind("steps\", \"ramp\" or \"csv")),
+                ("reference.offset", sine, of_kind("sine")),
+                ("reference.amplitude", sine || added_sine, format!("{} (or give reference.sine_start)", of_kind("sine"))),
+                ("reference.frequency", sine || added_sine, format!("{} (or give reference.sine_start)", of_kind("sine"))),
+                ("reference.phase", sine || added_sine, format!("{} (or give reference.sine_start)", of_kind("sine"))),
+                ("reference.sine_ramp", added_sine, "it shapes the sine that reference.sine_start adds".into()),
+                (
+                    "controller.estimate_factors",
+                    !adaptive,
+                    "controller.mode = \"adaptive\" starts from identifier.initial_factors (estimate_factors are the fixed mode's)".into(),
+                ),
+                ("identifier", adaptive, "controller.mode = \"fixed\" runs no identifier".into()),
+                ("limits.states", limited, "state bounds act only in limits.mode = \"projection\" or \"horizon\"".into()),
+                ("limits.slew", limited, "the slew limit acts only in limits.mode = \"projection\" or \"horizon\"".into()),
+                ("limits.barrier_rate", limited, "the barrier acts only in limits.mode = \"projection\" or \"horizon\"".into()),
+                ("limits.horizon", lmode == LimitMode::Horizon, "read only in limits.mode = \"horizon\"".into()),
+                ("limits.rate_weight", lmode == LimitMode::Horizon, "read only in limits.mode = \"horizon\"".into()),
+                (
+                    "friction.load_coupling",
+                    !load.is_constant(),
+                    "the load-dependent friction needs a [load] schedule that changes the load".into(),
+                ),
+            ];
+            for (key, applies, why) in checks {
+                if !applies && locate(self.text, key).is_some_and(|(_, exact)| exact) {
+                    return Err(self.invalid(key, format!("does not apply to this run: {why}; remove it or change the mode")));
+                }
             }
         }
         let sc = Scenario {

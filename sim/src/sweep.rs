@@ -800,6 +800,7 @@ pub fn sweep<M: Model>(plan: &Plan<M>, opts: &Options, out: &Path) -> Result<Str
     if Path::new(&plan.arg).is_file() {
         inputs.push(plan.arg.clone().into());
     }
+    crate::outputs::check_folder(out)?;
     crate::outputs::refuse_inputs_in(out, &inputs, sweep_writes, "--out")?;
     // Before any work (or allocation): how many runs this invocation makes and what they cost.
     let n = opts.runs.saturating_sub(opts.shard.index).div_ceil(opts.shard.count);

@@ -111,3 +111,42 @@ fn what_only_a_sweep_cannot_judge_is_refused_when_the_sweep_is_planned() {
     let src = Source { text: ok.clone(), label: "t.toml".into(), base_dir: None };
     sim::sweep::Plan::<Ehs>::new("t.toml", src, 1).expect("a sweep it can judge");
 }
+
+#[test]
+fn messages_name_the_key_the_user_set() {
+    // A zero truth that makes the law's start undefined: at `params.pa`, not at a key the
+    // scenario does not set.
+    refused("[params]\npa = 0.0\n", "5:1", "params.pa", "the truth at t = 0 has pa = 0");
+    refused("[known]\nPs = 0.0\n", "5:1", "known.Ps", "has Ps = 0");
+    // A duplicate key names itself.
+    refused("duration = 0.3\n", "4:1", "duration", "`duration` is set a second time");
+    // [physical] is the paper bench's: for another model it says so.
+    let text = "model = \"dc_motor\"\n".to_string() + &header("[physical]\ntau_v = 0.02\n");
+    let e = Scenario::<controller::models::dc_motor::DcMotor>::from_toml_str(&text, "t.toml", None)
+        .expect_err("physical for dc_motor")
+        .to_string();
+    assert!(e.starts_with("t.toml:5:") && e.contains("`physical`") && e.contains("model `dc_motor` has other names"), "{e}");
+}
+
+/// The CLI: an unknown model is located at its `model` key; an `--out` that is a file is
+/// refused before any work, naming `--out`.
+#[test]
+fn the_cli_locates_the_model_key_and_refuses_a_file_as_out() {
+    let d = std::env::temp_dir().join(format!("ehs-checks-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let sc = d.join("m.toml");
+    std::fs::write(&sc, header("model = \"pendulum\"\n")).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ehs")).args(["run", sc.to_str().unwrap()]).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("m.toml:4:1: key `model`: unknown model `pendulum`"), "{e}");
+    let file = d.join("afile.txt");
+    std::fs::write(&file, "x").unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ehs"))
+        .args(["run", "paper-adaptive", "--out", file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(e.contains("--out") && e.contains("is a file, not a folder"), "{e}");
+    let _ = std::fs::remove_dir_all(&d);
+}
