@@ -1922,8 +1922,9 @@ impl Resolver<'_> {
             }
         }
         // A key the scenario sets that the run would not read is refused, never ignored: what
-        // it asks for (a csv file, a horizon, estimate factors) would silently not happen.
-        {
+        // it asks for (a csv file, a horizon, estimate factors) would silently not happen. Not
+        // for a model without a bench file: its scenarios are its bench, every key given.
+        if self.bench_file.is_some() {
             let sine = ref_kind == RefKind::Sine;
             let added_sine = rf.sine_start.is_some();
             let limited = matches!(lmode, LimitMode::Projection | LimitMode::Horizon);

@@ -125,7 +125,10 @@ fn messages_name_the_key_the_user_set() {
     let e = Scenario::<controller::models::dc_motor::DcMotor>::from_toml_str(&text, "t.toml", None)
         .expect_err("physical for dc_motor")
         .to_string();
-    assert!(e.starts_with("t.toml:5:") && e.contains("`physical`") && e.contains("model `dc_motor` has other names"), "{e}");
+    assert!(
+        e.starts_with("t.toml:5:") && e.contains("`physical`") && e.contains("model `dc_motor` has other names"),
+        "{e}"
+    );
 }
 
 /// The CLI: an unknown model is located at its `model` key; an `--out` that is a file is
@@ -149,4 +152,50 @@ fn the_cli_locates_the_model_key_and_refuses_a_file_as_out() {
     assert_eq!(o.status.code(), Some(2));
     assert!(e.contains("--out") && e.contains("is a file, not a folder"), "{e}");
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Keys the run would not read are refused, not ignored (they asked for something that would
+/// silently not happen).
+#[test]
+fn a_key_the_run_would_not_read_is_refused() {
+    let cases = [
+        ("[reference]\ncsv = \"nonexistent.csv\"\n", "reference.csv", "reference.kind = \"sine\" does not read it"),
+        ("[reference]\nsteps = [[0.1, 1.0]]\n", "reference.steps", "for kind = \"steps\""),
+        ("[reference]\nprefilter_omega = 30.0\n", "reference.prefilter_omega", "does not read it"),
+        (
+            "[reference]\nkind = \"steps\"\ninitial = 0.0\nsteps = [[0.1, 1.0]]\namplitude = 2.0\n",
+            "reference.amplitude",
+            "reference.sine_start",
+        ),
+        ("[controller]\nestimate_factors = { pa = 0.5 }\n", "controller.estimate_factors", "initial_factors"),
+        ("[controller]\nmode = \"fixed\"\n[identifier]\nlambda = 0.5\n", "identifier", "runs no identifier"),
+        (
+            "[limits]\nmode = \"clip\"\nstates = { x4 = [-0.005, 0.005] }\n",
+            "limits.states",
+            "\"projection\" or \"horizon\"",
+        ),
+        ("[limits]\nhorizon = 8\n", "limits.horizon", "read only in limits.mode = \"horizon\""),
+        (
+            "[friction]\nload_coupling = 0.5\n[load]\nkind = \"steps\"\npoints = []\n",
+            "friction.load_coupling",
+            "[load] schedule",
+        ),
+    ];
+    for (extra, key, says) in cases {
+        let text = header(extra);
+        let e = Scenario::<Ehs>::from_toml_str(&text, "t.toml", None).expect_err(extra).to_string();
+        assert!(
+            e.starts_with("t.toml:") && e.contains(&format!("`{key}`")) && e.contains("does not apply"),
+            "{extra}: {e}"
+        );
+        assert!(e.contains(says), "{extra}: says `{says}`: {e}");
+    }
+    // The same keys where they apply load.
+    for ok in [
+        "[controller]\nmode = \"fixed\"\nestimate_factors = { pa = 0.5 }\n",
+        "[limits]\nmode = \"horizon\"\nhorizon = 8\n",
+        "[reference]\nkind = \"steps\"\ninitial = 0.0\nsteps = [[0.1, 1.0]]\nprefilter_omega = 30.0\n",
+    ] {
+        Scenario::<Ehs>::from_toml_str(&header(ok), "t.toml", None).expect(ok);
+    }
 }
