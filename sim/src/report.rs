@@ -576,6 +576,8 @@ pub const MEANINGLESS_LAW_FAILURES: f64 = 0.5;
 pub const WARN_LAW_FAILURES: f64 = 0.01;
 /// Above this share of periods with a limit active the report warns (saturated or lost loop).
 pub const WARN_LIMITS_ACTIVE: f64 = 0.9;
+/// Above this share of its samples rejected, the report warns that the identifier did not learn.
+pub const WARN_IDENTIFIER_SKIPPED: f64 = 0.5;
 
 /// Share of the control periods by law status (`report.json` → `health.law`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -650,6 +652,18 @@ impl Health {
                 "a limit changed the command in {} of the periods: saturated or lost loop",
                 pct(limits_active)
             ));
+        }
+        // An identifier that rejects most of its samples learns nothing (tiny plausibility
+        // limits, a sensor out of the model's domain): the estimates are the initial ones.
+        if stats.identifier_samples > 0 {
+            let skipped = stats.identifier_skipped as f64 / stats.identifier_samples as f64;
+            if skipped > WARN_IDENTIFIER_SKIPPED {
+                warnings.push(format!(
+                    "the identifier rejected {} of its samples (readings beyond identifier.state_limits, \
+                     non-finite, or outside the model's domain): the estimates did not learn from them",
+                    pct(skipped)
+                ));
+            }
         }
         let limits_infeasible = share(stats.infeasible);
         if stats.infeasible > 0 {

@@ -71,6 +71,10 @@ pub struct RunStats {
     pub non_finite: u64,
     /// Covariance resets of the identifier.
     pub resets: u32,
+    /// Adaptive mode: samples the identifier saw, and those it rejected (a reading beyond
+    /// `identifier.state_limits`, non-finite, or outside the model's domain).
+    pub identifier_samples: u64,
+    pub identifier_skipped: u64,
 }
 
 /// A finished run.
@@ -193,6 +197,10 @@ pub fn run_with<M: Model>(
         stats.clipped += u64::from(out.clipped);
         stats.infeasible += u64::from(!out.violated.is_empty());
         stats.horizon_fallbacks += u64::from(out.horizon_fallback);
+        if let Some(st) = out.identifier {
+            stats.identifier_samples += 1;
+            stats.identifier_skipped += u64::from(matches!(st, controller::identifier::IdentifierStatus::Skipped(_)));
+        }
         if out.monitor.flagged {
             stats.monitor_flagged += 1;
             let n_iv = stats.monitor_intervals.len();

@@ -199,3 +199,20 @@ fn a_key_the_run_would_not_read_is_refused() {
         Scenario::<Ehs>::from_toml_str(&header(ok), "t.toml", None).expect(ok);
     }
 }
+
+/// Plausibility limits that reject every reading: the run is made, and its health says the
+/// identifier learned nothing (it said nothing).
+#[test]
+fn an_identifier_that_rejects_its_samples_is_a_warning() {
+    let sc = Scenario::<Ehs>::from_toml_str(&header("[identifier]\nstate_limits = { x2 = 1e-6 }\n"), "t.toml", None)
+        .expect("loads");
+    let res = sim::run::run(&sc, |_| {}).expect("runs");
+    assert!(res.stats.identifier_skipped * 10 > res.stats.identifier_samples * 9, "{:?}", res.stats);
+    let h = sim::report::Health::assess(&res.stats, &res.samples);
+    assert!(h.warnings.iter().any(|w| w.contains("the identifier rejected")), "{:?}", h.warnings);
+    // The bench's own limits: no such warning.
+    let ok = Scenario::<Ehs>::from_toml_str(&header(""), "t.toml", None).expect("loads");
+    let res = sim::run::run(&ok, |_| {}).expect("runs");
+    let h = sim::report::Health::assess(&res.stats, &res.samples);
+    assert!(!h.warnings.iter().any(|w| w.contains("identifier")), "{:?}", h.warnings);
+}
