@@ -409,6 +409,89 @@ fn node_depths(ar: &Arena) -> Vec<u32> {
     d
 }
 
+/// The first unbalanced bracket of `src`, outside comments and string literals: an unclosed
+/// `(`, `[` or `{` (at the opening), a closing one with nothing open, or one that closes another
+/// kind (at the closing). Lines and 1-based columns in characters, as [`Loc::of`].
+fn delimiter_problem(src: &str) -> Option<(Loc, String)> {
+    let mut open: Vec<(char, Loc)> = Vec::new();
+    let (mut line, mut col) = (1usize, 0usize);
+    let mut chars = src.chars().peekable();
+    let mut block = 0usize;
+    let mut in_str = false;
+    let mut in_line_comment = false;
+    while let Some(c) = chars.next() {
+        if c == '\n' {
+            line += 1;
+            col = 0;
+            in_line_comment = false;
+            continue;
+        }
+        col += 1;
+        let at = Loc { line, column: col };
+        if in_line_comment {
+            continue;
+        }
+        if in_str {
+            match c {
+                '\\' => {
+                    if chars.peek().is_some_and(|&n| n != '\n') {
+                        chars.next();
+                        col += 1;
+                    }
+                }
+                '"' => in_str = false,
+                _ => {}
+            }
+            continue;
+        }
+        if block > 0 {
+            match (c, chars.peek()) {
+                ('*', Some('/')) => {
+                    chars.next();
+                    col += 1;
+                    block -= 1;
+                }
+                ('/', Some('*')) => {
+                    chars.next();
+                    col += 1;
+                    block += 1;
+                }
+                _ => {}
+            }
+            continue;
+        }
+        match (c, chars.peek()) {
+            ('/', Some('/')) => in_line_comment = true,
+            ('/', Some('*')) => {
+                chars.next();
+                col += 1;
+                block += 1;
+            }
+            ('"', _) => in_str = true,
+            ('(' | '[' | '{', _) => open.push((c, at)),
+            (')' | ']' | '}', _) => {
+                let want = match c {
+                    ')' => '(',
+                    ']' => '[',
+                    _ => '{',
+                };
+                match open.pop() {
+                    None => return Some((at, format!("unexpected `{c}`: no `{want}` is open here"))),
+                    Some((o, oat)) if o != want => {
+                        return Some((
+                            at,
+                            format!("`{c}` closes the `{o}` opened at line {}, column {}", oat.line, oat.column),
+                        ));
+                    }
+                    Some(_) => {}
+                }
+            }
+            _ => {}
+        }
+    }
+    open.pop().map(|(o, at)| (at, format!("unclosed `{o}`: no matching close before the end of the file")))
+}
+
 const RESERVED_HINT: &str = "is reserved: r0 … rn name the reference x1d and its derivatives";
 
 fn is_reference_name(name: &str) -> bool {
@@ -419,7 +502,12 @@ impl Model {
     /// Parses a model file's text. `file` is used in error messages only.
     pub fn parse(file: &str, src: &str) -> Result<Model, ModelError> {
         let err = |span: Span, message: String| ModelError { file: file.to_string(), loc: Loc::of(span), message };
-        let tokens = TokenStream::from_str(src).map_err(|e| err(e.span(), format!("not valid Rust tokens: {e}")))?;
+        let tokens = TokenStream::from_str(src).map_err(|e| match delimiter_problem(src) {
+            // The lexer's "cannot parse string into token stream" says nothing of the cause:
+            // an unbalanced bracket is said as such, at the bracket.
+            Some((loc, message)) => ModelError { file: file.to_string(), loc, message },
+            None => err(e.span(), format!("not valid Rust tokens: {e}")),
+        })?;
         prescan(tokens.clone()).map_err(|(span, m)| err(span, m))?;
         let parsed: File = syn::parse2(tokens).map_err(|e| err(e.span(), e.to_string()))?;
 

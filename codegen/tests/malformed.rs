@@ -86,8 +86,9 @@ const CASES: &[Row] = &[
     ("not_affine_deep.model", 10, 5, "the last equation (for `x3`) is not affine in the input `u`"),
     // Tokens.
     ("missing_semicolon.model", 7, 1, "expected `;`"),
-    ("unbalanced.model", 7, 15, "not valid Rust tokens"),
-    ("extra_paren.model", 7, 17, "not valid Rust tokens"),
+    ("unbalanced.model", 7, 15, "unclosed `(`"),
+    ("extra_paren.model", 7, 17, "unexpected `)`: no `(` is open here"),
+    ("mismatched_bracket.model", 7, 23, "`]` closes the `(` opened at line 7, column 15"),
 ];
 
 /// Defects reported wrongly today (see the report of each failing test below).
