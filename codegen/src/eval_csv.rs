@@ -15,31 +15,11 @@ pub const D_MIN_RATIO: f64 = 1e-3;
 pub const STATUSES: [&str; 5] = ["ok", "non-finite-input", "sqrt-domain", "singular-D", "non-finite-output"];
 
 /// What the rows were: counts by [`STATUSES`] index and the first row (1-based) that is not ok.
-#[derive(Debug, Default)]
-pub struct Summary {
-    pub rows: usize,
-    pub counts: [usize; 5],
-    pub first_bad: Option<usize>,
-}
+pub type Summary = rowcsv::StatusSummary<5>;
 
-impl Summary {
-    /// Rows that are not `ok`.
-    pub fn failed(&self) -> usize {
-        self.rows - self.counts[0]
-    }
-
-    /// `3 of 10 rows not ok (sqrt-domain 2, non-finite-output 1), first at row 4`
-    pub fn describe(&self) -> String {
-        let parts: Vec<String> =
-            (1..5).filter(|&k| self.counts[k] > 0).map(|k| format!("{} {}", STATUSES[k], self.counts[k])).collect();
-        format!(
-            "{} of {} rows not ok ({}), first at row {}",
-            self.failed(),
-            self.rows,
-            parts.join(", "),
-            self.first_bad.unwrap_or(0)
-        )
-    }
+/// `3 of 10 rows not ok (sqrt-domain 2, non-finite-output 1), first at row 4`
+pub fn describe(s: &Summary) -> String {
+    s.describe(&STATUSES)
 }
 use std::io::{Read, Write};
 
@@ -159,21 +139,11 @@ impl rowcsv::RowMap for Rows<'_> {
         } else {
             0
         };
-        summary.rows += 1;
-        summary.counts[status] += 1;
-        if status != 0 && summary.first_bad.is_none() {
-            summary.first_bad = Some(summary.rows);
-        }
+        summary.record(status);
         line.write(&s.line, &[STATUSES[status]]);
     }
     fn merge(&self, into: &mut Summary, later: Summary, offset: usize) {
-        into.rows += later.rows;
-        for (a, b) in into.counts.iter_mut().zip(later.counts) {
-            *a += b;
-        }
-        if into.first_bad.is_none() {
-            into.first_bad = later.first_bad.map(|r| r + offset);
-        }
+        into.merge(later, offset);
     }
 }
 

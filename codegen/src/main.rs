@@ -72,7 +72,7 @@ fn eval(d: &Derived, input: &PathBuf, output: Option<&PathBuf>) -> Result<bool, 
     };
     match res {
         Ok(s) if s.failed() > 0 => {
-            eprintln!("codegen: {}: {}", input.display(), s.describe());
+            eprintln!("codegen: {}: {}", input.display(), eval_csv::describe(&s));
             Ok(false)
         }
         Ok(_) => Ok(true),

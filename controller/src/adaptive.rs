@@ -120,7 +120,7 @@ use core::marker::PhantomData;
 
 use crate::identifier::{
     Channel, ErrorDetector, IdentifierSettings, IdentifierStatus, RlsConsts, SkipReason, SvfCoeffs, count_down,
-    level_coefficient, mean_coefficient, reset_covariance, samples,
+    level_coefficient, mean_coefficient_from, reset_covariance, samples, steady_from,
 };
 use crate::model::{Model, RegressorSource, Vector};
 
@@ -353,6 +353,8 @@ struct Gate {
     ratio_on: f64,
     /// Weight of a new sample in the statistics, 1 − e^{−h/τ}.
     c: f64,
+    /// `steady_from(c)`: from this sample on the statistics' coefficient is c.
+    steady_from: u64,
     /// 3/(8ζ(ωh)³): the variance of SVF-filtered white noise per mean squared second difference.
     noise_gain: f64,
     /// Samples seen (the statistics are plain means over the first 1/c).
@@ -382,6 +384,7 @@ impl Gate {
         Self {
             ratio_on,
             c: 1.0 - (-h / time_constant).exp(),
+            steady_from: steady_from(1.0 - (-h / time_constant).exp()),
             noise_gain: 3.0 / (8.0 * svf_damping * wh * wh * wh),
             n: 0,
             n_min: (2.0 / wh).ceil() as u64,
@@ -410,8 +413,8 @@ impl Gate {
             return;
         }
         self.n = self.n.saturating_add(1);
-        let c = mean_coefficient(self.c, self.n);
-        let ci = mean_coefficient(self.c, self.n.saturating_sub(2).max(1));
+        let c = mean_coefficient_from(self.c, self.n, self.steady_from);
+        let ci = mean_coefficient_from(self.c, self.n.saturating_sub(2).max(1), self.steady_from);
         // The smallest ratio var/N as a fraction (num, den), compared by cross-multiplication:
         // one division per sample instead of one per regressor.
         let (mut num, mut den) = (0.0f64, 0.0f64);
@@ -1005,6 +1008,7 @@ impl<M: Model> GenericIdentifier<M> {
             threshold: s.reset_threshold,
             c_detect: 1.0 - (-h / s.detect_time_constant).exp(),
             c_level: 1.0 - (-h / s.level_time_constant).exp(),
+            level_steady_from: steady_from(1.0 - (-h / s.level_time_constant).exp()),
             floor2: s.reset_floor * s.reset_floor,
             holdoff: samples(s.reset_holdoff, h),
             delay: samples(s.reset_delay, h),

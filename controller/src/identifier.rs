@@ -427,6 +427,8 @@ pub(crate) struct RlsConsts {
     pub(crate) threshold: f64,
     pub(crate) c_detect: f64,
     pub(crate) c_level: f64,
+    /// [`steady_from`]`(c_level)`.
+    pub(crate) level_steady_from: u64,
     pub(crate) floor2: f64,
     pub(crate) holdoff: u64,
     pub(crate) delay: u64,
@@ -487,14 +489,40 @@ impl ErrorDetector {
 /// first 1/c samples, so they are not biased toward their zero initial value.
 #[inline(always)]
 pub(crate) fn level_coefficient(k: &RlsConsts, n: u64) -> f64 {
-    mean_coefficient(k.c_level, n)
+    mean_coefficient_from(k.c_level, n, k.level_steady_from)
 }
 
 /// max(c, 1/n) for c in (0, 1\]: past n = 1/c + 2 the answer is c (1/n < c with a margin far
 /// beyond rounding), so the division a sample costs is made only over the first 1/c samples.
+#[cfg_attr(not(test), allow(dead_code))] // the definition; the control path uses `_from`
 #[inline(always)]
 pub(crate) fn mean_coefficient(c: f64, n: u64) -> f64 {
     if (n as f64) * c > 1.0 + 2.0 * c { c } else { c.max(1.0 / n as f64) }
+}
+
+/// The first n at which [`mean_coefficient`]`(c, n)` is c by its test `n·c > 1 + 2c` (the
+/// test is monotone in n), `u64::MAX` when none is found within f64's exact integers (c not in
+/// (0, 1\], or tiny).
+pub(crate) fn steady_from(c: f64) -> u64 {
+    let holds = |n: u64| (n as f64) * c > 1.0 + 2.0 * c;
+    if !(c > 0.0 && c <= 1.0) || (1.0 + 2.0 * c) / c > 9.0e15 {
+        return u64::MAX;
+    }
+    let mut n = ((1.0 + 2.0 * c) / c) as u64;
+    while n > 1 && holds(n - 1) {
+        n -= 1;
+    }
+    while !holds(n) {
+        n += 1;
+    }
+    n
+}
+
+/// [`mean_coefficient`] with its threshold [`steady_from`]`(c)` known: the same value, by an
+/// integer comparison on the common path (every sample past the first 1/c).
+#[inline(always)]
+pub(crate) fn mean_coefficient_from(c: f64, n: u64, steady: u64) -> f64 {
+    if n >= steady { c } else { c.max(1.0 / n as f64) }
 }
 
 /// Counts a pending reset down: the error level before the jump when it is due now.
@@ -878,6 +906,7 @@ impl<M: Model> Identifier<M> {
             threshold: s.reset_threshold,
             c_detect: 1.0 - (-h / s.detect_time_constant).exp(),
             c_level: 1.0 - (-h / s.level_time_constant).exp(),
+            level_steady_from: steady_from(1.0 - (-h / s.level_time_constant).exp()),
             floor2: s.reset_floor * s.reset_floor,
             holdoff: samples(s.reset_holdoff, h),
             delay: samples(s.reset_delay, h),
@@ -1092,4 +1121,31 @@ fn sqrt_positive2(v: [f64; 2]) -> Option<[f64; 2]> {
 pub(crate) fn samples(t: f64, h: f64) -> u64 {
     let n = (t / h - 1e-9).ceil();
     if n.is_finite() && n > 0.0 { n as u64 } else { 0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The threshold form gives the definition's bits for every n around and far from the
+    /// threshold, for the coefficients of the bench's time constants and awkward ones.
+    #[test]
+    fn mean_coefficient_from_its_threshold_is_the_definition() {
+        let cs = [1.0, 0.5, 0.3, 1.0 - (-1e-4f64 / 0.02).exp(), 1.0 - (-1e-4f64 / 0.5).exp(), 1e-3, 1e-6, 0.1 + 1e-17];
+        for c in cs {
+            let s = steady_from(c);
+            assert!(s < u64::MAX, "{c}");
+            let ns = (1..50u64).chain(s.saturating_sub(50)..s + 50).chain([1_000_000, 1 << 40]);
+            for n in ns {
+                assert_eq!(mean_coefficient_from(c, n, s).to_bits(), mean_coefficient(c, n).to_bits(), "c {c}, n {n}");
+            }
+        }
+        for bad in [0.0, -1.0, 2.0, f64::NAN, 1e-300] {
+            let s = steady_from(bad);
+            assert_eq!(s, u64::MAX, "{bad}");
+            for n in [1u64, 2, 1000] {
+                assert_eq!(mean_coefficient_from(bad, n, s).to_bits(), mean_coefficient(bad, n).to_bits(), "{bad}");
+            }
+        }
+    }
 }

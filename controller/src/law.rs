@@ -75,7 +75,7 @@ pub fn evaluate<M: Model>(x: &M::State, th: &M::Params, k: &M::Known, g: &M::Gai
         LawStatus::NonFiniteInput
     } else if !v.domain_ok() {
         LawStatus::SqrtDomain
-    } else if v.d().is_finite() && v.d0().is_finite() && !(v.d().abs() > D_MIN_RATIO * v.d0().abs()) {
+    } else if !(v.d().abs() > D_MIN_RATIO * v.d0().abs()) && v.d().is_finite() && v.d0().is_finite() {
         // An infinite or NaN D is no singular coefficient but a non-finite output (a divisor
         // of the model at zero whose ∞ reaches D): the next test says so.
         LawStatus::SingularD

@@ -21,7 +21,9 @@ use std::fmt;
 use std::io::{self, Read, Seek, SeekFrom, Write};
 
 mod map;
+mod summary;
 pub use map::{Line, Parallel, RowMap, Stop};
+pub use summary::StatusSummary;
 use std::path::{Path, PathBuf};
 
 /// Why reading rows failed. Column indices are into the `required` list given to

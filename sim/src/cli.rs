@@ -121,7 +121,7 @@ fn law<M: controller::Model>(input: &PathBuf, output: Option<&PathBuf>) -> Resul
             Err(e) => return Err(in_err(e)),
         },
     };
-    Ok((summary.failed() > 0).then(|| format!("{}: {}", input.display(), summary.describe())))
+    Ok((summary.failed() > 0).then(|| format!("{}: {}", input.display(), crate::lawcsv::describe(&summary))))
 }
 
 /// Removes what an earlier run left in `dir` (its time series, report and figures: the files

@@ -117,34 +117,12 @@ pub const STATUSES: [LawStatus; 5] = [
 ];
 
 /// What the rows were: counts by [`STATUSES`] index and the first row (1-based) that is not ok
-/// (as `codegen eval`'s summary, so the two tools report alike).
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct Summary {
-    pub rows: usize,
-    pub counts: [usize; 5],
-    pub first_bad: Option<usize>,
-}
+/// (`codegen eval`'s summary, so the two tools report alike).
+pub type Summary = rowcsv::StatusSummary<5>;
 
-impl Summary {
-    /// Rows that are not `ok`.
-    pub fn failed(&self) -> usize {
-        self.rows - self.counts[0]
-    }
-
-    /// `3 of 10 rows not ok (sqrt-domain 2, non-finite-output 1), first at row 4`
-    pub fn describe(&self) -> String {
-        let parts: Vec<String> = (1..5)
-            .filter(|&k| self.counts[k] > 0)
-            .map(|k| format!("{} {}", STATUSES[k].as_str(), self.counts[k]))
-            .collect();
-        format!(
-            "{} of {} rows not ok ({}), first at row {}",
-            self.failed(),
-            self.rows,
-            parts.join(", "),
-            self.first_bad.unwrap_or(0)
-        )
-    }
+/// `3 of 10 rows not ok (sqrt-domain 2, non-finite-output 1), first at row 4`
+pub fn describe(s: &Summary) -> String {
+    s.describe(&STATUSES.map(LawStatus::as_str))
 }
 
 /// Evaluates the law of `M` on each row: the [`rowcsv::RowMap`] of [`run`].
@@ -163,21 +141,11 @@ impl<M: Model> rowcsv::RowMap for LawRows<M> {
         for (i, n) in nums.iter_mut().enumerate() {
             *n = o.get(i);
         }
-        summary.rows += 1;
-        summary.counts[STATUSES.iter().position(|s| *s == status).unwrap_or(0)] += 1;
-        if status != LawStatus::Ok && summary.first_bad.is_none() {
-            summary.first_bad = Some(summary.rows);
-        }
+        summary.record(STATUSES.iter().position(|s| *s == status).unwrap_or(0));
         line.write(nums, &[status.as_str()]);
     }
     fn merge(&self, into: &mut Summary, later: Summary, offset: usize) {
-        into.rows += later.rows;
-        for (a, b) in into.counts.iter_mut().zip(later.counts) {
-            *a += b;
-        }
-        if into.first_bad.is_none() {
-            into.first_bad = later.first_bad.map(|r| r + offset);
-        }
+        into.merge(later, offset);
     }
 }
 

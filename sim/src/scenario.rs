@@ -310,25 +310,31 @@ struct Range2([f64; 2]);
 
 impl<'de> Deserialize<'de> for Range2 {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        use serde::de::{Error, IgnoredAny, SeqAccess, Visitor};
-        struct V;
-        impl<'de> Visitor<'de> for V {
-            type Value = Range2;
-            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                write!(f, "a range [lo, hi] (2 numbers)")
-            }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<Range2, A::Error> {
-                let lo = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(0, &self))?;
-                let hi = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(1, &self))?;
-                let mut n = 2;
-                while a.next_element::<IgnoredAny>()?.is_some() {
-                    n += 1;
-                }
-                if n > 2 { Err(Error::invalid_length(n, &self)) } else { Ok(Range2([lo, hi])) }
-            }
-        }
-        d.deserialize_seq(V)
+        two_numbers(d, "a range [lo, hi] (2 numbers)").map(|(lo, hi)| Range2([lo, hi]))
     }
+}
+
+/// A TOML array of exactly two numbers (`expecting` says which), refused inside its own span
+/// (so the error points at it) when it has fewer or more.
+fn two_numbers<'de, D: serde::Deserializer<'de>>(d: D, expecting: &'static str) -> Result<(f64, f64), D::Error> {
+    use serde::de::{Error, IgnoredAny, SeqAccess, Visitor};
+    struct V(&'static str);
+    impl<'de> Visitor<'de> for V {
+        type Value = (f64, f64);
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str(self.0)
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<(f64, f64), A::Error> {
+            let x = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(0, &self))?;
+            let y = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(1, &self))?;
+            let mut n = 2;
+            while a.next_element::<IgnoredAny>()?.is_some() {
+                n += 1;
+            }
+            if n > 2 { Err(Error::invalid_length(n, &self)) } else { Ok((x, y)) }
+        }
+    }
+    d.deserialize_seq(V(expecting))
 }
 
 impl<'de> Deserialize<'de> for Points {
@@ -337,24 +343,7 @@ impl<'de> Deserialize<'de> for Points {
         struct Pair((f64, f64));
         impl<'de> Deserialize<'de> for Pair {
             fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-                use serde::de::{Error, IgnoredAny, SeqAccess, Visitor};
-                struct V;
-                impl<'de> Visitor<'de> for V {
-                    type Value = Pair;
-                    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                        write!(f, "[time, value] (2 numbers)")
-                    }
-                    fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<Pair, A::Error> {
-                        let t = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(0, &self))?;
-                        let v = a.next_element::<f64>()?.ok_or_else(|| Error::invalid_length(1, &self))?;
-                        let mut n = 2;
-                        while a.next_element::<IgnoredAny>()?.is_some() {
-                            n += 1;
-                        }
-                        if n > 2 { Err(Error::invalid_length(n, &self)) } else { Ok(Pair((t, v))) }
-                    }
-                }
-                d.deserialize_seq(V)
+                two_numbers(d, "[time, value] (2 numbers)").map(Pair)
             }
         }
         Ok(Points(Vec::<Pair>::deserialize(d)?.into_iter().map(|p| p.0).collect()))
