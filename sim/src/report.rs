@@ -665,6 +665,21 @@ impl Health {
                 ));
             }
         }
+        // A reference so far from 0 that f64 cannot resolve its own variation: e1 = x1 − x1d
+        // then cancels (an offset of 1e17 rad reads as perfect tracking).
+        let (lo, hi, big) = samples.iter().filter(|s| s.x1d.is_finite()).fold(
+            (f64::INFINITY, f64::NEG_INFINITY, 0.0f64),
+            |(lo, hi, big), s| (lo.min(s.x1d), hi.max(s.x1d), big.max(s.x1d.abs())),
+        );
+        let resolution = big * f64::EPSILON;
+        // (A constant reference has no variation: only a resolution coarser than 1e-6 counts.)
+        if hi >= lo && resolution > 0.01 * (hi - lo) && resolution > 1e-6 {
+            warnings.push(format!(
+                "the reference reaches {big:e}, where a double resolves only {resolution:e}: more than 1 % of \
+                 its variation ({:e}), so e1 is rounding noise (offset the reference nearer 0)",
+                hi - lo
+            ));
+        }
         let limits_infeasible = share(stats.infeasible);
         if stats.infeasible > 0 {
             warnings.push(format!("the limits had no common point in {} of the periods", pct(limits_infeasible)));

@@ -216,3 +216,17 @@ fn an_identifier_that_rejects_its_samples_is_a_warning() {
     let h = sim::report::Health::assess(&res.stats, &res.samples);
     assert!(!h.warnings.iter().any(|w| w.contains("identifier")), "{:?}", h.warnings);
 }
+
+/// A reference offset beyond what a double resolves: e1 cancels to 0 (it read as perfect
+/// tracking); the health says why. The bench's own reference: no such warning.
+#[test]
+fn a_reference_beyond_double_resolution_is_a_warning() {
+    let sc = Scenario::<Ehs>::from_toml_str(&header("[reference]\noffset = 1e17\n"), "t.toml", None).expect("loads");
+    let res = sim::run::run(&sc, |_| {}).expect("runs");
+    let h = sim::report::Health::assess(&res.stats, &res.samples);
+    assert!(h.warnings.iter().any(|w| w.contains("where a double resolves only")), "{:?}", h.warnings);
+    let ok = Scenario::<Ehs>::from_toml_str(&header(""), "t.toml", None).expect("loads");
+    let res = sim::run::run(&ok, |_| {}).expect("runs");
+    let h = sim::report::Health::assess(&res.stats, &res.samples);
+    assert!(!h.warnings.iter().any(|w| w.contains("resolves")), "{:?}", h.warnings);
+}
