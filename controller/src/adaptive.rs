@@ -366,6 +366,9 @@ struct Gate {
     /// Largest variance ratio over the block's regressors at the last sample.
     ratio: f64,
     stats: [[RegressorStats; MAX_PARAMS]; MAX_EQUATIONS],
+    /// Regressor values that are signals: a constant one never varies, its statistics are
+    /// skipped (the same decisions: a constant is never counted).
+    tracked: [[bool; MAX_PARAMS]; MAX_EQUATIONS],
     /// Data held back while closed, weighted like the statistics: Σ w·h·φφᵀ and Σ w·h·φ·e.
     q_held: Mat,
     g_held: [f64; MAX_PARAMS],
@@ -391,6 +394,7 @@ impl Gate {
             open: ratio_on == 0.0,
             ratio: 0.0,
             stats: [[RegressorStats::default(); MAX_PARAMS]; MAX_EQUATIONS],
+            tracked: [[false; MAX_PARAMS]; MAX_EQUATIONS],
             q_held: [[0.0; MAX_PARAMS]; MAX_PARAMS],
             g_held: [0.0; MAX_PARAMS],
             held: false,
@@ -421,6 +425,9 @@ impl Gate {
         let mut varying = false;
         for i in 0..E {
             for j in 0..P {
+                if !self.tracked[i][j] {
+                    continue;
+                }
                 let st = &mut self.stats[i][j];
                 let v = phi[i][j];
                 if self.n == 1 {
@@ -636,71 +643,15 @@ impl Block {
                 g[r] += phi[i][r] * self.errors[i];
             }
         }
-        // Cholesky Q⁺ = L·Lᵀ, then L⁻¹ (lower triangular): trace P = ‖L⁻¹‖²_F, (Q⁺)⁻¹g = L⁻ᵀL⁻¹g.
-        // One reciprocal per column, multiplied where the textbook divides: the divisions were
-        // the sample's longest dependency chain (the diagonal of L⁻¹ needs them anyway).
-        let mut l = [[0.0; P]; P];
-        let mut li = [[0.0; P]; P];
-        for c in 0..P {
-            let mut s = qn[c][c];
-            for k in 0..c {
-                s -= l[c][k] * l[c][k];
-            }
-            if s.is_nan() || s <= 0.0 {
-                return false;
-            }
-            l[c][c] = s.sqrt();
-            li[c][c] = 1.0 / l[c][c];
-            for r in c + 1..P {
-                let mut s = qn[r][c];
-                for k in 0..c {
-                    s -= l[r][k] * l[c][k];
-                }
-                l[r][c] = s * li[c][c];
-            }
-        }
-        for c in 0..P {
-            for r in c + 1..P {
-                let mut s = 0.0;
-                for k in c..r {
-                    s -= l[r][k] * li[k][c];
-                }
-                li[r][c] = s * li[r][r];
-            }
-        }
-        let mut trace = 0.0;
-        let mut z = [0.0; P];
+        // The held data (gate closed until now) enter as one batch: with θ fixed meanwhile,
+        // (Q⁺)⁻¹·Σ w·h·φ·e is the least-squares correction they ask for.
+        let mut rhs = [0.0; P];
         for r in 0..P {
-            for c in 0..=r {
-                trace += li[r][c] * li[r][c];
-                z[r] += li[r][c] * g[c];
-            }
+            rhs[r] = g[r] * h + if held { self.gate.g_held[r] } else { 0.0 };
         }
-        let mut gain = [0.0; P];
-        for c in 0..P {
-            let mut s = 0.0;
-            for r in c..P {
-                s += li[r][c] * z[r];
-            }
-            gain[c] = s * h;
-        }
-        if held {
-            // The data held back while the gate was closed enter as one batch: with θ fixed
-            // meanwhile, (Q⁺)⁻¹·Σ w·h·φ·e is the least-squares correction they ask for.
-            let mut zh = [0.0; P];
-            for r in 0..P {
-                for c in 0..=r {
-                    zh[r] += li[r][c] * self.gate.g_held[c];
-                }
-            }
-            for c in 0..P {
-                let mut s = 0.0;
-                for r in c..P {
-                    s += li[r][c] * zh[r];
-                }
-                gain[c] += s;
-            }
-        }
+        let Some((trace, mut gain)) = spd_solve::<P>(&qn, &rhs) else {
+            return false;
+        };
         let cap = self.trace_cap.max(previous_trace);
         let mut trace_p = trace;
         if trace > cap {
@@ -715,14 +666,21 @@ impl Block {
             }
             trace_p = cap;
         }
-        let mut finite = trace_p.is_finite();
+        // One test for all: a NaN or ±∞ anywhere makes the sum non-finite (a sum that overflows
+        // from finite terms would need values near f64::MAX, a fault as well).
+        let mut sum = trace_p;
         for j in 0..P {
             self.new_theta[j] = self.theta[j] + gain[j];
-            finite &= self.new_theta[j].is_finite();
-            finite &= qn[j].iter().all(|v| v.is_finite());
+            sum += self.new_theta[j];
+            for c in 0..P {
+                sum += qn[j][c];
+            }
             self.new_q[j][..P].copy_from_slice(&qn[j]);
         }
-        finite &= self.det[..E].iter().all(ErrorDetector::is_finite);
+        for d in &self.det[..E] {
+            sum += d.m + d.level + d.y_ms;
+        }
+        let finite = sum.is_finite();
         self.new_trace = trace_p;
         self.gate.next_held = false;
         finite
@@ -788,6 +746,69 @@ impl Block {
     }
 }
 
+/// Trace of Q⁻¹ and Q⁻¹·b for a symmetric P×P matrix Q, or `None` unless Q is positive definite
+/// (a pivot not > 0, or NaN). By Q = L·D·Lᵀ (L unit lower triangular): the square-root-free
+/// Cholesky, as backward stable as Cholesky, with one division per pivot and no square root,
+/// where Cholesky chains P square roots and P divisions (the longest dependency chain of the
+/// control step). trace Q⁻¹ = Σ_k ‖row k of L⁻¹‖²/d_k.
+#[inline(always)]
+fn spd_solve<const P: usize>(q: &[[f64; P]; P], b: &[f64; P]) -> Option<(f64, [f64; P])> {
+    // a[i][j] = l_ij·d_j (j < i), the products the next columns need; l[i][j] = a[i][j]/d_j.
+    let mut a = [[0.0; P]; P];
+    let mut l = [[0.0; P]; P];
+    let mut inv = [0.0; P];
+    for j in 0..P {
+        for i in j..P {
+            let mut s = q[i][j];
+            for k in 0..j {
+                s -= l[i][k] * a[j][k];
+            }
+            a[i][j] = s;
+        }
+        if !(a[j][j] > 0.0) {
+            return None;
+        }
+        inv[j] = 1.0 / a[j][j];
+        for i in j + 1..P {
+            l[i][j] = a[i][j] * inv[j];
+        }
+    }
+    // m = L⁻¹ (unit lower triangular), row by row.
+    let mut m = [[0.0; P]; P];
+    let mut trace = 0.0;
+    for k in 0..P {
+        m[k][k] = 1.0;
+        let mut row = 1.0;
+        for i in (0..k).rev() {
+            let mut s = 0.0;
+            for j in i..k {
+                s -= l[k][j] * m[j][i];
+            }
+            m[k][i] = s;
+            row += s * s;
+        }
+        trace += row * inv[k];
+    }
+    // x = L⁻ᵀ·D⁻¹·L⁻¹·b
+    let mut w = [0.0; P];
+    for k in 0..P {
+        let mut s = 0.0;
+        for i in 0..=k {
+            s += m[k][i] * b[i];
+        }
+        w[k] = s * inv[k];
+    }
+    let mut x = [0.0; P];
+    for i in 0..P {
+        let mut s = 0.0;
+        for k in i..P {
+            s += m[k][i] * w[k];
+        }
+        x[i] = s;
+    }
+    Some((trace, x))
+}
+
 /// Information-form RLS identifier of every regression block of `M` (module documentation).
 #[derive(Clone, Debug)]
 pub struct GenericIdentifier<M: Model> {
@@ -813,6 +834,8 @@ pub struct GenericIdentifier<M: Model> {
     settle_left: u64,
     alpha: f64,
     blocks: Vec<Block>,
+    /// (block, position in it) of each parameter of `M::Params`; `None`: in no block.
+    place: Vec<Option<(usize, usize)>>,
     updates: u64,
     skipped: u64,
     model: PhantomData<M>,
@@ -982,6 +1005,7 @@ impl<M: Model> GenericIdentifier<M> {
                 block.eqs[i].phi0 = source(expect(base, format!("phi0_{state}"))?)?;
                 for (j, param) in rb.params.iter().enumerate() {
                     block.eqs[i].phi[j] = source(expect(base + 1 + j, format!("phi_{state}_{param}"))?)?;
+                    block.gate.tracked[i][j] = matches!(block.eqs[i].phi[j], RegressorSource::Signal { .. });
                 }
                 block.eqs[i].state = match M::STATE_SIGNALS.get(n_states) {
                     Some(&k) if k < n_sig => k,
@@ -1028,6 +1052,12 @@ impl<M: Model> GenericIdentifier<M> {
             started: false,
             settle_left: 0,
             alpha: s.alpha0,
+            place: (0..M::Params::N)
+                .map(|i| {
+                    let at = |(b, bl): (usize, &Block)| bl.params[..bl.p].iter().position(|&pi| pi == i).map(|j| (b, j));
+                    blocks.iter().enumerate().find_map(at)
+                })
+                .collect(),
             blocks,
             updates: 0,
             skipped: 0,
@@ -1131,13 +1161,11 @@ impl<M: Model> GenericIdentifier<M> {
 
     /// Current estimates θ̂ in physical units, by name.
     pub fn estimates(&self) -> M::Params {
-        let mut out = M::Params::default();
-        for b in &self.blocks {
-            for j in 0..b.p {
-                out.set(b.params[j], b.output[j] * b.nominal[j]);
-            }
-        }
-        out
+        // By parameter, not by block: the struct is built in one go (no indexed stores).
+        M::Params::from_fn(|i| match self.place.get(i).copied().flatten() {
+            Some((b, j)) => self.blocks.get(b).map_or(0.0, |bl| bl.output[j] * bl.nominal[j]),
+            None => 0.0,
+        })
     }
 
     /// Current estimates θ̂/θ_nom, by name.

@@ -23,11 +23,13 @@ fn main() {
         let refs: Vec<controller::Reference> = run.samples.iter().map(|s| sine.at(s.t)).collect();
         let mut ctrl = sim::run::build_controller(&sc).expect("controller");
         let mut acc = 0.0;
+        let t = std::time::Instant::now();
         for k in 0..n {
             let i = k % ys.len();
             acc += control_step(&mut ctrl, &ys[i], &refs[i]);
         }
-        println!("{acc}");
+        let el = t.elapsed();
+        println!("{acc}: {n} control steps in {el:?}, {:.1} ns a step", el.as_secs_f64() * 1e9 / n as f64);
     } else {
         let secs: f64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(1.0);
         let mut one = sc.clone();
