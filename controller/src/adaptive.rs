@@ -1243,3 +1243,64 @@ impl<M: Model> GenericIdentifier<M> {
         &self.settings
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::spd_solve;
+    use nalgebra::DMatrix;
+    use rand::{Rng, SeedableRng, rngs::StdRng};
+
+    /// A random SPD matrix A·Aᵀ + δI with eigenvalues spread over `decades`.
+    fn spd<const P: usize>(rng: &mut StdRng, decades: f64) -> [[f64; P]; P] {
+        let a = DMatrix::<f64>::from_fn(P, P, |_, _| rng.random_range(-1.0..1.0));
+        let (q, _) = a.qr().unpack();
+        let d = DMatrix::from_diagonal(&nalgebra::DVector::from_fn(P, |i, _| 10f64.powf(-decades * i as f64 / P as f64)));
+        let m = &q * d * q.transpose();
+        std::array::from_fn(|r| std::array::from_fn(|c| 0.5 * (m[(r, c)] + m[(c, r)])))
+    }
+
+    fn check<const P: usize>(rng: &mut StdRng) {
+        for decades in [0.0, 3.0, 8.0] {
+            let q = spd::<P>(rng, decades);
+            let b: [f64; P] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            let (trace, x) = spd_solve::<P>(&q, &b).expect("positive definite");
+            // nalgebra's inverse (LU with pivoting) as the independent reference
+            let inv = DMatrix::from_fn(P, P, |r, c| q[r][c]).try_inverse().expect("invertible");
+            let cond = 10f64.powf(decades);
+            let want_trace = inv.trace();
+            assert!((trace - want_trace).abs() <= 1e-12 * cond * want_trace.abs(), "P = {P}: trace {trace} vs {want_trace}");
+            let want = &inv * nalgebra::DVector::from_column_slice(&b);
+            let scale = want.amax();
+            for i in 0..P {
+                assert!((x[i] - want[i]).abs() <= 1e-12 * cond * scale, "P = {P}, x{i}: {} vs {}", x[i], want[i]);
+            }
+        }
+        // Not positive definite: one negative eigenvalue (the smallest, shifted below 0, so the
+        // leading pivots may well be positive), a zero matrix, a NaN.
+        let mut q = spd::<P>(rng, 3.0);
+        let b = [1.0; P];
+        let smallest = 10f64.powf(-3.0 * (P - 1) as f64 / P as f64);
+        for (r, row) in q.iter_mut().enumerate() {
+            row[r] -= 1.5 * smallest;
+        }
+        assert!(spd_solve::<P>(&q, &b).is_none(), "P = {P}: an indefinite matrix");
+        let zero = [[0.0; P]; P];
+        assert!(spd_solve::<P>(&zero, &b).is_none(), "P = {P}: a zero matrix");
+        let mut nan = spd::<P>(rng, 0.0);
+        nan[P - 1][P - 1] = f64::NAN;
+        assert!(spd_solve::<P>(&nan, &b).is_none(), "P = {P}: a NaN");
+    }
+
+    #[test]
+    fn spd_solve_agrees_with_an_lu_inverse_and_refuses_indefinite_matrices() {
+        let mut rng = StdRng::seed_from_u64(11);
+        for _ in 0..20 {
+            check::<1>(&mut rng);
+            check::<2>(&mut rng);
+            check::<3>(&mut rng);
+            check::<4>(&mut rng);
+            check::<6>(&mut rng);
+            check::<8>(&mut rng);
+        }
+    }
+}
