@@ -665,6 +665,12 @@ impl Health {
                 ));
             }
         }
+        for (name, range, q) in &stats.blind_sensors {
+            warnings.push(format!(
+                "the sensor of `{name}` read one value over the whole run while `{name}` moved over {range:e} \
+                 (noise.quantum.{name} = {q:e}): the controller saw none of that motion (a quantum in the wrong units?)"
+            ));
+        }
         // A reference so far from 0 that f64 cannot resolve its own variation: e1 = x1 − x1d
         // then cancels (an offset of 1e17 rad reads as perfect tracking).
         let (lo, hi, big) = samples.iter().filter(|s| s.x1d.is_finite()).fold(

@@ -75,6 +75,66 @@ pub struct RunStats {
     /// `identifier.state_limits`, non-finite, or outside the model's domain).
     pub identifier_samples: u64,
     pub identifier_skipped: u64,
+    /// Sensors blind to their state: (state name, its true range over the run, the sensor's
+    /// quantum) for each quantised state whose reading never changed while the state moved by
+    /// more than [`BLIND_SENSOR_SHARE`] of a quantum (a quantum in the wrong units): the
+    /// controller saw none of that motion. (A move below that share is rounding jitter at rest.)
+    pub blind_sensors: Vec<(String, f64, f64)>,
+}
+
+/// See [`RunStats::blind_sensors`].
+pub const BLIND_SENSOR_SHARE: f64 = 1e-6;
+
+/// Watches each quantised sensor for a reading that never changes while its state moves (see
+/// [`RunStats::blind_sensors`]); a sensor without quantisation reads every motion (noise-free) or
+/// changes every sample (noisy), so only quantised ones are watched.
+struct SensorWatch<M: Model> {
+    quantum: Vec<f64>,
+    first: Option<M::State>,
+    /// Per state: (reading changed, min and max of the true state).
+    seen: Vec<(bool, f64, f64)>,
+    /// No watched sensor is left (all changed or none quantised): one branch a period.
+    done: bool,
+}
+
+impl<M: Model> SensorWatch<M> {
+    fn new(quantum: Vec<f64>) -> Self {
+        let n = <M::State as Vector>::N;
+        let watched = |i: usize| quantum.get(i).is_some_and(|q| *q > 0.0);
+        let seen = (0..n).map(|i| (!watched(i), f64::INFINITY, f64::NEG_INFINITY)).collect();
+        let done = !(0..n).any(watched);
+        SensorWatch { quantum, first: None, seen, done }
+    }
+
+    #[inline]
+    fn observe(&mut self, y: &M::State, x: &M::State) {
+        if self.done {
+            return;
+        }
+        let first = *self.first.get_or_insert(*y);
+        let mut all = true;
+        for (i, s) in self.seen.iter_mut().enumerate() {
+            if !s.0 {
+                s.0 = y.get(i) != first.get(i);
+                let v = x.get(i);
+                (s.1, s.2) = (s.1.min(v), s.2.max(v));
+                all &= s.0;
+            }
+        }
+        self.done = all;
+    }
+
+    fn blind(&self) -> Vec<(String, f64, f64)> {
+        let names = <M::State as Vector>::NAMES;
+        self.seen
+            .iter()
+            .enumerate()
+            .filter_map(|(i, &(changed, lo, hi))| {
+                let q = self.quantum.get(i).copied().unwrap_or(0.0);
+                (!changed && hi - lo > BLIND_SENSOR_SHARE * q).then(|| (names[i].to_string(), hi - lo, q))
+            })
+            .collect()
+    }
 }
 
 /// A finished run.
@@ -183,10 +243,12 @@ pub fn run_with<M: Model>(
     let mut stats = RunStats { steps, ..RunStats::default() };
     let tick = (steps / 100).max(1);
     let mut r = M::Reference::default();
+    let mut sensors = SensorWatch::<M>::new(plant.config().noise.quantum.clone());
     for n in 0..=steps {
         let t = n as f64 * h;
         refgen.fill(|k, v| r.set(k, v), M::ORDER + 1);
         let y = plant.measure();
+        sensors.observe(&y, &plant.state());
         let out = ctrl.step(&y, &r);
         match out.law.status {
             LawStatus::Ok => {}
@@ -251,6 +313,7 @@ pub fn run_with<M: Model>(
         Estimator::Generic(id) => stats.resets = id.resets(),
         Estimator::Fixed(_) => {}
     }
+    stats.blind_sensors = sensors.blind();
     progress(1.0);
     Ok((RunResult { layout: Layout::of::<M>(), samples, stats, step_time: sc.step_time }, stopped))
 }

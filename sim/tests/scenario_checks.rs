@@ -230,3 +230,27 @@ fn a_reference_beyond_double_resolution_is_a_warning() {
     let h = sim::report::Health::assess(&res.stats, &res.samples);
     assert!(!h.warnings.iter().any(|w| w.contains("resolves")), "{:?}", h.warnings);
 }
+
+/// A quantum in the wrong units (1000 rad where 1 mrad was meant): the shaft sensor reads one
+/// value while the shaft turns; the health says which sensor and why (noise far below the
+/// quantum does not help). A fine quantum, noise-free or noisy: no such warning.
+#[test]
+fn a_sensor_that_reads_one_value_while_its_state_moves_is_a_warning() {
+    let run = |noise: &str| {
+        let sc = Scenario::<Ehs>::from_toml_str(&header(noise), "t.toml", None).expect("loads");
+        let res = sim::run::run(&sc, |_| {}).expect("runs");
+        sim::report::Health::assess(&res.stats, &res.samples).warnings
+    };
+    let w = run("[noise]\nquantum = { x1 = 1000.0 }\n");
+    assert!(
+        w.iter().any(|w| w.contains("sensor of `x1` read one value") && w.contains("noise.quantum.x1 = 1e3")),
+        "{w:?}"
+    );
+    assert!(!w.iter().any(|w| w.contains("`x2`")), "{w:?}");
+    let w = run("[noise]\nsigma = { x1 = 1e-4 }\nquantum = { x1 = 1000.0 }\n");
+    assert!(w.iter().any(|w| w.contains("sensor of `x1` read one value")), "{w:?}");
+    for fine in ["[noise]\nquantum = { x1 = 1e-3 }\n", "[noise]\nsigma = { x1 = 1e-4 }\nquantum = { x1 = 1e-3 }\n"] {
+        let w = run(fine);
+        assert!(!w.iter().any(|w| w.contains("read one value")), "{fine}: {w:?}");
+    }
+}
