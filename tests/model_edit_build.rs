@@ -5,7 +5,8 @@
 //! `cargo check --workspace --all-targets` there, offline, in its own target directory.
 //!
 //! A whole second build (about 5 minutes on 2 cores), so it is not part of `cargo test`'s
-//! default run: `cargo test --test model_edit_build -- --ignored`.
+//! default run: `cargo test --test model_edit_build -- --ignored`, which `.ci/run` runs after
+//! `cargo test --workspace`.
 
 use std::path::Path;
 use std::process::Command;
