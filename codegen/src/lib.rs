@@ -172,13 +172,26 @@ impl Derived {
 /// Where generated code finds the `Vector`, `LawValues` and `Model` traits unless configured.
 pub const DEFAULT_TRAITS: &str = "crate::model";
 
+/// Type names of the prelude that generated code uses or that a unit struct would shadow
+/// (`pub struct Option;` hides `Option<T>`, `pub struct Some;` the variant).
+const PRELUDE_TYPES: &[&str] = &[
+    "Option", "Some", "None", "Result", "Ok", "Err", "Vec", "String", "Box", "Default", "Copy", "Clone", "Debug",
+    "PartialEq", "Eq", "Send", "Sync", "Sized", "Fn", "FnMut", "FnOnce", "Iterator", "IntoIterator", "Into", "From",
+    "Drop", "ToString", "Self",
+];
+
 /// The model type's name from a model path: `models/second_order.model` → `SecondOrder`. A
-/// name the generated file already gives a type gets `Model` appended (`jacobian.model` →
-/// `JacobianModel`, not a second `Jacobian`).
+/// name the generated file already gives a type, or one of the prelude's, gets `Model` appended
+/// (`jacobian.model` → `JacobianModel`, not a second `Jacobian`; `option.model` →
+/// `OptionModel`).
 pub fn type_name_of(label: &str) -> String {
     let stem = Path::new(label).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
     let name = emit::camel_case(&stem);
-    if emit::GENERATED_TYPES.contains(&name.as_str()) { name + "Model" } else { name }
+    if emit::GENERATED_TYPES.contains(&name.as_str()) || PRELUDE_TYPES.contains(&name.as_str()) {
+        name + "Model"
+    } else {
+        name
+    }
 }
 
 /// The model's conditions ([`model::Lowered::guards`]) that the law's own sqrt and ln calls do

@@ -261,10 +261,15 @@ fn builtin(name: &str) -> Option<(Option<Func>, usize)> {
     Func::from_name(name).filter(|f| *f != Func::Sech2).map(|f| (Some(f), 1))
 }
 
-/// Names a model may not declare: Rust keywords that syn accepts as identifiers, and the items
-/// the emitter generates beside the model's names (a field or local of that name would shadow or
-/// clash with them).
-const RESERVED: [&str; 35] = [
+/// Names a model may not declare: Rust keywords that syn accepts as identifiers, the prelude's
+/// enum variants (`let Some = …` cannot shadow a tuple variant), and the items the emitter
+/// generates beside the model's names (a field or local of that name would shadow or clash with
+/// them).
+const RESERVED: [&str; 39] = [
+    "Some",
+    "None",
+    "Ok",
+    "Err",
     "State",
     "Signals",
     "Source",

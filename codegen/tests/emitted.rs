@@ -145,4 +145,11 @@ fn a_model_named_like_a_generated_type_gets_another_name() {
         let code = codegen::generate_source(&format!("{t}.model"), &ehs_src()).unwrap();
         assert!(code.contains(&format!("pub struct {t}Model;")), "{t}");
     }
+    // The prelude's types and variants: `pub struct Option;` hid `Option<&str>` in the
+    // generated file, `pub struct Some;` the variant (the build failed inside OUT_DIR).
+    for (stem, ty) in [("option", "OptionModel"), ("some", "SomeModel"), ("none", "NoneModel"), ("result", "ResultModel")] {
+        assert_eq!(codegen::type_name_of(&format!("models/{stem}.model")), ty);
+        let code = codegen::generate_source(&format!("{stem}.model"), &ehs_src()).unwrap();
+        assert!(code.contains(&format!("pub struct {ty};")) && code.contains("Option<&str>"), "{stem}");
+    }
 }

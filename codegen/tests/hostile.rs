@@ -28,7 +28,8 @@ fn a_raw_identifier_is_refused_where_it_is_declared() {
 
 #[test]
 fn names_of_generated_items_and_keywords_are_refused() {
-    for name in ["State", "Params", "LawOutput", "gen", "law", "BLOCKS", "REGRESSION_ERROR"] {
+    // (Some, None, Ok, Err: `let Some = …` cannot shadow the prelude's variant.)
+    for name in ["State", "Params", "LawOutput", "gen", "law", "BLOCKS", "REGRESSION_ERROR", "Some", "None", "Ok", "Err"] {
         let e = err(&format!(
             "states q, w;\ninput u;\nestimated {name};\nknown m;\ngains rho1, rho2;\ndot q = w;\ndot w = {name} * m * u;\n"
         ));
