@@ -1121,13 +1121,15 @@ impl<M: Model> GenericIdentifier<M> {
                 self.channels[k].last = v;
             }
         }
-        let mut finite = true;
+        // One finiteness test over every channel's value and derivative (a NaN or ±∞ anywhere
+        // makes the sum non-finite).
+        let mut sum = 0.0;
         for k in 0..n_sig {
             let n = self.channels[k].step(&self.svf, sig.get(k));
-            finite &= n.value().is_finite() && n.derivative(&self.svf).is_finite();
+            sum += n.value() + n.derivative(&self.svf);
             self.next[k] = n;
         }
-        if !finite {
+        if !sum.is_finite() {
             return self.skip(SkipReason::NumericalFault);
         }
         core::mem::swap(&mut self.channels, &mut self.next);

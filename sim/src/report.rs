@@ -114,8 +114,12 @@ impl ParamTimes {
     pub fn at(&self, k: usize) -> Option<f64> {
         self.0.get(k).and_then(|x| x.1)
     }
-    /// The largest, `None` if any is `None` (the time all parameters have converged).
+    /// The largest, `None` if any is `None` (the time all parameters have converged); `None`
+    /// without parameters too (there is no such time).
     pub fn all(&self) -> Option<f64> {
+        if self.0.is_empty() {
+            return None;
+        }
         self.0.iter().try_fold(f64::NEG_INFINITY, |m, (_, v)| v.map(|v| m.max(v)))
     }
 }
@@ -468,8 +472,13 @@ pub fn table(runs: &[(&str, &Report)]) -> String {
         let paper = if paper::PARAMS.contains(&name.as_str()) { "≈ 1 (all)" } else { "—" };
         add(format!("{name} into ±{band} % before step [s]"), paper, &|r| fmt_num(r.convergence_time.get(name)));
     }
-    let all = if names.len() == 6 { "all six".to_string() } else { format!("all {}", names.len()) };
-    add(format!("{all} into ±{band} % before step [s]"), "≈ 1", &|r| fmt_num(r.convergence_time.all()));
+    if names.is_empty() {
+        // Nothing to converge: a time here would be vacuous (it printed −inf).
+        add("estimated parameters".to_string(), "—", &|_| "none (the model estimates none)".to_string());
+    } else {
+        let all = if names.len() == 6 { "all six".to_string() } else { format!("all {}", names.len()) };
+        add(format!("{all} into ±{band} % before step [s]"), "≈ 1", &|r| fmt_num(r.convergence_time.all()));
+    }
     let after_paper = ["returns to its value", "settles higher", "→ ×10 (2 → 20)", "similar", "similar", "similar"];
     for name in &names {
         let paper = paper::PARAMS.iter().position(|p| p == name).map_or("—", |k| after_paper[k]);
@@ -642,7 +651,7 @@ impl Health {
         let mut warnings = Vec::new();
         if law_failed > WARN_LAW_FAILURES {
             warnings.push(format!(
-                "the law was unusable in {} of the periods ({by_status}): the valve got 0 there",
+                "the law was unusable in {} of the periods ({by_status}): the command fell back to 0 there",
                 pct(law_failed)
             ));
         }
@@ -733,5 +742,20 @@ impl Health {
             s.push_str(&format!("\n  MEANINGLESS RUN: {m}"));
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ParamTimes;
+
+    /// The time all parameters converged: the largest, none if one never did, and none for a
+    /// model that estimates nothing (a fold from −∞ printed `-inf` in the report's table).
+    #[test]
+    fn all_converged_is_the_largest_and_none_without_parameters() {
+        let t = |v: &[Option<f64>]| ParamTimes(v.iter().enumerate().map(|(i, x)| (format!("p{i}"), *x)).collect());
+        assert_eq!(t(&[Some(0.1), Some(0.3), Some(0.2)]).all(), Some(0.3));
+        assert_eq!(t(&[Some(0.1), None]).all(), None);
+        assert_eq!(t(&[]).all(), None);
     }
 }

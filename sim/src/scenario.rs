@@ -1124,6 +1124,16 @@ fn scale<V: Vector>(p: &V, f: &V) -> V {
 }
 
 impl Resolver<'_> {
+    /// "model `NAME`" for messages about its names; a scenario without a `model` key is the
+    /// paper model's, which it says (a name of another model then reads as a typo otherwise).
+    fn model_phrase(&self) -> String {
+        if model_key_at(self.text).is_some() {
+            format!("model `{}`", self.model)
+        } else {
+            format!("model `{}` (the scenario has no `model` key, so it is for `{}`)", self.model, self.model)
+        }
+    }
+
     /// An `Invalid` error located at `key` in the scenario file. A value the scenario does not
     /// set came from the bench: the error still points into the scenario file (at the key's
     /// table if it has one, else its first line), since the bench alone loads, and names the
@@ -1228,7 +1238,7 @@ impl Resolver<'_> {
             if V::index_of(name).is_none() {
                 return Err(self.invalid(
                     &format!("{key}.{name}"),
-                    format!("`{name}` is not {what} of the model (it has: {})", V::NAMES.join(", ")),
+                    format!("`{name}` is not {what} of {} (it has: {})", self.model_phrase(), V::NAMES.join(", ")),
                 ));
             }
         }
@@ -1363,13 +1373,13 @@ impl Resolver<'_> {
             let Some(si) = M::State::index_of(&state) else {
                 return Err(self.invalid(
                     &key,
-                    format!("`{state}` is not a state of the model (it has: {})", M::State::NAMES.join(", ")),
+                    format!("`{state}` is not a state of {} (it has: {})", self.model_phrase(), M::State::NAMES.join(", ")),
                 ));
             };
             let Some(ki) = M::Known::index_of(&bound) else {
                 return Err(self.invalid(
                     &key,
-                    format!("`{bound}` is not a known constant of the model (it has: {})", M::Known::NAMES.join(", ")),
+                    format!("`{bound}` is not a known constant of {} (it has: {})", self.model_phrase(), M::Known::NAMES.join(", ")),
                 ));
             };
             clamps.push(Clamp { state: si, bound: ki });
@@ -1652,7 +1662,11 @@ impl Resolver<'_> {
         let u_min = self.finite(self.req(&co.u_min, "controller.u_min")?, "controller.u_min")?;
         let u_max = self.finite(self.req(&co.u_max, "controller.u_max")?, "controller.u_max")?;
         if u_min >= u_max {
-            return Err(self.invalid("controller.u_max", format!("u_max = {u_max} V must exceed u_min = {u_min} V")));
+            // The input's unit from its doc (`/// servovalve command [V]`), none if it has none.
+            let unit = crate::record::Layout::of::<M>().u_unit();
+            let unit = unit.trim_start_matches('[').trim_end_matches(']');
+            let unit = if unit.is_empty() { String::new() } else { format!(" {unit}") };
+            return Err(self.invalid("controller.u_max", format!("u_max = {u_max}{unit} must exceed u_min = {u_min}{unit}")));
         }
         let li = t.limits.clone().unwrap_or_default();
         let lmode = match li.mode.unwrap_or(LimitModeT::Projection) {
@@ -1672,7 +1686,7 @@ impl Resolver<'_> {
             let Some(i) = M::State::index_of(&name) else {
                 return Err(self.invalid(
                     &key,
-                    format!("`{name}` is not a state of the model (it has: {})", M::State::NAMES.join(", ")),
+                    format!("`{name}` is not a state of {} (it has: {})", self.model_phrase(), M::State::NAMES.join(", ")),
                 ));
             };
             let [lo, hi] = b[..] else {
@@ -1810,7 +1824,7 @@ impl Resolver<'_> {
             let Some(i) = M::State::index_of(&name) else {
                 return Err(self.invalid(
                     &key,
-                    format!("`{name}` is not a state of the model (it has: {})", M::State::NAMES.join(", ")),
+                    format!("`{name}` is not a state of {} (it has: {})", self.model_phrase(), M::State::NAMES.join(", ")),
                 ));
             };
             if !(v > 0.0) {
@@ -1944,6 +1958,12 @@ impl Resolver<'_> {
                     "controller.mode = \"adaptive\" starts from identifier.initial_factors (estimate_factors are the fixed mode's)".into(),
                 ),
                 ("identifier", adaptive, "controller.mode = \"fixed\" runs no identifier".into()),
+                (
+                    "sim.initial_state",
+                    !start_on_reference,
+                    "sim.start_on_reference = true puts x(0) on the reference (set it to false to start from sim.initial_state)"
+                        .into(),
+                ),
                 ("limits.states", limited, "state bounds act only in limits.mode = \"projection\" or \"horizon\"".into()),
                 ("limits.slew", limited, "the slew limit acts only in limits.mode = \"projection\" or \"horizon\"".into()),
                 ("limits.barrier_rate", limited, "the barrier acts only in limits.mode = \"projection\" or \"horizon\"".into()),
@@ -2119,7 +2139,7 @@ impl Resolver<'_> {
             let Some(i) = M::State::index_of(&name) else {
                 return Err(self.invalid(
                     &key,
-                    format!("`{name}` is not a state of the model (it has: {})", M::State::NAMES.join(", ")),
+                    format!("`{name}` is not a state of {} (it has: {})", self.model_phrase(), M::State::NAMES.join(", ")),
                 ));
             };
             let (lo, hi) = range(r, &key, 0.0, f64::INFINITY, "of standard deviations ≥ 0")?;

@@ -495,6 +495,11 @@ impl<M: Model> Plan<M> {
             let abs = std::path::absolute(dir.join(&p)).map_err(|e| format!("{}: {e}", p.display()))?;
             *csv = toml::Value::String(abs.display().to_string());
         }
+        // Every run of the sweep is replayed with `ehs run`, whose timeseries.csv must name its
+        // columns: a model whose names clash there would sweep, then list replays that fail.
+        if let Some(why) = crate::record::Layout::of::<M>().column_clash() {
+            return Err(format!("{}: {why}", source.label));
+        }
         let hash = scenario_hash(M::NAME, &source.text);
         let plan = Plan { arg: arg.to_string(), source, base, scenario, seed, hash };
         // Before any run: runs.csv must be able to name every column.
@@ -1169,12 +1174,16 @@ impl Summary {
             e1_units::<M>().1,
             pct(self.within_tol)
         );
-        let _ = writeln!(
-            o,
-            "| all estimates within ±{} % before the first change | {} |",
-            short(100.0 * self.band),
-            pct(self.convergence.n)
-        );
+        if <M::Params as Vector>::N == 0 {
+            let _ = writeln!(o, "| all estimates within ±{} % before the first change | — (the model estimates none) |", short(100.0 * self.band));
+        } else {
+            let _ = writeln!(
+                o,
+                "| all estimates within ±{} % before the first change | {} |",
+                short(100.0 * self.band),
+                pct(self.convergence.n)
+            );
+        }
         let _ = writeln!(o, "| monitor flagged after the transients | {} |", pct(self.runs_flagged_after));
         let _ = writeln!(
             o,

@@ -180,6 +180,8 @@ fn a_key_the_run_would_not_read_is_refused() {
             "friction.load_coupling",
             "[load] schedule",
         ),
+        // The bench starts on the reference: an initial state was silently not used.
+        ("[sim]\ninitial_state = { x1 = 0.1 }\n", "sim.initial_state", "start_on_reference = true puts x(0) on the reference"),
     ];
     for (extra, key, says) in cases {
         let text = header(extra);
@@ -195,6 +197,7 @@ fn a_key_the_run_would_not_read_is_refused() {
         "[controller]\nmode = \"fixed\"\nestimate_factors = { pa = 0.5 }\n",
         "[limits]\nmode = \"horizon\"\nhorizon = 8\n",
         "[reference]\nkind = \"steps\"\ninitial = 0.0\nsteps = [[0.1, 1.0]]\nprefilter_omega = 30.0\n",
+        "[sim]\nstart_on_reference = false\ninitial_state = { x1 = 0.1 }\n",
     ] {
         Scenario::<Ehs>::from_toml_str(&header(ok), "t.toml", None).expect(ok);
     }

@@ -222,7 +222,13 @@ fn a_bad_sweep_table_names_its_key_and_the_models_names() {
         None,
     )
     .expect_err("no such state");
-    assert!(e.to_string().contains("`x9` is not a state of the model (it has: x1, x2, x3, x4)"), "{e}");
+    // (with_sweep's text names no model: the message says whose names it checked, and why)
+    assert!(
+        e.to_string().contains(
+            "`x9` is not a state of model `ehs` (the scenario has no `model` key, so it is for `ehs`) (it has: x1, x2, x3, x4)"
+        ),
+        "{e}"
+    );
     // The DC motor has no `load` table target (wc): its steps name its own parameter.
     let e = Scenario::<controller::models::dc_motor::DcMotor>::from_toml_str(
         &with_sweep("model = \"dc_motor\"\n[sweep.steps.load]\nsize = [1.0, 2.0]\ntime = [0.0, 1.0]\n"),
