@@ -569,6 +569,18 @@ impl Model {
         };
         let mut last_section: Option<usize> = None;
         let mut in_body = false;
+        // Which sections the file has anywhere: one it lacks is missing, not out of order.
+        let mut present = [false; 5];
+        for item in &parsed.items {
+            match item {
+                Item::States(..) => present[0] = true,
+                Item::Input(..) => present[1] = true,
+                Item::Estimated(..) => present[2] = true,
+                Item::Known(..) => present[3] = true,
+                Item::Gains(..) => present[4] = true,
+                _ => {}
+            }
+        }
         for item in parsed.items {
             let (k, span, list) = match item {
                 Item::States(s, l) => (0, s, l),
@@ -626,8 +638,24 @@ impl Model {
                 }
             };
             if in_body || last_section.is_some_and(|l| l >= k) || (k > 0 && seen[k - 1].is_none()) {
-                let expected =
-                    seen.iter().position(|s| s.is_none()).map(|i| SECTIONS[i]).unwrap_or("helpers or equations");
+                let first_missing = seen.iter().position(|s| s.is_none());
+                let expected = first_missing.map(|i| SECTIONS[i]).unwrap_or("helpers or equations");
+                // A section skipped, not misplaced: say it is missing (and how an empty one reads).
+                if !in_body && seen[k].is_none() && first_missing.is_some_and(|i| i < k && !present[i]) {
+                    let empty = if matches!(expected, "estimated" | "known") {
+                        format!(" (a model without any writes `{expected};`)")
+                    } else {
+                        String::new()
+                    };
+                    return Err(err(
+                        span,
+                        format!(
+                            "`{}` here, but `{expected}` is missing before it: every section is needed, in the order \
+                             states, input, estimated, known, gains{empty}",
+                            SECTIONS[k]
+                        ),
+                    ));
+                }
                 return Err(err(
                     span,
                     format!(

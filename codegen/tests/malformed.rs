@@ -60,7 +60,7 @@ const CASES: &[Row] = &[
     ("out_of_order.model", 3, 1, "`known` is out of order here: expected `estimated`"),
     ("input_first.model", 1, 1, "`input` is out of order here: expected `states`"),
     ("section_after_eq.model", 8, 1, "`estimated` is out of order here"),
-    ("missing_known.model", 4, 1, "`gains` is out of order here: expected `known`"),
+    ("missing_known.model", 4, 1, "`gains` here, but `known` is missing before it: every section is needed, in the order states, input, estimated, known, gains (a model without any writes `known;`)"),
     ("missing_gains.model", 5, 5, "equations come after the `gains` declaration"),
     ("missing_at_eof.model", 4, 1, "missing `gains` declaration"),
     ("empty.model", 1, 1, "missing `states` declaration"),
