@@ -1393,10 +1393,19 @@ impl Resolver<'_> {
                 (Some(i), _) => Target::Param(i),
                 (None, Some(i)) => Target::Known(i),
                 _ => {
+                    // [load], [beta], [supply] are the paper bench's tables on its own names: on
+                    // another model they name a parameter the user never wrote.
+                    let bench_table = SCHEDULE_TABLES.iter().find(|(t, _)| *t == key).map_or(String::new(), |(t, on)| {
+                        format!(
+                            "; [{t}] is the paper bench's schedule on {}: for model `{}` schedule its own names with [factors.NAME]",
+                            on.join(", "),
+                            M::NAME
+                        )
+                    });
                     return Err(this.invalid(
                         key,
                         format!(
-                            "`{target_name}` is neither an estimated parameter ({}) nor a known constant ({}) of the model",
+                            "`{target_name}` is neither an estimated parameter ({}) nor a known constant ({}) of the model{bench_table}",
                             M::Params::NAMES.join(", "),
                             M::Known::NAMES.join(", ")
                         ),

@@ -257,3 +257,14 @@ fn a_sensor_that_reads_one_value_while_its_state_moves_is_a_warning() {
         assert!(!w.iter().any(|w| w.contains("read one value")), "{fine}: {w:?}");
     }
 }
+
+/// The paper bench's [load] on another model: the message said `wc` is not a parameter (a name
+/// the user never wrote); it now says what [load] is and what to use.
+#[test]
+fn a_paper_table_on_another_model_says_what_it_is() {
+    use controller::models::dc_motor::DcMotor;
+    let text = format!("model = \"dc_motor\"\n{}", header("[load]\nkind = \"steps\"\npoints = [[0.1, 2.0]]\n"));
+    let e = Scenario::<DcMotor>::from_toml_str(&text, "t.toml", None).expect_err("no wc").to_string();
+    assert!(e.contains("`load`") && e.contains("[load] is the paper bench's schedule on wc"), "{e}");
+    assert!(e.contains("[factors.NAME]") && e.contains("model `dc_motor`"), "{e}");
+}
