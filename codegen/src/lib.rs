@@ -180,6 +180,13 @@ const PRELUDE_TYPES: &[&str] = &[
     "Drop", "ToString", "Self",
 ];
 
+/// What is suspicious but not wrong in a model file, one `file:line:col: message` each: a
+/// declared estimated parameter or known constant that no equation reads. Empty for a file
+/// that does not parse (its error is the generator's).
+pub fn warnings(label: &str, src: &str) -> Vec<String> {
+    Model::parse(label, src).map(|m| m.unused_declarations().iter().map(|e| e.to_string()).collect()).unwrap_or_default()
+}
+
 /// The model type's name from a model path: `models/second_order.model` → `SecondOrder`. A
 /// name the generated file already gives a type, or one of the prelude's, gets `Model` appended
 /// (`jacobian.model` → `JacobianModel`, not a second `Jacobian`; `option.model` →
@@ -545,6 +552,10 @@ impl Config {
             let type_name = type_name_of(&label);
             let iface = emit::Interface { type_name: type_name.clone(), traits: self.traits.clone(), math: self.math };
             let code = Derived::from_source(&label, &src)?.code_for(&label, &iface);
+            // Cargo shows a build script's `cargo:warning` lines (the model still builds).
+            for w in warnings(&label, &src) {
+                println!("cargo:warning={w}");
+            }
             let file = out.join(format!("{stem}.rs"));
             write_if_changed(&file, &code).map_err(|source| Error::Io { path: file.clone(), source })?;
             written.push(file);

@@ -40,7 +40,12 @@ enum Cmd {
 
 fn load(path: &PathBuf) -> Result<Derived, String> {
     let src = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-    Derived::from_source(&path.display().to_string(), &src).map_err(|e| e.to_string())
+    let label = path.display().to_string();
+    let derived = Derived::from_source(&label, &src).map_err(|e| e.to_string())?;
+    for w in codegen::warnings(&label, &src) {
+        eprintln!("codegen: warning: {w}");
+    }
+    Ok(derived)
 }
 
 /// Writes to stdout; a closed pipe (`codegen stats … | head -1`) is not an error.

@@ -826,6 +826,28 @@ impl Model {
     /// this order, so the derived law, hence every emitted operation and every rounding, does not
     /// depend on the order of the `estimated`, `known` and `let` lines.
     fn appearance_order(&self) -> Vec<String> {
+        let seen = self.names_in_equations();
+        let lets = self.helpers.iter().filter(|h| h.params.is_none()).map(|h| &h.decl);
+        let named: IndexMap<&str, ()> =
+            self.estimated.iter().chain(&self.known).chain(lets).map(|d| (d.name.as_str(), ())).collect();
+        let mut out: IndexMap<String, ()> = IndexMap::new();
+        for name in seen.keys() {
+            if named.contains_key(name.as_str()) {
+                out.insert(name.clone(), ());
+            }
+        }
+        for d in named.keys() {
+            if !out.contains_key(*d) {
+                out.insert(d.to_string(), ());
+            }
+        }
+        out.into_keys().collect()
+    }
+
+    /// Every name the equations read, through the helpers they use, in order of first
+    /// appearance (a `let` after the names its body uses; `NAME#let`/`NAME#fn` mark helpers
+    /// walked).
+    fn names_in_equations(&self) -> IndexMap<String, ()> {
         // Iterative (a chain of `let`s may be thousands long): a task stack in place of the
         // recursion, tasks pushed in reverse so that they run left to right.
         enum Task<'e> {
@@ -891,21 +913,29 @@ impl Model {
                 _ => {}
             }
         }
-        let lets = self.helpers.iter().filter(|h| h.params.is_none()).map(|h| &h.decl);
-        let named: IndexMap<&str, ()> =
-            self.estimated.iter().chain(&self.known).chain(lets).map(|d| (d.name.as_str(), ())).collect();
-        let mut out: IndexMap<String, ()> = IndexMap::new();
-        for name in seen.keys() {
-            if named.contains_key(name.as_str()) {
-                out.insert(name.clone(), ());
-            }
-        }
-        for d in named.keys() {
-            if !out.contains_key(*d) {
-                out.insert(d.to_string(), ());
-            }
-        }
-        out.into_keys().collect()
+        seen
+    }
+
+    /// Each estimated parameter or known constant that no equation reads (through any helper),
+    /// located at its declaration: likely a typo or a leftover (an estimate of it would be
+    /// reported as converged; a constant set in a scenario changes nothing). A warning, not an
+    /// error: the law does not depend on it.
+    pub fn unused_declarations(&self) -> Vec<ModelError> {
+        let used = self.names_in_equations();
+        self.estimated
+            .iter()
+            .map(|d| (d, "estimated parameter"))
+            .chain(self.known.iter().map(|d| (d, "known constant")))
+            .filter(|(d, _)| !used.contains_key(&d.name))
+            .map(|(d, what)| ModelError {
+                file: self.file.clone(),
+                loc: d.loc,
+                message: format!(
+                    "{what} `{}` is declared but no equation reads it (directly or through a helper)",
+                    d.name
+                ),
+            })
+            .collect()
     }
 
     /// Order of the chain.

@@ -153,3 +153,22 @@ fn a_model_named_like_a_generated_type_gets_another_name() {
         assert!(code.contains(&format!("pub struct {ty};")) && code.contains("Option<&str>"), "{stem}");
     }
 }
+
+/// A declared estimated parameter or known constant that no equation reads is a warning at its
+/// declaration (the law does not depend on it; likely a typo or a leftover); one read only
+/// through a helper is used.
+#[test]
+fn a_declared_name_no_equation_reads_is_a_warning() {
+    let src = "states x, v;\ninput u;\nestimated k, zz;\nknown m, kz, c;\ngains rho1, rho2;\n\
+               let g = c * x;\ndot x = v;\ndot v = -k * g + m * u;\n";
+    codegen::Derived::from_source("m.model", src).expect("still derives");
+    let w = codegen::warnings("m.model", src);
+    assert_eq!(
+        w,
+        [
+            "m.model:3:14: estimated parameter `zz` is declared but no equation reads it (directly or through a helper)",
+            "m.model:4:10: known constant `kz` is declared but no equation reads it (directly or through a helper)",
+        ]
+    );
+    assert!(codegen::warnings("ehs.model", &ehs_src()).is_empty());
+}
