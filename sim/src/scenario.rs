@@ -811,7 +811,8 @@ pub struct SweepSettings {
     pub reseed: bool,
     /// Length of the transient window after t = 0 and after every truth-schedule breakpoint \[s\].
     pub transient: f64,
-    /// |e1| bound after the transients \[rad\] (the paper's π/40 by default).
+    /// |e1| bound after the transients, in x1's units (`sweep.tolerance`: the paper bench's π/40
+    /// rad is in its bench file; no default). NaN when missing, with [`Self::problem`] set.
     pub tolerance: f64,
     /// Relative band of the estimates' convergence (0.05 = ±5 %).
     pub band: f64,
@@ -2159,7 +2160,12 @@ impl Resolver<'_> {
         if !(transient.is_finite() && transient >= 0.0) {
             return Err(self.invalid("sweep.transient", format!("{transient} must be finite and ≥ 0 s")));
         }
-        let tolerance = self.positive(sw.tolerance.unwrap_or(std::f64::consts::PI / 40.0), "sweep.tolerance")?;
+        // In the model's own units: no default (π/40 rad is the paper bench's number, in its
+        // bench file). Missing, it is the sweep's problem only: `ehs run` never reads it.
+        let (tolerance, no_tolerance) = match self.req(&sw.tolerance, "sweep.tolerance") {
+            Ok(t) => (self.positive(t, "sweep.tolerance")?, None),
+            Err(e) => (f64::NAN, Some(e)),
+        };
         let band = self.positive(sw.band.unwrap_or(0.05), "sweep.band")?;
         let bounds: M::State = self.named(&sw.bounds, "sweep.bounds", "a state", Some(f64::INFINITY), |x| {
             if x > 0.0 { Ok(()) } else { Err("must be > 0 (may be inf)") }
@@ -2175,7 +2181,9 @@ impl Resolver<'_> {
         });
         // What a sweep of this run could not judge: a transient window as long as the run, or
         // a change drawn after its end (the bench's ranges are for its own 20 s runs).
-        let problem = if transient >= duration {
+        let problem = if let Some(e) = no_tolerance {
+            Some(e)
+        } else if transient >= duration {
             Some(self.invalid(
                 "sweep.transient",
                 format!(

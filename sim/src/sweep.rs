@@ -30,7 +30,7 @@
 //!   `reason` says why not (the first violation, or the plant's error).
 //! * `max_e1_after`, `rms_e1_after`: max and RMS of |e1| = |x1 − r0| after the transients
 //!   (empty when no period is); `max_e1` over the whole run. A non-finite e1 counts as ∞.
-//! * `within_tol`: bounded and `max_e1_after` ≤ `tolerance` (π/40 by default; false when no
+//! * `within_tol`: bounded and `max_e1_after` ≤ `tolerance` (`sweep.tolerance`, in x1's units: π/40 rad in the paper bench; false when no
 //!   period is after the transients).
 //! * `conv_NAME`: the time from which the estimate stays within ±`band` of the truth until the
 //!   first breakpoint after t = 0 (or the end); empty if it is out of the band there.

@@ -369,3 +369,20 @@ fn a_lost_run_is_diagnosed_by_the_first_cause_that_applies_and_at_bound_round_tr
     let e = RunMetrics::parse(&refs, &params).unwrap_err();
     assert!(e.contains("at_bound") && e.contains("zz"), "{e}");
 }
+
+/// The sweep's e1 tolerance is in the model's own units and has no default in code (it was the
+/// paper's π/40 rad for every model): a scenario of a model without a bench file that gives
+/// none still runs, but its sweep is refused naming `sweep.tolerance`.
+#[test]
+fn a_sweep_without_a_tolerance_is_refused_naming_it() {
+    use controller::models::second_order::SecondOrder;
+    let full = include_str!("fixtures/second-order-full.toml");
+    assert!(!full.contains("tolerance"));
+    let sc = Scenario::<SecondOrder>::from_toml_str(full, "m.toml", None).expect("ehs run does not need it");
+    let p = sc.sweep.problem.expect("the sweep cannot judge without a tolerance");
+    assert!(p.contains("`sweep.tolerance`") && p.contains("missing required value"), "{p}");
+    assert!(sc.sweep.tolerance.is_nan());
+    let with = format!("{full}\n[sweep]\ntolerance = 0.01\n");
+    let sc = Scenario::<SecondOrder>::from_toml_str(&with, "m.toml", None).expect("loads");
+    assert!(sc.sweep.problem.is_none() && sc.sweep.tolerance == 0.01, "{:?}", sc.sweep.problem);
+}
