@@ -3,7 +3,7 @@
 
 use crate::plant::{Plant, PlantError};
 use crate::record::{Layout, Sample};
-use crate::scenario::{ControllerMode, Scenario};
+use crate::scenario::{ControllerMode, IdentifierSpec, Scenario};
 use crate::signals::SignalError;
 use controller::adaptive::{AdaptiveError, AdaptiveSettings, GenericIdentifier, ParamSetting};
 use controller::identifier::{IdentifierError, IdentifierSettings};
@@ -22,6 +22,9 @@ pub enum RunError {
     Controller(ControllerError),
     /// The model's names cannot name the logged columns (see `Layout::column_clash`).
     Columns(String),
+    /// Adaptive mode on a scenario without identifier settings (one built in code: a loaded
+    /// one always has them in adaptive mode).
+    NoIdentifier,
     /// The model's chain is longer than the reference generators' smoothness.
     Order {
         model: &'static str,
@@ -38,6 +41,9 @@ impl fmt::Display for RunError {
             RunError::Adaptive(e) => write!(f, "identifier: {e}"),
             RunError::Controller(e) => write!(f, "controller: {e}"),
             RunError::Columns(why) => write!(f, "{why}"),
+            RunError::NoIdentifier => {
+                write!(f, "controller.mode = \"adaptive\" needs the [identifier] settings, and the scenario has none")
+            }
             RunError::Order { model, order } => write!(
                 f,
                 "model `{model}` has order {order}: its law needs r0..r{order}, the reference generators give r0..r{}",
@@ -148,11 +154,10 @@ pub struct RunResult {
     pub step_time: Option<f64>,
 }
 
-/// The identifier settings of a scenario: the defaults of `controller::identifier` (whose box is
-/// named by the published model's parameters; the generic identifier reads it by name) with the
-/// scenario's λ, P0, SVF corner and projection box.
-pub fn identifier_settings<M: Model>(sc: &Scenario<M>) -> IdentifierSettings {
-    let id = &sc.identifier;
+/// The identifier settings of a scenario's `[identifier]`: the defaults of
+/// `controller::identifier` (whose box is named by the published model's parameters; the
+/// generic identifier reads it by name) with the scenario's λ, P0, SVF corner and projection box.
+pub fn identifier_settings<M: Model>(id: &IdentifierSpec<M>) -> IdentifierSettings {
     let lo = id.projection_min;
     let hi = id.projection_max;
     IdentifierSettings {
@@ -173,7 +178,9 @@ pub fn build_controller<M: Model>(sc: &Scenario<M>) -> Result<Controller<M>, Run
         ControllerMode::Adaptive => {
             // The identifier built from the model's generated regressors, every per-parameter
             // setting by name.
-            let id = &sc.identifier;
+            let Some(id) = &sc.identifier else {
+                return Err(RunError::NoIdentifier);
+            };
             let params: Vec<(&str, ParamSetting)> = M::Params::NAMES
                 .iter()
                 .enumerate()
@@ -190,7 +197,7 @@ pub fn build_controller<M: Model>(sc: &Scenario<M>) -> Result<Controller<M>, Run
             let settings = AdaptiveSettings {
                 excitation_ratio: id.excitation_ratio,
                 excitation_time_constant: id.excitation_time,
-                ..AdaptiveSettings::from_identifier(&identifier_settings(sc))
+                ..AdaptiveSettings::from_identifier(&identifier_settings(id))
             };
             let gi = GenericIdentifier::<M>::new(settings, &params, c.known, id.initial, sc.sample_time)
                 .and_then(|g| g.with_state_limits(&id.state_limits))

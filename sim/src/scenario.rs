@@ -800,7 +800,8 @@ pub struct SweepChange {
 #[derive(Clone, Debug, PartialEq)]
 pub struct SweepSettings {
     /// Largest initial-estimate error δmax per estimated parameter (model order): θ̂(0) =
-    /// (1 + δ)·θ with δ ~ U[−δmax, δmax]; 0 keeps `identifier.initial_factors`.
+    /// (1 + δ)·θ with δ ~ U[−δmax, δmax]; 0 keeps `identifier.initial_factors` (in fixed
+    /// mode the draw is the fixed estimate, `controller.estimate_factors`).
     pub initial_error: Vec<f64>,
     /// Steps then drops, each in name order.
     pub changes: Vec<SweepChange>,
@@ -878,7 +879,9 @@ pub struct Scenario<M: Model = Ehs> {
     /// None when `dither.enabled = false` or its RMS is 0.
     pub dither: Option<DitherSpec>,
     pub controller: ControllerSpec<M>,
-    pub identifier: IdentifierSpec<M>,
+    /// The identifier's settings: always there in adaptive mode; in fixed mode the bench's, or
+    /// None when no file gives an `[identifier]` (a model without a bench file).
+    pub identifier: Option<IdentifierSpec<M>>,
     /// The time of the scenario's parameter step, if any (the first change of the `[load]`
     /// schedule, else of any truth schedule) within the run: the report's "step".
     pub step_time: Option<f64>,
@@ -1631,13 +1634,27 @@ impl Resolver<'_> {
         // dither
         let di = t.dither.clone().unwrap_or_default();
         let enabled = self.req(&di.enabled, "dither.enabled")?;
-        let rms = self.req(&di.rms, "dither.rms")?;
+        // Switched off, its other keys are not needed (a model without a bench file need not
+        // give them); those given are still checked.
+        let rms = match (enabled, &di.rms) {
+            (false, None) => 0.0,
+            _ => self.req(&di.rms, "dither.rms")?,
+        };
         if !(rms.is_finite() && rms >= 0.0) {
             return Err(self.invalid("dither.rms", format!("{rms} must be finite and ≥ 0")));
         }
-        let domega = self.positive(self.req(&di.omega, "dither.omega")?, "dither.omega")?;
-        let dseed = self.req(&di.seed, "dither.seed")?;
-        let dither = (enabled && rms > 0.0).then_some(DitherSpec { rms, omega: domega, seed: dseed });
+        let domega = match (enabled, &di.omega) {
+            (false, None) => None,
+            _ => Some(self.positive(self.req(&di.omega, "dither.omega")?, "dither.omega")?),
+        };
+        let dseed = match (enabled, &di.seed) {
+            (false, None) => None,
+            _ => Some(self.req(&di.seed, "dither.seed")?),
+        };
+        let dither = match (domega, dseed) {
+            (Some(omega), Some(seed)) if enabled && rms > 0.0 => Some(DitherSpec { rms, omega, seed }),
+            _ => None,
+        };
 
         // controller
         let co = t.controller.clone().unwrap_or_default();
@@ -1800,101 +1817,115 @@ impl Resolver<'_> {
             x0_given
         };
 
-        // identifier
-        let id = t.identifier.clone().unwrap_or_default();
-        let p0 = self.positive(self.req(&id.p0, "identifier.p0")?, "identifier.p0")?;
-        let lambda = self.req(&id.lambda, "identifier.lambda")?;
-        if !(lambda > 0.0 && lambda <= 1.0) {
-            return Err(self.invalid("identifier.lambda", format!("{lambda} must be in (0, 1]")));
-        }
-        let svf_omega = self.positive(self.req(&id.svf_omega, "identifier.svf_omega")?, "identifier.svf_omega")?;
-        let inf: M::Params =
-            self.named(&id.initial_factors, "identifier.initial_factors", "an estimated parameter", None, positive)?;
-        let pmin =
-            self.positive(self.req(&id.projection_min, "identifier.projection_min")?, "identifier.projection_min")?;
-        let pmax =
-            self.positive(self.req(&id.projection_max, "identifier.projection_max")?, "identifier.projection_max")?;
-        if pmin >= pmax {
-            return Err(
-                self.invalid("identifier.projection_max", format!("{pmax} must exceed projection_min = {pmin}"))
-            );
-        }
-        if let Some(i) = (0..M::Params::N).find(|&i| inf.get(i) < pmin || inf.get(i) > pmax) {
-            let n = M::Params::NAMES[i];
-            return Err(self.invalid(
-                &format!("identifier.initial_factors.{n}"),
-                format!("factor {} lies outside the projection box [{pmin}, {pmax}]", inf.get(i)),
-            ));
-        }
-        let reset_prior: M::Params =
-            self.named(&id.reset_prior, "identifier.reset_prior", "an estimated parameter", Some(1.0), positive)?;
-        let mut state_limits = Vec::new();
-        for (name, v) in id.state_limits.clone().unwrap_or_default().0 {
-            let key = format!("identifier.state_limits.{name}");
-            let Some(i) = M::State::index_of(&name) else {
-                return Err(self.invalid(
-                    &key,
-                    format!("`{name}` is not a state of {} (it has: {})", self.model_phrase(), M::State::NAMES.join(", ")),
-                ));
-            };
-            if !(v > 0.0) {
-                return Err(self.invalid(&key, format!("{v} must be > 0 (may be inf)")));
-            }
-            state_limits.push((M::State::NAMES[i], v));
-        }
-        // The plausibility limits describe the bench's readings: a start beyond them, or sensor
-        // noise as large as them, makes every reading implausible.
-        for &(n, lim) in &state_limits {
-            let i = M::State::index_of(n).unwrap_or(0);
-            if !start_on_reference && x0.get(i).abs() > lim {
-                return Err(self.invalid(
-                    &format!("sim.initial_state.{n}"),
-                    format!(
-                        "|{n}(0)| = {} is beyond the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})",
-                        x0.get(i).abs()
-                    ),
-                ));
-            }
-            if sigma.get(i) >= lim {
-                return Err(self.invalid(
-                    &format!("noise.sigma.{n}"),
-                    format!(
-                        "σ = {} must be below the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})",
-                        sigma.get(i)
-                    ),
-                ));
-            }
-        }
-        // Optional (a model without a bench file need not give them): the identifier's defaults.
-        let excitation_ratio = id.excitation_ratio.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_RATIO);
-        if !(excitation_ratio == 0.0 || (excitation_ratio.is_finite() && excitation_ratio > 1.0)) {
-            return Err(self.invalid(
-                "identifier.excitation_ratio",
-                format!("{excitation_ratio} must be 0 (gate off) or > 1 (pure noise gives about 1)"),
-            ));
-        }
-        let excitation_time = self.positive(
-            id.excitation_time.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_TIME_CONSTANT),
-            "identifier.excitation_time",
-        )?;
-        let identifier = IdentifierSpec {
-            excitation_ratio,
-            excitation_time,
-            reset_prior,
-            state_limits,
-            p0,
-            lambda,
-            svf_omega,
-            initial_factors: inf,
-            initial: scale(&nominal, &inf),
-            projection_min: pmin,
-            projection_max: pmax,
+        // identifier: none in fixed mode when no file describes one (a model without a bench
+        // file); a bench's stays (its state_limits bound sweeps).
+        let identifier = if mode == ControllerMode::Fixed && t.identifier.is_none() {
+            None
+        } else {
+            Some({
+                let id = t.identifier.clone().unwrap_or_default();
+                let p0 = self.positive(self.req(&id.p0, "identifier.p0")?, "identifier.p0")?;
+                let lambda = self.req(&id.lambda, "identifier.lambda")?;
+                if !(lambda > 0.0 && lambda <= 1.0) {
+                    return Err(self.invalid("identifier.lambda", format!("{lambda} must be in (0, 1]")));
+                }
+                let svf_omega = self.positive(self.req(&id.svf_omega, "identifier.svf_omega")?, "identifier.svf_omega")?;
+                let inf: M::Params =
+                    self.named(&id.initial_factors, "identifier.initial_factors", "an estimated parameter", None, positive)?;
+                let pmin =
+                    self.positive(self.req(&id.projection_min, "identifier.projection_min")?, "identifier.projection_min")?;
+                let pmax =
+                    self.positive(self.req(&id.projection_max, "identifier.projection_max")?, "identifier.projection_max")?;
+                if pmin >= pmax {
+                    return Err(
+                        self.invalid("identifier.projection_max", format!("{pmax} must exceed projection_min = {pmin}"))
+                    );
+                }
+                if let Some(i) = (0..M::Params::N).find(|&i| inf.get(i) < pmin || inf.get(i) > pmax) {
+                    let n = M::Params::NAMES[i];
+                    return Err(self.invalid(
+                        &format!("identifier.initial_factors.{n}"),
+                        format!("factor {} lies outside the projection box [{pmin}, {pmax}]", inf.get(i)),
+                    ));
+                }
+                let reset_prior: M::Params =
+                    self.named(&id.reset_prior, "identifier.reset_prior", "an estimated parameter", Some(1.0), positive)?;
+                let mut state_limits = Vec::new();
+                for (name, v) in id.state_limits.clone().unwrap_or_default().0 {
+                    let key = format!("identifier.state_limits.{name}");
+                    let Some(i) = M::State::index_of(&name) else {
+                        return Err(self.invalid(
+                            &key,
+                            format!("`{name}` is not a state of {} (it has: {})", self.model_phrase(), M::State::NAMES.join(", ")),
+                        ));
+                    };
+                    if !(v > 0.0) {
+                        return Err(self.invalid(&key, format!("{v} must be > 0 (may be inf)")));
+                    }
+                    state_limits.push((M::State::NAMES[i], v));
+                }
+                // The plausibility limits describe the bench's readings: a start beyond them, or sensor
+                // noise as large as them, makes every reading implausible.
+                for &(n, lim) in &state_limits {
+                    let i = M::State::index_of(n).unwrap_or(0);
+                    if !start_on_reference && x0.get(i).abs() > lim {
+                        return Err(self.invalid(
+                            &format!("sim.initial_state.{n}"),
+                            format!(
+                                "|{n}(0)| = {} is beyond the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})",
+                                x0.get(i).abs()
+                            ),
+                        ));
+                    }
+                    if sigma.get(i) >= lim {
+                        return Err(self.invalid(
+                            &format!("noise.sigma.{n}"),
+                            format!(
+                                "σ = {} must be below the plausible |{n}| ≤ {lim} (identifier.state_limits.{n})",
+                                sigma.get(i)
+                            ),
+                        ));
+                    }
+                }
+                // Optional (a model without a bench file need not give them): the identifier's defaults.
+                let excitation_ratio = id.excitation_ratio.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_RATIO);
+                if !(excitation_ratio == 0.0 || (excitation_ratio.is_finite() && excitation_ratio > 1.0)) {
+                    return Err(self.invalid(
+                        "identifier.excitation_ratio",
+                        format!("{excitation_ratio} must be 0 (gate off) or > 1 (pure noise gives about 1)"),
+                    ));
+                }
+                let excitation_time = self.positive(
+                    id.excitation_time.unwrap_or(controller::adaptive::DEFAULT_EXCITATION_TIME_CONSTANT),
+                    "identifier.excitation_time",
+                )?;
+                IdentifierSpec {
+                    excitation_ratio,
+                    excitation_time,
+                    reset_prior,
+                    state_limits,
+                    p0,
+                    lambda,
+                    svf_omega,
+                    initial_factors: inf,
+                    initial: scale(&nominal, &inf),
+                    projection_min: pmin,
+                    projection_max: pmax,
+                }
+            })
         };
 
-        let sweep =
-            self.sweep::<M>(&t.sweep.clone().unwrap_or_default(), pmin, pmax, &identifier.state_limits, duration)?;
+        let plausible: &[(&str, f64)] = identifier.as_ref().map_or(&[], |i| &i.state_limits);
+        // Only an identifier projects its estimates (fixed ones are drawn without a box).
+        let projection = identifier
+            .as_ref()
+            .filter(|_| mode == ControllerMode::Adaptive)
+            .map(|i| (i.projection_min, i.projection_max));
+        let sweep = self.sweep::<M>(&t.sweep.clone().unwrap_or_default(), projection, plausible, duration)?;
 
-        if mode == ControllerMode::Adaptive {
+        if let Some(IdentifierSpec { p0, svf_omega, excitation_time, .. }) =
+            identifier.as_ref().filter(|_| mode == ControllerMode::Adaptive).cloned()
+        {
             // The identifier's fixed settings, as limits on the scenario keys that meet them.
             let d = controller::identifier::IdentifierSettings::default();
             if d.alpha_max * h >= 0.5 {
@@ -2024,8 +2055,7 @@ impl Resolver<'_> {
     fn sweep<M: Model>(
         &self,
         sw: &SweepT,
-        pmin: f64,
-        pmax: f64,
+        projection: Option<(f64, f64)>,
         plausible: &[(&str, f64)],
         duration: f64,
     ) -> Result<SweepSettings, ScenarioError> {
@@ -2042,7 +2072,10 @@ impl Resolver<'_> {
             if !(d.is_finite() && (0.0..1.0).contains(&d)) {
                 return Err(self.invalid(key, format!("{d} must be in [0, 1): θ̂(0) = (1 ± δ)·θ")));
             }
-            if d > 0.0 && (1.0 - d < pmin || 1.0 + d > pmax) {
+            if let Some((pmin, pmax)) = projection
+                && d > 0.0
+                && (1.0 - d < pmin || 1.0 + d > pmax)
+            {
                 return Err(self.invalid(
                     key,
                     format!("1 ± {d} leaves the projection box [{pmin}, {pmax}] (identifier.projection_min/max)"),

@@ -7,7 +7,8 @@
 //! depend on (seed, k) and the scenario only, not on `--runs`, `--jobs` or `--shard`. In this
 //! order, each uniform on its range:
 //! 1. per estimated parameter with δmax > 0 (model order): θ̂(0) = (1 + δ)·θ, δ ∈ [−δmax, δmax)
-//!    (`identifier.initial_factors.NAME = 1 + δ`);
+//!    (`identifier.initial_factors.NAME = 1 + δ`; in fixed mode the fixed estimates,
+//!    `controller.estimate_factors.NAME = 1 + δ`);
 //! 2. per step (`[sweep.steps.NAME]`, in name order): time, then size; the schedule becomes
 //!    `kind = "steps", points = [[time, size]]`;
 //! 3. per drop (`[sweep.drops.NAME]`, in name order): time, then the fraction d lost; the schedule becomes a
@@ -44,7 +45,7 @@
 
 use crate::record::format_f64;
 use crate::run::{RunError, RunStats};
-use crate::scenario::{ChangeKind, Scenario, Source, SweepSettings};
+use crate::scenario::{ChangeKind, ControllerMode, Scenario, Source, SweepSettings};
 use controller::{Model, Vector};
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -116,15 +117,15 @@ impl Metrics {
             .filter(|&t| t > TIME_EPS)
             .fold(f64::INFINITY, f64::min);
         let n = M::Params::N;
-        let boxes = match sc.controller.mode {
-            crate::scenario::ControllerMode::Adaptive => (0..n)
+        let boxes = match (sc.controller.mode, &sc.identifier) {
+            (ControllerMode::Adaptive, Some(id)) => (0..n)
                 .map(|i| {
                     let nom = sc.nominal.get(i);
-                    let (a, b) = (nom * sc.identifier.projection_min, nom * sc.identifier.projection_max);
+                    let (a, b) = (nom * id.projection_min, nom * id.projection_max);
                     (a.min(b), a.max(b))
                 })
                 .collect(),
-            crate::scenario::ControllerMode::Fixed => Vec::new(),
+            _ => Vec::new(),
         };
         Metrics {
             windows,
@@ -562,10 +563,16 @@ impl<M: Model> Plan<M> {
         set(&mut t, &["name"], toml::Value::String(format!("{}-run-{k:05}", self.scenario.name)));
         let what = format!(" [run {k} of sweep seed {}: the draws below replace its settings]", self.seed);
         set(&mut t, &["description"], toml::Value::String(self.scenario.description.clone() + &what));
+        // The estimates a run starts from: the identifier's initial ones, or in fixed mode the
+        // fixed ones.
+        let estimates: [&str; 2] = match self.scenario.controller.mode {
+            ControllerMode::Adaptive => ["identifier", "initial_factors"],
+            ControllerMode::Fixed => ["controller", "estimate_factors"],
+        };
         for (i, &d) in s.initial_error.iter().enumerate() {
             if d > 0.0 {
                 let f = 1.0 + uniform(&mut rng, -d, d);
-                set(&mut t, &["identifier", "initial_factors", M::Params::NAMES[i]], toml::Value::Float(f));
+                set(&mut t, &[estimates[0], estimates[1], M::Params::NAMES[i]], toml::Value::Float(f));
                 vals.push(format_f64(f));
             }
         }
@@ -954,8 +961,10 @@ pub const CAUSE_RUNS: usize = 12;
 /// its bounds; the law could not be evaluated in some periods (the command was held); an
 /// estimate ended on a face of the projection box (the identifier lost it); an estimate never
 /// entered its band before the first change; otherwise the estimates converged and the error
-/// after the transients is simply larger than the tolerance. The detail lists every fact.
-pub fn diagnose(m: &RunMetrics, params: &[&str]) -> Option<(String, String)> {
+/// after the transients is simply larger than the tolerance. The detail lists every fact. In
+/// fixed mode nothing converges: an estimate outside the band is a fixed one off by more than it.
+pub fn diagnose(m: &RunMetrics, params: &[&str], mode: ControllerMode) -> Option<(String, String)> {
+    let fixed = mode == ControllerMode::Fixed;
     if m.within {
         return None;
     }
@@ -976,7 +985,11 @@ pub fn diagnose(m: &RunMetrics, params: &[&str]) -> Option<(String, String)> {
     let unconverged: Vec<&str> =
         m.conv.iter().zip(params).filter(|(c, _)| c.is_none()).map(|(_, p)| *p).collect();
     if !unconverged.is_empty() && m.bounded {
-        facts.push(format!("never within the band before the first change: {}", unconverged.join(", ")));
+        facts.push(if fixed {
+            format!("fixed estimates outside the band: {}", unconverged.join(", "))
+        } else {
+            format!("never within the band before the first change: {}", unconverged.join(", "))
+        });
     }
     match m.max_e1_after {
         Some(e) => facts.push(format!("max abs(e1) after the transients {}", crate::report::fmt_num(Some(e)))),
@@ -993,6 +1006,8 @@ pub fn diagnose(m: &RunMetrics, params: &[&str]) -> Option<(String, String)> {
         "the law left its domain (command held)".to_string()
     } else if !m.at_bound.is_empty() {
         format!("an estimate ends at its projection bound ({})", m.at_bound.join(", "))
+    } else if !unconverged.is_empty() && fixed {
+        format!("fixed estimates outside the band ({})", unconverged.join(", "))
     } else if !unconverged.is_empty() {
         format!("estimates never converged ({})", unconverged.join(", "))
     } else if m.max_e1_after.is_none() {
@@ -1055,14 +1070,14 @@ impl Summary {
                 max_e1_after: r.metrics.max_e1_after,
                 rms_e1_after: r.metrics.rms_e1_after,
                 reason: r.metrics.reason.clone(),
-                cause: diagnose(&r.metrics, M::Params::NAMES).map(|(_, d)| d).unwrap_or_default(),
+                cause: diagnose(&r.metrics, M::Params::NAMES, plan.scenario.controller.mode).map(|(_, d)| d).unwrap_or_default(),
                 replay: plan.replay_command(r.run),
                 file: format!("worst/run-{:05}.toml", r.run),
             })
             .collect();
         let mut causes: Vec<Cause> = Vec::new();
         for r in rows {
-            if let Some((class, _)) = diagnose(&r.metrics, M::Params::NAMES) {
+            if let Some((class, _)) = diagnose(&r.metrics, M::Params::NAMES, plan.scenario.controller.mode) {
                 match causes.iter_mut().find(|c| c.cause == class) {
                     Some(c) => {
                         c.count += 1;
@@ -1121,7 +1136,10 @@ impl Summary {
             .filter(|(_, d)| **d > 0.0)
             .map(|(i, d)| format!("{} ±{}", M::Params::NAMES[i], short(*d)))
             .collect();
-        if !errs.is_empty() {
+        let fixed = plan.scenario.controller.mode == ControllerMode::Fixed;
+        if !errs.is_empty() && fixed {
+            let _ = writeln!(o, "- fixed estimates θ̂ = (1 + δ)·θ (controller.estimate_factors): {}", errs.join(", "));
+        } else if !errs.is_empty() {
             let _ = writeln!(o, "- initial estimates θ̂(0) = (1 + δ)·θ: {}", errs.join(", "));
         }
         for c in &s.changes {
@@ -1176,6 +1194,13 @@ impl Summary {
         );
         if <M::Params as Vector>::N == 0 {
             let _ = writeln!(o, "| all estimates within ±{} % before the first change | — (the model estimates none) |", short(100.0 * self.band));
+        } else if fixed {
+            let _ = writeln!(
+                o,
+                "| fixed estimates all within ±{} % (controller.mode = \"fixed\": no identifier) | {} |",
+                short(100.0 * self.band),
+                pct(self.convergence.n)
+            );
         } else {
             let _ = writeln!(
                 o,
@@ -1197,7 +1222,10 @@ impl Summary {
             (format!("max abs(e1) after the transients{eu}"), &self.max_e1_after),
             (format!("RMS e1 after the transients{eu}"), &self.rms_e1_after),
             ("convergence of all estimates [s]".to_string(), &self.convergence),
-        ] {
+        ]
+        .into_iter()
+        .take(if fixed { 2 } else { 3 })
+        {
             let _ = writeln!(o, "| {name} | {} | {} | {} | {} | {} |", d.n, f(d.min), f(d.median), f(d.p90), f(d.max));
         }
         if !self.causes.is_empty() {

@@ -138,3 +138,35 @@ fn a_model_name_equal_to_a_logged_column_is_refused_naming_both() {
     let why = layout(&["x", "monitor"], &["k"]).column_clash().expect("clash");
     assert!(why.contains("state `monitor`") && why.contains("fixed column `monitor`"), "{why}");
 }
+
+/// A model without a bench file gives every value its run reads, and only those: in fixed mode
+/// no `[identifier]` (it runs none), with the dither off no `dither.rms`, `omega` or `seed`.
+/// Adaptive mode still needs `[identifier]`, naming the first missing key; a dither key given
+/// while it is off is still checked.
+#[test]
+fn a_model_without_bench_needs_no_keys_its_run_does_not_read() {
+    use controller::models::second_order::SecondOrder;
+    use sim::scenario::{ControllerMode, Scenario};
+    let full = std::fs::read_to_string(FULL).expect("fixture");
+    let dither_off: String = full
+        .lines()
+        .filter(|l| !(l.starts_with("rms") || l.starts_with("omega") || l.starts_with("seed = 2")))
+        .map(|l| format!("{}\n", l.replace("enabled = true ", "enabled = false")))
+        .collect();
+    assert!(dither_off.contains("enabled = false") && !dither_off.contains("rms ="), "{dither_off}");
+    let sc = Scenario::<SecondOrder>::from_toml_str(&dither_off, "off.toml", None).expect("dither off, no keys");
+    assert!(sc.dither.is_none() && sc.identifier.is_some());
+    let bad = dither_off.replace("enabled = false", "enabled = false\nomega = -3.0");
+    let e = Scenario::<SecondOrder>::from_toml_str(&bad, "bad.toml", None).unwrap_err().to_string();
+    assert!(e.contains("dither.omega") && e.contains("> 0"), "{e}");
+
+    let cut = &dither_off[..dither_off.find("[identifier]").expect("section")];
+    let fixed = cut.replace("mode = \"adaptive\"", "mode = \"fixed\"");
+    let sc = Scenario::<SecondOrder>::from_toml_str(&fixed, "fixed.toml", None).expect("fixed mode, no [identifier]");
+    assert_eq!(sc.controller.mode, ControllerMode::Fixed);
+    assert!(sc.identifier.is_none());
+    let run = sim::run::run(&Scenario { duration: 0.5, ..sc }, |_| {}).expect("runs");
+    assert!(run.samples.last().expect("samples").e1.abs() < 1e-2, "{:?}", run.samples.last());
+    let e = Scenario::<SecondOrder>::from_toml_str(cut, "adaptive.toml", None).unwrap_err().to_string();
+    assert!(e.contains("identifier.p0") && e.contains("no bench file"), "{e}");
+}

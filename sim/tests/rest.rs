@@ -37,7 +37,7 @@ fn tracking(samples: &[Sample], (t0, t1): (f64, f64)) -> (f64, f64) {
 fn at_rest_no_estimate_moves_and_the_next_motion_tracks_as_in_the_paper_run() {
     let sc = Scenario::load("rest-noise").expect("bundled");
     assert!(sc.dither.is_none() && sc.then_sine.is_some());
-    assert_eq!(sc.identifier.initial, sc.nominal, "estimates exact at the start");
+    assert_eq!(sc.identifier.as_ref().expect("adaptive").initial, sc.nominal, "estimates exact at the start");
     let s = run(&sc);
     let m = moved(&s, REST);
     assert!(m.iter().all(|v| *v <= 0.05), "estimates moved by {m:?} of their truth over the rest");
@@ -57,7 +57,7 @@ fn at_rest_no_estimate_moves_and_the_next_motion_tracks_as_in_the_paper_run() {
 #[test]
 fn without_the_excitation_gate_the_estimates_drift_at_rest() {
     let mut sc = Scenario::load("rest-noise").expect("bundled");
-    sc.identifier.excitation_ratio = 0.0;
+    sc.identifier.as_mut().expect("adaptive").excitation_ratio = 0.0;
     sc.duration = 12.5;
     let m = moved(&run(&sc), (REST.0, 12.5));
     assert!(m.iter().any(|v| *v > 0.5), "gate off: the estimates should drift at rest, moved only {m:?}");

@@ -110,9 +110,9 @@ fn paper_adaptive_is_the_papers_experiment() {
     assert_eq!(s.plant.noise.sigma, [0.0; 4]);
     assert_eq!(s.plant.truth_at(12.2399).wc, 2.0);
     assert_eq!(s.plant.truth_at(12.24).wc, 20.0);
-    assert_eq!(s.identifier.p0, 5000.0);
-    assert_eq!(s.identifier.lambda, 0.99);
-    assert_relative_eq!(s.identifier.initial.wa, 0.8 * 30.0, max_relative = 1e-12);
+    assert_eq!(s.identifier.as_ref().unwrap().p0, 5000.0);
+    assert_eq!(s.identifier.as_ref().unwrap().lambda, 0.99);
+    assert_relative_eq!(s.identifier.as_ref().unwrap().initial.wa, 0.8 * 30.0, max_relative = 1e-12);
 }
 
 #[test]
@@ -157,7 +157,7 @@ fn overrides_take_effect() {
     assert_eq!(s.output_every(), 5);
     assert!(s.plant.factors.iter().all(|f| f.name != "wb"), "no friction coupling: no schedule on wb");
     assert_eq!(s.plant.factor_at("wc", 13.0), 10.0, "the load step still acts on wc");
-    assert_relative_eq!(s.identifier.initial.pa, 0.5 * s.nominal.pa, max_relative = 1e-12);
+    assert_relative_eq!(s.identifier.as_ref().unwrap().initial.pa, 0.5 * s.nominal.pa, max_relative = 1e-12);
     match &s.reference {
         ReferenceSpec::Filtered { waveform: Waveform::Steps { initial, steps }, omega } => {
             assert_eq!((*initial, steps.as_slice(), *omega), (0.0, &[(0.1, 1.0)][..], 40.0));

@@ -325,6 +325,7 @@ fn a_runs_draws_depend_on_the_seed_and_its_index_only() {
 
 #[test]
 fn a_lost_run_is_diagnosed_by_the_first_cause_that_applies_and_at_bound_round_trips() {
+    use sim::scenario::ControllerMode;
     use sim::sweep::{diagnose, RunMetrics};
     let params = ["wa", "wb", "wc", "pa", "pb", "pc"];
     let cols = RunMetrics::columns(&params);
@@ -340,34 +341,74 @@ fn a_lost_run_is_diagnosed_by_the_first_cause_that_applies_and_at_bound_round_tr
     assert_eq!(fields[at], "pa");
     let refs: Vec<&str> = fields.iter().map(String::as_str).collect();
     assert_eq!(RunMetrics::parse(&refs, &params).expect("parses"), m);
-    let (class, detail) = diagnose(&m, &params).expect("lost");
+    let (class, detail) = diagnose(&m, &params, ControllerMode::Adaptive).expect("lost");
     assert_eq!(class, "an estimate ends at its projection bound (pa)");
     assert!(detail.contains("never within the band before the first change: pa"), "{detail}");
     // The law failing comes first (it holds the command, which loses the estimates).
     m.sqrt_domain = 40;
-    assert_eq!(diagnose(&m, &params).unwrap().0, "the law left its domain (command held)");
+    assert_eq!(diagnose(&m, &params, ControllerMode::Adaptive).unwrap().0, "the law left its domain (command held)");
     // Unbounded comes before everything.
     m.bounded = false;
     m.reason = "x3 = 1e9 beyond its bound 1e6 at t = 0.1 s".into();
-    let (class, detail) = diagnose(&m, &params).unwrap();
+    let (class, detail) = diagnose(&m, &params, ControllerMode::Adaptive).unwrap();
     assert_eq!(class, "a state left its bound");
     assert!(detail.starts_with("x3 = 1e9"), "{detail}");
     // Within the tolerance: no cause.
     let mut ok = RunMetrics::failed(6, String::new());
     ok.bounded = true;
     ok.within = true;
-    assert_eq!(diagnose(&ok, &params), None);
+    assert_eq!(diagnose(&ok, &params, ControllerMode::Adaptive), None);
     // Converged and off only in tracking.
     ok.within = false;
     ok.conv = vec![Some(0.1); 6];
     ok.max_e1_after = Some(0.1);
-    assert_eq!(diagnose(&ok, &params).unwrap().0, "estimates converged; tracking error above the tolerance");
+    assert_eq!(diagnose(&ok, &params, ControllerMode::Adaptive).unwrap().0, "estimates converged; tracking error above the tolerance");
+    // In fixed mode nothing converges: an estimate outside the band is a fixed one off.
+    assert_eq!(
+        diagnose(&m_fixed(), &params, ControllerMode::Fixed).unwrap().0,
+        "fixed estimates outside the band (pa)"
+    );
+    assert_eq!(diagnose(&m_fixed(), &params, ControllerMode::Adaptive).unwrap().0, "estimates never converged (pa)");
     // A name that is not a parameter is a clear error.
     let mut bad = fields.clone();
     bad[at] = "pa zz".into();
     let refs: Vec<&str> = bad.iter().map(String::as_str).collect();
     let e = RunMetrics::parse(&refs, &params).unwrap_err();
     assert!(e.contains("at_bound") && e.contains("zz"), "{e}");
+}
+
+/// Bounded, within no tolerance, every estimate but pa in its band.
+fn m_fixed() -> sim::sweep::RunMetrics {
+    let mut m = sim::sweep::RunMetrics::failed(6, String::new());
+    m.bounded = true;
+    m.max_e1_after = Some(0.1);
+    m.conv = vec![Some(0.0), Some(0.0), Some(0.0), None, Some(0.0), Some(0.0)];
+    m
+}
+
+/// A sweep of a fixed-mode scenario draws the fixed estimates (`controller.estimate_factors`;
+/// it wrote `identifier.initial_factors`, which fixed mode refuses, so every run failed to
+/// start) and its summary speaks of fixed estimates, with no convergence times.
+#[test]
+fn a_fixed_mode_sweep_draws_the_fixed_estimates() {
+    let d = tmp("fixed");
+    let sc = d.join("fixed.toml");
+    let text = SHORT.replace("name = \"short-sweep\"", "name = \"short-fixed\"")
+        + "\n[controller]\nmode = \"fixed\"\ngains = { rho1 = 50.0, rho2 = 150.0, rho3 = 2000.0, rho4 = 1.5e-4 }\n";
+    // [controller] after [sweep.drops] would be a sub-table of nothing: put it first.
+    let (head, rest) = text.split_at(text.find("[sweep]").expect("sweep"));
+    let tail_at = rest.find("\n[controller]").expect("controller");
+    let text = format!("{head}{}\n{}", &rest[tail_at + 1..], &rest[..tail_at]);
+    std::fs::write(&sc, &text).expect("scenario");
+    let out = d.join("out");
+    ok(&["sweep", s(&sc), "--runs", "2", "--seed", "3", "--jobs", "1", "--worst", "2", "--out", s(&out)]);
+    let md = std::fs::read_to_string(out.join("summary.md")).expect("summary");
+    assert!(md.contains("bounded (ran to the end, states finite and within their bounds) | 2 / 2"), "{md}");
+    assert!(md.contains("fixed estimates θ̂ = (1 + δ)·θ (controller.estimate_factors)"), "{md}");
+    assert!(!md.contains("could not start") && !md.contains("convergence of all estimates"), "{md}");
+    let replay = std::fs::read_to_string(out.join("worst/run-00000.toml")).expect("replay file");
+    assert!(replay.contains("estimate_factors") && !replay.contains("initial_factors"), "{replay}");
+    std::fs::remove_dir_all(&d).ok();
 }
 
 /// The sweep's e1 tolerance is in the model's own units and has no default in code (it was the
