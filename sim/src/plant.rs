@@ -565,12 +565,20 @@ where
     }
 
     /// x with each limited state clamped to ±its bound (`None` if nothing changed).
-    #[inline]
+    #[inline(always)]
     fn limited(&self, x: &M::State, k: &M::Known) -> Option<M::State> {
-        // Almost always nothing is at its bound: test first, build the clamped state only then.
+        // Almost always nothing is at its bound: the test is inlined at each RK4 stage (it was a
+        // call returning a state, ≈ 45 instructions), the clamping is out of line.
         if !self.config.clamps.iter().any(|c| x.get(c.state).abs() > k.get(c.bound)) {
             return None;
         }
+        self.clamped(x, k)
+    }
+
+    /// The slow path of [`Self::limited`]: some state is beyond its bound.
+    #[cold]
+    #[inline(never)]
+    fn clamped(&self, x: &M::State, k: &M::Known) -> Option<M::State> {
         let mut out: Option<M::State> = None;
         for c in &self.config.clamps {
             let (v, b) = (x.get(c.state), k.get(c.bound));
@@ -592,19 +600,22 @@ where
     /// they are constant over the step (saves evaluating the schedules at each stage).
     fn rk4(&self, x: &M::State, t: f64, h: f64, u: f64, frozen: Option<&(M::Params, M::Known)>) -> M::State {
         let c = &self.config;
-        let ((p1, k1c), (p2, k2c), (p4, k4c)) = match frozen {
-            Some(&pk) => (pk, pk, pk),
+        // By reference: frozen, the three stages share one copy.
+        let staged;
+        let (s1, s2, s4) = match frozen {
+            Some(pk) => (pk, pk, pk),
             None => {
                 let eps = TIME_EPS.min(h / 4.0);
                 // stage times: right limit at t, midpoint, left limit at t + h
                 let (t1, t2, t4) = (t + eps, t + 0.5 * h, t + h - eps);
-                (c.at(t1), c.at(t2), c.at(t4))
+                staged = [c.at(t1), c.at(t2), c.at(t4)];
+                (&staged[0], &staged[1], &staged[2])
             }
         };
-        let k1 = self.eval(x, &p1, &k1c, u);
-        let k2 = self.eval(&axpy(x, 0.5 * h, &k1), &p2, &k2c, u);
-        let k3 = self.eval(&axpy(x, 0.5 * h, &k2), &p2, &k2c, u);
-        let k4 = self.eval(&axpy(x, h, &k3), &p4, &k4c, u);
+        let k1 = self.eval(x, &s1.0, &s1.1, u);
+        let k2 = self.eval(&axpy(x, 0.5 * h, &k1), &s2.0, &s2.1, u);
+        let k3 = self.eval(&axpy(x, 0.5 * h, &k2), &s2.0, &s2.1, u);
+        let k4 = self.eval(&axpy(x, h, &k3), &s4.0, &s4.1, u);
         let w = h / 6.0;
         M::State::from_fn(|i| x.get(i) + w * (k1.get(i) + 2.0 * k2.get(i) + 2.0 * k3.get(i) + k4.get(i)))
     }

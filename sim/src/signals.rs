@@ -155,6 +155,32 @@ impl Sine {
             *o = if k == 0 { self.offset + v } else { v };
         }
     }
+
+    /// ω = 2πf and the factors ±A·ω^k of r_k, k < [`MAX_LAGS`], computed as
+    /// [`Sine::derivatives`] computes them (so [`Sine::derivatives_from`] gives the same bits).
+    fn factors(&self) -> (f64, [f64; MAX_LAGS]) {
+        let w = 2.0 * std::f64::consts::PI * self.frequency;
+        let a = self.amplitude;
+        let m = std::array::from_fn(|k| {
+            let mut m = if k % 4 >= 2 { -a } else { a };
+            for _ in 0..k {
+                m *= w;
+            }
+            m
+        });
+        (w, m)
+    }
+
+    /// [`Sine::derivatives`] with its factors given (at most [`MAX_LAGS`] values): one sincos,
+    /// a product and (r0) an addition per value.
+    #[inline]
+    fn derivatives_from(&self, (w, m): &(f64, [f64; MAX_LAGS]), t: f64, out: &mut [f64]) {
+        let sc: [f64; 2] = (w * t + self.phase).sin_cos().into();
+        for (k, (o, m)) in out.iter_mut().zip(m).enumerate() {
+            let v = m * sc[k % 2];
+            *o = if k == 0 { self.offset + v } else { v };
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -830,6 +856,8 @@ pub struct ReferenceGenerator {
     /// A sine added from its onset on (motion after a rest).
     then: Option<FadedSine>,
     dither: Option<Dither>,
+    /// [`Sine::factors`] of a sine base (they do not change with t).
+    sine_factors: Option<(f64, [f64; MAX_LAGS])>,
     t: f64,
     t_comp: f64,
 }
@@ -837,7 +865,11 @@ pub struct ReferenceGenerator {
 impl ReferenceGenerator {
     /// Starts at t = 0.
     pub fn new(base: Base, dither: Option<Dither>) -> Self {
-        ReferenceGenerator { base, then: None, dither, t: 0.0, t_comp: 0.0 }
+        let sine_factors = match &base {
+            Base::Sine(s) => Some(s.factors()),
+            Base::Filtered(_) => None,
+        };
+        ReferenceGenerator { base, then: None, dither, sine_factors, t: 0.0, t_comp: 0.0 }
     }
 
     /// Adds a sine from its onset on (see [`FadedSine`]).
@@ -875,9 +907,10 @@ impl ReferenceGenerator {
 
     /// r0, r1, … at `time()` (base + dither) into `out`, at most [`Self::lags`] values.
     pub fn derivatives(&self, out: &mut [f64]) {
-        match &self.base {
-            Base::Sine(s) => s.derivatives(self.t, out),
-            Base::Filtered(f) => f.derivatives(out),
+        match (&self.base, &self.sine_factors) {
+            (Base::Sine(s), Some(f)) if out.len() <= MAX_LAGS => s.derivatives_from(f, self.t, out),
+            (Base::Sine(s), _) => s.derivatives(self.t, out),
+            (Base::Filtered(f), _) => f.derivatives(out),
         }
         // The later sine has r0..r4 only: a scenario asking for more with it is refused at load.
         if let Some(s) = &self.then {
