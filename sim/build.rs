@@ -17,6 +17,21 @@ fn main() {
     stems.sort();
     let include =
         |stem: &str| format!("include_str!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/scenarios/{stem}.toml\"))");
+    // A bench file for a model that is not there (a typo, a renamed model) would be bundled and
+    // never read: say so at once. The models are the `.model` files of the controller crate
+    // (its build registers exactly those; `sim/tests/scenario.rs` checks the same).
+    println!("cargo:rerun-if-changed=../controller/models");
+    let models: Vec<String> = std::fs::read_dir("../controller/models")
+        .map(|d| {
+            d.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "model"))
+                .filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().to_string()))
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut listed = models.clone();
+    listed.sort();
+    let listed = listed.join(", ");
     let mut benches = String::new();
     let mut scenarios = String::new();
     for stem in &stems {
@@ -30,6 +45,12 @@ fn main() {
         };
         match model {
             Some(m) => {
+                if !models.is_empty() && !models.contains(&m) {
+                    println!(
+                        "cargo:warning=scenarios/{stem}.toml is the bench file of model `{m}`, and controller/models/ \
+                         has no {m}.model (models: {listed}); it is never read"
+                    );
+                }
                 let _ = writeln!(benches, "    ({m:?}, \"scenarios/{stem}.toml (bundled)\", {}),", include(stem));
             }
             None => {

@@ -62,6 +62,11 @@ fn bench_files_and_scenarios_are_the_files_of_the_folder() {
     let models: Vec<&str> = sim::scenario::FOUND_BENCHES.iter().map(|b| b.0).collect();
     assert_eq!(models.len(), benches.len());
     assert!(models.contains(&"ehs") && models.contains(&"dc_motor"), "{models:?}");
+    // Each bench file belongs to a registered model: one for a model that is not there is never
+    // read (the build warns about it as well).
+    for m in &models {
+        assert!(controller::models::NAMES.contains(m), "a bench file for `{m}`, not a model: {:?}", controller::models::NAMES);
+    }
     // The paper's variants take its bench.
     assert_eq!(sim::scenario::bench_for("ehs_coulomb"), Some(BENCH_TOML));
     assert_eq!(sim::scenario::bench_for("no_such_model"), None);
