@@ -21,6 +21,8 @@
 //! * `fig7b_estimates_ratio.png` — all six θ̂/θ on one axis with the ±band (5 %) lines:
 //!   convergence at a glance (y held to [−1, 3]).
 //!
+//! Neither estimate figure is written for a model that estimates no parameter.
+//!
 //! [`FigureSet::NonAdaptive`] (what [`write_non_adaptive_figures`] writes; the estimates are
 //! frozen, so there is no estimate figure):
 //! * `fig8_position.png` — x1d and x1 (top) and e1 (bottom) over the whole run (paper Fig. 8).
@@ -675,12 +677,16 @@ pub fn write_figures_with(
                 (2, 1),
                 vec![control(full, "whole run"), control(zoom, zoom_what)],
             )?;
-            emit(
-                "fig7_estimates.png",
-                format!("{run_name}: parameter estimates vs truth{}", cf("Figs. 6–7")),
-                (layout.params.len().div_ceil(2).max(1), 2),
-                estimate_panels(layout, s, full, mp, step),
-            )?;
+            // A model that estimates nothing has no estimate figures (they would be empty).
+            let estimates = !layout.params.is_empty();
+            if estimates {
+                emit(
+                    "fig7_estimates.png",
+                    format!("{run_name}: parameter estimates vs truth{}", cf("Figs. 6–7")),
+                    (layout.params.len().div_ceil(2), 2),
+                    estimate_panels(layout, s, full, mp, step),
+                )?;
+            }
             let monitor = |range: (f64, f64), what: &str| Panel {
                 title: "Lyapunov monitor: measured − predicted change of V, normalised".into(),
                 view: Some(what.into()),
@@ -707,12 +713,14 @@ pub fn write_figures_with(
                 hlines: vec![(10.0, "threshold √100".into()), (-10.0, String::new())],
                 step,
             };
-            emit(
-                "fig7b_estimates_ratio.png",
-                format!("{run_name}: estimates normalised by the truth"),
-                (1, 1),
-                vec![ratio_panel(layout, s, full, mp, step, opts.band)],
-            )?;
+            if estimates {
+                emit(
+                    "fig7b_estimates_ratio.png",
+                    format!("{run_name}: estimates normalised by the truth"),
+                    (1, 1),
+                    vec![ratio_panel(layout, s, full, mp, step, opts.band)],
+                )?;
+            }
             emit(
                 "fig10_monitor.png",
                 format!("{run_name}: Lyapunov monitor"),

@@ -141,6 +141,26 @@ fn adaptive_figures_are_written_as_png() {
     }
 }
 
+/// A model that estimates nothing gets no estimate figures (they were written, empty).
+#[test]
+fn a_model_without_estimates_has_no_estimate_figures() {
+    let dir = out_dir("no-estimates");
+    let mut layout = layout();
+    layout.params.clear();
+    layout.param_docs.clear();
+    let s: Vec<Sample> = adaptive_run()
+        .into_iter()
+        .map(|mut s| {
+            s.hat.clear();
+            s.truth.clear();
+            s
+        })
+        .collect();
+    let files = plot::write_figures(&dir, "no estimates", &layout, &s, None).unwrap();
+    let names: Vec<String> = files.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    assert_eq!(names, ["fig4_position.png", "fig5_error.png", "fig6_control.png", "fig10_monitor.png"]);
+}
+
 #[test]
 fn non_adaptive_figures_are_written_as_png() {
     let dir = out_dir("non_adaptive");
