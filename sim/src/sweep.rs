@@ -41,7 +41,8 @@
 //!   (names, space-separated; adaptive runs only).
 //! * `monitor_flagged`, `monitor_flagged_after`: periods the Lyapunov monitor flagged, overall
 //!   and after the transients; `singular_d`, `sqrt_domain`, `non_finite`: periods where the
-//!   law could not be evaluated, by reason; `resets`: the identifier's covariance resets.
+//!   law could not be evaluated, by reason; `clipped`: periods whose command a limit changed
+//!   (input range, slew, a state bound); `resets`: the identifier's covariance resets.
 
 use crate::record::format_f64;
 use crate::run::{RunError, RunStats};
@@ -54,7 +55,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Version of the files a sweep writes (`sweep.json` `format`); a merge refuses another.
-pub const FORMAT: u32 = 2;
+pub const FORMAT: u32 = 3;
 
 const TIME_EPS: f64 = 1e-9;
 
@@ -252,6 +253,7 @@ impl Metrics {
             singular_d: stats.singular_d,
             sqrt_domain: stats.sqrt_domain,
             non_finite: stats.non_finite,
+            clipped: stats.clipped,
             resets: u64::from(stats.resets),
             reason,
         }
@@ -277,6 +279,8 @@ pub struct RunMetrics {
     pub singular_d: u64,
     pub sqrt_domain: u64,
     pub non_finite: u64,
+    /// Periods whose command a limit changed (`RunStats::clipped`).
+    pub clipped: u64,
     pub resets: u64,
     /// Why the run is not bounded (empty when it is).
     pub reason: String,
@@ -304,6 +308,7 @@ impl RunMetrics {
             singular_d: 0,
             sqrt_domain: 0,
             non_finite: 0,
+            clipped: 0,
             resets: 0,
             reason,
         }
@@ -316,7 +321,7 @@ impl RunMetrics {
         c.extend(params.iter().map(|p| format!("conv_{p}")));
         c.extend(params.iter().map(|p| format!("final_err_{p}")));
         c.extend(
-            ["at_bound", "monitor_flagged", "monitor_flagged_after", "singular_d", "sqrt_domain", "non_finite", "resets", "reason"]
+            ["at_bound", "monitor_flagged", "monitor_flagged_after", "singular_d", "sqrt_domain", "non_finite", "clipped", "resets", "reason"]
                 .map(String::from),
         );
         c
@@ -341,6 +346,7 @@ impl RunMetrics {
             self.singular_d.to_string(),
             self.sqrt_domain.to_string(),
             self.non_finite.to_string(),
+            self.clipped.to_string(),
             self.resets.to_string(),
             self.reason.clone(),
         ]);
@@ -389,8 +395,9 @@ impl RunMetrics {
             singular_d: n(base + 2)?,
             sqrt_domain: n(base + 3)?,
             non_finite: n(base + 4)?,
-            resets: n(base + 5)?,
-            reason: fields[base + 6].to_string(),
+            clipped: n(base + 5)?,
+            resets: n(base + 6)?,
+            reason: fields[base + 7].to_string(),
         })
     }
 }
@@ -978,6 +985,9 @@ pub fn diagnose(m: &RunMetrics, params: &[&str], mode: ControllerMode) -> Option
             "law not evaluable in {law} periods (singular D {}, sqrt domain {}, non-finite {})",
             m.singular_d, m.sqrt_domain, m.non_finite
         ));
+    }
+    if m.clipped > 0 {
+        facts.push(format!("command limited in {} periods", m.clipped));
     }
     if !m.at_bound.is_empty() {
         facts.push(format!("at the projection bound at the end: {}", m.at_bound.join(", ")));

@@ -335,6 +335,7 @@ fn a_lost_run_is_diagnosed_by_the_first_cause_that_applies_and_at_bound_round_tr
     m.max_e1_after = Some(7.9e3);
     m.conv = vec![Some(0.1), Some(0.1), Some(0.1), None, Some(0.2), Some(0.2)];
     m.at_bound = vec!["pa".into()];
+    m.clipped = 120;
     let fields = m.fields();
     assert_eq!(fields.len(), cols.len());
     let at = cols.iter().position(|c| c == "at_bound").expect("column");
@@ -344,6 +345,7 @@ fn a_lost_run_is_diagnosed_by_the_first_cause_that_applies_and_at_bound_round_tr
     let (class, detail) = diagnose(&m, &params, ControllerMode::Adaptive).expect("lost");
     assert_eq!(class, "an estimate ends at its projection bound (pa)");
     assert!(detail.contains("never within the band before the first change: pa"), "{detail}");
+    assert!(detail.contains("command limited in 120 periods"), "{detail}");
     // The law failing comes first (it holds the command, which loses the estimates).
     m.sqrt_domain = 40;
     assert_eq!(diagnose(&m, &params, ControllerMode::Adaptive).unwrap().0, "the law left its domain (command held)");
