@@ -1421,6 +1421,16 @@ pub fn merge<M: Model>(shards: &[ShardDir], out: &Path, worst: Option<usize>) ->
         if m.shard.count != m0.shard.count {
             return Err(differ("shard count", m0.shard.count.to_string(), m.shard.count.to_string()));
         }
+        // Which shard's `--worst` the merge kept depended on the folders' order.
+        if worst.is_none() && m.worst != m0.worst {
+            return Err(format!(
+                "{} and {} were run with --worst {} and {}: give sweep-merge --worst W",
+                first.dir.display(),
+                s.dir.display(),
+                m0.worst,
+                m.worst
+            ));
+        }
         let h = scenario_hash(&m.model, &s.scenario_text);
         if h != m.hash {
             return Err(format!(
@@ -1452,6 +1462,9 @@ pub fn merge<M: Model>(shards: &[ShardDir], out: &Path, worst: Option<usize>) ->
             m0.runs
         ));
     }
+    // Shard 0's metadata, whatever the order of the folders (its `arg` names the scenario in
+    // the replay commands).
+    let m0 = by_index[0].map_or(m0, |s| &s.meta);
     let base_dir = (!crate::scenario::bundled_names().contains(&m0.arg.as_str()))
         .then(|| Path::new(&m0.arg).parent().map(Path::to_path_buf))
         .flatten();

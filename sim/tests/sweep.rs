@@ -154,6 +154,16 @@ fn three_shards_merged_are_the_whole_sweep_and_a_worst_run_replays_to_its_row() 
     ok(&["sweep", s(&sc), "--runs", "7", "--seed", "6", "--shard", "1/3", "--out", s(&other)]);
     let e = err(&["sweep-merge", s(&shard_dirs[0]), s(&other), s(&shard_dirs[2]), "--out", s(&d.join("m4"))]);
     assert!(e.contains("not from the same sweep: seed 5 ≠ 6"), "{e}");
+    // Shards run with different --worst: the merge took the first folder's, so the folders'
+    // order changed the summary; now it asks which.
+    let other = d.join("other-worst");
+    ok(&["sweep", s(&sc), "--runs", "7", "--seed", "5", "--worst", "1", "--shard", "1/3", "--out", s(&other)]);
+    // (shard_dirs holds shards 2, 0, 1.)
+    let e = err(&["sweep-merge", s(&shard_dirs[0]), s(&other), s(&shard_dirs[1]), "--out", s(&d.join("m6"))]);
+    assert!(e.contains("--worst 3 and 1") && e.contains("give sweep-merge --worst W"), "{e}");
+    let m7 = d.join("m7");
+    ok(&["sweep-merge", s(&other), s(&shard_dirs[0]), s(&shard_dirs[1]), "--worst", "3", "--out", s(&m7)]);
+    assert_eq!(std::fs::read(m7.join("summary.md")).ok(), std::fs::read(whole.join("summary.md")).ok());
     let cut = std::fs::read_to_string(shard_dirs[1].join("runs.csv")).expect("csv");
     let cut: Vec<&str> = cut.lines().collect();
     std::fs::write(shard_dirs[1].join("runs.csv"), cut[..cut.len() - 1].join("\n") + "\n").expect("cut");
