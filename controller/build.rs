@@ -10,6 +10,7 @@ fn main() {
         "tests/fixtures/coupled.model",
         "tests/fixtures/domain_guards.model",
         "tests/fixtures/ehs_published.model",
+        "tests/fixtures/no_estimates.model",
     ];
     let config = codegen::Config::new().model_dir("models").fixtures(fixtures).registry("models.rs", "models");
     if let Err(e) = config.compile() {

@@ -35,7 +35,7 @@
 //!   period is after the transients).
 //! * `conv_NAME`: the time from which the estimate stays within ±`band` of the truth until the
 //!   first breakpoint after t = 0 (or the end); empty if it is out of the band there.
-//!   `conv_all`: the largest, empty if any is.
+//!   `conv_all`: the largest, empty if any is (or if the model estimates none).
 //! * `final_err_NAME`: (θ̂ − θ)/θ at the last period (θ̂ − θ when θ = 0).
 //! * `at_bound`: the estimates that end the run on a face of the identifier's projection box
 //!   (names, space-separated; adaptive runs only).
@@ -221,7 +221,8 @@ impl Metrics {
         let bounded = reason.is_empty();
         let max_after = (self.n_after > 0).then_some(self.max_after);
         let conv: Vec<Option<f64>> = self.entered.clone();
-        let conv_all = conv.iter().try_fold(0.0f64, |m, v| v.map(|v| m.max(v)));
+        // Nothing to converge (a model that estimates none): empty, not 0.
+        let conv_all = if conv.is_empty() { None } else { conv.iter().try_fold(0.0f64, |m, v| v.map(|v| m.max(v))) };
         RunMetrics {
             bounded,
             within: bounded && max_after.is_some_and(|m| m <= self.tolerance),
@@ -1234,7 +1235,7 @@ impl Summary {
             ("convergence of all estimates [s]".to_string(), &self.convergence),
         ]
         .into_iter()
-        .take(if fixed { 2 } else { 3 })
+        .take(if fixed || <M::Params as Vector>::N == 0 { 2 } else { 3 })
         {
             let _ = writeln!(o, "| {name} | {} | {} | {} | {} | {} |", d.n, f(d.min), f(d.median), f(d.p90), f(d.max));
         }

@@ -423,6 +423,39 @@ fn a_fixed_mode_sweep_draws_the_fixed_estimates() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// A model that estimates nothing: its sweep has no convergence row and `conv_all` is empty
+/// (it was a row of zeros and 0), no estimate draws, and its runs are bounded.
+#[test]
+fn a_sweep_of_a_model_without_estimates_has_no_convergence() {
+    let d = tmp("noest");
+    let full = include_str!("fixtures/second-order-full.toml");
+    let text: String = full
+        .replace("model = \"second_order\"", "model = \"no_estimates\"")
+        .replace("k = 4.0\nc = 0.5\n", "")
+        .replace("[known]\nm = 2.0", "[known]\nk = 4.0\nm = 2.0")
+        .replace("duration = 3.0", "duration = 1.0")
+        .replace("initial_factors = { k = 0.8, c = 0.8 }", "initial_factors = {}")
+        + "\n[sweep]\ntolerance = 0.05\ntransient = 0.2\n";
+    // A test fixture, not a registered model: through the library, as `ehs sweep` calls it.
+    use controller::models::no_estimates::NoEstimates;
+    let source = Source { text, label: "noest.toml".into(), base_dir: None };
+    let plan = Plan::<NoEstimates>::new("noest.toml", source, 1).expect("plan");
+    let opts = sim::sweep::Options { runs: 2, seed: 1, jobs: Some(1), shard: sim::sweep::Shard::WHOLE, worst: 2 };
+    let out = d.join("out");
+    sim::sweep::sweep(&plan, &opts, &out).expect("sweep");
+    let md = std::fs::read_to_string(out.join("summary.md")).expect("summary");
+    assert!(md.contains("— (the model estimates none)") && !md.contains("convergence of all estimates"), "{md}");
+    assert!(md.contains("| 2 / 2 (100.0 %) |"), "{md}");
+    let csv = std::fs::read_to_string(out.join("runs.csv")).expect("runs.csv");
+    let header: Vec<&str> = csv.lines().next().expect("header").split(',').collect();
+    let at = header.iter().position(|c| *c == "conv_all").expect("conv_all");
+    assert!(!header.iter().any(|c| c.starts_with("init_")), "{header:?}");
+    for l in csv.lines().skip(1) {
+        assert_eq!(l.split(',').nth(at), Some(""), "{l}");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
 /// The sweep's e1 tolerance is in the model's own units and has no default in code (it was the
 /// paper's π/40 rad for every model): a scenario of a model without a bench file that gives
 /// none still runs, but its sweep is refused naming `sweep.tolerance`.
