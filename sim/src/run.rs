@@ -83,8 +83,9 @@ pub struct RunStats {
     pub identifier_skipped: u64,
     /// Sensors blind to their state: (state name, its true range over the run, the sensor's
     /// quantum) for each quantised state whose reading never changed while the state moved by
-    /// more than [`BLIND_SENSOR_SHARE`] of a quantum (a quantum in the wrong units): the
-    /// controller saw none of that motion. (A move below that share is rounding jitter at rest.)
+    /// more than [`BLIND_SENSOR_SHARE`] of a quantum, or of the state's largest |x| if that is
+    /// smaller (a quantum in the wrong units): the controller saw none of that motion. (A move
+    /// below that share is rounding jitter at rest.)
     pub blind_sensors: Vec<(String, f64, f64)>,
 }
 
@@ -137,7 +138,11 @@ impl<M: Model> SensorWatch<M> {
             .enumerate()
             .filter_map(|(i, &(changed, lo, hi))| {
                 let q = self.quantum.get(i).copied().unwrap_or(0.0);
-                (!changed && hi - lo > BLIND_SENSOR_SHARE * q).then(|| (names[i].to_string(), hi - lo, q))
+                // Scaled by the quantum, or by the state's own size when every reading rounded
+                // to 0 (a quantum far beyond anything the state reached: 1e12 passed a motion of
+                // 17.6 as jitter).
+                let scale = q.min(lo.abs().max(hi.abs()));
+                (!changed && hi - lo > BLIND_SENSOR_SHARE * scale).then(|| (names[i].to_string(), hi - lo, q))
             })
             .collect()
     }

@@ -1877,7 +1877,16 @@ impl Resolver<'_> {
                             ),
                         ));
                     }
-                    if sigma.get(i) >= lim {
+                    let q = plant.noise.quantum.get(i).copied().unwrap_or(0.0);
+            if q >= lim {
+                return Err(self.invalid(
+                    &format!("noise.quantum.{n}"),
+                    format!(
+                        "{q} must be below the plausible |{n}| ≤ {lim} (identifier.state_limits.{n}): every plausible reading would round to 0"
+                    ),
+                ));
+            }
+            if sigma.get(i) >= lim {
                         return Err(self.invalid(
                             &format!("noise.sigma.{n}"),
                             format!(

@@ -252,6 +252,16 @@ fn a_sensor_that_reads_one_value_while_its_state_moves_is_a_warning() {
     assert!(!w.iter().any(|w| w.contains("`x2`")), "{w:?}");
     let w = run("[noise]\nsigma = { x1 = 1e-4 }\nquantum = { x1 = 1000.0 }\n");
     assert!(w.iter().any(|w| w.contains("sensor of `x1` read one value")), "{w:?}");
+    // A quantum far beyond anything the state reaches reads 0 throughout: the motion (12.6 rad)
+    // is no millionth of 1e12, and was passed as jitter.
+    let w = run("[noise]\nquantum = { x1 = 1e12 }\n");
+    assert!(w.iter().any(|w| w.contains("sensor of `x1` read one value")), "{w:?}");
+    // Beyond a state's plausibility limit, every plausible reading rounds to 0: refused, as a
+    // σ that large is.
+    let e = Scenario::<Ehs>::from_toml_str(&header("[noise]\nquantum = { x2 = 5000.0 }\n"), "t.toml", None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("noise.quantum.x2") && e.contains("identifier.state_limits.x2"), "{e}");
     for fine in ["[noise]\nquantum = { x1 = 1e-3 }\n", "[noise]\nsigma = { x1 = 1e-4 }\nquantum = { x1 = 1e-3 }\n"] {
         let w = run(fine);
         assert!(!w.iter().any(|w| w.contains("read one value")), "{fine}: {w:?}");
