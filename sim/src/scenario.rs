@@ -1981,7 +1981,22 @@ impl Resolver<'_> {
             let sine = ref_kind == RefKind::Sine;
             let added_sine = rf.sine_start.is_some();
             let limited = matches!(lmode, LimitMode::Projection | LimitMode::Horizon);
+            // The barrier holds a bound on the second-to-last state (u reaches it through the
+            // last one); without such a bound its rate is never read.
+            let second_last = M::ORDER.checked_sub(2);
+            let barrier = limited && controller.limits.states.iter().any(|b| Some(b.state) == second_last);
+            let barrier_why = match second_last {
+                Some(i) if limited => format!(
+                    "the barrier acts only on a bound on `{}`, the second-to-last state (limits.states.{})",
+                    M::State::NAMES[i],
+                    M::State::NAMES[i]
+                ),
+                None => "the barrier acts on the second-to-last state, and this model has one state".into(),
+                Some(_) => "the barrier acts only in limits.mode = \"projection\" or \"horizon\"".into(),
+            };
             let adaptive = mode == ControllerMode::Adaptive;
+            // (dither.seed stays allowed: a sweep that reseeds writes it whatever the dither.)
+            let dither_on = enabled;
             let kind_name = match ref_kind {
                 RefKind::Sine => "sine",
                 RefKind::Steps => "steps",
@@ -2002,6 +2017,8 @@ impl Resolver<'_> {
                 ("reference.frequency", sine || added_sine, format!("{} (or give reference.sine_start)", of_kind("sine"))),
                 ("reference.phase", sine || added_sine, format!("{} (or give reference.sine_start)", of_kind("sine"))),
                 ("reference.sine_ramp", added_sine, "it shapes the sine that reference.sine_start adds".into()),
+                ("dither.rms", dither_on, "dither.enabled = false switches the dither off".into()),
+                ("dither.omega", dither_on, "dither.enabled = false switches the dither off".into()),
                 (
                     "controller.estimate_factors",
                     !adaptive,
@@ -2016,7 +2033,7 @@ impl Resolver<'_> {
                 ),
                 ("limits.states", limited, "state bounds act only in limits.mode = \"projection\" or \"horizon\"".into()),
                 ("limits.slew", limited, "the slew limit acts only in limits.mode = \"projection\" or \"horizon\"".into()),
-                ("limits.barrier_rate", limited, "the barrier acts only in limits.mode = \"projection\" or \"horizon\"".into()),
+                ("limits.barrier_rate", barrier, barrier_why),
                 ("limits.horizon", lmode == LimitMode::Horizon, "read only in limits.mode = \"horizon\"".into()),
                 ("limits.rate_weight", lmode == LimitMode::Horizon, "read only in limits.mode = \"horizon\"".into()),
                 (

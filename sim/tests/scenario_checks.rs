@@ -182,6 +182,16 @@ fn a_key_the_run_would_not_read_is_refused() {
         ),
         // The bench starts on the reference: an initial state was silently not used.
         ("[sim]\ninitial_state = { x1 = 0.1 }\n", "sim.initial_state", "start_on_reference = true puts x(0) on the reference"),
+        // Dither off: its level and corner were silently not used.
+        ("[dither]\nenabled = false\nrms = 0.01\n", "dither.rms", "switches the dither off"),
+        ("[dither]\nenabled = false\nomega = 100.0\n", "dither.omega", "switches the dither off"),
+        // No bound on x3 (the second-to-last state): the barrier's rate was silently not used.
+        ("[limits]\nbarrier_rate = 100.0\n", "limits.barrier_rate", "only on a bound on `x3`"),
+        (
+            "[limits]\nbarrier_rate = 100.0\nstates = { x4 = [-0.005, 0.005] }\n",
+            "limits.barrier_rate",
+            "limits.states.x3",
+        ),
     ];
     for (extra, key, says) in cases {
         let text = header(extra);
@@ -198,6 +208,8 @@ fn a_key_the_run_would_not_read_is_refused() {
         "[limits]\nmode = \"horizon\"\nhorizon = 8\n",
         "[reference]\nkind = \"steps\"\ninitial = 0.0\nsteps = [[0.1, 1.0]]\nprefilter_omega = 30.0\n",
         "[sim]\nstart_on_reference = false\ninitial_state = { x1 = 0.1 }\n",
+        "[dither]\nenabled = false\nseed = 7\n",
+        "[limits]\nbarrier_rate = 100.0\nstates = { x3 = [-60.0, 60.0] }\n",
     ] {
         Scenario::<Ehs>::from_toml_str(&header(ok), "t.toml", None).expect(ok);
     }
