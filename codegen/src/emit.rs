@@ -824,6 +824,113 @@ fn jacobian_ty_text(t: &str, doc_jac: &str, doc_dfdu: &str, order: usize) -> Opt
     lines_fit(&o).then_some(o)
 }
 
+/// `Source` (its item `source_ty`), `SOURCES`, `STATE_SIGNALS` and `SIGNAL_USES_INPUT`.
+fn signal_consts_tokens(
+    source_ty: TokenStream,
+    (doc_sources, sources): (&str, &[Source]),
+    (doc_state_signals, state_signals): (&str, &[usize]),
+    (doc_uses_input, uses_input): (&str, &[bool]),
+) -> TokenStream {
+    let sources = sources.iter().map(|s| match *s {
+        Source::Constant(c) => {
+            let l = Literal::f64_unsuffixed(c.abs());
+            if c.is_sign_negative() { quote!(Source::Constant(-#l)) } else { quote!(Source::Constant(#l)) }
+        }
+        Source::Signal { index, negated } => quote!(Source::Signal { index: #index, negated: #negated }),
+    });
+    quote! {
+        #source_ty
+
+        #[doc = #doc_sources]
+        pub const SOURCES: &[Source] = &[#(#sources),*];
+
+        #[doc = #doc_state_signals]
+        pub const STATE_SIGNALS: &[usize] = &[#(#state_signals),*];
+
+        #[doc = #doc_uses_input]
+        pub const SIGNAL_USES_INPUT: &[bool] = &[#(#uses_input),*];
+    }
+}
+
+/// `Source`, `SOURCES`, `STATE_SIGNALS` and `SIGNAL_USES_INPUT` (traits at `t`), as
+/// prettyplease prints the tokens of [`derived_items`]; `None` for a layout too close to the
+/// margin to be sure, or an integer or bool array that would wrap (prettyplease fills those).
+fn signal_consts_text(
+    t: &str,
+    (doc_sources, sources): (&str, &[Source]),
+    (doc_state_signals, state_signals): (&str, &[usize]),
+    (doc_uses_input, uses_input): (&str, &[bool]),
+) -> Option<String> {
+    let mut o = String::with_capacity(256 + sources.len() * 64);
+    let _ = write!(
+        o,
+        "/// Where a regressor value comes from: a constant or ± a signal of [`Signals`].\n\
+         pub type Source = {t}::RegressorSource;\n"
+    );
+    doc_line(&mut o, "", doc_sources)?;
+    let head = "pub const SOURCES: &[Source] = &";
+    let items: Vec<String> = sources
+        .iter()
+        .map(|s| match *s {
+            Source::Constant(c) => {
+                let sign = if c.is_sign_negative() { "-" } else { "" };
+                format!("Source::Constant({sign}{})", Literal::f64_unsuffixed(c.abs()))
+            }
+            Source::Signal { index, negated } => {
+                format!("Source::Signal {{ index: {index}usize, negated: {negated} }}")
+            }
+        })
+        .collect();
+    let one_line = 2 + items.iter().map(String::len).sum::<usize>() + 2 * items.len().saturating_sub(1);
+    let width = head.len() + one_line + 1;
+    let signal = sources.iter().any(|s| matches!(s, Source::Signal { .. }));
+    o.push_str(head);
+    if items.is_empty() || (!signal && width + 2 < MARGIN) {
+        array_text(&mut o, head.len(), 1, "    ", &items);
+        o.push_str(";\n");
+    } else if width > MARGIN + 2 {
+        // One element a line; a `Signal` literal is wider than 34 columns, so broken too.
+        o.push_str("[\n");
+        for (s, item) in sources.iter().zip(&items) {
+            match *s {
+                Source::Signal { index, negated } => {
+                    let _ = write!(
+                        o,
+                        "    Source::Signal {{\n        index: {index}usize,\n        negated: {negated},\n    }},\n"
+                    );
+                }
+                Source::Constant(_) => {
+                    let _ = writeln!(o, "    {item},");
+                }
+            }
+        }
+        o.push_str("];\n");
+    } else {
+        return None;
+    }
+    // Integer and bool arrays: one line, or left to prettyplease (it fills them).
+    let mut simple = |doc: &str, head: &str, items: Vec<String>| -> Option<()> {
+        doc_line(&mut o, "", doc)?;
+        let one_line = 2 + items.iter().map(String::len).sum::<usize>() + 2 * items.len().saturating_sub(1);
+        if head.len() + one_line + 1 + 2 >= MARGIN {
+            return None;
+        }
+        let _ = writeln!(o, "{head}[{}];", items.join(", "));
+        Some(())
+    };
+    simple(
+        doc_state_signals,
+        "pub const STATE_SIGNALS: &[usize] = &",
+        state_signals.iter().map(|i| format!("{i}usize")).collect(),
+    )?;
+    simple(
+        doc_uses_input,
+        "pub const SIGNAL_USES_INPUT: &[bool] = &",
+        uses_input.iter().map(bool::to_string).collect(),
+    )?;
+    lines_fit(&o).then_some(o)
+}
+
 /// The file when `tokens` are marker items only ([`item_marker`]): their texts in order.
 fn only_markers(tokens: &TokenStream, texts: &[(String, String)]) -> Option<String> {
     use proc_macro2::TokenTree;
@@ -1584,30 +1691,33 @@ fn derived_items(
         ),
         &sig_decls,
     )
-    .tokens(traits);
-    let (sources, state_signals, uses_input): (Vec<TokenStream>, Vec<usize>, Vec<bool>) = match &programs.regression {
-        Ok(r) => (
-            r.sources
-                .iter()
-                .map(|s| match *s {
-                    Source::Constant(c) => {
-                        let l = Literal::f64_unsuffixed(c.abs());
-                        if c.is_sign_negative() { quote!(Source::Constant(-#l)) } else { quote!(Source::Constant(#l)) }
-                    }
-                    Source::Signal { index, negated } => quote!(Source::Signal { index: #index, negated: #negated }),
-                })
-                .collect(),
-            r.state_signals.clone(),
-            r.signals.iter().map(|s| s.uses_input).collect(),
-        ),
-        Err(_) => (Vec::new(), Vec::new(), Vec::new()),
+    .item(traits, traits_text, texts);
+    let (sources, state_signals, uses_input): (&[Source], &[usize], Vec<bool>) = match &programs.regression {
+        Ok(r) => (&r.sources, &r.state_signals, r.signals.iter().map(|s| s.uses_input).collect()),
+        Err(_) => (&[], &[], Vec::new()),
     };
     let signals_fn = programs.regression.as_ref().ok().map(|r| {
         let prog = &r.signal_program;
+        let doc =
+            format!(" The distinct regressor signals of `{source_label}` at (x, known, {input_name}) ([`Signals`]).");
+        let text = body_text(n, prog, math).and_then(|body| {
+            let mut l = lets_text(&[0, 2], &["in_x", "in_known"]);
+            l.push(input_let.clone());
+            let fields: Vec<(&str, Val)> = r
+                .signals
+                .iter()
+                .zip(&prog.outputs)
+                .map(|(s, (_, o))| (s.name.as_str(), Val::One(value_text(n, prog, o))))
+                .collect();
+            let sig = "pub fn signals(in_x: State, in_known: Known, in_u: f64) -> Signals {\n";
+            fn_text(&doc, sig, &l, &body, "Signals", &fields)
+        });
+        if let Some(t) = text {
+            return item_marker(t, texts);
+        }
         let body = body(n, prog, math);
         let fields: Vec<Ident> = r.signals.iter().map(|s| Ident::new(&s.name, Span::call_site())).collect();
         let vals: Vec<TokenStream> = prog.outputs.iter().map(|(_, o)| value(n, prog, o)).collect();
-        let doc = format!(" The distinct regressor signals of `{source_label}` at (x, known, {input_name}) ([`Signals`]).");
         quote! {
             #[doc = #doc]
             #[inline]
@@ -1642,19 +1752,16 @@ fn derived_items(
     );
     let doc_state_signals = " For each state of each block ([`BLOCKS`] order, then the block's states): its index in [`Signals`].";
     let doc_uses_input = format!(" For each field of [`Signals`]: it depends on the input `{input_name}`.");
+    let srcs = (&doc_sources[..], sources);
+    let (states, uses) = ((doc_state_signals, state_signals), (&doc_uses_input[..], &uses_input[..]));
+    let consts = match traits_text.and_then(|t| signal_consts_text(t, srcs, states, uses)) {
+        Some(text) => item_marker(text, texts),
+        None => signal_consts_tokens(source_ty, srcs, states, uses),
+    };
     let signal_items = quote! {
         #sig_type
 
-        #source_ty
-
-        #[doc = #doc_sources]
-        pub const SOURCES: &[Source] = &[#(#sources),*];
-
-        #[doc = #doc_state_signals]
-        pub const STATE_SIGNALS: &[usize] = &[#(#state_signals),*];
-
-        #[doc = #doc_uses_input]
-        pub const SIGNAL_USES_INPUT: &[bool] = &[#(#uses_input),*];
+        #consts
 
         #signals_fn
     };
@@ -1948,6 +2055,44 @@ mod tests {
             }
         }
         assert!(answered * 10 >= total * 9, "the text printer answered only {answered} of {total}");
+    }
+
+    /// As `vec_type_text_is_prettyplease_formatting`, for the regressor sources and the
+    /// signal tables: every count and literal width around the margin.
+    #[test]
+    fn signal_consts_text_is_prettyplease_formatting() {
+        let source_ty = quote! {
+            /// Where a regressor value comes from: a constant or ± a signal of [`Signals`].
+            pub type Source = crate::model::RegressorSource;
+        };
+        let consts = [0.0, -1.0, 2.5, -0.0, 1e-7, 123456.789, -0.125];
+        let (mut answered, mut total) = (0, 0);
+        for n in 0..=8usize {
+            for shift in 0..consts.len() {
+                for signal_every in [0usize, 1, 2, 3] {
+                    let sources: Vec<Source> = (0..n)
+                        .map(|i| match signal_every {
+                            k if k > 0 && i % k == 0 => Source::Signal { index: i * 37 % 13, negated: i % 3 == 1 },
+                            _ => Source::Constant(consts[(i + shift) % consts.len()]),
+                        })
+                        .collect();
+                    // Tables up to the margin (past it prettyplease fills them: the token path).
+                    let states: Vec<usize> = (0..(n + shift) % 6).map(|i| i * 7 % 11).collect();
+                    let uses: Vec<bool> = (0..(n + 2 * shift) % 7).map(|i| i % 4 == 1).collect();
+                    let doc = " a doc";
+                    total += 1;
+                    let Some(text) = signal_consts_text("crate::model", (doc, &sources), (doc, &states), (doc, &uses))
+                    else {
+                        continue;
+                    };
+                    answered += 1;
+                    let expected =
+                        unparse(signal_consts_tokens(source_ty.clone(), (doc, &sources), (doc, &states), (doc, &uses)));
+                    assert_eq!(text, expected, "n {n}, shift {shift}, signal every {signal_every}");
+                }
+            }
+        }
+        assert!(answered * 4 >= total * 3, "the text printer answered only {answered} of {total}");
     }
 
     #[test]
