@@ -14,7 +14,38 @@ use std::fmt::Write;
 /// Names of the emitted bindings and parameters, chosen so they never collide with model symbols.
 struct Names {
     symbols: Vec<String>,
+    /// The symbols as a set: every named temp of every body is checked against them.
+    symbol_set: rustc_hash::FxHashSet<String>,
     temp_prefix: String,
+}
+
+/// `k` in decimal, as `write!` prints it, without the formatting machinery (every temp).
+fn push_u32(out: &mut String, mut k: u32) {
+    let mut buf = [0u8; 10];
+    let mut i = buf.len();
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (k % 10) as u8;
+        k /= 10;
+        if k == 0 {
+            break;
+        }
+    }
+    out.extend(buf[i..].iter().map(|&b| char::from(b)));
+}
+
+/// `Literal::string(s)` as text; printable ASCII without quotes or backslashes, which it
+/// prints unescaped, without building the literal (names and labels are usually that).
+fn str_lit(s: &str) -> String {
+    if s.bytes().all(|b| (0x20..0x7f).contains(&b) && b != b'"' && b != b'\\') {
+        let mut o = String::with_capacity(s.len() + 2);
+        o.push('"');
+        o.push_str(s);
+        o.push('"');
+        o
+    } else {
+        Literal::string(s).to_string()
+    }
 }
 
 impl Names {
@@ -32,12 +63,12 @@ impl Names {
             .chain((1..).map(|k| format!("t{}", "_".repeat(k))))
             .find(|p| !taken(p))
             .unwrap_or_default();
-        Names { symbols: symbols.to_vec(), temp_prefix: prefix }
+        Names { symbols: symbols.to_vec(), symbol_set: symbols.iter().cloned().collect(), temp_prefix: prefix }
     }
 
     fn temp(&self, prog: &Program, k: u32) -> Ident {
         match prog.names.get(&k) {
-            Some(n) if !self.symbols.iter().any(|s| s == n) => Ident::new(n, Span::call_site()),
+            Some(n) if !self.symbol_set.contains(n.as_str()) => Ident::new(n, Span::call_site()),
             _ => format_ident!("{}{}", self.temp_prefix, k as usize),
         }
     }
@@ -45,10 +76,10 @@ impl Names {
     /// [`Names::temp`] as text.
     fn write_temp(&self, out: &mut String, prog: &Program, k: u32) {
         match prog.names.get(&k) {
-            Some(n) if !self.symbols.iter().any(|s| s == n) => out.push_str(n),
+            Some(n) if !self.symbol_set.contains(n.as_str()) => out.push_str(n),
             _ => {
-                use std::fmt::Write;
-                let _ = write!(out, "{}{}", self.temp_prefix, k);
+                out.push_str(&self.temp_prefix);
+                push_u32(out, k);
             }
         }
     }
@@ -557,8 +588,8 @@ impl VecType {
             "#[allow(non_snake_case)]\n{allow_empty}impl {ty} {{\n    /// Number of fields.\n    pub const N: usize = {n}usize;\n    \
              /// Field names, in the model's declaration order (states: chain order).\n"
         );
-        let names: Vec<String> = self.names.iter().map(|s| Literal::string(s).to_string()).collect();
-        let docs: Vec<String> = self.docs.iter().map(|s| Literal::string(s).to_string()).collect();
+        let names: Vec<String> = self.names.iter().map(|s| str_lit(s)).collect();
+        let docs: Vec<String> = self.docs.iter().map(|s| str_lit(s)).collect();
         for (label, items) in [("NAMES", &names), ("DOCS", &docs)] {
             if label == "DOCS" {
                 o.push_str("    /// The `///` doc comment of each name in the model file (\"\" if none).\n");
@@ -680,12 +711,8 @@ fn trait_impls_text(
         );
     }
     o.push_str("}\n");
-    let (name, source, input, input_doc) = (
-        Literal::string(model_name),
-        Literal::string(source_label),
-        Literal::string(input_name),
-        Literal::string(input_doc),
-    );
+    let (name, source, input, input_doc) =
+        (str_lit(model_name), str_lit(source_label), str_lit(input_name), str_lit(input_doc));
     let _ = write!(
         o,
         "impl {t}::Model for {ty_name} {{\n    const NAME: &'static str = {name};\n    \
@@ -739,12 +766,12 @@ fn law_output_text(doc_input: &str, input_name: &str, na: usize, order: usize, o
          /// ∂f_n/∂u, the input's gain in the model: the scale against which D is singular.\n    pub d0: f64,\n    \
          /// Every sqrt argument was ≥ 0 and every ln argument > 0.\n    pub domain_ok: bool,\n}}\n\
          impl LawOutput {{\n    /// Column names of the values: alpha1.., e1.., u, D.\n",
-        Literal::string(input_name)
+        str_lit(input_name)
     );
     let start = o.len();
     let _ = write!(o, "    pub const NAMES: [&'static str; {}usize] = ", out_names.len());
     let col = o.len() - start;
-    let names: Vec<String> = out_names.iter().map(|s| Literal::string(s).to_string()).collect();
+    let names: Vec<String> = out_names.iter().map(|s| str_lit(s)).collect();
     array_text(&mut o, col, 1, "        ", &names);
     o.push_str(";\n}\n");
     // `pub const INPUT: &str = "…";` has no break point, however long.
@@ -786,7 +813,7 @@ fn regression_consts_text(
     match error {
         None => o.push_str("pub const REGRESSION_ERROR: Option<&str> = None;\n"),
         Some(e) => {
-            let lit = Literal::string(e).to_string();
+            let lit = str_lit(e);
             let head = "pub const REGRESSION_ERROR: Option<&str> = Some(";
             let one_line = head.len() + lit.len() + 2;
             if one_line + 3 <= MARGIN {
@@ -1926,7 +1953,7 @@ fn derived_items(
             .blocks
             .iter()
             .map(|b| {
-                let lit = |s: &str| Literal::string(s).to_string();
+                let lit = str_lit;
                 (
                     b.equations.iter().map(|&i| lit(state(i))).collect(),
                     b.params.iter().map(|&j| lit(param(j))).collect(),

@@ -229,15 +229,21 @@ fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
     };
     // Whether the ±∞ of `d` reaches an output along some path whose operations keep it (each
     // output is checked for finiteness): up from `d` through the nodes that do not absorb it.
-    let is_root = |id: Id| roots.contains(&id);
-    let reaches_output = |d: Id| {
-        let mut seen = vec![false; ar.len()];
-        let mut stack = vec![d];
+    let mut is_root = vec![false; ar.len()];
+    for r in &roots {
+        is_root[r.index()] = true;
+    }
+    // One mark list for every walk: a node is seen in walk k when its mark is k.
+    let (mut seen, mut walk, mut stack) = (vec![0u32; ar.len()], 0u32, Vec::new());
+    let mut reaches_output = |d: Id| {
+        walk += 1;
+        stack.clear();
+        stack.push(d);
         while let Some(id) = stack.pop() {
-            if std::mem::replace(&mut seen[id.index()], true) {
+            if std::mem::replace(&mut seen[id.index()], walk) == walk {
                 continue;
             }
-            if is_root(id) {
+            if is_root[id.index()] {
                 return true;
             }
             stack.extend(parents[id.index()].iter().copied().filter(|&p| !absorbs(p)));

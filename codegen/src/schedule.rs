@@ -100,12 +100,31 @@ pub fn latency(op: &Op) -> u32 {
 
 /// The operands an operation reads.
 pub fn operands(op: &Op) -> Vec<Operand> {
+    let (xs, n) = args(op);
+    xs[..n].to_vec()
+}
+
+/// [`operands`] without allocating (every instruction of every schedule asks): the first `n`.
+fn args(op: &Op) -> ([Operand; 2], usize) {
     match op {
         Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) | Op::CopySign(a, b) | Op::And(a, b) => {
-            vec![*a, *b]
+            ([*a, *b], 2)
         }
-        Op::Neg(a) | Op::Call(_, a) | Op::Abs(a) | Op::NonNeg(a, _) => vec![*a],
+        Op::Neg(a) | Op::Call(_, a) | Op::Abs(a) | Op::NonNeg(a, _) => ([*a, *a], 1),
     }
+}
+
+/// The latest of `ready` over the temps among `op`'s operands (0 for symbols and literals).
+fn start_of(op: &Op, ready: &[u32]) -> u32 {
+    let (xs, n) = args(op);
+    xs[..n]
+        .iter()
+        .map(|o| match *o {
+            Operand::Temp(k) => ready.get(k as usize).copied().unwrap_or(0),
+            _ => 0,
+        })
+        .max()
+        .unwrap_or(0)
 }
 
 /// Operations one core issues per cycle in [`Stats::cost`] (two floating-point pipes busy).
@@ -140,18 +159,15 @@ impl Program {
                 Op::Call(..) => s.transcendental += 1,
             }
         }
-        let mut done: IndexMap<u32, u32> = IndexMap::default();
+        // Completion time by temp number (temps are numbered densely from 0).
+        let mut done: Vec<u32> = Vec::with_capacity(self.instrs.len());
         for i in &self.instrs {
-            let start = operands(&i.op)
-                .iter()
-                .map(|o| match o {
-                    Operand::Temp(k) => done.get(k).copied().unwrap_or(0),
-                    _ => 0,
-                })
-                .max()
-                .unwrap_or(0);
-            let t = start + latency(&i.op);
-            done.insert(i.dst, t);
+            let t = start_of(&i.op, &done) + latency(&i.op);
+            let k = i.dst as usize;
+            if done.len() <= k {
+                done.resize(k + 1, 0);
+            }
+            done[k] = t;
             s.critical_path = s.critical_path.max(t);
         }
         s
@@ -352,8 +368,8 @@ struct Scheduler<'a> {
     /// Symbols that change every sample (states, input, reference); the rest are parameters.
     varying: Vec<Id>,
     invariant_memo: IndexMap<Id, bool>,
-    /// Estimated cycle at which each temp is ready (see `push`).
-    ready_at: IndexMap<u32, u32>,
+    /// Estimated cycle at which each temp is ready (see `push`), by temp number.
+    ready_at: Vec<u32>,
 }
 
 /// Schedules `outputs` (name, expression) into a straight-line program.
@@ -404,7 +420,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         live_count: Vec::new(),
         varying: varying.to_vec(),
         invariant_memo: IndexMap::default(),
-        ready_at: IndexMap::default(),
+        ready_at: Vec::new(),
     };
     s.count_uses(outputs);
     for (name, id) in outputs {
@@ -473,16 +489,16 @@ impl Scheduler<'_> {
         self.next += 1;
         // Estimated completion time, used to combine the earliest-ready operands first so that
         // late ones join the tree near its root.
-        let (cost, args) = (latency(&op), operands(&op));
-        let start = args.iter().map(|o| self.ready(o)).max().unwrap_or(0);
-        self.ready_at.insert(dst, start + cost);
+        let t = start_of(&op, &self.ready_at) + latency(&op);
+        // `dst` is the next number: the list grows by one.
+        self.ready_at.push(t);
         self.prog.instrs.push(Instr { dst, op });
         Operand::Temp(dst)
     }
 
     fn ready(&self, o: &Operand) -> u32 {
         match o {
-            Operand::Temp(k) => self.ready_at.get(k).copied().unwrap_or(0),
+            Operand::Temp(k) => self.ready_at.get(*k as usize).copied().unwrap_or(0),
             _ => 0,
         }
     }
