@@ -117,6 +117,22 @@ pub fn derive(model: &Model, ar: &mut Arena, sweep: Sweep) -> Result<Law, ModelE
 /// whole law: a sweep that is clearly worse than one already scheduled stops before its costly
 /// last steps, or at least before it is scheduled.
 pub fn derive_bounded(model: &Model, ar: &mut Arena, sweep: Sweep, max_nodes: usize) -> Result<Option<Law>, ModelError> {
+    let prepared = prepare(model, ar)?;
+    derive_prepared(model, ar, prepared, sweep, max_nodes)
+}
+
+/// What every sweep derives from: the lowered model, checked to be a strict-feedback chain,
+/// and its splits f_i = φ_i + x_{i+1}·b_i. A derivation of several sweeps prepares once and
+/// gives each sweep a copy of the arena as [`prepare`] left it.
+#[derive(Clone, Debug)]
+pub struct Prepared {
+    low: Lowered,
+    b: Vec<Id>,
+    phi: Vec<Id>,
+}
+
+/// The part of [`derive_bounded`] that does not depend on the sweep.
+pub fn prepare(model: &Model, ar: &mut Arena) -> Result<Prepared, ModelError> {
     let low = model.lower(ar)?;
     let n = low.states.len();
     let err = |loc: Loc, message: String| ModelError { file: model.file.clone(), loc, message };
@@ -182,7 +198,21 @@ pub fn derive_bounded(model: &Model, ar: &mut Arena, sweep: Sweep, max_nodes: us
         b.push(bi);
         phi.push(p);
     }
+    Ok(Prepared { low, b, phi })
+}
 
+/// [`derive_bounded`] from its [`prepare`]d model, in the arena `prepare` built it in.
+pub fn derive_prepared(
+    model: &Model,
+    ar: &mut Arena,
+    prepared: Prepared,
+    sweep: Sweep,
+    max_nodes: usize,
+) -> Result<Option<Law>, ModelError> {
+    let Prepared { low, b, phi } = prepared;
+    let n = low.states.len();
+    let err = |loc: Loc, message: String| ModelError { file: model.file.clone(), loc, message };
+    let name = |i: usize| model.states[i].name.as_str();
     let rho = &low.gains;
     let mut alpha: Vec<Id> = Vec::new();
     let mut e: Vec<Id> = vec![ar.sub(low.states[0], low.reference[0])];

@@ -106,10 +106,18 @@ impl Derived {
         let mut order: Vec<usize> = (0..sweeps.len()).collect();
         order.sort_by_key(|&k| sweeps[k] != backstep::Sweep::Forward);
         let mut best: Option<(usize, Arena, Law, Program)> = None;
-        for k in order {
-            let mut arena = Arena::new();
+        // Lowered, checked and split once: each sweep starts from a copy of that arena (the
+        // last takes it), exactly as if it had prepared the model itself.
+        let mut base = Arena::new();
+        let prepared = if sweeps.is_empty() { None } else { Some(backstep::prepare(&model, &mut base)?) };
+        for (step, &k) in order.iter().enumerate() {
+            let Some(prepared) = &prepared else { break };
+            let mut arena = if step + 1 == order.len() { std::mem::take(&mut base) } else { base.clone() };
             let max_nodes = best.as_ref().map_or(usize::MAX, |b| prune_nodes(&b.3));
-            let Some(law) = backstep::derive_bounded(&model, &mut arena, sweeps[k], max_nodes)? else { continue };
+            let Some(law) = backstep::derive_prepared(&model, &mut arena, prepared.clone(), sweeps[k], max_nodes)?
+            else {
+                continue;
+            };
             let program = schedule_law(&mut arena, &law, opts);
             if best.as_ref().is_none_or(|b| (cost_key(&program), k) < (cost_key(&b.3), b.0)) {
                 best = Some((k, arena, law, program));
