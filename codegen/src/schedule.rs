@@ -448,18 +448,13 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
 
 impl Scheduler<'_> {
     fn count_uses(&mut self, outputs: &[(String, Id)]) {
-        let mut seen: IndexMap<Id, ()> = IndexMap::default();
+        // Marks by id and children read in place: one pass, no per-node lists.
+        let mut seen = vec![false; self.ar.len()];
         let mut stack: Vec<Id> = outputs.iter().map(|o| o.1).collect();
         while let Some(id) = stack.pop() {
-            if seen.insert(id, ()).is_some() {
+            if std::mem::replace(&mut seen[id.index()], true) {
                 continue;
             }
-            let kids: Vec<Id> = match self.ar.node(id) {
-                Node::Sum(v) | Node::Prod(v) => v.to_vec(),
-                Node::Pow(b, _) => vec![*b],
-                Node::Call(_, z) => vec![*z],
-                _ => vec![],
-            };
             if let Node::Call(Func::Sqrt, z) = self.ar.node(id) {
                 self.sqrt_of.insert(*z, id);
             }
@@ -477,11 +472,18 @@ impl Scheduler<'_> {
                     }
                 }
             }
-            for k in kids {
+            let kids: &[Id] = match self.ar.node(id) {
+                Node::Sum(v) | Node::Prod(v) => v,
+                Node::Pow(b, _) | Node::Call(_, b) => std::slice::from_ref(b),
+                Node::Const(_) | Node::Sym(_) => &[],
+            };
+            for &k in kids {
                 *self.uses.entry(k).or_insert(0) += 1;
                 stack.push(k);
             }
         }
+        // Every live node is memoized once: no rehashing on the way.
+        self.memo.reserve(self.uses.len() + outputs.len());
     }
 
     fn push(&mut self, op: Op) -> Operand {
