@@ -321,6 +321,18 @@ fn fn_text(doc: &str, sig: &str, lets: &[String], body: &str, ty: &str, fields: 
     Some(o)
 }
 
+/// `let Ty { a, b } = param;` of the five argument types, as tokens.
+fn destructure_tokens(types: &[VecType], params: [&str; 5]) -> [TokenStream; 5] {
+    std::array::from_fn(|i| {
+        let (ty, f, param) = (&types[i].ty, types[i].fields(), ident(params[i]));
+        quote!(let #ty { #(#f),* } = #param;)
+    })
+}
+
+fn ident(name: &str) -> Ident {
+    Ident::new(name, Span::call_site())
+}
+
 /// `    let Ty { a, b } = param;` (prettyplease breaks only lines past the margin).
 fn destructure_text(t: &VecType, param: &str) -> String {
     if t.names.is_empty() {
@@ -1177,22 +1189,10 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
     };
     let mut texts: Vec<(String, String)> = Vec::new();
     let type_defs: Vec<TokenStream> = types.iter().map(|t| t.item(traits.as_ref(), traits_text, &mut texts)).collect();
-    let destructure = |t: &VecType, param: &Ident| {
-        let ty = &t.ty;
-        let f = t.fields();
-        quote!(let #ty { #(#f),* } = #param;)
-    };
-    let p_x = format_ident!("in_x");
-    let p_th = format_ident!("in_theta");
-    let p_k = format_ident!("in_known");
-    let p_g = format_ident!("in_rho");
-    let p_r = format_ident!("in_r");
-    let d_x = destructure(&types[0], &p_x);
-    let d_th = destructure(&types[1], &p_th);
-    let d_k = destructure(&types[2], &p_k);
-    let d_g = destructure(&types[3], &p_g);
-    let d_r = destructure(&types[4], &p_r);
-    let input = Ident::new(&input_name, Span::call_site());
+    // The tokens below are built only for an item that is not printed as text (closures).
+    let (p_x, p_th, p_k, p_g, p_r) = ("in_x", "in_theta", "in_known", "in_rho", "in_r");
+    let lets_tokens = || destructure_tokens(&types, [p_x, p_th, p_k, p_g, p_r]);
+    let input = || Ident::new(&input_name, Span::call_site());
 
     let out = |name: &str, prog: &Program| -> TokenStream {
         prog.outputs
@@ -1201,17 +1201,6 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
             .map(|(_, o)| operand(&n, prog, o))
             .unwrap_or_else(|| quote!(f64::NAN))
     };
-    let alpha: Vec<TokenStream> = (1..=na).map(|i| out(&format!("alpha{i}"), law)).collect();
-    let e: Vec<TokenStream> = (1..=order).map(|i| out(&format!("e{i}"), law)).collect();
-    let u = out("u", law);
-    let d = out("d", law);
-    let d0 = out("d0", law);
-    let domain = match &law.domain {
-        Some(o) => operand(&n, law, o),
-        None => quote!(true),
-    };
-    let f: Vec<TokenStream> = (1..=order).map(|i| out(&format!("f{i}"), plant)).collect();
-    let state_fields = types[0].fields();
 
     let doc_law = format!(
         " The backstepping law of `{source_label}`: {input_name}, α1..α{na}, e1..e{order} and D = ∂(last equation)/∂{input_name}."
@@ -1271,6 +1260,15 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Some(t) => item_marker(t, &mut texts),
         None => {
             let law_body = body_or_marker(&n, law, math, &mut texts);
+            let [d_x, d_th, d_k, d_g, d_r] = lets_tokens();
+            let (p_x, p_th, p_k, p_g, p_r) = (ident(p_x), ident(p_th), ident(p_k), ident(p_g), ident(p_r));
+            let alpha: Vec<TokenStream> = (1..=na).map(|i| out(&format!("alpha{i}"), law)).collect();
+            let e: Vec<TokenStream> = (1..=order).map(|i| out(&format!("e{i}"), law)).collect();
+            let (u, d, d0) = (out("u", law), out("d", law), out("d0", law));
+            let domain = match &law.domain {
+                Some(o) => operand(&n, law, o),
+                None => quote!(true),
+            };
             quote! {
                 #[doc = #doc_law]
                 #[inline]
@@ -1291,6 +1289,10 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Some(t) => item_marker(t, &mut texts),
         None => {
             let plant_body = body_or_marker(&n, plant, math, &mut texts);
+            let [d_x, d_th, d_k, _, _] = lets_tokens();
+            let (p_x, p_th, p_k, input) = (ident(p_x), ident(p_th), ident(p_k), input());
+            let f: Vec<TokenStream> = (1..=order).map(|i| out(&format!("f{i}"), plant)).collect();
+            let state_fields = types[0].fields();
             quote! {
                 #[doc = #doc_plant]
                 #[inline]
@@ -1331,7 +1333,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         format!(" The model `{model_name}` (`{source_label}`) as a type: generic code takes it as `M: Model`.");
     let derived =
         derived_items(&n, model, source_label, programs, iface, (traits.as_ref(), traits_text), &types, &mut texts);
-    let derived_impls = traits.as_ref().map(|t| {
+    let derived_impls = |t: &TokenStream| {
         // Not linear in its estimates: no regressors function, the empty struct.
         let regressors = match programs.regression {
             Ok(_) => quote!(
@@ -1370,7 +1372,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
                 lyapunov(x, th, k, g, r, u)
             }
         }
-    });
+    };
     let trait_impls_text = traits_text.and_then(|t| {
         trait_impls_text(
             t,
@@ -1385,65 +1387,68 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
     });
     let trait_impls = traits.as_ref().map(|t| match trait_impls_text {
         Some(text) => item_marker(text, &mut texts),
-        None => quote! {
-            impl #t::Vector for LawOutput {
-                const N: usize = #nout;
-                const NAMES: &'static [&'static str] = &LawOutput::NAMES;
-                const DOCS: &'static [&'static str] = &[""; #nout];
-                #[inline]
-                fn get(&self, i: usize) -> f64 {
-                    match i {
-                        #(#ai_off => self.alpha[#ai],)*
-                        #(#ei_off => self.e[#ei],)*
-                        #iu => self.u,
-                        #id => self.d,
-                        _ => f64::NAN,
+        None => {
+            let derived_impls = derived_impls(t);
+            quote! {
+                impl #t::Vector for LawOutput {
+                    const N: usize = #nout;
+                    const NAMES: &'static [&'static str] = &LawOutput::NAMES;
+                    const DOCS: &'static [&'static str] = &[""; #nout];
+                    #[inline]
+                    fn get(&self, i: usize) -> f64 {
+                        match i {
+                            #(#ai_off => self.alpha[#ai],)*
+                            #(#ei_off => self.e[#ei],)*
+                            #iu => self.u,
+                            #id => self.d,
+                            _ => f64::NAN,
+                        }
+                    }
+                    #[inline]
+                    fn set(&mut self, i: usize, v: f64) {
+                        match i {
+                            #(#ai_off => self.alpha[#ai] = v,)*
+                            #(#ei_off => self.e[#ei] = v,)*
+                            #iu => self.u = v,
+                            #id => self.d = v,
+                            _ => {}
+                        }
                     }
                 }
-                #[inline]
-                fn set(&mut self, i: usize, v: f64) {
-                    match i {
-                        #(#ai_off => self.alpha[#ai] = v,)*
-                        #(#ei_off => self.e[#ei] = v,)*
-                        #iu => self.u = v,
-                        #id => self.d = v,
-                        _ => {}
-                    }
+                impl #t::LawValues for LawOutput {
+                    #[inline]
+                    fn u(&self) -> f64 { self.u }
+                    #[inline]
+                    fn d(&self) -> f64 { self.d }
+                    #[inline]
+                    fn d0(&self) -> f64 { self.d0 }
+                    #[inline]
+                    fn domain_ok(&self) -> bool { self.domain_ok }
+                    #[inline]
+                    fn alpha(&self, i: usize) -> f64 { match self.alpha.get(i) { Some(v) => *v, None => f64::NAN } }
+                    #[inline]
+                    fn e(&self, i: usize) -> f64 { match self.e.get(i) { Some(v) => *v, None => f64::NAN } }
+                }
+                impl #t::Model for #ty_name {
+                    const NAME: &'static str = #model_name;
+                    const SOURCE: &'static str = #source_label;
+                    const INPUT: &'static str = #input_name;
+                    const INPUT_DOC: &'static str = #input_doc;
+                    const ORDER: usize = #order;
+                    type State = State;
+                    type Params = Params;
+                    type Known = Known;
+                    type Gains = Gains;
+                    type Reference = Reference;
+                    type Output = LawOutput;
+                    #[inline]
+                    fn law(x: State, th: Params, k: Known, g: Gains, r: Reference) -> LawOutput { law(x, th, k, g, r) }
+                    #[inline]
+                    fn plant(x: State, th: Params, k: Known, u: f64) -> State { plant(x, th, k, u) }
+                    #derived_impls
                 }
             }
-            impl #t::LawValues for LawOutput {
-                #[inline]
-                fn u(&self) -> f64 { self.u }
-                #[inline]
-                fn d(&self) -> f64 { self.d }
-                #[inline]
-                fn d0(&self) -> f64 { self.d0 }
-                #[inline]
-                fn domain_ok(&self) -> bool { self.domain_ok }
-                #[inline]
-                fn alpha(&self, i: usize) -> f64 { match self.alpha.get(i) { Some(v) => *v, None => f64::NAN } }
-                #[inline]
-                fn e(&self, i: usize) -> f64 { match self.e.get(i) { Some(v) => *v, None => f64::NAN } }
-            }
-            impl #t::Model for #ty_name {
-                const NAME: &'static str = #model_name;
-                const SOURCE: &'static str = #source_label;
-                const INPUT: &'static str = #input_name;
-                const INPUT_DOC: &'static str = #input_doc;
-                const ORDER: usize = #order;
-                type State = State;
-                type Params = Params;
-                type Known = Known;
-                type Gains = Gains;
-                type Reference = Reference;
-                type Output = LawOutput;
-                #[inline]
-                fn law(x: State, th: Params, k: Known, g: Gains, r: Reference) -> LawOutput { law(x, th, k, g, r) }
-                #[inline]
-                fn plant(x: State, th: Params, k: Known, u: f64) -> State { plant(x, th, k, u) }
-                #derived_impls
-            }
-        },
+        }
     });
 
     let head = {
@@ -1556,18 +1561,9 @@ fn derived_items(
     let math = iface.math;
     let order = model.order();
     let input_name = &model.input.name;
-    let input = Ident::new(input_name, Span::call_site());
-    let destructure = |t: &VecType, param: &str| {
-        let ty = &t.ty;
-        let f = t.fields();
-        let param = Ident::new(param, Span::call_site());
-        quote!(let #ty { #(#f),* } = #param;)
-    };
-    let d_x = destructure(&types[0], "in_x");
-    let d_th = destructure(&types[1], "in_theta");
-    let d_k = destructure(&types[2], "in_known");
-    let d_g = destructure(&types[3], "in_rho");
-    let d_r = destructure(&types[4], "in_r");
+    // Tokens only for the items not printed as text.
+    let input = || Ident::new(input_name, Span::call_site());
+    let lets_tokens = || destructure_tokens(types, ["in_x", "in_theta", "in_known", "in_rho", "in_r"]);
     let out = |name: &str, prog: &Program| -> TokenStream {
         prog.outputs.iter().find(|(k, _)| k == name).map(|(_, o)| value(n, prog, o)).unwrap_or_else(|| quote!(f64::NAN))
     };
@@ -1666,6 +1662,7 @@ fn derived_items(
                 None => quote!(0.0),
             })
             .collect();
+        let ([d_x, _, d_k, _, _], input) = (lets_tokens(), input());
         quote! {
             #[doc = #doc]
             #[inline]
@@ -1745,6 +1742,7 @@ fn derived_items(
         let body = body(n, prog, math);
         let fields: Vec<Ident> = r.signals.iter().map(|s| Ident::new(&s.name, Span::call_site())).collect();
         let vals: Vec<TokenStream> = prog.outputs.iter().map(|(_, o)| value(n, prog, o)).collect();
+        let ([d_x, _, d_k, _, _], input) = (lets_tokens(), input());
         quote! {
             #[doc = #doc]
             #[inline]
@@ -1840,20 +1838,23 @@ fn derived_items(
 
     // Jacobian.
     let jac = programs.jacobian;
-    let rows: Vec<TokenStream> = (1..=order)
-        .map(|i| {
-            let row: Vec<TokenStream> = (1..=order).map(|j| out(&format!("dfdx_{i}_{j}"), jac)).collect();
-            quote!([#(#row),*])
-        })
-        .collect();
-    let dfdu: Vec<TokenStream> = (1..=order).map(|i| out(&format!("dfdu_{i}"), jac)).collect();
+    let jac_tokens = || {
+        let rows: Vec<TokenStream> = (1..=order)
+            .map(|i| {
+                let row: Vec<TokenStream> = (1..=order).map(|j| out(&format!("dfdx_{i}_{j}"), jac)).collect();
+                quote!([#(#row),*])
+            })
+            .collect();
+        let dfdu: Vec<TokenStream> = (1..=order).map(|i| out(&format!("dfdu_{i}"), jac)).collect();
+        (rows, dfdu)
+    };
     let doc_jac = format!(
         " The Jacobians of `{source_label}`'s right-hand side f(x, θ, {input_name}), states in chain order \
          ([`State::NAMES`])."
     );
     let doc_dfdu = format!(" `dfdu[i]` = ∂f_i/∂{input_name} (0 but for the last equation).");
     let doc_jac_fn = format!(" ∂f/∂x and ∂f/∂{input_name} of [`plant`] at (x, θ, known, {input_name}).");
-    let jac_impl = traits.map(|t| {
+    let jac_impl = |t: &TokenStream| {
         quote! {
             impl #t::JacobianValues for Jacobian {
                 #[inline]
@@ -1864,7 +1865,7 @@ fn derived_items(
                 fn dfdu(&self, i: usize) -> f64 { match self.dfdu.get(i) { Some(v) => *v, None => f64::NAN } }
             }
         }
-    });
+    };
 
     let out_text = |name: &str, prog: &Program| -> String {
         match prog.outputs.iter().find(|(k, _)| k == name) {
@@ -1893,6 +1894,8 @@ fn derived_items(
         Some(t) => item_marker(t, texts),
         None => {
             let jac_body = body_or_marker(n, jac, math, texts);
+            let ([d_x, d_th, d_k, _, _], input) = (lets_tokens(), input());
+            let (rows, dfdu) = jac_tokens();
             quote! {
                 #[doc = #doc_jac_fn]
                 #[inline]
@@ -1911,7 +1914,6 @@ fn derived_items(
 
     // Lyapunov monitor.
     let mon = programs.monitor;
-    let (v, v_dot) = (out("v", mon), out("v_dot", mon));
     let doc_mon = format!(
         " The Lyapunov monitor of `{source_label}`: V = Σ eᵢ²/(2ρᵢ) of the law's errors, and V̇ = Σ ∂V/∂xᵢ·fᵢ(x, θ, \
          {input_name}) + Σ ∂V/∂r_k·r_(k+1), the derivative the model predicts at the input `{input_name}` with \
@@ -1930,6 +1932,8 @@ fn derived_items(
         Some(t) => item_marker(t, texts),
         None => {
             let mon_body = body_or_marker(n, mon, math, texts);
+            let ([d_x, d_th, d_k, d_g, d_r], input) = (lets_tokens(), input());
+            let (v, v_dot) = (out("v", mon), out("v_dot", mon));
             quote! {
                 #[doc = #doc_mon]
                 #[inline]
@@ -1980,18 +1984,21 @@ fn derived_items(
     let jac_ty = traits_text.and_then(|t| jacobian_ty_text(t, &doc_jac, &doc_dfdu, order));
     let jac_ty = match jac_ty {
         Some(text) => item_marker(text, texts),
-        None => quote! {
-            #[doc = #doc_jac]
-            #[derive(Clone, Copy, Debug, Default, PartialEq)]
-            pub struct Jacobian {
-                /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).
-                pub dfdx: [[f64; #order]; #order],
-                #[doc = #doc_dfdu]
-                pub dfdu: [f64; #order],
-            }
+        None => {
+            let jac_impl = traits.map(jac_impl);
+            quote! {
+                #[doc = #doc_jac]
+                #[derive(Clone, Copy, Debug, Default, PartialEq)]
+                pub struct Jacobian {
+                    /// `dfdx[i][j]` = ∂f_i/∂x_j (row i: equation i, in chain order).
+                    pub dfdx: [[f64; #order]; #order],
+                    #[doc = #doc_dfdu]
+                    pub dfdu: [f64; #order],
+                }
 
-            #jac_impl
-        },
+                #jac_impl
+            }
+        }
     };
     let lyapunov_ty = match traits_text {
         Some(t) => item_marker(
