@@ -261,12 +261,15 @@ impl SetTable {
             return None;
         }
         let sigs: Vec<u64> = xs.iter().map(|x| signature(&x.1)).collect();
-        let mut at: HashMap<u64, Vec<usize>> = HashMap::default();
-        for (j, x) in xs.iter().enumerate() {
-            if !x.1.is_empty() {
-                at.entry(sigs[j]).or_default().push(j);
-            }
-        }
+        // (signature, j) sorted: the operands of one signature are a run, in increasing j.
+        let mut at: Vec<(u64, usize)> =
+            xs.iter().enumerate().filter(|(_, x)| !x.1.is_empty()).map(|(j, _)| (sigs[j], j)).collect();
+        at.sort_unstable();
+        let with_sig = |sig: u64| {
+            let lo = at.partition_point(|&(s, _)| s < sig);
+            let hi = lo + at[lo..].partition_point(|&(s, _)| s == sig);
+            &at[lo..hi]
+        };
         for i in 0..xs.len() {
             let ki = &xs[i].1;
             if ki.is_empty() {
@@ -279,8 +282,7 @@ impl SetTable {
                     if self.entries[k].0.len() <= ki.len() {
                         continue;
                     }
-                    let Some(js) = at.get(&self.sigs[k].wrapping_sub(sigs[i])) else { continue };
-                    for &j in js {
+                    for &(_, j) in with_sig(self.sigs[k].wrapping_sub(sigs[i])) {
                         if j <= i || best.is_some_and(|b| j >= b) {
                             continue;
                         }
@@ -319,12 +321,14 @@ impl SetTable {
     /// The largest entry of ≥ 2 elements, fewer than `of`'s, all in `of` (distinct ids) and
     /// accepted by `keep`; of equal sizes the latest (as `Iterator::max_by_key`).
     fn largest_subset(&self, of: &[Id], keep: impl Fn(&[Id]) -> bool) -> Option<(Vec<Id>, Operand)> {
-        let members: HashSet<Id> = of.iter().copied().collect();
+        // Sums' terms and products' factors come sorted: membership by binary search.
+        let members: Option<HashSet<Id>> = (!of.is_sorted()).then(|| of.iter().copied().collect());
+        let member = |y: &Id| members.as_ref().map_or_else(|| of.binary_search(y).is_ok(), |m| m.contains(y));
         let mut best: Option<usize> = None;
         for x in of {
             for &k in self.by_max.get(x).map(Vec::as_slice).unwrap_or(&[]) {
                 let s = &self.entries[k].0;
-                if s.len() < 2 || s.len() >= of.len() || !s.iter().all(|y| members.contains(y)) || !keep(s) {
+                if s.len() < 2 || s.len() >= of.len() || !s.iter().all(member) || !keep(s) {
                     continue;
                 }
                 if best.is_none_or(|b| (s.len(), k) > (self.entries[b].0.len(), b)) {
@@ -773,14 +777,20 @@ impl Scheduler<'_> {
         self.live_count = seen;
         cands.sort_unstable();
         let mut best: Option<Vec<Id>> = None;
-        let members: HashSet<Id> = own.iter().copied().collect();
+        // `own` as a set: `factors` (sorted, as a product's are) by binary search, sech² aside.
+        let members: Option<HashSet<Id>> = (!factors.is_sorted()).then(|| own.iter().copied().collect());
+        let ar = &*self.ar;
+        let member = |f: &&Id| match &members {
+            Some(m) => m.contains(*f),
+            None => factors.binary_search(f).is_ok() && !matches!(ar.node(**f), Node::Call(Func::Sech2, _)),
+        };
         for other in cands.into_iter().map(|k| &self.live_products[k]) {
             if other.as_slice() == factors {
                 continue;
             }
             // The size of the common set first (other's factors are distinct): most candidates
             // cannot beat the best so far.
-            let size = other.iter().filter(|f| members.contains(f)).count();
+            let size = other.iter().filter(member).count();
             if size < thr || size >= factors.len() || best.as_ref().is_some_and(|b| size <= b.len()) {
                 continue;
             }
