@@ -209,13 +209,57 @@ impl Program {
 #[derive(Default)]
 struct SetTable {
     entries: Vec<(Vec<Id>, Operand)>,
-    index: HashMap<Vec<Id>, usize>,
-    postings: HashMap<Id, Vec<usize>>,
+    /// Signature → the first entry with it; entries of the same signature but another list
+    /// (a collision) follow through `next_same`. Keyed by the signature, not the list, so that
+    /// no list is cloned or hashed again.
+    index: HashMap<u64, usize>,
+    next_same: Vec<usize>,
+    postings: Lists,
     /// Entries by their largest element (a subset of a list has its largest element in it).
-    by_max: HashMap<Id, Vec<usize>>,
-    /// [`signature`] of each entry, and the set of them.
+    by_max: Lists,
+    /// [`signature`] of each entry.
     sigs: Vec<u64>,
-    sig_set: HashSet<u64>,
+}
+
+/// Entry numbers by key, in push order, in one flat list of links: one hash entry per key
+/// and no list allocated per key.
+#[derive(Default)]
+struct Lists {
+    /// Key → (first link, last link, length).
+    heads: HashMap<Id, (usize, usize, usize)>,
+    /// (entry, next link or `usize::MAX`).
+    links: Vec<(usize, usize)>,
+}
+
+impl Lists {
+    fn push(&mut self, key: Id, k: usize) {
+        let at = self.links.len();
+        self.links.push((k, usize::MAX));
+        match self.heads.entry(key) {
+            std::collections::hash_map::Entry::Occupied(mut o) => {
+                let (first, last, n) = *o.get();
+                self.links[last].1 = at;
+                *o.get_mut() = (first, at, n + 1);
+            }
+            std::collections::hash_map::Entry::Vacant(v) => {
+                v.insert((at, at, 1));
+            }
+        }
+    }
+
+    fn len(&self, key: &Id) -> usize {
+        self.heads.get(key).map_or(0, |h| h.2)
+    }
+
+    /// The entries of `key`, in push order.
+    fn get(&self, key: &Id) -> impl Iterator<Item = usize> + '_ {
+        let mut at = self.heads.get(key).map_or(usize::MAX, |h| h.0);
+        std::iter::from_fn(move || {
+            let &(k, next) = self.links.get(at)?;
+            at = next;
+            Some(k)
+        })
+    }
 }
 
 /// A hash of a list as a multiset (order-free, additive: the signature of a concatenation is
@@ -234,15 +278,33 @@ impl SetTable {
     fn push(&mut self, set: Vec<Id>, o: Operand) {
         let k = self.entries.len();
         for &x in &set {
-            self.postings.entry(x).or_default().push(k);
+            self.postings.push(x, k);
         }
         if let Some(&m) = set.iter().max() {
-            self.by_max.entry(m).or_default().push(k);
+            self.by_max.push(m, k);
         }
         let sig = signature(&set);
         self.sigs.push(sig);
-        self.sig_set.insert(sig);
-        self.index.entry(set.clone()).or_insert(k);
+        self.next_same.push(usize::MAX);
+        // As a map from lists: the first entry of a list is the one found.
+        match self.index.get(&sig) {
+            None => {
+                self.index.insert(sig, k);
+            }
+            Some(&first) => {
+                let mut j = first;
+                loop {
+                    if self.entries[j].0 == set {
+                        break;
+                    }
+                    if self.next_same[j] == usize::MAX {
+                        self.next_same[j] = k;
+                        break;
+                    }
+                    j = self.next_same[j];
+                }
+            }
+        }
         self.entries.push((set, o));
     }
 
@@ -275,10 +337,9 @@ impl SetTable {
             if ki.is_empty() {
                 continue;
             }
-            let post = self.postings.get(&ki[0]).map(Vec::as_slice).unwrap_or(&[]);
-            if post.len() < xs.len() - i - 1 {
+            if self.postings.len(&ki[0]) < xs.len() - i - 1 {
                 let mut best: Option<usize> = None;
-                for &k in post {
+                for k in self.postings.get(&ki[0]) {
                     if self.entries[k].0.len() <= ki.len() {
                         continue;
                     }
@@ -297,7 +358,7 @@ impl SetTable {
                 }
             } else {
                 for j in i + 1..xs.len() {
-                    if xs[j].1.is_empty() || !self.sig_set.contains(&sigs[i].wrapping_add(sigs[j])) {
+                    if xs[j].1.is_empty() || !self.index.contains_key(&sigs[i].wrapping_add(sigs[j])) {
                         continue;
                     }
                     if self.has_union(ki, &xs[j].1) {
@@ -310,12 +371,24 @@ impl SetTable {
     }
 
     fn contains(&self, set: &[Id]) -> bool {
-        self.index.contains_key(set)
+        self.first(set).is_some()
+    }
+
+    /// The first entry equal to `set`.
+    fn first(&self, set: &[Id]) -> Option<usize> {
+        let mut j = *self.index.get(&signature(set))?;
+        while self.entries[j].0 != set {
+            j = self.next_same[j];
+            if j == usize::MAX {
+                return None;
+            }
+        }
+        Some(j)
     }
 
     /// The operand of the first entry equal to `set`.
     fn find(&self, set: &[Id]) -> Option<Operand> {
-        self.index.get(set).map(|&k| self.entries[k].1)
+        self.first(set).map(|k| self.entries[k].1)
     }
 
     /// The largest entry of ≥ 2 elements, fewer than `of`'s, all in `of` (distinct ids) and
@@ -326,7 +399,7 @@ impl SetTable {
         let member = |y: &Id| members.as_ref().map_or_else(|| of.binary_search(y).is_ok(), |m| m.contains(y));
         let mut best: Option<usize> = None;
         for x in of {
-            for &k in self.by_max.get(x).map(Vec::as_slice).unwrap_or(&[]) {
+            for k in self.by_max.get(x) {
                 let s = &self.entries[k].0;
                 if s.len() < 2 || s.len() >= of.len() || !s.iter().all(member) || !keep(s) {
                     continue;
