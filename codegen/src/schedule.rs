@@ -413,11 +413,39 @@ impl SetTable {
     }
 }
 
+/// A map from arena ids, stored densely by id: the scheduler's memos look up every node they
+/// visit, and ids are small and dense. Never iterated, so it has no order to keep.
+struct IdMap<V> {
+    vals: Vec<Option<V>>,
+}
+
+impl<V: Copy> IdMap<V> {
+    fn with_len(n: usize) -> Self {
+        IdMap { vals: vec![None; n] }
+    }
+
+    fn get(&self, id: &Id) -> Option<&V> {
+        self.vals.get(id.index())?.as_ref()
+    }
+
+    fn contains_key(&self, id: &Id) -> bool {
+        self.get(id).is_some()
+    }
+
+    fn insert(&mut self, id: Id, v: V) {
+        // The scheduler builds nodes as it goes (powers, reciprocals): the arena grows.
+        if self.vals.len() <= id.index() {
+            self.vals.resize(id.index() + 1, None);
+        }
+        self.vals[id.index()] = Some(v);
+    }
+}
+
 struct Scheduler<'a> {
     ar: &'a mut Arena,
     options: Options,
     prog: Program,
-    memo: IndexMap<Id, Operand>,
+    memo: IdMap<Operand>,
     /// Negated sums already emitted (−S as its own temp).
     neg_memo: IndexMap<Id, Operand>,
     next: u32,
@@ -437,14 +465,14 @@ struct Scheduler<'a> {
     /// The non-constant factor lists of every live product (for common sub-products).
     live_products: Vec<Vec<Id>>,
     /// Factor → the indices of the live products that hold it.
-    live_postings: HashMap<Id, Vec<usize>>,
+    live_postings: Lists,
     /// Scratch marks, one per live product (zero between uses).
     live_count: Vec<u32>,
     /// z → E·q² = sech²(z)/4.
     sech2_quarter: IndexMap<Id, Operand>,
     /// Symbols that change every sample (states, input, reference); the rest are parameters.
     varying: Vec<Id>,
-    invariant_memo: IndexMap<Id, bool>,
+    invariant_memo: IdMap<bool>,
     /// Estimated cycle at which each temp is ready (see `push`), by temp number.
     ready_at: Vec<u32>,
 }
@@ -477,11 +505,12 @@ pub fn schedule_with(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id]) -
 
 /// As [`schedule_with`], with explicit [`Options`].
 pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], options: Options) -> Program {
+    let nodes = ar.len();
     let mut s = Scheduler {
         options,
         ar,
         prog: Program::default(),
-        memo: IndexMap::default(),
+        memo: IdMap::with_len(nodes),
         neg_memo: IndexMap::default(),
         next: 0,
         products: SetTable::default(),
@@ -493,10 +522,10 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         tanh_parts: IndexMap::default(),
         sech2_quarter: IndexMap::default(),
         live_products: Vec::new(),
-        live_postings: HashMap::default(),
+        live_postings: Lists::default(),
         live_count: Vec::new(),
         varying: varying.to_vec(),
-        invariant_memo: IndexMap::default(),
+        invariant_memo: IdMap::with_len(nodes),
         ready_at: Vec::new(),
     };
     s.count_uses(outputs);
@@ -538,7 +567,7 @@ impl Scheduler<'_> {
             if let Node::Prod(fs) = self.ar.node(id) {
                 let core: Vec<Id> = fs.iter().copied().filter(|&f| self.ar.as_const(f).is_none()).collect();
                 for &f in &core {
-                    self.live_postings.entry(f).or_default().push(self.live_products.len());
+                    self.live_postings.push(f, self.live_products.len());
                 }
                 self.live_products.push(core);
                 for &f in fs.iter() {
@@ -560,7 +589,6 @@ impl Scheduler<'_> {
             }
         }
         // Every live node is memoized once: no rehashing on the way.
-        self.memo.reserve(self.uses.len() + outputs.len());
     }
 
     fn push(&mut self, op: Op) -> Operand {
@@ -831,13 +859,13 @@ impl Scheduler<'_> {
         if own.len() < thr {
             return None;
         }
-        let postings = |f: &Id| self.live_postings.get(f).map(Vec::as_slice).unwrap_or(&[]);
-        own.sort_by_key(|f| postings(f).len());
+        let postings = &self.live_postings;
+        own.sort_by_key(|f| postings.len(f));
         let mut seen = std::mem::take(&mut self.live_count);
         seen.resize(self.live_products.len(), 0);
         let mut cands: Vec<usize> = Vec::new();
         for f in &own[..own.len() - thr + 1] {
-            for &k in postings(f) {
+            for k in postings.get(f) {
                 if seen[k] == 0 {
                     seen[k] = 1;
                     cands.push(k);
