@@ -203,9 +203,9 @@ impl Program {
     }
 }
 
-/// Computed products or sums by their factor/term lists, in order of computation, with a hash
-/// index (the first entry of each list), postings (element → entries holding it) and multiset
-/// signatures, so that lookups, subset and pair searches do not scan every entry.
+/// Computed products or sums by their factor/term lists, in order of computation, with an
+/// index by multiset signature (the first entry of each list), postings (element → entries
+/// holding it), so that lookups, subset and pair searches do not scan every entry.
 #[derive(Default)]
 struct SetTable {
     entries: Vec<(Vec<Id>, Operand)>,
