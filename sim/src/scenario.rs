@@ -1217,6 +1217,22 @@ impl Resolver<'_> {
                 }
             }
         }
+        // A linear point after one already past the end never acts (the run ends inside or
+        // before the segment the earlier point starts), like a step after the end.
+        if kind == SchedKind::Linear
+            && locate(self.text, &key).is_some_and(|(_, exact)| exact)
+            && let Some(i) = (1..points.len()).find(|&i| points[i - 1].0 >= duration)
+        {
+            return Err(self.invalid(
+                &key,
+                format!(
+                    "point {i} at {} s never acts: point {} at {} s is already past the run [0, {duration}) s (`duration`)",
+                    points[i].0,
+                    i - 1,
+                    points[i - 1].0
+                ),
+            ));
+        }
         let sch = match kind {
             SchedKind::Steps => Schedule::Steps(points),
             SchedKind::Linear => Schedule::Linear(points),
@@ -1579,6 +1595,16 @@ impl Resolver<'_> {
                     Waveform::Table(_) => "reference.csv",
                 };
                 waveform.validate().map_err(|e| self.invalid(wkey, e.to_string()))?;
+                // A ramp the scenario itself starts after the end would never act.
+                if let Waveform::Ramp { start, .. } = &waveform
+                    && *start >= duration
+                    && locate(self.text, "reference.start").is_some_and(|(_, exact)| exact)
+                {
+                    return Err(self.invalid(
+                        "reference.start",
+                        format!("the ramp starts at {start} s, not inside the run [0, {duration}) s (`duration`)"),
+                    ));
+                }
                 // Steps the scenario itself gives must fall inside the run (one after the end
                 // would never act; the bench's may, under a short scenario).
                 if let Waveform::Steps { steps, .. } = &waveform
@@ -1627,6 +1653,12 @@ impl Resolver<'_> {
                     "reference.sine_start"
                 };
                 fs.validate().map_err(|e| self.invalid(key, e.to_string()))?;
+                if start >= duration {
+                    return Err(self.invalid(
+                        "reference.sine_start",
+                        format!("the sine sets in at {start} s, not inside the run [0, {duration}) s (`duration`)"),
+                    ));
+                }
                 Some(fs)
             }
         };

@@ -60,6 +60,28 @@ fn values_that_were_dropped_or_ignored_are_refused_at_their_key() {
         "reference.steps",
         "not inside the run",
     );
+    // The same for a ramp, a later sine and the points of a linear schedule.
+    refused(
+        "[reference]\nkind = \"ramp\"\ninitial = 0.0\nstart = 3.0\nslope = 1.0\nprefilter_omega = 30.0\n",
+        "7:1",
+        "reference.start",
+        "the ramp starts at 3 s, not inside the run",
+    );
+    refused(
+        "[reference]\nkind = \"steps\"\ninitial = 0.0\nsteps = [[0.1, 1.0]]\nsine_start = 3.0\nsine_ramp = 0.2\n",
+        "8:1",
+        "reference.sine_start",
+        "the sine sets in at 3 s",
+    );
+    refused(
+        "[load]\nkind = \"linear\"\npoints = [[3.0, 1.0], [4.0, 2.0]]\n",
+        "6:1",
+        "load.points",
+        "point 1 at 4 s never acts: point 0 at 3 s is already past the run",
+    );
+    // A linear point past the end that shapes the last segment inside the run acts: loads.
+    Scenario::<Ehs>::from_toml_str(&header("[load]\nkind = \"linear\"\npoints = [[0.1, 1.0], [4.0, 2.0]]\n"), "t.toml", None)
+        .expect("acts inside the run");
     // A log interval longer than the run (one sample logged, a report of zeros).
     refused("[sim]\noutput_interval = 100.0\n", "5:1", "sim.output_interval", "longer than the run");
 }
