@@ -12,7 +12,12 @@ fn main() {
         "tests/fixtures/ehs_published.model",
         "tests/fixtures/no_estimates.model",
     ];
-    let config = codegen::Config::new().model_dir("models").fixtures(fixtures).registry("models.rs", "models");
+    // Named from the workspace root (where cargo and ehs run) in the code and in errors.
+    let config = codegen::Config::new()
+        .model_dir("models")
+        .fixtures(fixtures)
+        .registry("models.rs", "models")
+        .label_prefix("controller/");
     if let Err(e) = config.compile() {
         eprintln!("error: {e}");
         std::process::exit(1);

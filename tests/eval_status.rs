@@ -21,7 +21,7 @@ fn eval_statuses_are_those_of_the_checked_api() {
 
 /// `codegen eval`'s header for model `M` (read from its model file) against `ehs law`'s.
 fn headers<M: controller::Model>() -> (String, String) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/controller/").to_string() + M::SOURCE;
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/").to_string() + M::SOURCE;
     let src = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let d = codegen::Derived::from_source(M::SOURCE, &src).expect("derives");
     let input = sim::lawcsv::input_columns::<M>().join(",") + "\n";
@@ -44,7 +44,7 @@ fn codegen_eval_and_ehs_law_write_the_same_header_for_every_model() {
 /// compiled law through the checked API), on rows that hit every status: zeros (estimates,
 /// gains, divisors at their pole), huge and tiny values, negative square-root arguments.
 fn statuses<M: controller::Model>() -> (Vec<String>, Vec<String>) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/controller/").to_string() + M::SOURCE;
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/").to_string() + M::SOURCE;
     let src = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let d = codegen::Derived::from_source(M::SOURCE, &src).expect("derives");
     let cols = sim::lawcsv::input_columns::<M>();

@@ -423,6 +423,8 @@ pub struct Config {
     cargo: bool,
     /// (file name in the output folder, path of the including module from the crate root).
     registry: Option<(String, String)>,
+    /// Put before each model's path where the generated code and the errors name it.
+    label_prefix: String,
 }
 
 impl Default for Config {
@@ -435,6 +437,7 @@ impl Default for Config {
             traits: Some(DEFAULT_TRAITS.into()),
             cargo: true,
             registry: None,
+            label_prefix: String::new(),
         }
     }
 }
@@ -471,6 +474,15 @@ impl Config {
     /// the build when a file of the folder changes or one is added or removed.
     pub fn model_dir(mut self, dir: impl Into<PathBuf>) -> Config {
         self.dirs.push(dir.into());
+        self
+    }
+
+    /// Names each model file `prefix` + its path in the generated code and in errors. A build
+    /// script runs in its package's folder, so `models/x.model` there is `controller/models/x.model`
+    /// from the workspace root, where `cargo` and `ehs` run: `.label_prefix("controller/")` makes
+    /// every message point at a path the user can open.
+    pub fn label_prefix(mut self, prefix: impl Into<String>) -> Config {
+        self.label_prefix = prefix.into();
         self
     }
 
@@ -559,6 +571,7 @@ impl Config {
                 println!("cargo:rerun-if-changed={}", path.display());
             }
             let (label, src) = read_model(&path)?;
+            let label = format!("{}{label}", self.label_prefix);
             let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "model".into());
             if self.registry.is_some() {
                 check_module_name(&path, &stem, &generated)?;

@@ -3,7 +3,7 @@
 //! snapshots` overwrites them (only the exact value `1` does; anything else shows the diff).
 //!
 //! The controller's models are generated with the label `build.rs` gives them
-//! (`models/<name>.model`), so their snapshot is byte for byte what the controller compiles
+//! (`controller/models/<name>.model`, named from the workspace root), so their snapshot is byte for byte what the controller compiles
 //! (`controller/tests/generated.rs` checks that side).
 
 use std::path::PathBuf;
@@ -27,8 +27,8 @@ fn models() -> Vec<(String, PathBuf, String)> {
             out.push((format!("{label_dir}/{stem}.model"), f, stem));
         }
     };
-    add("controller/models", "models");
-    add("controller/tests/fixtures", "tests/fixtures");
+    add("controller/models", "controller/models");
+    add("controller/tests/fixtures", "controller/tests/fixtures");
     add("codegen/tests/fixtures", "fixtures");
     out
 }

@@ -131,7 +131,8 @@ pub trait JacobianValues: Copy + Default + PartialEq + Debug + Send + Sync + 'st
 pub trait Model: Copy + Default + Debug + Send + Sync + 'static {
     /// The model file's stem (`ehs`).
     const NAME: &'static str;
-    /// The model file as given to the generator.
+    /// The model file as the generator names it (the controller's from the workspace root:
+    /// `controller/models/ehs.model`).
     const SOURCE: &'static str;
     /// Name of the input.
     const INPUT: &'static str;

@@ -276,7 +276,7 @@ fn a_model_nonlinear_in_an_estimate_has_law_plant_and_the_error() {
     let err = <EhsWaSquared as Model>::REGRESSION_ERROR.expect("refused");
     assert_eq!(m::REGRESSION_ERROR, Some(err));
     let head = format!(
-        "tests/fixtures/ehs_wa_squared.model:{line}:5: equation for `x2` is not linear in the estimated parameter `wa`"
+        "controller/tests/fixtures/ehs_wa_squared.model:{line}:5: equation for `x2` is not linear in the estimated parameter `wa`"
     );
     assert!(err.starts_with(&head), "{err}");
     assert!(<EhsWaSquared as Model>::BLOCKS.is_empty());

@@ -13,6 +13,9 @@ fn compiled_code_is_the_reviewed_snapshot() {
         (include_str!(concat!(env!("OUT_DIR"), "/ehs_coulomb.rs")), "ehs_coulomb"),
         (include_str!(concat!(env!("OUT_DIR"), "/coupled.rs")), "coupled"),
         (include_str!(concat!(env!("OUT_DIR"), "/ehs_wa_squared.rs")), "ehs_wa_squared"),
+        (include_str!(concat!(env!("OUT_DIR"), "/domain_guards.rs")), "domain_guards"),
+        (include_str!(concat!(env!("OUT_DIR"), "/ehs_published.rs")), "ehs_published"),
+        (include_str!(concat!(env!("OUT_DIR"), "/no_estimates.rs")), "no_estimates"),
     ];
     for (compiled, name) in cases {
         let path = format!("{}/../codegen/tests/fixtures/{name}/expected.rs", env!("CARGO_MANIFEST_DIR"));

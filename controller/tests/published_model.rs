@@ -17,7 +17,7 @@ fn the_paper_model_file_is_the_published_model() {
 #[test]
 fn an_edited_model_is_named_with_what_needs_the_same_edit() {
     let e = describes::<EhsCoulomb>().unwrap_err();
-    assert!(e.starts_with("tests/fixtures/ehs_coulomb.model no longer is the published model"), "{e}");
+    assert!(e.starts_with("controller/tests/fixtures/ehs_coulomb.model no longer is the published model"), "{e}");
     assert!(e.contains("controller/src/reference.rs") && e.contains("dx2/dt"), "{e}");
     let e = describes::<SecondOrder>().unwrap_err();
     assert!(e.ends_with("its names differ"), "{e}");
