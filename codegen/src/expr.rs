@@ -826,13 +826,20 @@ impl Arena {
         d
     }
 
-    /// Replaces symbols by expressions (`map[i]` for symbol i, `None` keeps it) and re-simplifies.
+    /// Replaces symbols by expressions (pairs symbol → expression) and re-simplifies.
     pub fn substitute(&mut self, e: Id, map: &[(Id, Id)]) -> Id {
+        let Some(min) = map.iter().map(|m| m.0).min() else { return e };
         let mut memo: IndexMap<Id, Id> = map.iter().copied().collect();
-        self.subst_rec(e, &mut memo)
+        self.subst_rec(e, min, &mut memo)
     }
 
-    fn subst_rec(&mut self, e: Id, memo: &mut IndexMap<Id, Id>) -> Id {
+    /// A node older than every substituted symbol cannot contain one, and a node none of whose
+    /// children changed is its own canonical rebuild: both come back as they are, so only the
+    /// part that mentions a symbol is rebuilt.
+    fn subst_rec(&mut self, e: Id, min: Id, memo: &mut IndexMap<Id, Id>) -> Id {
+        if e < min {
+            return e;
+        }
         if let Some(&d) = memo.get(&e) {
             return d;
         }
@@ -841,22 +848,30 @@ impl Arena {
             shape @ (Shape::Sum | Shape::Prod) => {
                 let ts = self.children_list(e);
                 let mut xs = self.take_list();
+                let mut changed = false;
                 for &t in &ts {
-                    let x = self.subst_rec(t, memo);
+                    let x = self.subst_rec(t, min, memo);
+                    changed |= x != t;
                     xs.push(x);
                 }
-                let out = if matches!(shape, Shape::Sum) { self.add(&xs) } else { self.mul(&xs) };
+                let out = if !changed {
+                    e
+                } else if matches!(shape, Shape::Sum) {
+                    self.add(&xs)
+                } else {
+                    self.mul(&xs)
+                };
                 self.give_list(xs);
                 self.give_list(ts);
                 out
             }
             Shape::Pow(b, k) => {
-                let x = self.subst_rec(b, memo);
-                self.pow(x, k)
+                let x = self.subst_rec(b, min, memo);
+                if x == b { e } else { self.pow(x, k) }
             }
             Shape::Call(f, z) => {
-                let x = self.subst_rec(z, memo);
-                self.call(f, x)
+                let x = self.subst_rec(z, min, memo);
+                if x == z { e } else { self.call(f, x) }
             }
         };
         memo.insert(e, out);
