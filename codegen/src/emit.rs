@@ -1168,15 +1168,16 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         ),
         VecType::new("Reference", " The reference r0 and its time derivatives r1..rn.".to_string(), &ref_decls),
     ];
-    let traits: Option<TokenStream> = iface
-        .traits
-        .as_ref()
-        .map(|t| syn::parse_str::<syn::Path>(t).map(|p| quote!(#p)).unwrap_or_else(|_| quote!(crate::model)));
+    // Parsed once: the tokens and the text below both need to know whether it is a path.
+    let traits_path: Option<(&String, Option<syn::Path>)> =
+        iface.traits.as_ref().map(|t| (t, syn::parse_str::<syn::Path>(t).ok()));
+    let traits: Option<TokenStream> =
+        traits_path.as_ref().map(|(_, p)| p.as_ref().map(|p| quote!(#p)).unwrap_or_else(|| quote!(crate::model)));
     // The path as text for the items printed directly: a plain `a::b` path prints as written;
     // anything else (spaces, generics) leaves those items to quote and prettyplease.
-    let traits_text: Option<&str> = match (&iface.traits, &traits) {
-        (Some(t), Some(_)) if syn::parse_str::<syn::Path>(t).is_err() => Some("crate::model"),
-        (Some(t), Some(_)) => t
+    let traits_text: Option<&str> = match &traits_path {
+        Some((_, None)) => Some("crate::model"),
+        Some((t, Some(_))) => t
             .split("::")
             .enumerate()
             .all(|(i, seg)| {
