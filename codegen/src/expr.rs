@@ -253,6 +253,9 @@ pub struct Arena {
     lists: Vec<Vec<Id>>,
     maps: Vec<IndexMap<Id, f64>>,
     exps: Vec<IndexMap<Id, i32>>,
+    /// The memos of [`Arena::directional`] and [`Arena::substitute`], which run thousands of
+    /// times per model: reused, not grown from empty each call.
+    memos: Vec<IndexMap<Id, Id>>,
 }
 
 fn canon_bits(v: f64) -> u64 {
@@ -747,15 +750,13 @@ impl Arena {
     /// the result keeps the structure of `e`: d(a·b) = da·b + a·db, not a sum of partials).
     /// Symbols without a seed have derivative 0.
     pub fn directional(&mut self, e: Id, seeds: &[(Id, Id)]) -> Id {
-        let mut memo: IndexMap<Id, Id> = IndexMap::default();
-        let min = seeds.iter().map(|s| s.0).min();
-        for &(s, d) in seeds {
-            memo.insert(s, d);
-        }
-        match min {
-            Some(min) => self.dir_rec(e, min, &mut memo),
-            None => self.num(0.0),
-        }
+        let Some(min) = seeds.iter().map(|s| s.0).min() else { return self.num(0.0) };
+        let mut memo = self.memos.pop().unwrap_or_default();
+        memo.extend(seeds.iter().copied());
+        let d = self.dir_rec(e, min, &mut memo);
+        memo.clear();
+        self.memos.push(memo);
+        d
     }
 
     fn dir_rec(&mut self, e: Id, min: Id, memo: &mut IndexMap<Id, Id>) -> Id {
@@ -829,8 +830,12 @@ impl Arena {
     /// Replaces symbols by expressions (pairs symbol → expression) and re-simplifies.
     pub fn substitute(&mut self, e: Id, map: &[(Id, Id)]) -> Id {
         let Some(min) = map.iter().map(|m| m.0).min() else { return e };
-        let mut memo: IndexMap<Id, Id> = map.iter().copied().collect();
-        self.subst_rec(e, min, &mut memo)
+        let mut memo = self.memos.pop().unwrap_or_default();
+        memo.extend(map.iter().copied());
+        let out = self.subst_rec(e, min, &mut memo);
+        memo.clear();
+        self.memos.push(memo);
+        out
     }
 
     /// A node older than every substituted symbol cannot contain one, and a node none of whose
