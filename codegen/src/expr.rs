@@ -254,8 +254,41 @@ pub struct Arena {
     maps: Vec<IndexMap<Id, f64>>,
     exps: Vec<IndexMap<Id, i32>>,
     /// The memos of [`Arena::directional`] and [`Arena::substitute`], which run thousands of
-    /// times per model: reused, not grown from empty each call.
-    memos: Vec<IndexMap<Id, Id>>,
+    /// times per model: reused, not allocated each call.
+    memos: Vec<Memo>,
+}
+
+/// Per-node results of one recursive pass, stored densely by id: a lookup is an index, not a
+/// hash, and only the entries set are reset afterwards.
+#[derive(Clone, Debug, Default)]
+struct Memo {
+    slots: Vec<Id>,
+    set: Vec<Id>,
+}
+
+/// An empty [`Memo`] slot (no node has this id).
+const UNSET: Id = Id(u32::MAX);
+
+impl Memo {
+    fn get(&self, e: Id) -> Option<Id> {
+        self.slots.get(e.index()).copied().filter(|&d| d != UNSET)
+    }
+
+    fn insert(&mut self, e: Id, d: Id) {
+        if self.slots.len() <= e.index() {
+            self.slots.resize(e.index() + 1, UNSET);
+        }
+        if self.slots[e.index()] == UNSET {
+            self.set.push(e);
+        }
+        self.slots[e.index()] = d;
+    }
+
+    fn clear(&mut self) {
+        for e in self.set.drain(..) {
+            self.slots[e.index()] = UNSET;
+        }
+    }
 }
 
 fn canon_bits(v: f64) -> u64 {
@@ -752,15 +785,17 @@ impl Arena {
     pub fn directional(&mut self, e: Id, seeds: &[(Id, Id)]) -> Id {
         let Some(min) = seeds.iter().map(|s| s.0).min() else { return self.num(0.0) };
         let mut memo = self.memos.pop().unwrap_or_default();
-        memo.extend(seeds.iter().copied());
+        for &(s, d) in seeds {
+            memo.insert(s, d);
+        }
         let d = self.dir_rec(e, min, &mut memo);
         memo.clear();
         self.memos.push(memo);
         d
     }
 
-    fn dir_rec(&mut self, e: Id, min: Id, memo: &mut IndexMap<Id, Id>) -> Id {
-        if let Some(&d) = memo.get(&e) {
+    fn dir_rec(&mut self, e: Id, min: Id, memo: &mut Memo) -> Id {
+        if let Some(d) = memo.get(e) {
             return d;
         }
         // Children come before parents: a node older than every seed cannot contain one.
@@ -831,7 +866,9 @@ impl Arena {
     pub fn substitute(&mut self, e: Id, map: &[(Id, Id)]) -> Id {
         let Some(min) = map.iter().map(|m| m.0).min() else { return e };
         let mut memo = self.memos.pop().unwrap_or_default();
-        memo.extend(map.iter().copied());
+        for &(s, x) in map {
+            memo.insert(s, x);
+        }
         let out = self.subst_rec(e, min, &mut memo);
         memo.clear();
         self.memos.push(memo);
@@ -841,11 +878,11 @@ impl Arena {
     /// A node older than every substituted symbol cannot contain one, and a node none of whose
     /// children changed is its own canonical rebuild: both come back as they are, so only the
     /// part that mentions a symbol is rebuilt.
-    fn subst_rec(&mut self, e: Id, min: Id, memo: &mut IndexMap<Id, Id>) -> Id {
+    fn subst_rec(&mut self, e: Id, min: Id, memo: &mut Memo) -> Id {
         if e < min {
             return e;
         }
-        if let Some(&d) = memo.get(&e) {
+        if let Some(d) = memo.get(e) {
             return d;
         }
         let out = match self.shape(e) {
