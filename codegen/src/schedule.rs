@@ -462,8 +462,11 @@ struct Scheduler<'a> {
     sqrt_of: IndexMap<Id, Id>,
     /// z → (E, q, 2z) with E = exp(−2|z|), q = 1/(1 + E): tanh and sech² of z share one exp.
     tanh_parts: IndexMap<Id, (Operand, Operand, Operand)>,
-    /// The non-constant factor lists of every live product (for common sub-products).
-    live_products: Vec<Vec<Id>>,
+    /// The non-constant factor lists of every live product (for common sub-products), one
+    /// after another: product k is `live_factors[live_products[k].0..live_products[k].1]`
+    /// (no list allocated per product).
+    live_factors: Vec<Id>,
+    live_products: Vec<(usize, usize)>,
     /// Factor → the indices of the live products that hold it.
     live_postings: Lists,
     /// Scratch marks, one per live product (zero between uses).
@@ -521,6 +524,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         sqrt_of: IndexMap::default(),
         tanh_parts: IndexMap::default(),
         sech2_quarter: IndexMap::default(),
+        live_factors: Vec::new(),
         live_products: Vec::new(),
         live_postings: Lists::default(),
         live_count: Vec::new(),
@@ -565,11 +569,14 @@ impl Scheduler<'_> {
                 self.sqrt_of.insert(*z, id);
             }
             if let Node::Prod(fs) = self.ar.node(id) {
-                let core: Vec<Id> = fs.iter().copied().filter(|&f| self.ar.as_const(f).is_none()).collect();
-                for &f in &core {
-                    self.live_postings.push(f, self.live_products.len());
+                let start = self.live_factors.len();
+                for &f in fs.iter() {
+                    if self.ar.as_const(f).is_none() {
+                        self.live_factors.push(f);
+                        self.live_postings.push(f, self.live_products.len());
+                    }
                 }
-                self.live_products.push(core);
+                self.live_products.push((start, self.live_factors.len()));
                 for &f in fs.iter() {
                     if let Node::Pow(b, k) = self.ar.node(f) {
                         if *k < 0 {
@@ -885,8 +892,8 @@ impl Scheduler<'_> {
             Some(m) => m.contains(*f),
             None => factors.binary_search(f).is_ok() && !matches!(ar.node(**f), Node::Call(Func::Sech2, _)),
         };
-        for other in cands.into_iter().map(|k| &self.live_products[k]) {
-            if other.as_slice() == factors {
+        for other in cands.into_iter().map(|k| &self.live_factors[self.live_products[k].0..self.live_products[k].1]) {
+            if other == factors {
                 continue;
             }
             // The size of the common set first (other's factors are distinct): most candidates
