@@ -134,6 +134,11 @@ pub struct Prepared {
 /// The part of [`derive_bounded`] that does not depend on the sweep.
 pub fn prepare(model: &Model, ar: &mut Arena) -> Result<Prepared, ModelError> {
     let low = model.lower(ar)?;
+    prepare_lowered(model, ar, low)
+}
+
+/// [`prepare`] of the model already lowered into `ar` as `low`.
+pub fn prepare_lowered(model: &Model, ar: &mut Arena, low: Lowered) -> Result<Prepared, ModelError> {
     let n = low.states.len();
     let err = |loc: Loc, message: String| ModelError { file: model.file.clone(), loc, message };
     let name = |i: usize| model.states[i].name.as_str();

@@ -99,7 +99,7 @@ impl Derived {
     /// As [`Derived::from_source`], trying only the given sweeps (in order; ties keep the
     /// first). One sweep forces it, e.g. to time the derivation the cost model did not choose.
     pub fn from_source_sweeps(label: &str, src: &str, sweeps: &[backstep::Sweep]) -> Result<Derived, ModelError> {
-        let model = Model::parse(label, src)?;
+        let mut model = Model::parse(label, src)?;
         let opts = schedule::Options::default();
         // Forward first: it has the fewest operations by construction, and its cost then bounds
         // the others' derivations (see `derive_bounded`). Ties keep the earlier in `sweeps`.
@@ -109,7 +109,15 @@ impl Derived {
         // Lowered, checked and split once: each sweep starts from a copy of that arena (the
         // last takes it), exactly as if it had prepared the model itself.
         let mut base = Arena::new();
-        let prepared = if sweeps.is_empty() { None } else { Some(backstep::prepare(&model, &mut base)?) };
+        let prepared = match (sweeps.is_empty(), model.take_lowered()) {
+            (true, _) => None,
+            // The parser's lowering (to find the chain) is the one a fresh arena would get.
+            (false, Some((ar, low))) => {
+                base = ar;
+                Some(backstep::prepare_lowered(&model, &mut base, low)?)
+            }
+            (false, None) => Some(backstep::prepare(&model, &mut base)?),
+        };
         for (step, &k) in order.iter().enumerate() {
             let Some(prepared) = &prepared else { break };
             let mut arena = if step + 1 == order.len() { std::mem::take(&mut base) } else { base.clone() };

@@ -106,6 +106,10 @@ pub struct Model {
     pub gains: Vec<Decl>,
     pub helpers: Vec<Helper>,
     pub equations: Vec<Equation>,
+    /// The fresh arena [`Model::infer_chain`] lowered the model into, when it kept the declared
+    /// order: the nodes a later lowering into a fresh arena would build (see
+    /// [`Model::take_lowered`]).
+    lowered: Option<(Arena, Lowered)>,
 }
 
 /// The model lowered into an arena: symbols and one right-hand side per state.
@@ -721,8 +725,17 @@ impl Model {
                 ordered.push(equations.swap_remove(k));
             }
         }
-        let mut model =
-            Model { file: file.to_string(), states, input, estimated, known, gains, helpers, equations: ordered };
+        let mut model = Model {
+            file: file.to_string(),
+            states,
+            input,
+            estimated,
+            known,
+            gains,
+            helpers,
+            equations: ordered,
+            lowered: None,
+        };
         model.infer_chain()?;
         Ok(model)
     }
@@ -802,6 +815,7 @@ impl Model {
         }
         chain.reverse();
         if chain.iter().enumerate().all(|(k, &i)| k == i) {
+            self.lowered = Some((scratch, low));
             return Ok(());
         }
         self.states = chain.iter().map(|&i| self.states[i].clone()).collect();
@@ -809,6 +823,12 @@ impl Model {
         let mut eqs: Vec<Option<Equation>> = std::mem::take(&mut self.equations).into_iter().map(Some).collect();
         self.equations = chain.iter().filter_map(|&i| eqs[i].take()).collect();
         Ok(())
+    }
+
+    /// The model lowered into a fresh arena, if parsing already did so (taken: a second call
+    /// gives `None`); the same arena and ids as [`Model::lower`] into a fresh one.
+    pub fn take_lowered(&mut self) -> Option<(Arena, Lowered)> {
+        self.lowered.take()
     }
 
     /// Where the equation of the i-th declared state is (`dot name`).
