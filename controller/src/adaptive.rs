@@ -506,19 +506,41 @@ struct Block {
     new_q: Mat,
     new_trace: f64,
     gate: Gate,
+    kernels: Kernels,
 }
 
-impl Block {
-    /// [`Block::sample`] with the block's sizes as constants: each (P, E) pair is compiled on its
-    /// own, its loops unrolled. Not generic over the model, so the 32 copies are compiled once
-    /// in this crate, not once per model.
-    fn sample_any(&mut self, k: &RlsConsts, mu: f64, ch: &[Channel], svf: &SvfCoeffs) -> (bool, bool) {
+type SampleFn = fn(&mut Block, &RlsConsts, f64, &[Channel], &SvfCoeffs) -> (bool, bool);
+
+/// The block's sample and commit compiled for its sizes (P parameters, E equations), chosen
+/// once at construction: each (P, E) pair is its own small function with its loops unrolled,
+/// called through a pointer instead of a 32-arm match per sample. Not generic over the model,
+/// so the copies are compiled once in this crate, not once per model.
+#[derive(Clone, Copy, Debug)]
+struct Kernels {
+    sample: SampleFn,
+    commit: fn(&mut Block),
+}
+
+impl Kernels {
+    /// The kernels of a P×E block, or None beyond MAX_PARAMS × MAX_EQUATIONS.
+    fn of(p: usize, neq: usize) -> Option<Kernels> {
+        fn sample<const P: usize, const E: usize>(
+            b: &mut Block,
+            k: &RlsConsts,
+            mu: f64,
+            ch: &[Channel],
+            svf: &SvfCoeffs,
+        ) -> (bool, bool) {
+            b.sample::<P, E>(k, mu, ch, svf)
+        }
+        fn commit<const P: usize>(b: &mut Block) {
+            b.commit::<P>()
+        }
         macro_rules! sized {
             ($(($p:literal, $e:literal)),* $(,)?) => {
-                match (self.p, self.neq) {
-                    $(($p, $e) => self.sample::<$p, $e>(k, mu, ch, svf),)*
-                    // Sizes are checked in `new`; were one not, the sample counts as a fault.
-                    _ => (false, false),
+                match (p, neq) {
+                    $(($p, $e) => Some(Kernels { sample: sample::<$p, $e>, commit: commit::<$p> }),)*
+                    _ => None,
                 }
             };
         }
@@ -529,19 +551,19 @@ impl Block {
             (1, 4), (2, 4), (3, 4), (4, 4), (5, 4), (6, 4), (7, 4), (8, 4),
         )
     }
+}
 
-    /// [`Block::commit`] with the parameter count as a constant.
+impl Block {
+    /// [`Block::sample`] through the kernel chosen for the block's sizes at construction.
+    #[inline(always)]
+    fn sample_any(&mut self, k: &RlsConsts, mu: f64, ch: &[Channel], svf: &SvfCoeffs) -> (bool, bool) {
+        (self.kernels.sample)(self, k, mu, ch, svf)
+    }
+
+    /// [`Block::commit`] through the kernel chosen for the block's parameter count.
+    #[inline(always)]
     fn commit_any(&mut self) {
-        match self.p {
-            1 => self.commit::<1>(),
-            2 => self.commit::<2>(),
-            3 => self.commit::<3>(),
-            4 => self.commit::<4>(),
-            5 => self.commit::<5>(),
-            6 => self.commit::<6>(),
-            7 => self.commit::<7>(),
-            _ => self.commit::<MAX_PARAMS>(),
-        }
+        (self.kernels.commit)(self)
     }
 
     /// One sample of the block with its sizes as constants (P parameters, E equations), so that
@@ -939,9 +961,9 @@ impl<M: Model> GenericIdentifier<M> {
         let mut offset = 0;
         for (bi, rb) in M::BLOCKS.iter().enumerate() {
             let (p, neq) = (rb.params.len(), rb.states.len());
-            if p > MAX_PARAMS || neq > MAX_EQUATIONS || p == 0 || neq == 0 {
+            let Some(kernels) = Kernels::of(p, neq) else {
                 return Err(AdaptiveError::BlockTooLarge { block: bi, params: p, states: neq });
-            }
+            };
             let mut block = Block {
                 p,
                 neq,
@@ -967,6 +989,7 @@ impl<M: Model> GenericIdentifier<M> {
                 new_q: [[0.0; MAX_PARAMS]; MAX_PARAMS],
                 new_trace: 0.0,
                 gate: Gate::new(s.excitation_ratio, s.excitation_time_constant, s.svf_bandwidth, s.svf_damping, h),
+                kernels,
             };
             for (j, name) in rb.params.iter().enumerate() {
                 let Some(pi) = M::Params::index_of(name) else {

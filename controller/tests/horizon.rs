@@ -761,7 +761,11 @@ fn time_limit_is_per_solve_over_a_long_run() {
     )
     .unwrap();
     let limits = Limits::new(-10.0, 10.0, Some(2.0), [StateBound { lo: -0.1, hi: 0.1 }]).unwrap();
-    let s = HorizonSettings { horizon: 3, time_limit: 0.05, ..HorizonSettings::default() };
+    // 0.5 s: a solve on a loaded machine can be descheduled for tens of ms, which a per-solve
+    // limit must allow (0.05 s failed so under a parallel build). An accumulated limit is still
+    // passed early in the run (a solve here takes 0.3–0.8 ms unoptimised), and the medians below
+    // catch an accumulated time in any case.
+    let s = HorizonSettings { horizon: 3, time_limit: 0.5, ..HorizonSettings::default() };
     let mut f = HorizonFilter::new(1, limits, [0], s).unwrap();
     let mut times = Vec::new();
     for i in 0..20_000 {
