@@ -375,10 +375,12 @@ impl Channel {
         Self { w: c.phi * self.w + c.gamma0 * self.last + c.gamma1 * (v - self.last), last: v }
     }
     /// F\[v\]
+    #[inline(always)]
     pub(crate) fn value(&self) -> f64 {
         self.w[0]
     }
     /// s·F\[v\]
+    #[inline(always)]
     pub(crate) fn derivative(&self, c: &SvfCoeffs) -> f64 {
         self.w[1] * c.omega
     }

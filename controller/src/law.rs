@@ -69,8 +69,35 @@ fn zero_if_finite<V: Vector>(v: &V) -> f64 {
 /// Evaluates model `M`'s generated law and classifies the result.
 #[inline]
 pub fn evaluate<M: Model>(x: &M::State, th: &M::Params, k: &M::Known, g: &M::Gains, r: &M::Reference) -> Evaluation<M> {
+    classify::<M, true>(x, th, k, g, r)
+}
+
+/// [`evaluate`] for constants and gains already checked finite (a controller checks them once,
+/// at construction, not every period).
+#[inline]
+pub(crate) fn evaluate_with_checked_constants<M: Model>(
+    x: &M::State,
+    th: &M::Params,
+    k: &M::Known,
+    g: &M::Gains,
+    r: &M::Reference,
+) -> Evaluation<M> {
+    classify::<M, false>(x, th, k, g, r)
+}
+
+#[inline(always)]
+fn classify<M: Model, const CHECK_CONSTANTS: bool>(
+    x: &M::State,
+    th: &M::Params,
+    k: &M::Known,
+    g: &M::Gains,
+    r: &M::Reference,
+) -> Evaluation<M> {
     let v = M::law(*x, *th, *k, *g, *r);
-    let zero = zero_if_finite(x) + zero_if_finite(th) + zero_if_finite(k) + zero_if_finite(g) + zero_if_finite(r);
+    let mut zero = zero_if_finite(x) + zero_if_finite(th) + zero_if_finite(r);
+    if CHECK_CONSTANTS {
+        zero += zero_if_finite(k) + zero_if_finite(g);
+    }
     let status = if zero != 0.0 {
         LawStatus::NonFiniteInput
     } else if !v.domain_ok() {

@@ -24,7 +24,7 @@
 //! measurement and the current estimates.
 
 use crate::identifier::{Identifier, IdentifierStatus};
-use crate::law::{Evaluation, LawStatus, evaluate};
+use crate::law::{Evaluation, LawStatus, evaluate_with_checked_constants};
 use crate::limits::horizon::{HorizonFilter, HorizonInput, HorizonSettings, HorizonStatus, discretise};
 use crate::limits::{Affine, LimitSet, Limits, LimitsError, Projection, Sample, StateBound};
 use crate::model::{JacobianValues, LawValues, Model, Vector};
@@ -113,6 +113,8 @@ pub enum ControllerError {
     BadLimits { u_min: f64, u_max: f64 },
     /// A gain is not finite and positive.
     BadGain { name: &'static str, value: f64 },
+    /// A known constant is not finite.
+    BadKnown { name: &'static str, value: f64 },
     /// The limits themselves are inconsistent.
     Limits(LimitsError),
     /// A state bound the projection cannot impose (not x_n or x_(n−1), or too many).
@@ -130,6 +132,7 @@ impl core::fmt::Display for ControllerError {
                 write!(f, "valve limits [{u_min}, {u_max}] V: need finite u_min < u_max")
             }
             ControllerError::BadGain { name, value } => write!(f, "gain {name} = {value}: must be finite and > 0"),
+            ControllerError::BadKnown { name, value } => write!(f, "known constant {name} = {value}: must be finite"),
             ControllerError::Limits(e) => write!(f, "limits: {e}"),
             ControllerError::BadStateLimit { state, reason } => write!(f, "bound on state `{state}`: {reason}"),
             ControllerError::BadRate { name, value } => write!(f, "{name} = {value}: must be finite and > 0"),
@@ -317,6 +320,13 @@ impl<M: Model> Controller<M> {
                 return Err(ControllerError::BadGain { name, value });
             }
         }
+        // Checked once here, so that the law's per-period input check skips them.
+        for (i, name) in M::Known::NAMES.iter().enumerate() {
+            let value = known.get(i);
+            if !value.is_finite() {
+                return Err(ControllerError::BadKnown { name, value });
+            }
+        }
         let n = M::ORDER;
         if limits.states.len() > MAX_BOUNDS {
             return Err(ControllerError::BadStateLimit { state: "", reason: "more than MAX_BOUNDS (4) state bounds" });
@@ -430,7 +440,7 @@ impl<M: Model> Controller<M> {
             Estimator::Fixed(_) => None,
         };
         let estimates = self.estimates();
-        let law = evaluate::<M>(y, &estimates, &self.known, &self.gains, r);
+        let law = evaluate_with_checked_constants::<M>(y, &estimates, &self.known, &self.gains, r);
         let ok = law.status == LawStatus::Ok;
         // Neutral when the law is not usable (module doc).
         let wanted = if ok { law.out.u() } else { 0.0 };

@@ -127,6 +127,19 @@ fn bounds_the_projection_cannot_impose_are_refused_by_name() {
 }
 
 #[test]
+fn a_non_finite_known_constant_or_gain_is_refused_at_construction_by_name() {
+    // Checked once there, so the law's per-period input check leaves them out.
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let k = Known { Ps: bad, ..K };
+        let e = Controller::<Ehs>::with_limits(Estimator::Fixed(TH), k, G, &range()).unwrap_err().to_string();
+        assert!(e.contains("known constant Ps") && e.contains("finite"), "{e}");
+        let g = Gains { rho3: bad, ..G };
+        let e = Controller::<Ehs>::with_limits(Estimator::Fixed(TH), K, g, &range()).unwrap_err().to_string();
+        assert!(e.contains("gain rho3"), "{e}");
+    }
+}
+
+#[test]
 fn hostile_measurements_never_give_a_bad_command() {
     let cfg = LimitConfig {
         slew: Some(1.0),

@@ -2358,6 +2358,7 @@ impl Resolver<'_> {
             RunError::Adaptive(A::InitialOutOfBounds { name, .. }) => format!("identifier.initial_factors.{name}"),
             RunError::Adaptive(A::UnknownState { .. }) => "identifier.state_limits".into(),
             RunError::Controller(C::BadGain { name, .. }) => format!("controller.gains.{name}"),
+            RunError::Controller(C::BadKnown { name, .. }) => format!("known.{name}"),
             RunError::Controller(C::BadLimits { .. }) => "controller.u_max".into(),
             RunError::Controller(C::BadRate { .. }) => "limits.barrier_rate".into(),
             RunError::Controller(C::Horizon(_)) => "limits.horizon".into(),
