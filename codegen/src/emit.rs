@@ -34,17 +34,39 @@ fn push_u32(out: &mut String, mut k: u32) {
     out.extend(buf[i..].iter().map(|&b| char::from(b)));
 }
 
-/// `Literal::string(s)` as text; printable ASCII without quotes or backslashes, which it
-/// prints unescaped, without building the literal (names and labels are usually that).
+/// `Literal::string(s)` as text, without building the literal: printable ASCII without quotes
+/// or backslashes as it is (names and labels are usually that), else escaped as proc-macro2
+/// escapes it (`escape_debug`, but `'` as is and `\0` as `\x00` before an octal digit).
 fn str_lit(s: &str) -> String {
+    let mut o = String::with_capacity(s.len() + 2);
+    o.push('"');
     if s.bytes().all(|b| (0x20..0x7f).contains(&b) && b != b'"' && b != b'\\') {
-        let mut o = String::with_capacity(s.len() + 2);
-        o.push('"');
         o.push_str(s);
-        o.push('"');
-        o
     } else {
-        Literal::string(s).to_string()
+        let mut chars = s.chars();
+        while let Some(ch) = chars.next() {
+            if ch == '\0' {
+                let octal = chars.as_str().starts_with(|c: char| ('0'..='7').contains(&c));
+                o.push_str(if octal { r"\x00" } else { r"\0" });
+            } else if ch == '\'' {
+                o.push(ch);
+            } else {
+                o.extend(ch.escape_debug());
+            }
+        }
+    }
+    o.push('"');
+    o
+}
+
+/// `Literal::f64_unsuffixed(c).to_string()` without building the literal (`c` finite): as
+/// proc-macro2 prints it, `Display` with `.0` appended when that has no point.
+fn push_f64(out: &mut String, c: f64) {
+    assert!(c.is_finite());
+    let start = out.len();
+    let _ = write!(out, "{c}");
+    if !out[start..].contains('.') {
+        out.push_str(".0");
     }
 }
 
@@ -198,13 +220,12 @@ fn write_operand(out: &mut String, n: &Names, prog: &Program, o: &Operand) {
         Operand::Temp(k) => n.write_temp(out, prog, k),
         Operand::Sym(k) => out.push_str(&n.symbols[k as usize]),
         Operand::Const(c) => {
-            let l = Literal::f64_unsuffixed(c.abs()).to_string();
             if c < 0.0 {
                 out.push_str("(-");
-                out.push_str(&l);
+                push_f64(out, c.abs());
                 out.push(')');
             } else {
-                out.push_str(&l);
+                push_f64(out, c.abs());
             }
         }
     }
@@ -216,7 +237,7 @@ fn value_text(n: &Names, prog: &Program, o: &Operand) -> String {
     match *o {
         Operand::Const(c) if c < 0.0 => {
             out.push('-');
-            out.push_str(&Literal::f64_unsuffixed(c.abs()).to_string());
+            push_f64(&mut out, c.abs());
         }
         _ => write_operand(&mut out, n, prog, o),
     }
@@ -405,7 +426,7 @@ fn body_text(n: &Names, prog: &Program, math: Math) -> Option<String> {
                 let sign = |out: &mut String| match b {
                     Operand::Const(c) if *c < 0.0 => {
                         out.push('-');
-                        out.push_str(&Literal::f64_unsuffixed(c.abs()).to_string());
+                        push_f64(out, c.abs());
                     }
                     _ => operand(out, n, prog, b),
                 };
@@ -1086,9 +1107,11 @@ fn struct_lit_text(out: &mut String, indent: &str, ty: &str, fields: &[(String, 
 /// laid out by [`array_text`] by prettyplease's own rule.
 fn lines_fit(text: &str) -> bool {
     text.lines().all(|l| {
+        if l.len() <= TEXT_LINE_MAX {
+            return true;
+        }
         let t = l.trim_start();
-        l.len() <= TEXT_LINE_MAX
-            || t.starts_with("///")
+        t.starts_with("///")
             || (t.starts_with('"') && t.ends_with("\","))
             || (t.starts_with("pub const ") && t.ends_with("];"))
             || (t.starts_with("[self.") && t.ends_with(']'))
@@ -2042,6 +2065,21 @@ mod tests {
 
     fn unparse(tokens: TokenStream) -> String {
         prettyplease::unparse(&syn::parse2::<syn::File>(tokens).expect("tokens parse"))
+    }
+
+    /// The literals printed without proc-macro2 are its own, byte for byte.
+    #[test]
+    fn literal_text_is_proc_macro2s() {
+        let strs = "|x1|θ̂ρ|a \"q\" b|back\\slash|it's|\0|\01|\08|\0x|tab\there|new\nline|\u{7f}\u{80}\u{200b}\u{feff}|e\u{301}|\r\n\x1b";
+        for s in strs.split('|') {
+            assert_eq!(str_lit(s), Literal::string(s).to_string(), "{s:?}");
+        }
+        let nums = [0.0, 0.5, 1.0, 2.0, 4.0, 0.1, 1e-7, 1.5e-300, 123456789.0, 1e16, 1e21, f64::MAX, f64::MIN_POSITIVE];
+        for c in nums {
+            let mut out = String::new();
+            push_f64(&mut out, c);
+            assert_eq!(out, Literal::f64_unsuffixed(c).to_string(), "{c:e}");
+        }
     }
 
     /// Names and docs of every length around the margins of prettyplease's one-line arrays
