@@ -221,43 +221,47 @@ struct SetTable {
     sigs: Vec<u64>,
 }
 
-/// Entry numbers by key, in push order, in one flat list of links: one hash entry per key
-/// and no list allocated per key.
+/// Entry numbers by key, in push order, in one flat list of links: the heads stored densely by
+/// key id (a lookup is an index, not a hash) and no list allocated per key.
 #[derive(Default)]
 struct Lists {
-    /// Key → (first link, last link, length).
-    heads: HashMap<Id, (usize, usize, usize)>,
-    /// (entry, next link or `usize::MAX`).
-    links: Vec<(usize, usize)>,
+    /// Key id → (first link, last link, length); length 0 for a key without entries.
+    heads: Vec<(u32, u32, u32)>,
+    /// (entry, next link or `u32::MAX`).
+    links: Vec<(u32, u32)>,
 }
 
 impl Lists {
     fn push(&mut self, key: Id, k: usize) {
-        let at = self.links.len();
-        self.links.push((k, usize::MAX));
-        match self.heads.entry(key) {
-            std::collections::hash_map::Entry::Occupied(mut o) => {
-                let (first, last, n) = *o.get();
-                self.links[last].1 = at;
-                *o.get_mut() = (first, at, n + 1);
-            }
-            std::collections::hash_map::Entry::Vacant(v) => {
-                v.insert((at, at, 1));
-            }
+        let at = self.links.len() as u32;
+        self.links.push((k as u32, u32::MAX));
+        if self.heads.len() <= key.index() {
+            self.heads.resize(key.index() + 1, (0, 0, 0));
+        }
+        let h = &mut self.heads[key.index()];
+        if h.2 == 0 {
+            *h = (at, at, 1);
+        } else {
+            self.links[h.1 as usize].1 = at;
+            h.1 = at;
+            h.2 += 1;
         }
     }
 
     fn len(&self, key: &Id) -> usize {
-        self.heads.get(key).map_or(0, |h| h.2)
+        self.heads.get(key.index()).map_or(0, |h| h.2 as usize)
     }
 
     /// The entries of `key`, in push order.
     fn get(&self, key: &Id) -> impl Iterator<Item = usize> + '_ {
-        let mut at = self.heads.get(key).map_or(usize::MAX, |h| h.0);
+        let mut at = match self.heads.get(key.index()) {
+            Some(h) if h.2 > 0 => h.0,
+            _ => u32::MAX,
+        };
         std::iter::from_fn(move || {
-            let &(k, next) = self.links.get(at)?;
+            let &(k, next) = self.links.get(at as usize)?;
             at = next;
-            Some(k)
+            Some(k as usize)
         })
     }
 }
@@ -452,10 +456,10 @@ struct Scheduler<'a> {
     /// Computed products and sums, by their factor/term lists, for subset reuse.
     products: SetTable,
     sums: SetTable,
-    /// How many live products divide by each base.
-    den_uses: IndexMap<Id, usize>,
-    /// How many live parents each node has.
-    uses: IndexMap<Id, usize>,
+    /// How many live products divide by each base, by id.
+    den_uses: Vec<u32>,
+    /// How many live parents each node has, by id.
+    uses: Vec<u32>,
     domain: Vec<Operand>,
     /// z → sqrt(z) for every live sqrt: negative powers of z and sqrt(z) then share one
     /// division 1/z (see `via_sqrt`).
@@ -518,8 +522,8 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         next: 0,
         products: SetTable::default(),
         sums: SetTable::default(),
-        den_uses: IndexMap::default(),
-        uses: IndexMap::default(),
+        den_uses: vec![0; nodes],
+        uses: vec![0; nodes],
         domain: Vec::new(),
         sqrt_of: IndexMap::default(),
         tanh_parts: IndexMap::default(),
@@ -580,7 +584,7 @@ impl Scheduler<'_> {
                 for &f in fs.iter() {
                     if let Node::Pow(b, k) = self.ar.node(f) {
                         if *k < 0 {
-                            *self.den_uses.entry(*b).or_insert(0) += 1;
+                            self.den_uses[b.index()] += 1;
                         }
                     }
                 }
@@ -591,7 +595,7 @@ impl Scheduler<'_> {
                 Node::Const(_) | Node::Sym(_) => &[],
             };
             for &k in kids {
-                *self.uses.entry(k).or_insert(0) += 1;
+                self.uses[k.index()] += 1;
                 stack.push(k);
             }
         }
@@ -760,7 +764,7 @@ impl Scheduler<'_> {
             let cand = factors.iter().copied().find(|f| {
                 matches!(self.ar.node(*f), Node::Sum(_))
                     && !self.memo.contains_key(f)
-                    && self.uses.get(f).copied().unwrap_or(0) <= 1
+                    && self.uses.get(f.index()).copied().unwrap_or(0) <= 1
             });
             if let Some(f) = cand {
                 if let Node::Sum(ts) = self.ar.node(f).clone() {
@@ -794,7 +798,7 @@ impl Scheduler<'_> {
                 Node::Pow(b, k) if k < 0 => {
                     if let Some(r) = self.via_sqrt(b, k) {
                         num.push((r, vec![f]));
-                    } else if self.den_uses.get(&b).copied().unwrap_or(0) >= 2 {
+                    } else if self.den_uses.get(b.index()).copied().unwrap_or(0) >= 2 {
                         // Shared reciprocal 1/b, then its power.
                         let inv = self.ar.pow(b, -1);
                         let r = self.emit(inv);
