@@ -247,12 +247,20 @@ pub struct Arena {
     /// Children stored over all nodes (see [`Arena::size`]).
     edges: usize,
     /// c·t → t for the products with a constant c that [`Arena::split_coef`] has split.
-    coef_free: IndexMap<Id, Id>,
+    /// By id, [`UNSET`] where not split.
+    coef_free: Vec<Id>,
     /// Cleared working lists and maps of the constructors, reused instead of allocated per call
     /// (the constructors recurse, so each takes its own from the pool and gives it back).
     lists: Vec<Vec<Id>>,
-    maps: Vec<IndexMap<Id, f64>>,
-    exps: Vec<IndexMap<Id, i32>>,
+    maps: Vec<SmallMap<f64>>,
+    exps: Vec<SmallMap<i32>>,
+    /// (base, power) lists of [`Arena::common_factors`].
+    factor_lists: Vec<Vec<(Id, i32)>>,
+    /// The ids of the constants 0, 1 and −1 once interned (see `small_consts_set`): the
+    /// constructors ask for them all the time.
+    small_consts: [u32; 3],
+    /// Which of `small_consts` are set (bit k for slot k).
+    small_consts_set: u8,
     /// The memos of [`Arena::directional`] and [`Arena::substitute`], which run thousands of
     /// times per model: reused, not allocated each call.
     memos: Vec<Memo>,
@@ -288,6 +296,60 @@ impl Memo {
         for e in self.set.drain(..) {
             self.slots[e.index()] = UNSET;
         }
+    }
+}
+
+/// An insertion-ordered map from ids, as `IndexMap` iterates and drains, for the constructors'
+/// working maps: most products and sums have a few factors or terms, found by a linear scan
+/// without hashing; past [`SmallMap::LINEAR`] entries a hash index takes over.
+#[derive(Clone, Debug)]
+struct SmallMap<V> {
+    entries: Vec<(Id, V)>,
+    /// Key → position in `entries`, kept only past `LINEAR` entries.
+    index: rustc_hash::FxHashMap<Id, usize>,
+}
+
+impl<V> Default for SmallMap<V> {
+    fn default() -> Self {
+        SmallMap { entries: Vec::new(), index: Default::default() }
+    }
+}
+
+impl<V: Copy + Default + std::ops::AddAssign> SmallMap<V> {
+    const LINEAR: usize = 16;
+
+    fn position(&self, key: Id) -> Option<usize> {
+        if self.entries.len() <= Self::LINEAR {
+            self.entries.iter().position(|e| e.0 == key)
+        } else {
+            self.index.get(&key).copied()
+        }
+    }
+
+    /// `*map.entry(key).or_insert(V::default()) += v`.
+    fn add(&mut self, key: Id, v: V) {
+        match self.position(key) {
+            Some(i) => self.entries[i].1 += v,
+            None => {
+                self.entries.push((key, V::default()));
+                let n = self.entries.len();
+                if n == Self::LINEAR + 1 {
+                    self.index.extend(self.entries.iter().enumerate().map(|(i, e)| (e.0, i)));
+                } else if n > Self::LINEAR + 1 {
+                    self.index.insert(key, n - 1);
+                }
+                self.entries[n - 1].1 += v;
+            }
+        }
+    }
+
+    fn get(&self, key: Id) -> Option<V> {
+        self.position(key).map(|i| self.entries[i].1)
+    }
+
+    fn clear(&mut self) {
+        self.entries.clear();
+        self.index.clear();
     }
 }
 
@@ -408,7 +470,23 @@ impl Arena {
             }
             0.0
         };
-        self.intern(Node::Const(canon_bits(v)))
+        // −0 is 0 (`canon_bits`), and so is its slot.
+        let slot = if v == 0.0 {
+            0
+        } else if v == 1.0 {
+            1
+        } else if v == -1.0 {
+            2
+        } else {
+            return self.intern(Node::Const(canon_bits(v)));
+        };
+        if self.small_consts_set & (1 << slot) != 0 {
+            return Id(self.small_consts[slot]);
+        }
+        let id = self.intern(Node::Const(canon_bits(v)));
+        self.small_consts[slot] = id.0;
+        self.small_consts_set |= 1 << slot;
+        id
     }
 
     pub fn as_const(&self, id: Id) -> Option<f64> {
@@ -433,14 +511,19 @@ impl Arena {
             },
             _ => return (1.0, Some(id)),
         };
-        if let Some(&rest) = self.coef_free.get(&id) {
+        if let Some(&rest) = self.coef_free.get(id.index())
+            && rest != UNSET
+        {
             return (c, Some(rest));
         }
         let mut fs = self.children_list(id);
         fs.remove(0);
         let rest = self.prod_of(&mut fs);
         self.give_list(fs);
-        self.coef_free.insert(id, rest);
+        if self.coef_free.len() <= id.index() {
+            self.coef_free.resize(id.index() + 1, UNSET);
+        }
+        self.coef_free[id.index()] = rest;
         (c, Some(rest))
     }
 
@@ -497,7 +580,7 @@ impl Arena {
                     }
                     self.give_list(inner);
                 }
-                (c, Some(rest)) => *coefs.entry(rest).or_insert(0.0) += c,
+                (c, Some(rest)) => coefs.add(rest, c),
             }
         }
         // The stack is empty: it collects the terms.
@@ -505,12 +588,13 @@ impl Arena {
         if constant != 0.0 {
             out.push(self.num(constant));
         }
-        for (rest, c) in coefs.drain(..) {
+        for (rest, c) in coefs.entries.drain(..) {
             if c == 0.0 {
                 continue;
             }
             out.push(self.scale(c, rest));
         }
+        coefs.clear();
         self.maps.push(coefs);
         let id = match out.len() {
             0 => self.num(0.0),
@@ -524,28 +608,44 @@ impl Arena {
         id
     }
 
-    /// The factors (base, power) that every term of a sum carries, with the least power common
-    /// to all (numeric coefficients aside); `None` when there is none.
-    fn common_factors(&self, terms: &[Id]) -> Option<Vec<(Id, i32)>> {
-        let factors = |ar: &Arena, t: Id| -> Vec<(Id, i32)> {
-            match ar.node(t) {
-                Node::Prod(fs) => fs.iter().filter(|&&f| ar.as_const(f).is_none()).map(|&f| ar.split_pow(f)).collect(),
-                Node::Const(_) => Vec::new(),
-                _ => vec![ar.split_pow(t)],
+    /// The factors (base, power) that every term of the sum `s` carries, with the least power
+    /// common to all (numeric coefficients aside), into `common` (empty); false when there is
+    /// none. Read in place: no list per term.
+    fn common_factors(&self, s: Id, common: &mut Vec<(Id, i32)>) -> bool {
+        let Node::Sum(terms) = self.node(s) else { return false };
+        // The power of base `b` among the factors of term `t`, if it has it.
+        let power_in = |t: Id, b: Id| -> Option<i32> {
+            match self.node(t) {
+                Node::Prod(fs) => fs
+                    .iter()
+                    .filter(|&&f| self.as_const(f).is_none())
+                    .map(|&f| self.split_pow(f))
+                    .find(|&(c, _)| c == b)
+                    .map(|(_, j)| j),
+                Node::Const(_) => None,
+                _ => Some(self.split_pow(t)).filter(|&(c, _)| c == b).map(|(_, j)| j),
             }
         };
-        let mut common: Vec<(Id, i32)> = factors(self, terms[0]);
+        match self.node(terms[0]) {
+            Node::Prod(fs) => {
+                common.extend(fs.iter().filter(|&&f| self.as_const(f).is_none()).map(|&f| self.split_pow(f)))
+            }
+            Node::Const(_) => {}
+            _ => common.push(self.split_pow(terms[0])),
+        }
         for &t in &terms[1..] {
-            let fs = factors(self, t);
-            common.retain_mut(|(b, k)| match fs.iter().find(|(c, _)| c == b) {
-                Some(&(_, j)) if j.signum() == k.signum() => {
+            if common.is_empty() {
+                break;
+            }
+            common.retain_mut(|(b, k)| match power_in(t, *b) {
+                Some(j) if j.signum() == k.signum() => {
                     *k = if *k > 0 { (*k).min(j) } else { (*k).max(j) };
                     true
                 }
                 _ => false,
             });
         }
-        (!common.is_empty()).then_some(common)
+        !common.is_empty()
     }
 
     /// c · t for a constant c and a non-constant, coefficient-free t.
@@ -588,7 +688,7 @@ impl Arena {
     }
 
     /// [`Arena::mul`] with its working map and list (both empty) from the pool.
-    fn mul_with(&mut self, factors: &[Id], exps: &mut IndexMap<Id, i32>, list: &mut Vec<Id>) -> Id {
+    fn mul_with(&mut self, factors: &[Id], exps: &mut SmallMap<i32>, list: &mut Vec<Id>) -> Id {
         let mut constant = 1.0;
         let stack = list;
         stack.extend(factors.iter().rev().copied());
@@ -618,11 +718,11 @@ impl Arena {
                 let pos = self.add(&flipped);
                 self.give_list(flipped);
                 self.give_list(ts);
-                *exps.entry(pos).or_insert(0) += 1;
+                exps.add(pos, 1);
                 continue;
             }
             let (base, k) = self.split_pow(f);
-            *exps.entry(base).or_insert(0) += k;
+            exps.add(base, k);
         }
         if constant == 0.0 {
             return self.num(0.0);
@@ -630,13 +730,19 @@ impl Arena {
         // b⁻ᵏ·(b·x + b·y) → x + y: a sum factor whose every term carries a base that this
         // product divides by is divided through, so the reciprocal cancels instead of being
         // computed and multiplied (e.g. ŵa⁻¹·(ŵa·ŵb − ŵa·ρ1) = ŵb − ρ1).
-        let sums: Vec<Id> =
-            exps.iter().filter(|&(&b, &k)| k == 1 && matches!(self.node(b), Node::Sum(_))).map(|(&b, _)| b).collect();
-        for s in sums {
-            let Node::Sum(ts) = self.node(s).clone() else { continue };
-            let Some(common) = self.common_factors(&ts) else { continue };
-            let cancels = common.iter().any(|&(b, k)| exps.get(&b).is_some_and(|&j| j.signum() == -k.signum()));
+        let mut sums = self.take_list();
+        sums.extend(
+            exps.entries.iter().filter(|&&(b, k)| k == 1 && matches!(self.node(b), Node::Sum(_))).map(|&(b, _)| b),
+        );
+        let mut common = self.factor_lists.pop().unwrap_or_default();
+        for &s in &sums {
+            common.clear();
+            if !self.common_factors(s, &mut common) {
+                continue;
+            }
+            let cancels = common.iter().any(|&(b, k)| exps.get(b).is_some_and(|j| j.signum() == -k.signum()));
             if cancels {
+                let ts = self.children_list(s);
                 let parts: Vec<Id> = common.iter().map(|&(b, k)| self.pow(b, -k)).collect();
                 let inner: Vec<Id> = ts
                     .iter()
@@ -647,7 +753,7 @@ impl Arena {
                     })
                     .collect();
                 let mut all: Vec<Id> = vec![self.num(constant)];
-                for (&b, &k) in exps.iter() {
+                for &(b, k) in &exps.entries {
                     if b != s {
                         all.push(self.pow(b, k));
                     }
@@ -657,9 +763,11 @@ impl Arena {
                 return self.mul(&all);
             }
         }
+        self.give_list(sums);
+        self.factor_lists.push(common);
         // The stack is empty: it collects the factors.
         let fs = stack;
-        for (base, k) in exps.drain(..) {
+        for (base, k) in exps.entries.drain(..) {
             if k == 0 {
                 continue;
             }
