@@ -203,12 +203,75 @@ impl Program {
     }
 }
 
+/// A sorted list of ids (a factor or term set), kept inline up to [`Key::INLINE`] ids: most
+/// hold one to a few, and the scheduler builds one per operand and partial result.
+#[derive(Clone)]
+struct Key {
+    len: usize,
+    inline: [Id; Key::INLINE],
+    /// The ids past `INLINE` (then all of them).
+    heap: Vec<Id>,
+}
+
+impl Key {
+    const INLINE: usize = 6;
+
+    fn empty() -> Key {
+        Key { len: 0, inline: [Id(0); Key::INLINE], heap: Vec::new() }
+    }
+
+    fn one(id: Id) -> Key {
+        let mut k = Key::empty();
+        k.len = 1;
+        k.inline[0] = id;
+        k
+    }
+
+    /// The sorted concatenation of `a` and `b` (a multiset union).
+    fn union(a: &[Id], b: &[Id]) -> Key {
+        let mut k = Key::empty();
+        k.len = a.len() + b.len();
+        if k.len <= Key::INLINE {
+            k.inline[..a.len()].copy_from_slice(a);
+            k.inline[a.len()..k.len].copy_from_slice(b);
+            k.inline[..k.len].sort();
+        } else {
+            k.heap.extend_from_slice(a);
+            k.heap.extend_from_slice(b);
+            k.heap.sort();
+        }
+        k
+    }
+
+    /// `xs` as it is (not sorted again).
+    fn copy_of(xs: &[Id]) -> Key {
+        let mut k = Key::empty();
+        k.len = xs.len();
+        if k.len <= Key::INLINE {
+            k.inline[..k.len].copy_from_slice(xs);
+        } else {
+            k.heap.extend_from_slice(xs);
+        }
+        k
+    }
+}
+
+impl std::ops::Deref for Key {
+    type Target = [Id];
+    fn deref(&self) -> &[Id] {
+        if self.len <= Key::INLINE { &self.inline[..self.len] } else { &self.heap }
+    }
+}
+
 /// Computed products or sums by their factor/term lists, in order of computation, with an
 /// index by multiset signature (the first entry of each list), postings (element → entries
 /// holding it), so that lookups, subset and pair searches do not scan every entry.
 #[derive(Default)]
 struct SetTable {
-    entries: Vec<(Vec<Id>, Operand)>,
+    /// (start and end in `items` of the list, operand).
+    entries: Vec<(u32, u32, Operand)>,
+    /// The lists of all entries, one after another (no list allocated per entry).
+    items: Vec<Id>,
     /// Signature → the first entry with it; entries of the same signature but another list
     /// (a collision) follow through `next_same`. Keyed by the signature, not the list, so that
     /// no list is cloned or hashed again.
@@ -279,15 +342,21 @@ fn signature(set: &[Id]) -> u64 {
 }
 
 impl SetTable {
-    fn push(&mut self, set: Vec<Id>, o: Operand) {
+    /// The list of entry `k`.
+    fn list(&self, k: usize) -> &[Id] {
+        let (a, b, _) = self.entries[k];
+        &self.items[a as usize..b as usize]
+    }
+
+    fn push(&mut self, set: &[Id], o: Operand) {
         let k = self.entries.len();
-        for &x in &set {
+        for &x in set {
             self.postings.push(x, k);
         }
         if let Some(&m) = set.iter().max() {
             self.by_max.push(m, k);
         }
-        let sig = signature(&set);
+        let sig = signature(set);
         self.sigs.push(sig);
         self.next_same.push(usize::MAX);
         // As a map from lists: the first entry of a list is the one found.
@@ -298,7 +367,7 @@ impl SetTable {
             Some(&first) => {
                 let mut j = first;
                 loop {
-                    if self.entries[j].0 == set {
+                    if self.list(j) == set {
                         break;
                     }
                     if self.next_same[j] == usize::MAX {
@@ -309,20 +378,20 @@ impl SetTable {
                 }
             }
         }
-        self.entries.push((set, o));
+        let start = self.items.len() as u32;
+        self.items.extend_from_slice(set);
+        self.entries.push((start, self.items.len() as u32, o));
     }
 
     /// Whether the sorted union of two keys is an entry.
     fn has_union(&self, a: &[Id], b: &[Id]) -> bool {
-        let mut set: Vec<Id> = a.iter().chain(b).copied().collect();
-        set.sort();
-        self.contains(&set)
+        self.contains(&Key::union(a, b))
     }
 
     /// The first pair (i < j, lexicographically) of operands with non-empty keys whose union
     /// is an entry. For each i, either the later operands are tried (signature first), or,
     /// when fewer, the entries holding i's first element name the only candidates j.
-    fn first_free_pair(&self, xs: &[(Operand, Vec<Id>)]) -> Option<(usize, usize)> {
+    fn first_free_pair(&self, xs: &[(Operand, Key)]) -> Option<(usize, usize)> {
         if self.entries.is_empty() || xs.len() < 2 {
             return None;
         }
@@ -344,7 +413,7 @@ impl SetTable {
             if self.postings.len(&ki[0]) < xs.len() - i - 1 {
                 let mut best: Option<usize> = None;
                 for k in self.postings.get(&ki[0]) {
-                    if self.entries[k].0.len() <= ki.len() {
+                    if self.list(k).len() <= ki.len() {
                         continue;
                     }
                     for &(_, j) in with_sig(self.sigs[k].wrapping_sub(sigs[i])) {
@@ -381,7 +450,7 @@ impl SetTable {
     /// The first entry equal to `set`.
     fn first(&self, set: &[Id]) -> Option<usize> {
         let mut j = *self.index.get(&signature(set))?;
-        while self.entries[j].0 != set {
+        while self.list(j) != set {
             j = self.next_same[j];
             if j == usize::MAX {
                 return None;
@@ -392,28 +461,28 @@ impl SetTable {
 
     /// The operand of the first entry equal to `set`.
     fn find(&self, set: &[Id]) -> Option<Operand> {
-        self.first(set).map(|k| self.entries[k].1)
+        self.first(set).map(|k| self.entries[k].2)
     }
 
     /// The largest entry of ≥ 2 elements, fewer than `of`'s, all in `of` (distinct ids) and
     /// accepted by `keep`; of equal sizes the latest (as `Iterator::max_by_key`).
-    fn largest_subset(&self, of: &[Id], keep: impl Fn(&[Id]) -> bool) -> Option<(Vec<Id>, Operand)> {
+    fn largest_subset(&self, of: &[Id], keep: impl Fn(&[Id]) -> bool) -> Option<(Key, Operand)> {
         // Sums' terms and products' factors come sorted: membership by binary search.
         let members: Option<HashSet<Id>> = (!of.is_sorted()).then(|| of.iter().copied().collect());
         let member = |y: &Id| members.as_ref().map_or_else(|| of.binary_search(y).is_ok(), |m| m.contains(y));
         let mut best: Option<usize> = None;
         for x in of {
             for k in self.by_max.get(x) {
-                let s = &self.entries[k].0;
+                let s = self.list(k);
                 if s.len() < 2 || s.len() >= of.len() || !s.iter().all(member) || !keep(s) {
                     continue;
                 }
-                if best.is_none_or(|b| (s.len(), k) > (self.entries[b].0.len(), b)) {
+                if best.is_none_or(|b| (s.len(), k) > (self.list(b).len(), b)) {
                     best = Some(k);
                 }
             }
         }
-        best.map(|k| self.entries[k].clone())
+        best.map(|k| (Key::copy_of(self.list(k)), self.entries[k].2))
     }
 }
 
@@ -482,6 +551,8 @@ struct Scheduler<'a> {
     invariant_memo: IdMap<bool>,
     /// Estimated cycle at which each temp is ready (see `push`), by temp number.
     ready_at: Vec<u32>,
+    /// Cleared lists reused by the recursive passes instead of allocated per node.
+    lists: Vec<Vec<Id>>,
 }
 
 /// Schedules `outputs` (name, expression) into a straight-line program.
@@ -535,6 +606,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         varying: varying.to_vec(),
         invariant_memo: IdMap::with_len(nodes),
         ready_at: Vec::new(),
+        lists: Vec::new(),
     };
     s.count_uses(outputs);
     for (name, id) in outputs {
@@ -602,6 +674,24 @@ impl Scheduler<'_> {
         // Every live node is memoized once: no rehashing on the way.
     }
 
+    fn take_list(&mut self) -> Vec<Id> {
+        self.lists.pop().unwrap_or_default()
+    }
+
+    fn give_list(&mut self, mut v: Vec<Id>) {
+        v.clear();
+        self.lists.push(v);
+    }
+
+    /// The terms or factors of a sum or product in a pooled list.
+    fn children_list(&mut self, id: Id) -> Vec<Id> {
+        let mut v = self.take_list();
+        if let Node::Sum(xs) | Node::Prod(xs) = self.ar.node(id) {
+            v.extend_from_slice(xs);
+        }
+        v
+    }
+
     fn push(&mut self, op: Op) -> Operand {
         let dst = self.next;
         self.next += 1;
@@ -625,7 +715,13 @@ impl Scheduler<'_> {
         if let Some(&o) = self.memo.get(&id) {
             return o;
         }
-        let o = match self.ar.node(id).clone() {
+        let node = match self.ar.node(id) {
+            // The children are read into a pooled list below, not cloned with the node.
+            Node::Sum(_) => Node::Sum(Box::default()),
+            Node::Prod(_) => Node::Prod(Box::default()),
+            n => n.clone(),
+        };
+        let o = match node {
             Node::Const(b) => Operand::Const(f64::from_bits(b)),
             Node::Sym(k) => Operand::Sym(k),
             // tanh(z) = sign(z)·(1 − E)/(1 + E) and sech²(z) = 4E/(1 + E)², E = exp(−2|z|):
@@ -658,8 +754,18 @@ impl Scheduler<'_> {
                     self.push(Op::Div(Operand::Const(1.0), p))
                 }
             }
-            Node::Sum(ts) => self.sum(&ts, false),
-            Node::Prod(fs) => self.product(id, &fs),
+            Node::Sum(_) => {
+                let ts = self.children_list(id);
+                let o = self.sum(&ts, false);
+                self.give_list(ts);
+                o
+            }
+            Node::Prod(_) => {
+                let fs = self.children_list(id);
+                let o = self.product(id, &fs);
+                self.give_list(fs);
+                o
+            }
         };
         self.memo.insert(id, o);
         o
@@ -689,7 +795,8 @@ impl Scheduler<'_> {
     /// Σ terms (negated when `negate`): positive terms first so that signs become subtractions.
     fn sum(&mut self, ts: &[Id], negate: bool) -> Operand {
         // Reuse the largest computed sum contained in this one (only when not negating).
-        let mut rest: Vec<Id> = ts.to_vec();
+        let mut rest = self.take_list();
+        rest.extend_from_slice(ts);
         let mut acc: Option<Operand> = None;
         if !negate {
             if let Some((sub, o)) = self.sums.largest_subset(ts, |_| true) {
@@ -699,12 +806,12 @@ impl Scheduler<'_> {
         }
         // Each term as (magnitude operand, the id of its positive version) in the group of its
         // effective sign; partial sums of positive terms are shared by their term sets.
-        let mut pos: Vec<(Operand, Vec<Id>)> = Vec::new();
-        let mut neg: Vec<(Operand, Vec<Id>)> = Vec::new();
+        let mut pos: Vec<(Operand, Key)> = Vec::new();
+        let mut neg: Vec<(Operand, Key)> = Vec::new();
         for &t in &rest {
             let (c, r) = self.ar.split_coef(t);
             let (sign, mag, key) = match r {
-                None => (c < 0.0, Operand::Const(c.abs()), Vec::new()),
+                None => (c < 0.0, Operand::Const(c.abs()), Key::empty()),
                 Some(r) => {
                     let pos_id = if c.abs() == 1.0 {
                         r
@@ -712,14 +819,15 @@ impl Scheduler<'_> {
                         let k = self.ar.num(c.abs());
                         self.ar.mul(&[k, r])
                     };
-                    (c < 0.0, self.emit(pos_id), vec![pos_id])
+                    (c < 0.0, self.emit(pos_id), Key::one(pos_id))
                 }
             };
             if sign != negate { neg.push((mag, key)) } else { pos.push((mag, key)) }
         }
+        self.give_list(rest);
         // Balanced trees, not chains: the same op count, a shorter dependency path.
         if let Some(a) = acc {
-            pos.insert(0, (a, Vec::new()));
+            pos.insert(0, (a, Key::empty()));
         }
         let p = self.shared_tree(pos, false);
         let n = self.shared_tree(neg, false);
@@ -734,27 +842,27 @@ impl Scheduler<'_> {
         // An all-negative sum is a negation: sums containing its terms use the positive partial
         // sum and subtract it, rather than add this negated copy.
         if !negate && !all_negative {
-            self.sums.push(ts.to_vec(), o);
+            self.sums.push(ts, o);
         }
         o
     }
 
     fn product(&mut self, id: Id, fs: &[Id]) -> Operand {
-        let (c, factors): (f64, Vec<Id>) = match self.ar.as_const(fs[0]) {
-            Some(c) => (c, fs[1..].to_vec()),
-            None => (1.0, fs.to_vec()),
+        let (c, factors): (f64, &[Id]) = match self.ar.as_const(fs[0]) {
+            Some(c) => (c, &fs[1..]),
+            None => (1.0, fs),
         };
         // A constant −1 times a sum used only here: emit the sum with flipped signs.
-        if c == -1.0 && factors.len() == 1 {
-            if let Node::Sum(ts) = self.ar.node(factors[0]).clone() {
-                if let Some(&o) = self.neg_memo.get(&factors[0]) {
-                    return o;
-                }
-                if !self.memo.contains_key(&factors[0]) {
-                    let o = self.sum(&ts, true);
-                    self.neg_memo.insert(factors[0], o);
-                    return o;
-                }
+        if c == -1.0 && factors.len() == 1 && matches!(self.ar.node(factors[0]), Node::Sum(_)) {
+            if let Some(&o) = self.neg_memo.get(&factors[0]) {
+                return o;
+            }
+            if !self.memo.contains_key(&factors[0]) {
+                let ts = self.children_list(factors[0]);
+                let o = self.sum(&ts, true);
+                self.give_list(ts);
+                self.neg_memo.insert(factors[0], o);
+                return o;
             }
         }
         // −(S·…) with a sum S not computed elsewhere: flip S's signs instead of negating.
@@ -767,73 +875,80 @@ impl Scheduler<'_> {
                     && self.uses.get(f.index()).copied().unwrap_or(0) <= 1
             });
             if let Some(f) = cand {
-                if let Node::Sum(ts) = self.ar.node(f).clone() {
-                    let o = self.sum(&ts, true);
-                    flipped = Some((f, o));
-                    c = 1.0;
-                }
+                let ts = self.children_list(f);
+                let o = self.sum(&ts, true);
+                self.give_list(ts);
+                flipped = Some((f, o));
+                c = 1.0;
             }
         }
         // The largest factor set this product shares with another live product is computed
         // first, as a product of its own, so that both use it.
-        if let Some(common) = self.common_subproduct(&factors) {
+        if let Some(common) = self.common_subproduct(factors) {
             let sub = self.ar.mul(&common);
             self.emit(sub);
         }
         // The non-constant core, reusing the largest computed product it contains.
-        let mut rest = factors.clone();
+        let mut rest = self.take_list();
+        rest.extend_from_slice(factors);
         let mut acc: Option<Operand> = None;
-        let mut used_sub: Vec<Id> = Vec::new();
-        if let Some((sub, o)) = self.products.largest_subset(&factors, |s| flipped.is_none_or(|(g, _)| !s.contains(&g)))
+        let mut used_sub = Key::empty();
+        if let Some((sub, o)) = self.products.largest_subset(factors, |s| flipped.is_none_or(|(g, _)| !s.contains(&g)))
         {
             rest.retain(|x| !sub.contains(x));
             acc = Some(o);
             used_sub = sub;
         }
-        let mut num: Vec<(Operand, Vec<Id>)> = Vec::new();
+        let mut num: Vec<(Operand, Key)> = Vec::new();
         let mut den: Vec<Operand> = Vec::new();
         let mut scale = 1.0;
         for &f in &rest {
-            match self.ar.node(f).clone() {
-                Node::Pow(b, k) if k < 0 => {
+            let (pow, sech2) = match *self.ar.node(f) {
+                Node::Pow(b, k) => (Some((b, k)), None),
+                Node::Call(Func::Sech2, z) => (None, Some(z)),
+                _ => (None, None),
+            };
+            match (pow, sech2) {
+                (Some((b, k)), _) if k < 0 => {
                     if let Some(r) = self.via_sqrt(b, k) {
-                        num.push((r, vec![f]));
+                        num.push((r, Key::one(f)));
                     } else if self.den_uses.get(b.index()).copied().unwrap_or(0) >= 2 {
                         // Shared reciprocal 1/b, then its power.
                         let inv = self.ar.pow(b, -1);
                         let r = self.emit(inv);
                         let o = if k == -1 { r } else { self.power_of_operand(inv, r, -k) };
-                        num.push((o, vec![f]));
+                        num.push((o, Key::one(f)));
                     } else {
                         den.push(self.power(b, -k));
                     }
                 }
                 // sech² = 4·E·q²: the 4 joins the product's constant.
-                Node::Call(Func::Sech2, z) => {
+                (_, Some(z)) => {
                     let o = self.sech2_quarter(z);
                     let quarter = self.ar.num(0.25);
                     let key = self.ar.mul(&[quarter, f]);
                     scale *= 4.0;
-                    num.push((o, vec![key]));
+                    num.push((o, Key::one(key)));
                 }
                 _ if flipped.is_some_and(|(g, _)| g == f) => {
                     if let Some((_, o)) = flipped {
-                        num.push((o, Vec::new()));
+                        num.push((o, Key::empty()));
                     }
                 }
                 _ => {
                     let o = self.emit(f);
-                    num.push((o, vec![f]));
+                    num.push((o, Key::one(f)));
                 }
             }
         }
+        self.give_list(rest);
         let k = c.abs() * scale;
         if k != 1.0 {
             let kid = self.ar.num(k);
-            num.insert(0, (Operand::Const(k), vec![kid]));
+            num.insert(0, (Operand::Const(k), Key::one(kid)));
         }
         if let Some(a) = acc {
-            num.insert(0, (a, used_sub.clone()));
+            num.insert(0, (a, used_sub));
         }
         let acc = self.shared_tree(num, true);
         let dacc = self.tree(den, Op::Mul);
@@ -844,7 +959,7 @@ impl Scheduler<'_> {
             (None, None) => Operand::Const(1.0),
         };
         if c.abs() == 1.0 && factors.len() >= 2 && flipped.is_none() {
-            self.products.push(factors.clone(), o);
+            self.products.push(factors, o);
         }
         if c < 0.0 {
             o = self.push(Op::Neg(o));
@@ -929,7 +1044,7 @@ impl Scheduler<'_> {
     /// its factor or term set, so `wa·ρ3` or `pb·x3 + pc·x2` is computed once however many
     /// expressions contain it. Constants are keyed by their node; operands with an empty set
     /// (reused sub-results, negated sums) are never shared.
-    fn shared_tree(&mut self, xs: Vec<(Operand, Vec<Id>)>, is_product: bool) -> Option<Operand> {
+    fn shared_tree(&mut self, xs: Vec<(Operand, Key)>, is_product: bool) -> Option<Operand> {
         if !is_product {
             return self.pair_reduce(xs, false).map(|x| x.0);
         }
@@ -949,7 +1064,7 @@ impl Scheduler<'_> {
     /// Reduces operands Huffman-style: repeatedly combines the two that are ready earliest (ties
     /// in input order), so operands that arrive late join near the root. Partial results are
     /// shared by their factor/term sets.
-    fn pair_reduce(&mut self, mut xs: Vec<(Operand, Vec<Id>)>, is_product: bool) -> Option<(Operand, Vec<Id>)> {
+    fn pair_reduce(&mut self, mut xs: Vec<(Operand, Key)>, is_product: bool) -> Option<(Operand, Key)> {
         while xs.len() > 1 {
             // A pair whose combination is already computed costs nothing: take it first. Else
             // the two earliest-ready operands (stable: first occurrence wins ties).
@@ -958,16 +1073,25 @@ impl Scheduler<'_> {
             let (i, j) = match free {
                 Some(p) => p,
                 None => {
-                    let mut idx: Vec<usize> = (0..xs.len()).collect();
-                    idx.sort_by_key(|&i| (self.ready(&xs[i].0), i));
-                    (idx[0].min(idx[1]), idx[0].max(idx[1]))
+                    // The two least (ready, position): as sorting by that key and taking the
+                    // first two.
+                    let (mut first, mut second) = ((u32::MAX, usize::MAX), (u32::MAX, usize::MAX));
+                    for (i, x) in xs.iter().enumerate() {
+                        let key = (self.ready(&x.0), i);
+                        if key < first {
+                            second = first;
+                            first = key;
+                        } else if key < second {
+                            second = key;
+                        }
+                    }
+                    (first.1.min(second.1), first.1.max(second.1))
                 }
             };
             let b = xs.remove(j);
             let a = xs.remove(i);
             let shareable = !a.1.is_empty() && !b.1.is_empty();
-            let mut set: Vec<Id> = a.1.iter().chain(&b.1).copied().collect();
-            set.sort();
+            let set = Key::union(&a.1, &b.1);
             let table = if is_product { &self.products } else { &self.sums };
             let found = if shareable { table.find(&set) } else { None };
             let combined = match found {
@@ -976,13 +1100,13 @@ impl Scheduler<'_> {
                     let o = self.push(if is_product { Op::Mul(a.0, b.0) } else { Op::Add(a.0, b.0) });
                     if shareable {
                         if is_product {
-                            self.products.push(set.clone(), o);
+                            self.products.push(&set, o);
                         } else {
-                            self.sums.push(set.clone(), o);
+                            self.sums.push(&set, o);
                         }
                         (o, set)
                     } else {
-                        (o, Vec::new())
+                        (o, Key::empty())
                     }
                 }
             };
