@@ -105,7 +105,7 @@ impl Derived {
         // the others' derivations (see `derive_bounded`). Ties keep the earlier in `sweeps`.
         let mut order: Vec<usize> = (0..sweeps.len()).collect();
         order.sort_by_key(|&k| sweeps[k] != backstep::Sweep::Forward);
-        let mut best: Option<(usize, Arena, Law, Program)> = None;
+        let mut best: Option<(usize, Arena, Law, Program, Vec<Guard>)> = None;
         // Lowered, checked and split once: each sweep starts from a copy of that arena (the
         // last takes it), exactly as if it had prepared the model itself.
         let mut base = Arena::new();
@@ -126,20 +126,20 @@ impl Derived {
             else {
                 continue;
             };
-            let program = schedule_law(&mut arena, &law, opts);
+            let (program, unchecked) = schedule_law(&mut arena, &law, opts);
             if best.as_ref().is_none_or(|b| (cost_key(&program), k) < (cost_key(&b.3), b.0)) {
-                best = Some((k, arena, law, program));
+                best = Some((k, arena, law, program, unchecked));
             }
         }
-        let best = best.map(|(_, a, l, p)| (a, l, p));
-        let Some((mut arena, law, law_program)) = best else {
+        let best = best.map(|(_, a, l, p, g)| (a, l, p, g));
+        let Some((mut arena, law, law_program, unchecked)) = best else {
             return Err(ModelError {
                 file: label.to_string(),
                 loc: Loc::default(),
                 message: "no sweep to derive with".into(),
             });
         };
-        let domain = law_domain(&arena, &law);
+        let domain = law_domain_with(&arena, &law, unchecked);
         let varying = varying_of(&law);
         let plant_outputs: Vec<(String, Id)> =
             law.lowered.rhs.iter().enumerate().map(|(i, &f)| (format!("f{}", i + 1), f)).collect();
@@ -228,16 +228,33 @@ pub fn type_name_of(label: &str) -> String {
 fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
     let roots: Vec<Id> = program_outputs(law).iter().map(|o| o.1).collect();
     let reach = ar.reachable(&roots);
-    let mut parents: Vec<Vec<Id>> = vec![Vec::new(); ar.len()];
-    for &id in &reach {
-        let mut add = |c: Id| parents[c.index()].push(id);
+    let kids = |id: Id| -> &[Id] {
         match ar.node(id) {
-            expr::Node::Const(_) | expr::Node::Sym(_) => {}
-            expr::Node::Sum(xs) | expr::Node::Prod(xs) => xs.iter().copied().for_each(&mut add),
-            expr::Node::Pow(b, _) => add(*b),
-            expr::Node::Call(_, z) => add(*z),
+            expr::Node::Const(_) | expr::Node::Sym(_) => &[],
+            expr::Node::Sum(xs) | expr::Node::Prod(xs) => xs,
+            expr::Node::Pow(b, _) | expr::Node::Call(_, b) => std::slice::from_ref(b),
+        }
+    };
+    // The parents of node c are `parent_list[parent_at[c]..parent_at[c + 1]]`, in the order of
+    // `reach`: one list for all, not one per node.
+    let mut parent_at = vec![0usize; ar.len() + 1];
+    for &id in &reach {
+        for &c in kids(id) {
+            parent_at[c.index() + 1] += 1;
         }
     }
+    for i in 1..parent_at.len() {
+        parent_at[i] += parent_at[i - 1];
+    }
+    let mut fill = parent_at.clone();
+    let mut parent_list = vec![Id(0); parent_at[ar.len()]];
+    for &id in &reach {
+        for &c in kids(id) {
+            parent_list[fill[c.index()]] = id;
+            fill[c.index()] += 1;
+        }
+    }
+    let parents = |c: Id| &parent_list[parent_at[c.index()]..parent_at[c.index() + 1]];
     let absorbs = |id: Id| match ar.node(id) {
         expr::Node::Pow(_, k) => *k < 0,
         expr::Node::Call(f, _) => matches!(f, expr::Func::Exp | expr::Func::Tanh | expr::Func::Sech2),
@@ -262,7 +279,7 @@ fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
             if is_root[id.index()] {
                 return true;
             }
-            stack.extend(parents[id.index()].iter().copied().filter(|&p| !absorbs(p)));
+            stack.extend(parents(id).iter().copied().filter(|&p| !absorbs(p)));
         }
         false
     };
@@ -284,16 +301,22 @@ fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
 /// Every condition the emitted `domain_ok` is the conjunction of: the sqrt and ln calls the
 /// law computes, then [`unchecked_guards`]. `codegen eval` checks the same list.
 pub fn law_domain(ar: &Arena, law: &Law) -> Vec<Guard> {
+    law_domain_with(ar, law, unchecked_guards(ar, law))
+}
+
+/// [`law_domain`] given the law's [`unchecked_guards`].
+fn law_domain_with(ar: &Arena, law: &Law, unchecked: Vec<Guard>) -> Vec<Guard> {
     let roots: Vec<Id> = program_outputs(law).iter().map(|o| o.1).collect();
     let mut out: Vec<Guard> = ar.reachable(&roots).into_iter().filter_map(|id| Guard::of_node(ar, id)).collect();
-    out.extend(unchecked_guards(ar, law));
+    out.extend(unchecked);
     out
 }
 
 /// The law's program, its `domain` extended by the model's [`unchecked_guards`]; their
 /// arguments are scheduled as extra outputs `guard1..` (not emitted as outputs). A model whose
 /// every condition is checked by the law's own calls (every bundled one) is scheduled as before.
-fn schedule_law(ar: &mut Arena, law: &Law, opts: schedule::Options) -> Program {
+/// Also returns the [`unchecked_guards`] (what [`law_domain`] needs again).
+fn schedule_law(ar: &mut Arena, law: &Law, opts: schedule::Options) -> (Program, Vec<Guard>) {
     let extra = unchecked_guards(ar, law);
     let mut outputs = program_outputs(law);
     outputs.extend(extra.iter().enumerate().map(|(k, g)| (format!("guard{}", k + 1), g.arg())));
@@ -320,7 +343,7 @@ fn schedule_law(ar: &mut Arena, law: &Law, opts: schedule::Options) -> Program {
             None => check,
         });
     }
-    prog
+    (prog, extra)
 }
 
 /// A derivation whose virtual controls alone take more operation nodes than this cannot beat
