@@ -448,12 +448,39 @@ pub struct Plant<M: Model, F> {
     frozen: Option<Frozen<M>>,
 }
 
+/// What the right-hand side reads at one stage time: θ, the constants, and the state limits
+/// they give ([`Stage::limit`]).
+struct Stage<M: Model> {
+    params: M::Params,
+    known: M::Known,
+    /// Per state, the smallest bound of the clamps on it (+∞ for a state without one; a NaN
+    /// bound, which never acts, is skipped by `min`): |x_i| > limit_i for some i exactly when
+    /// some clamp's |x_state| > bound, a test with constant indices and no loop over the clamps.
+    limit: M::State,
+}
+
+impl<M: Model> Clone for Stage<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<M: Model> Copy for Stage<M> {}
+
+impl<M: Model> Stage<M> {
+    fn new(params: M::Params, known: M::Known, clamps: &[Clamp]) -> Self {
+        let mut limit = M::State::from_fn(|_| f64::INFINITY);
+        for c in clamps {
+            limit.set(c.state, limit.get(c.state).min(known.get(c.bound)));
+        }
+        Stage { params, known, limit }
+    }
+}
+
 /// Parameters that hold unchanged over a time interval (all schedules constant on it).
 struct Frozen<M: Model> {
     lo: f64,
     hi: f64,
-    params: M::Params,
-    known: M::Known,
+    stage: Stage<M>,
 }
 
 impl<M: Model> Clone for Frozen<M> {
@@ -502,27 +529,35 @@ where
         })
     }
 
-    /// θ and the constants if every schedule is constant over [t, t + h] (then every stage time
-    /// of the step, and of any split of it, reads exactly these values), else None.
-    fn frozen_over(&mut self, t: f64, h: f64) -> Option<(M::Params, M::Known)> {
+    /// Whether every schedule is constant over [t, t + h] (then every stage time of the step,
+    /// and of any split of it, reads exactly the values in `self.frozen`).
+    fn frozen_over(&mut self, t: f64, h: f64) -> bool {
         let covers = |f: &Frozen<M>| f.lo <= t && t + h <= f.hi;
         if let Some(f) = &self.frozen
             && covers(f)
         {
-            return Some((f.params, f.known));
+            return true;
         }
         let c = &self.config;
         let mut lo = f64::NEG_INFINITY;
         let mut hi = f64::INFINITY;
         for f in &c.factors {
-            let (a, b) = f.schedule.constant_around(t)?;
+            let Some((a, b)) = f.schedule.constant_around(t) else {
+                return false;
+            };
             lo = lo.max(a);
             hi = hi.min(b);
         }
         let (params, known) = c.at(t);
-        let f = Frozen { lo, hi, params, known };
+        let f = Frozen { lo, hi, stage: Stage::new(params, known, &c.clamps) };
         self.frozen = Some(f);
-        covers(&f).then_some((f.params, f.known))
+        covers(&f)
+    }
+
+    /// The stage values at t (schedules evaluated).
+    fn stage_at(&self, t: f64) -> Stage<M> {
+        let (params, known) = self.config.at(t);
+        Stage::new(params, known, &self.config.clamps)
     }
 
     /// One RK4 step of length h \[s\] with u \[V\] held over it (zero-order hold). Parameters and
@@ -536,19 +571,22 @@ where
             return Err(PlantError::BadInput { t: self.t, u });
         }
         let x = self.x;
-        let frozen = self.frozen_over(self.t, h);
-        let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings, frozen.as_ref()) else {
+        let frozen = if self.frozen_over(self.t, h) { self.frozen.as_ref().map(|f| &f.stage) } else { None };
+        let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings, frozen) else {
             return Err(PlantError::NonFinite { t: self.t, state: named(&x) });
+        };
+        let end = match frozen {
+            Some(s) => self.limited(&next, s),
+            None => {
+                let k = self.config.known_at(self.t + h - TIME_EPS.min(h / 4.0));
+                self.limited(&next, &Stage::new(M::Params::default(), k, &self.config.clamps))
+            }
         };
         if pieces > 1 {
             self.split_steps += 1;
             self.substeps += u64::from(pieces);
         }
-        let k_end = match &frozen {
-            Some((_, k)) => *k,
-            None => self.config.known_at(self.t + h - TIME_EPS.min(h / 4.0)),
-        };
-        self.x = match self.limited(&next, &k_end) {
+        self.x = match end {
             Some(xl) => {
                 self.limited_steps += 1;
                 xl
@@ -566,13 +604,18 @@ where
 
     /// x with each limited state clamped to ±its bound (`None` if nothing changed).
     #[inline(always)]
-    fn limited(&self, x: &M::State, k: &M::Known) -> Option<M::State> {
-        // Almost always nothing is at its bound: the test is inlined at each RK4 stage (it was a
-        // call returning a state, ≈ 45 instructions), the clamping is out of line.
-        if !self.config.clamps.iter().any(|c| x.get(c.state).abs() > k.get(c.bound)) {
+    fn limited(&self, x: &M::State, s: &Stage<M>) -> Option<M::State> {
+        // Almost always nothing is at its bound: the test is inlined at each RK4 stage, over the
+        // stage's per-state limits (constant indices, no branch per state), the clamping is out
+        // of line.
+        if self.config.clamps.is_empty() {
             return None;
         }
-        self.clamped(x, k)
+        let beyond = (0..M::State::N).fold(false, |b, i| b | (x.get(i).abs() > s.limit.get(i)));
+        if !beyond {
+            return None;
+        }
+        self.clamped(x, &s.known)
     }
 
     /// The slow path of [`Self::limited`]: some state is beyond its bound.
@@ -589,33 +632,33 @@ where
         out
     }
 
-    fn eval(&self, x: &M::State, p: &M::Params, k: &M::Known, u: f64) -> M::State {
-        match self.limited(x, k) {
-            Some(xl) => (self.rhs)(&xl, p, k, u),
-            None => (self.rhs)(x, p, k, u),
+    #[inline(always)]
+    fn eval(&self, x: &M::State, s: &Stage<M>, u: f64) -> M::State {
+        match self.limited(x, s) {
+            Some(xl) => (self.rhs)(&xl, &s.params, &s.known, u),
+            None => (self.rhs)(x, &s.params, &s.known, u),
         }
     }
 
     /// One classical RK4 step from (x, t) of length h with u held; `frozen`: the parameters if
     /// they are constant over the step (saves evaluating the schedules at each stage).
-    fn rk4(&self, x: &M::State, t: f64, h: f64, u: f64, frozen: Option<&(M::Params, M::Known)>) -> M::State {
-        let c = &self.config;
+    fn rk4(&self, x: &M::State, t: f64, h: f64, u: f64, frozen: Option<&Stage<M>>) -> M::State {
         // By reference: frozen, the three stages share one copy.
         let staged;
         let (s1, s2, s4) = match frozen {
-            Some(pk) => (pk, pk, pk),
+            Some(s) => (s, s, s),
             None => {
                 let eps = TIME_EPS.min(h / 4.0);
                 // stage times: right limit at t, midpoint, left limit at t + h
                 let (t1, t2, t4) = (t + eps, t + 0.5 * h, t + h - eps);
-                staged = [c.at(t1), c.at(t2), c.at(t4)];
+                staged = [self.stage_at(t1), self.stage_at(t2), self.stage_at(t4)];
                 (&staged[0], &staged[1], &staged[2])
             }
         };
-        let k1 = self.eval(x, &s1.0, &s1.1, u);
-        let k2 = self.eval(&axpy(x, 0.5 * h, &k1), &s2.0, &s2.1, u);
-        let k3 = self.eval(&axpy(x, 0.5 * h, &k2), &s2.0, &s2.1, u);
-        let k4 = self.eval(&axpy(x, h, &k3), &s4.0, &s4.1, u);
+        let k1 = self.eval(x, s1, u);
+        let k2 = self.eval(&axpy(x, 0.5 * h, &k1), s2, u);
+        let k3 = self.eval(&axpy(x, 0.5 * h, &k2), s2, u);
+        let k4 = self.eval(&axpy(x, h, &k3), s4, u);
         let w = h / 6.0;
         M::State::from_fn(|i| x.get(i) + w * (k1.get(i) + 2.0 * k2.get(i) + 2.0 * k3.get(i) + k4.get(i)))
     }
@@ -629,7 +672,7 @@ where
         h: f64,
         u: f64,
         depth: u32,
-        frozen: Option<&(M::Params, M::Known)>,
+        frozen: Option<&Stage<M>>,
     ) -> Option<(M::State, u32)> {
         let next = self.rk4(x, t, h, u, frozen);
         if next.all_finite() {
@@ -680,7 +723,7 @@ where
         // The schedules are constant on [lo, hi) of the last step's frozen interval (a step
         // schedule takes its new value at hi itself): no schedule to evaluate there.
         match &self.frozen {
-            Some(f) if f.lo <= at && at < f.hi => f.params,
+            Some(f) if f.lo <= at && at < f.hi => f.stage.params,
             _ => self.config.truth_at(at),
         }
     }
