@@ -325,6 +325,13 @@ impl Prefilter {
 
     /// r0, r1, … into `out` (at most L values; the rest of `out` is left as it is).
     pub fn derivatives(&self, out: &mut [f64]) {
+        self.derivatives_inline(out)
+    }
+
+    /// [`Prefilter::derivatives`], inlined: where the caller's `out` has a length known at
+    /// compile time, every loop is unrolled.
+    #[inline(always)]
+    fn derivatives_inline(&self, out: &mut [f64]) {
         // The number of lags as a constant (loops unrolled); same operations for every L.
         match self.lags {
             5 => self.derivatives_sized::<5>(out),
@@ -669,8 +676,9 @@ impl Filtered {
     }
 
     /// r0, r1, … at `time()` (at most the filter's lags).
+    #[inline]
     pub fn derivatives(&self, out: &mut [f64]) {
-        self.filter.derivatives(out)
+        self.filter.derivatives_inline(out)
     }
 
     /// Advances h \[s\] (exact for inputs linear over the step).
@@ -758,8 +766,9 @@ impl Dither {
     }
 
     /// r0, r1, … at `time()` (at most the filter's lags).
+    #[inline]
     pub fn derivatives(&self, out: &mut [f64]) {
-        self.filter.derivatives(out)
+        self.filter.derivatives_inline(out)
     }
 
     /// Current time \[s\].
@@ -770,6 +779,17 @@ impl Dither {
     /// Advances h \[s\]; the noise sample changes every `hold` seconds whatever h is.
     pub fn advance(&mut self, h: f64) {
         if h <= 0.0 {
+            return;
+        }
+        if h == self.until_next && h == self.phi_cache.0 {
+            // The usual step: one whole hold period, the sample due at its end. What the loop
+            // below does then, without the loop: dt = h, the cached coefficients, until_next
+            // = 0, a new sample, until_next = 0 + hold = hold, rem = 0.
+            self.filter.advance_hold_with(self.w, &self.phi_cache.1);
+            let z: f64 = self.rng.sample(StandardNormal);
+            self.w = self.sigma_in * z;
+            self.until_next = self.hold;
+            self.t += h;
             return;
         }
         let mut rem = h;
@@ -896,7 +916,38 @@ impl ReferenceGenerator {
     /// Writes r0..r(count−1) through `set(k, value)`; `count` ≤ the generator's lags (5, or n + 1
     /// from [`lags_for`]).
     #[inline]
-    pub fn fill(&self, mut set: impl FnMut(usize, f64), count: usize) {
+    pub fn fill(&self, set: impl FnMut(usize, f64), count: usize) {
+        // `count` as a constant (a caller's is the model's order + 1): the loops over the
+        // derivatives unrolled, the same operations.
+        match count {
+            1 => self.fill_sized::<1>(set),
+            2 => self.fill_sized::<2>(set),
+            3 => self.fill_sized::<3>(set),
+            4 => self.fill_sized::<4>(set),
+            5 => self.fill_sized::<5>(set),
+            6 => self.fill_sized::<6>(set),
+            7 => self.fill_sized::<7>(set),
+            8 => self.fill_sized::<8>(set),
+            9 => self.fill_sized::<9>(set),
+            10 => self.fill_sized::<10>(set),
+            _ => self.fill_any(set, count),
+        }
+    }
+
+    /// [`Self::fill`] for `count` = C.
+    #[inline(always)]
+    fn fill_sized<const C: usize>(&self, mut set: impl FnMut(usize, f64)) {
+        if self.lags() < C {
+            return self.fill_any(set, C);
+        }
+        let mut r = [0.0; C];
+        self.derivatives_inline(&mut r);
+        for (k, v) in r.iter().enumerate() {
+            set(k, *v);
+        }
+    }
+
+    fn fill_any(&self, mut set: impl FnMut(usize, f64), count: usize) {
         let mut r = [0.0; MAX_LAGS];
         let n = count.min(self.lags());
         self.derivatives(&mut r[..n]);
@@ -907,10 +958,16 @@ impl ReferenceGenerator {
 
     /// r0, r1, … at `time()` (base + dither) into `out`, at most [`Self::lags`] values.
     pub fn derivatives(&self, out: &mut [f64]) {
+        self.derivatives_inline(out)
+    }
+
+    /// [`Self::derivatives`], inlined (unrolled where `out` has a constant length).
+    #[inline(always)]
+    fn derivatives_inline(&self, out: &mut [f64]) {
         match (&self.base, &self.sine_factors) {
             (Base::Sine(s), Some(f)) if out.len() <= MAX_LAGS => s.derivatives_from(f, self.t, out),
             (Base::Sine(s), _) => s.derivatives(self.t, out),
-            (Base::Filtered(f), _) => f.derivatives(out),
+            (Base::Filtered(f), _) => f.filter.derivatives_inline(out),
         }
         // The later sine has r0..r4 only: a scenario asking for more with it is refused at load.
         if let Some(s) = &self.then {
@@ -922,7 +979,7 @@ impl ReferenceGenerator {
         if let Some(d) = &self.dither {
             let mut r = [0.0; MAX_LAGS];
             let n = out.len().min(MAX_LAGS);
-            d.derivatives(&mut r[..n]);
+            d.filter.derivatives_inline(&mut r[..n]);
             for (o, v) in out.iter_mut().zip(&r[..n]) {
                 *o += v;
             }
@@ -930,6 +987,7 @@ impl ReferenceGenerator {
     }
 
     /// Derivatives the generator gives (r0..r_(lags−1)): the prefilter's and dither's lags.
+    #[inline]
     pub fn lags(&self) -> usize {
         let base = match &self.base {
             Base::Sine(_) => MAX_LAGS,
