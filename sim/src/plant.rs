@@ -155,6 +155,43 @@ impl Schedule {
         }
     }
 
+    /// The piece of f around t: an interval [lo, hi) containing t on which `value` is one
+    /// constant or one interpolation between the same two points (see [`Piece::get`]).
+    fn piece_at(&self, t: f64) -> Piece {
+        let constant = |lo: f64, hi: f64, f: f64| Piece { lo, hi, f0: f, f1: f, linear: false };
+        match self {
+            Schedule::Steps(p) => {
+                let i = p.partition_point(|&(ti, _)| ti <= t);
+                let lo = if i > 0 { p[i - 1].0 } else { f64::NEG_INFINITY };
+                let hi = p.get(i).map_or(f64::INFINITY, |x| x.0);
+                constant(lo, hi, if i > 0 { p[i - 1].1 } else { 1.0 })
+            }
+            Schedule::Linear(p) => {
+                let (Some(first), Some(last)) = (p.first(), p.last()) else {
+                    return constant(f64::NEG_INFINITY, f64::INFINITY, 1.0);
+                };
+                if t < first.0 {
+                    return constant(f64::NEG_INFINITY, first.0, first.1);
+                }
+                if t >= last.0 {
+                    return constant(last.0, f64::INFINITY, last.1);
+                }
+                // t0 ≤ t < t1, so t1 > t0; for every τ in [t0, t1) `value` finds this segment
+                let i = p.partition_point(|&(ti, _)| ti <= t);
+                let (t0, f0) = p[i - 1];
+                let (t1, f1) = p[i];
+                // f0 + (f1 − f0)·(τ − t0)/(t1 − t0) = f0 + 0 exactly when f1 = f0
+                if f0 == f1 { constant(t0, t1, f0) } else { Piece { lo: t0, hi: t1, f0, f1, linear: true } }
+            }
+        }
+    }
+
+    /// The same schedule bit for bit (same kind, same point bits).
+    fn same(&self, other: &Schedule) -> bool {
+        let bits = |s: &Schedule| s.points().iter().map(|&(t, f)| (t.to_bits(), f.to_bits())).collect::<Vec<_>>();
+        std::mem::discriminant(self) == std::mem::discriminant(other) && bits(self) == bits(other)
+    }
+
     /// Largest value the schedule takes over all time (1.0 counts for `Steps` before the first
     /// point).
     pub fn max(&self) -> f64 {
@@ -206,6 +243,36 @@ impl Schedule {
         Ok(())
     }
 }
+
+/// A piece of a schedule (see [`Schedule::piece_at`]).
+#[derive(Clone, Copy, Debug)]
+struct Piece {
+    lo: f64,
+    hi: f64,
+    f0: f64,
+    f1: f64,
+    linear: bool,
+}
+
+impl Piece {
+    /// The piece that contains no time.
+    const NONE: Piece = Piece { lo: f64::INFINITY, hi: f64::NEG_INFINITY, f0: 1.0, f1: 1.0, linear: false };
+
+    /// The schedule's value at t if t is in the piece: exactly what `Schedule::value` computes
+    /// there (the constant, or f0 + (f1 − f0)·(t − t0)/(t1 − t0) with t0 = lo, t1 = hi),
+    /// without searching the points.
+    #[inline(always)]
+    fn get(&self, t: f64) -> Option<f64> {
+        if !(self.lo <= t && t < self.hi) {
+            return None;
+        }
+        Some(if self.linear { self.f0 + (self.f1 - self.f0) * (t - self.lo) / (self.hi - self.lo) } else { self.f0 })
+    }
+}
+
+/// At most this many distinct schedules are evaluated through [`Plant`]'s pieces (more: through
+/// [`PlantConfig::at`]).
+const MAX_PIECES: usize = 16;
 
 /// Sensor model: y_i = q_i · round((x_i + σ_i·n_i) / q_i), n_i ~ N(0, 1) independent, drawn
 /// from one `StdRng` per channel seeded with `seed` and the channel index, so the noise
@@ -443,6 +510,15 @@ pub struct Plant<M: Model, F> {
     /// One generator per channel (seeded from `noise.seed` and the channel), so a channel's noise
     /// sequence does not depend on the others' settings and a noise-free channel draws nothing.
     rngs: Vec<StdRng>,
+    /// No channel has noise or quantisation: a reading is the state.
+    ideal_sensors: bool,
+    /// The truth schedules other than the constant 1, each once (factors sharing a schedule, as
+    /// β's on pa, pb, pc, share its evaluation), with the piece last found around the plant's
+    /// time.
+    pieces: Vec<(Schedule, Piece)>,
+    /// The factors in their order: target and index in `pieces` (a constant-1 factor, a product
+    /// by exactly 1, is left out).
+    terms: Vec<(Target, usize)>,
     /// Interval [lo, hi) on which all schedules are constant, with θ and the constants there
     /// (None: not known to be constant around the current time).
     frozen: Option<Frozen<M>>,
@@ -510,7 +586,20 @@ where
         if !x0.all_finite() {
             return Err(PlantError::Config(format!("initial state {x0:?} is not finite")));
         }
+        let mut pieces: Vec<(Schedule, Piece)> = Vec::new();
+        let mut terms = Vec::new();
+        for f in config.factors.iter().filter(|f| !f.schedule.is_constant()) {
+            let j = pieces.iter().position(|(s, _)| s.same(&f.schedule)).unwrap_or_else(|| {
+                pieces.push((f.schedule.clone(), Piece::NONE));
+                pieces.len() - 1
+            });
+            terms.push((f.target, j));
+        }
+        let n = &config.noise;
         Ok(Plant {
+            ideal_sensors: !n.sigma.iter().chain(&n.quantum).any(|v| *v > 0.0),
+            pieces,
+            terms,
             rngs: (0..M::State::N)
                 .map(|i| {
                     StdRng::seed_from_u64(config.noise.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)))
@@ -548,16 +637,47 @@ where
             lo = lo.max(a);
             hi = hi.min(b);
         }
-        let (params, known) = c.at(t);
-        let f = Frozen { lo, hi, stage: Stage::new(params, known, &c.clamps) };
+        let (params, known) = self.params_at(t);
+        let f = Frozen { lo, hi, stage: Stage::new(params, known, &self.config.clamps) };
         self.frozen = Some(f);
         covers(&f)
     }
 
     /// The stage values at t (schedules evaluated).
     fn stage_at(&self, t: f64) -> Stage<M> {
-        let (params, known) = self.config.at(t);
+        let (params, known) = self.params_at(t);
         Stage::new(params, known, &self.config.clamps)
+    }
+
+    /// θ and the constants at t: [`PlantConfig::at`] bit for bit (the same products in the same
+    /// order, less those by exactly 1), each schedule evaluated once, from its piece when t is
+    /// in it.
+    #[inline]
+    fn params_at(&self, t: f64) -> (M::Params, M::Known) {
+        if self.pieces.len() > MAX_PIECES {
+            return self.config.at(t);
+        }
+        let mut v = [1.0; MAX_PIECES];
+        for (v, (s, piece)) in v.iter_mut().zip(&self.pieces) {
+            *v = piece.get(t).unwrap_or_else(|| s.value(t));
+        }
+        let (mut p, mut k) = (self.config.params, self.config.known);
+        for &(target, j) in &self.terms {
+            match target {
+                Target::Param(i) => p.set(i, p.get(i) * v[j]),
+                Target::Known(i) => k.set(i, k.get(i) * v[j]),
+            }
+        }
+        (p, k)
+    }
+
+    /// Finds each schedule's piece around t unless it is known already.
+    fn refresh_pieces(&mut self, t: f64) {
+        for (s, piece) in &mut self.pieces {
+            if piece.get(t).is_none() {
+                *piece = s.piece_at(t);
+            }
+        }
     }
 
     /// One RK4 step of length h \[s\] with u \[V\] held over it (zero-order hold). Parameters and
@@ -571,14 +691,18 @@ where
             return Err(PlantError::BadInput { t: self.t, u });
         }
         let x = self.x;
-        let frozen = if self.frozen_over(self.t, h) { self.frozen.as_ref().map(|f| &f.stage) } else { None };
+        let is_frozen = self.frozen_over(self.t, h);
+        if !is_frozen {
+            self.refresh_pieces(self.t);
+        }
+        let frozen = if is_frozen { self.frozen.as_ref().map(|f| &f.stage) } else { None };
         let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings, frozen) else {
             return Err(PlantError::NonFinite { t: self.t, state: named(&x) });
         };
         let end = match frozen {
             Some(s) => self.limited(&next, s),
             None => {
-                let k = self.config.known_at(self.t + h - TIME_EPS.min(h / 4.0));
+                let k = self.params_at(self.t + h - TIME_EPS.min(h / 4.0)).1;
                 self.limited(&next, &Stage::new(M::Params::default(), k, &self.config.clamps))
             }
         };
@@ -724,7 +848,7 @@ where
         // schedule takes its new value at hi itself): no schedule to evaluate there.
         match &self.frozen {
             Some(f) if f.lo <= at && at < f.hi => f.stage.params,
-            _ => self.config.truth_at(at),
+            _ => self.params_at(at).0,
         }
     }
 
@@ -741,6 +865,9 @@ where
     /// Sensor readings of the current state: noise then quantisation per channel (see
     /// [`NoiseConfig`]). Advances the noise generator.
     pub fn measure(&mut self) -> M::State {
+        if self.ideal_sensors {
+            return self.x;
+        }
         let n = &self.config.noise;
         let mut y = self.x;
         for (i, rng) in self.rngs.iter_mut().enumerate() {
