@@ -518,7 +518,7 @@ type SampleFn = fn(&mut Block, &RlsConsts, f64, &[Channel], &SvfCoeffs) -> (bool
 #[derive(Clone, Copy, Debug)]
 struct Kernels {
     sample: SampleFn,
-    commit: fn(&mut Block),
+    commit: fn(&mut Block, &mut [f64]),
 }
 
 impl Kernels {
@@ -533,8 +533,8 @@ impl Kernels {
         ) -> (bool, bool) {
             b.sample::<P, E>(k, mu, ch, svf)
         }
-        fn commit<const P: usize>(b: &mut Block) {
-            b.commit::<P>()
+        fn commit<const P: usize>(b: &mut Block, published: &mut [f64]) {
+            b.commit::<P>(published)
         }
         macro_rules! sized {
             ($(($p:literal, $e:literal)),* $(,)?) => {
@@ -562,8 +562,8 @@ impl Block {
 
     /// [`Block::commit`] through the kernel chosen for the block's parameter count.
     #[inline(always)]
-    fn commit_any(&mut self) {
-        (self.kernels.commit)(self)
+    fn commit_any(&mut self, published: &mut [f64]) {
+        (self.kernels.commit)(self, published)
     }
 
     /// One sample of the block with its sizes as constants (P parameters, E equations), so that
@@ -738,9 +738,10 @@ impl Block {
         finite && gate.is_finite() && self.det[..E].iter().all(ErrorDetector::is_finite)
     }
 
-    /// Takes this sample's proposal (only the block's P×P corner of the matrices is ever used).
+    /// Takes this sample's proposal (only the block's P×P corner of the matrices is ever used)
+    /// and publishes the projected estimates in physical units into `published` (by parameter).
     #[inline(always)]
-    fn commit<const P: usize>(&mut self) {
+    fn commit<const P: usize>(&mut self, published: &mut [f64]) {
         let gate = &mut self.gate;
         if gate.next_held {
             for r in 0..P {
@@ -764,6 +765,17 @@ impl Block {
         }
         for j in 0..P {
             self.output[j] = self.theta[j].max(self.lower[j]).min(self.upper[j]);
+        }
+        self.publish::<P>(published);
+    }
+
+    /// θ̂_j = output_j·θ_nom,j of each parameter into its place in `published`.
+    #[inline(always)]
+    fn publish<const P: usize>(&self, published: &mut [f64]) {
+        for j in 0..P {
+            if let Some(e) = published.get_mut(self.params[j]) {
+                *e = self.output[j] * self.nominal[j];
+            }
         }
     }
 }
@@ -846,8 +858,9 @@ pub struct GenericIdentifier<M: Model> {
     input_signals: Vec<usize>,
     /// Previous (valid) measurement.
     prev_state: M::State,
-    /// Plausibility limit |x_i| of each state (`M::State` order; ∞ = none).
-    limits: Vec<f64>,
+    /// Plausibility limit |x_i| of each state (∞ = none): a struct of the state's own type, so
+    /// that the test reads field by field with no index (unrolled, no jump table).
+    limits: M::State,
     /// One channel per signal of `M::Signals` (each distinct regressor signal and block state once).
     channels: Vec<Channel>,
     /// Next channel states of this sample (committed when all are finite).
@@ -856,8 +869,9 @@ pub struct GenericIdentifier<M: Model> {
     settle_left: u64,
     alpha: f64,
     blocks: Vec<Block>,
-    /// (block, position in it) of each parameter of `M::Params`; `None`: in no block.
-    place: Vec<Option<(usize, usize)>>,
+    /// θ̂ in physical units by parameter (`M::Params` order; 0 for a parameter in no block),
+    /// written by each block's commit, so that [`GenericIdentifier::estimates`] is a copy.
+    published: Vec<f64>,
     updates: u64,
     skipped: u64,
     model: PhantomData<M>,
@@ -1060,6 +1074,15 @@ impl<M: Model> GenericIdentifier<M> {
             holdoff: samples(s.reset_holdoff, h),
             delay: samples(s.reset_delay, h),
         };
+        // The initial estimates, as the blocks' commits publish them.
+        let mut published = vec![0.0; M::Params::N];
+        for b in &blocks {
+            for j in 0..b.p {
+                if let Some(e) = published.get_mut(b.params[j]) {
+                    *e = b.output[j] * b.nominal[j];
+                }
+            }
+        }
         Ok(Self {
             settings,
             known,
@@ -1069,19 +1092,14 @@ impl<M: Model> GenericIdentifier<M> {
             settle_samples: samples(s.settle_time, h),
             input_signals: (0..n_sig).filter(|&k| M::SIGNAL_USES_INPUT[k]).collect(),
             prev_state: M::State::default(),
-            limits: vec![f64::INFINITY; M::State::N],
+            limits: M::State::from_fn(|_| f64::INFINITY),
             channels: vec![Channel::default(); n_sig],
             next: vec![Channel::default(); n_sig],
             started: false,
             settle_left: 0,
             alpha: s.alpha0,
-            place: (0..M::Params::N)
-                .map(|i| {
-                    let at = |(b, bl): (usize, &Block)| bl.params[..bl.p].iter().position(|&pi| pi == i).map(|j| (b, j));
-                    blocks.iter().enumerate().find_map(at)
-                })
-                .collect(),
             blocks,
+            published,
             updates: 0,
             skipped: 0,
             model: PhantomData,
@@ -1097,7 +1115,7 @@ impl<M: Model> GenericIdentifier<M> {
                 return Err(AdaptiveError::UnknownState { name: name.to_string() });
             };
             check("state_limits", *limit > 0.0, "must be > 0 (may be infinite)")?;
-            self.limits[i] = *limit;
+            self.limits.set(i, *limit);
         }
         Ok(self)
     }
@@ -1114,7 +1132,12 @@ impl<M: Model> GenericIdentifier<M> {
         if !(measured.all_finite() && u_prev.is_finite()) {
             return self.skip(SkipReason::NonFinite);
         }
-        if self.limits.iter().enumerate().any(|(i, l)| measured.get(i).abs() > *l) {
+        // Every field tested (no early exit): N compares the compiler unrolls, with no branch each.
+        let mut beyond = false;
+        for i in 0..<M::State as Vector>::N {
+            beyond |= measured.get(i).abs() > self.limits.get(i);
+        }
+        if beyond {
             return self.skip(SkipReason::OutOfRange);
         }
         let sig = M::signals(*measured, self.known, u_prev);
@@ -1177,7 +1200,7 @@ impl<M: Model> GenericIdentifier<M> {
             return IdentifierStatus::Skipped(SkipReason::NumericalFault);
         }
         for b in &mut self.blocks {
-            b.commit_any();
+            b.commit_any(&mut self.published);
         }
         self.alpha = alpha;
         self.updates = self.updates.saturating_add(1);
@@ -1186,11 +1209,8 @@ impl<M: Model> GenericIdentifier<M> {
 
     /// Current estimates θ̂ in physical units, by name.
     pub fn estimates(&self) -> M::Params {
-        // By parameter, not by block: the struct is built in one go (no indexed stores).
-        M::Params::from_fn(|i| match self.place.get(i).copied().flatten() {
-            Some((b, j)) => self.blocks.get(b).map_or(0.0, |bl| bl.output[j] * bl.nominal[j]),
-            None => 0.0,
-        })
+        // Published by the blocks' commits: a copy, field by field with constant indices.
+        M::Params::from_fn(|i| self.published.get(i).copied().unwrap_or(0.0))
     }
 
     /// Current estimates θ̂/θ_nom, by name.
