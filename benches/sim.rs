@@ -14,9 +14,13 @@ fn bench(c: &mut Criterion) {
     let sc = Scenario::<Ehs>::load("paper-adaptive").expect("bundled scenario");
     let h = sc.sample_time;
 
-    // Warm a controller up on a real trajectory, then time steps on the recorded measurements.
+    // Record a real trajectory at every control period (2 s, 20,000 samples: the controller
+    // sees consecutive measurements 0.1 ms apart, as on the bench, and wraps around to the start
+    // once every 20,000 steps), then time steps on it. The index wraps by a compare, not `%`: a
+    // 64-bit division per iteration is the harness's cost, not the controller's.
     let mut short = sc.clone();
-    short.duration = 0.5;
+    short.duration = 2.0;
+    short.output_interval = h;
     let run = sim::run::run(&short, |_| {}).expect("warm-up run");
     let ys: Vec<controller::State> = run.samples.iter().map(|s| controller::State::from_fn(|i| s.x[i])).collect();
     let sine = sim::signals::Sine::paper();
@@ -26,7 +30,10 @@ fn bench(c: &mut Criterion) {
         let mut ctrl = base.clone();
         let mut i = 0usize;
         b.iter(|| {
-            i = (i + 1) % ys.len();
+            i += 1;
+            if i == ys.len() {
+                i = 0;
+            }
             ctrl.step(black_box(&ys[i]), &refs[i]).u
         })
     });
@@ -41,7 +48,10 @@ fn bench(c: &mut Criterion) {
         let mut ctrl = base_b.clone();
         let mut i = 0usize;
         b.iter(|| {
-            i = (i + 1) % ys.len();
+            i += 1;
+            if i == ys.len() {
+                i = 0;
+            }
             ctrl.step(black_box(&ys[i]), &refs[i]).u
         })
     });
