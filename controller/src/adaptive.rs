@@ -366,9 +366,6 @@ struct Gate {
     /// Largest variance ratio over the block's regressors at the last sample.
     ratio: f64,
     stats: [[RegressorStats; MAX_PARAMS]; MAX_EQUATIONS],
-    /// Regressor values that are signals: a constant one never varies, its statistics are
-    /// skipped (the same decisions: a constant is never counted).
-    tracked: [[bool; MAX_PARAMS]; MAX_EQUATIONS],
     /// Data held back while closed, weighted like the statistics: Σ w·h·φφᵀ and Σ w·h·φ·e.
     q_held: Mat,
     g_held: [f64; MAX_PARAMS],
@@ -394,7 +391,6 @@ impl Gate {
             open: ratio_on == 0.0,
             ratio: 0.0,
             stats: [[RegressorStats::default(); MAX_PARAMS]; MAX_EQUATIONS],
-            tracked: [[false; MAX_PARAMS]; MAX_EQUATIONS],
             q_held: [[0.0; MAX_PARAMS]; MAX_PARAMS],
             g_held: [0.0; MAX_PARAMS],
             held: false,
@@ -423,32 +419,39 @@ impl Gate {
         // one division per sample instead of one per regressor.
         let (mut num, mut den) = (0.0f64, 0.0f64);
         let mut varying = false;
-        for i in 0..E {
-            for j in 0..P {
-                if !self.tracked[i][j] {
-                    continue;
+        if self.n == 1 {
+            for i in 0..E {
+                for j in 0..P {
+                    let v = phi[i][j];
+                    self.stats[i][j] = RegressorStats { last: v, before_last: v, mean: v, var: 0.0, incr: 0.0 };
                 }
-                let st = &mut self.stats[i][j];
-                let v = phi[i][j];
-                if self.n == 1 {
-                    *st = RegressorStats { last: v, before_last: v, mean: v, var: 0.0, incr: 0.0 };
-                    continue;
-                }
-                let d = v - st.mean;
-                st.mean += c * d;
-                st.var = (1.0 - c) * (st.var + c * d * d);
-                if self.n > 2 {
-                    let d2 = v - 2.0 * st.last + st.before_last;
-                    st.incr += ci * (d2 * d2 - st.incr);
-                }
-                st.before_last = st.last;
-                st.last = v;
-                let floor = CONSTANT_REL * st.mean;
-                if st.var > floor * floor {
-                    if !varying || st.var * den < num * st.incr {
-                        (num, den) = (st.var, st.incr);
+            }
+        } else {
+            // Every regressor, constants too (no branch per regressor: the loops unroll). A
+            // constant's deviation from its mean and its second difference are exactly 0, so
+            // its variance stays 0 and it is never counted as varying: the same decisions as
+            // skipping it.
+            let second = self.n > 2;
+            for i in 0..E {
+                for j in 0..P {
+                    let st = &mut self.stats[i][j];
+                    let v = phi[i][j];
+                    let d = v - st.mean;
+                    st.mean += c * d;
+                    st.var = (1.0 - c) * (st.var + c * d * d);
+                    if second {
+                        let d2 = v - 2.0 * st.last + st.before_last;
+                        st.incr += ci * (d2 * d2 - st.incr);
                     }
-                    varying = true;
+                    st.before_last = st.last;
+                    st.last = v;
+                    let floor = CONSTANT_REL * st.mean;
+                    if st.var > floor * floor {
+                        if !varying || st.var * den < num * st.incr {
+                            (num, den) = (st.var, st.incr);
+                        }
+                        varying = true;
+                    }
                 }
             }
         }
@@ -1042,7 +1045,6 @@ impl<M: Model> GenericIdentifier<M> {
                 block.eqs[i].phi0 = source(expect(base, format!("phi0_{state}"))?)?;
                 for (j, param) in rb.params.iter().enumerate() {
                     block.eqs[i].phi[j] = source(expect(base + 1 + j, format!("phi_{state}_{param}"))?)?;
-                    block.gate.tracked[i][j] = matches!(block.eqs[i].phi[j], RegressorSource::Signal { .. });
                 }
                 block.eqs[i].state = match M::STATE_SIGNALS.get(n_states) {
                     Some(&k) if k < n_sig => k,
