@@ -274,6 +274,10 @@ impl Piece {
 /// [`PlantConfig::at`]).
 const MAX_PIECES: usize = 16;
 
+/// At most this many parameters and as many constants are scaled in arrays by [`Plant`] (more:
+/// through [`PlantConfig::at`]).
+const MAX_VALUES: usize = 16;
+
 /// Sensor model: y_i = q_i · round((x_i + σ_i·n_i) / q_i), n_i ~ N(0, 1) independent, drawn
 /// from one `StdRng` per channel seeded with `seed` and the channel index, so the noise
 /// sequence of one channel does not depend on the others' settings; a channel with σ = 0 draws
@@ -507,18 +511,30 @@ pub struct Plant<M: Model, F> {
     split_steps: u64,
     substeps: u64,
     limited_steps: u64,
-    /// One generator per channel (seeded from `noise.seed` and the channel), so a channel's noise
-    /// sequence does not depend on the others' settings and a noise-free channel draws nothing.
-    rngs: Vec<StdRng>,
+    /// Per channel: its generator (seeded from `noise.seed` and the channel, so a channel's noise
+    /// sequence does not depend on the others' settings and a noise-free channel draws nothing),
+    /// σ and quantum (0 where not given).
+    sensors: Vec<(StdRng, f64, f64)>,
     /// No channel has noise or quantisation: a reading is the state.
     ideal_sensors: bool,
     /// The truth schedules other than the constant 1, each once (factors sharing a schedule, as
     /// β's on pa, pb, pc, share its evaluation), with the piece last found around the plant's
     /// time.
     pieces: Vec<(Schedule, Piece)>,
-    /// The factors in their order: target and index in `pieces` (a constant-1 factor, a product
-    /// by exactly 1, is left out).
-    terms: Vec<(Target, usize)>,
+    /// The factors on parameters, then those on constants, each in their order: index of the
+    /// target and index in `pieces` (a constant-1 factor, a product by exactly 1, is left out).
+    param_terms: Vec<(usize, usize)>,
+    known_terms: Vec<(usize, usize)>,
+    /// The nominal θ and constants as arrays (the schedules scale them by index, without the
+    /// per-index match of `Vector::set`), used when `pieces` and both fit (see `params_at`).
+    base_params: [f64; MAX_VALUES],
+    base_known: [f64; MAX_VALUES],
+    by_arrays: bool,
+    /// The stage at the time the next step's first RK4 stage reads, t + [`TIME_EPS`], computed
+    /// at the end of a step whose schedules were not constant: `truth` and the next step's first
+    /// stage read it instead of evaluating the schedules twice more. Used only at its own time
+    /// (the stage is a function of the time alone), so an older entry is never wrong.
+    next: Option<(f64, Stage<M>)>,
     /// Interval [lo, hi) on which all schedules are constant, with θ and the constants there
     /// (None: not known to be constant around the current time).
     frozen: Option<Frozen<M>>,
@@ -587,22 +603,38 @@ where
             return Err(PlantError::Config(format!("initial state {x0:?} is not finite")));
         }
         let mut pieces: Vec<(Schedule, Piece)> = Vec::new();
-        let mut terms = Vec::new();
+        let (mut param_terms, mut known_terms) = (Vec::new(), Vec::new());
         for f in config.factors.iter().filter(|f| !f.schedule.is_constant()) {
             let j = pieces.iter().position(|(s, _)| s.same(&f.schedule)).unwrap_or_else(|| {
                 pieces.push((f.schedule.clone(), Piece::NONE));
                 pieces.len() - 1
             });
-            terms.push((f.target, j));
+            // Factors on different targets commute; on one target they keep their order.
+            match f.target {
+                Target::Param(i) => param_terms.push((i, j)),
+                Target::Known(i) => known_terms.push((i, j)),
+            }
         }
+        let by_arrays = pieces.len() <= MAX_PIECES && M::Params::N <= MAX_VALUES && M::Known::N <= MAX_VALUES;
+        let array = |get: &dyn Fn(usize) -> f64, n: usize| std::array::from_fn(|i| if i < n { get(i) } else { 1.0 });
+        let base_params = array(&|i| config.params.get(i), M::Params::N);
+        let base_known = array(&|i| config.known.get(i), M::Known::N);
         let n = &config.noise;
         Ok(Plant {
             ideal_sensors: !n.sigma.iter().chain(&n.quantum).any(|v| *v > 0.0),
             pieces,
-            terms,
-            rngs: (0..M::State::N)
+            param_terms,
+            known_terms,
+            base_params,
+            base_known,
+            by_arrays,
+            next: None,
+            sensors: (0..M::State::N)
                 .map(|i| {
-                    StdRng::seed_from_u64(config.noise.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)))
+                    let rng = StdRng::seed_from_u64(
+                        config.noise.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)),
+                    );
+                    (rng, n.sigma.get(i).copied().unwrap_or(0.0), n.quantum.get(i).copied().unwrap_or(0.0))
                 })
                 .collect(),
             config: config.clone(),
@@ -626,6 +658,11 @@ where
             && covers(f)
         {
             return true;
+        }
+        // Inside a ramp (a linear piece around t) some schedule is not constant around t: the
+        // answer of the scan below, without searching every schedule's points each step.
+        if self.pieces.iter().any(|(_, p)| p.linear && p.lo <= t && t < p.hi) {
+            return false;
         }
         let c = &self.config;
         let mut lo = f64::NEG_INFINITY;
@@ -654,21 +691,22 @@ where
     /// in it.
     #[inline]
     fn params_at(&self, t: f64) -> (M::Params, M::Known) {
-        if self.pieces.len() > MAX_PIECES {
+        if !self.by_arrays {
             return self.config.at(t);
         }
         let mut v = [1.0; MAX_PIECES];
         for (v, (s, piece)) in v.iter_mut().zip(&self.pieces) {
             *v = piece.get(t).unwrap_or_else(|| s.value(t));
         }
-        let (mut p, mut k) = (self.config.params, self.config.known);
-        for &(target, j) in &self.terms {
-            match target {
-                Target::Param(i) => p.set(i, p.get(i) * v[j]),
-                Target::Known(i) => k.set(i, k.get(i) * v[j]),
-            }
+        // Indices < N ≤ MAX_VALUES and < pieces.len() ≤ MAX_PIECES by construction (`new`).
+        let (mut p, mut k) = (self.base_params, self.base_known);
+        for &(i, j) in &self.param_terms {
+            p[i] *= v[j];
         }
-        (p, k)
+        for &(i, j) in &self.known_terms {
+            k[i] *= v[j];
+        }
+        (M::Params::from_fn(|i| p[i]), M::Known::from_fn(|i| k[i]))
     }
 
     /// Finds each schedule's piece around t unless it is known already.
@@ -696,16 +734,28 @@ where
             self.refresh_pieces(self.t);
         }
         let frozen = if is_frozen { self.frozen.as_ref().map(|f| &f.stage) } else { None };
-        let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings, frozen) else {
-            return Err(PlantError::NonFinite { t: self.t, state: named(&x) });
-        };
-        let end = match frozen {
-            Some(s) => self.limited(&next, s),
+        // Not frozen: the three stage times of the whole step (those of `rk4`, the same
+        // expressions), the first from `next` when the last step left it for this time.
+        let staged;
+        let stages = match frozen {
+            Some(s) => [s, s, s],
             None => {
-                let k = self.params_at(self.t + h - TIME_EPS.min(h / 4.0)).1;
-                self.limited(&next, &Stage::new(M::Params::default(), k, &self.config.clamps))
+                let (t, eps) = (self.t, TIME_EPS.min(h / 4.0));
+                let t1 = t + eps;
+                let s1 = match self.next {
+                    Some((tn, s)) if tn == t1 => s,
+                    _ => self.stage_at(t1),
+                };
+                staged = [s1, self.stage_at(t + 0.5 * h), self.stage_at(t + h - eps)];
+                [&staged[0], &staged[1], &staged[2]]
             }
         };
+        let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings, Some(stages), frozen)
+        else {
+            return Err(PlantError::NonFinite { t: self.t, state: named(&x) });
+        };
+        // The clamp after the step reads the constants at t + h − eps: the last stage's.
+        let end = self.limited(&next, stages[2]);
         if pieces > 1 {
             self.split_steps += 1;
             self.substeps += u64::from(pieces);
@@ -723,6 +773,10 @@ where
         self.t_comp = (s - self.t) - y;
         self.t = s;
         self.steps += 1;
+        if !is_frozen {
+            let tn = self.t + TIME_EPS;
+            self.next = Some((tn, self.stage_at(tn)));
+        }
         Ok(())
     }
 
@@ -764,13 +818,14 @@ where
         }
     }
 
-    /// One classical RK4 step from (x, t) of length h with u held; `frozen`: the parameters if
-    /// they are constant over the step (saves evaluating the schedules at each stage).
-    fn rk4(&self, x: &M::State, t: f64, h: f64, u: f64, frozen: Option<&Stage<M>>) -> M::State {
+    /// One classical RK4 step from (x, t) of length h with u held; `stages`: the values at its
+    /// three stage times if known (frozen parameters, or computed by `step`), else they are
+    /// evaluated here.
+    fn rk4(&self, x: &M::State, t: f64, h: f64, u: f64, stages: Option<[&Stage<M>; 3]>) -> M::State {
         // By reference: frozen, the three stages share one copy.
         let staged;
-        let (s1, s2, s4) = match frozen {
-            Some(s) => (s, s, s),
+        let (s1, s2, s4) = match stages {
+            Some([s1, s2, s4]) => (s1, s2, s4),
             None => {
                 let eps = TIME_EPS.min(h / 4.0);
                 // stage times: right limit at t, midpoint, left limit at t + h
@@ -788,7 +843,10 @@ where
     }
 
     /// RK4 over [t, t+h], halving the step (at most `depth` times) where a stage leaves the
-    /// rhs's domain. Returns the end state and the number of RK4 pieces used.
+    /// rhs's domain. Returns the end state and the number of RK4 pieces used. `stages`: the
+    /// values at the stage times of [t, t+h] if known; `frozen`: the parameters if they are
+    /// constant over it (then also those of every half).
+    #[allow(clippy::too_many_arguments)]
     fn integrate(
         &self,
         x: &M::State,
@@ -796,17 +854,19 @@ where
         h: f64,
         u: f64,
         depth: u32,
+        stages: Option<[&Stage<M>; 3]>,
         frozen: Option<&Stage<M>>,
     ) -> Option<(M::State, u32)> {
-        let next = self.rk4(x, t, h, u, frozen);
+        let next = self.rk4(x, t, h, u, stages);
         if next.all_finite() {
             return Some((next, 1));
         }
         if depth == 0 {
             return None;
         }
-        let (mid, n1) = self.integrate(x, t, 0.5 * h, u, depth - 1, frozen)?;
-        let (end, n2) = self.integrate(&mid, t + 0.5 * h, 0.5 * h, u, depth - 1, frozen)?;
+        let halves = frozen.map(|s| [s, s, s]);
+        let (mid, n1) = self.integrate(x, t, 0.5 * h, u, depth - 1, halves, frozen)?;
+        let (end, n2) = self.integrate(&mid, t + 0.5 * h, 0.5 * h, u, depth - 1, halves, frozen)?;
         Some((end, n1 + n2))
     }
 
@@ -846,8 +906,9 @@ where
         let at = t + TIME_EPS;
         // The schedules are constant on [lo, hi) of the last step's frozen interval (a step
         // schedule takes its new value at hi itself): no schedule to evaluate there.
-        match &self.frozen {
-            Some(f) if f.lo <= at && at < f.hi => f.stage.params,
+        match (&self.next, &self.frozen) {
+            (Some((tn, s)), _) if *tn == at => s.params,
+            (_, Some(f)) if f.lo <= at && at < f.hi => f.stage.params,
             _ => self.params_at(at).0,
         }
     }
@@ -868,20 +929,21 @@ where
         if self.ideal_sensors {
             return self.x;
         }
-        let n = &self.config.noise;
-        let mut y = self.x;
-        for (i, rng) in self.rngs.iter_mut().enumerate() {
-            let (sigma, q) = (n.sigma.get(i).copied().unwrap_or(0.0), n.quantum.get(i).copied().unwrap_or(0.0));
-            let x = y.get(i);
-            let v = if sigma > 0.0 {
+        let (x, sensors) = (self.x, &mut self.sensors);
+        // Field by field with constant indices (from_fn inlined), not through `Vector::set`.
+        M::State::from_fn(|i| {
+            let Some((rng, sigma, q)) = sensors.get_mut(i) else {
+                return x.get(i);
+            };
+            let x = x.get(i);
+            let v = if *sigma > 0.0 {
                 let z: f64 = rng.sample(StandardNormal);
-                x + sigma * z
+                x + *sigma * z
             } else {
                 x
             };
-            y.set(i, if q > 0.0 { q * (v / q).round() } else { v });
-        }
-        y
+            if *q > 0.0 { *q * (v / *q).round() } else { v }
+        })
     }
 }
 

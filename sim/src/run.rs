@@ -254,6 +254,9 @@ pub fn run_with<M: Model>(
     let mut stopped = None;
     let mut stats = RunStats { steps, ..RunStats::default() };
     let tick = (steps / 100).max(1);
+    // The next step to log and to report progress at: n % every == 0 and n % tick == 0 without
+    // two u64 divisions a step.
+    let (mut next_log, mut next_tick) = (0, 0);
     let mut r = M::Reference::default();
     let mut sensors = SensorWatch::<M>::new(plant.config().noise.quantum.clone());
     for n in 0..=steps {
@@ -288,7 +291,8 @@ pub fn run_with<M: Model>(
             let x = plant.state();
             m.observe::<M>(t, &x, x.get(0) - r.get(0), out.u, &out.estimates, &plant.truth(t), out.monitor.flagged);
         }
-        if log && n % every == 0 {
+        if log && n == next_log {
+            next_log += every;
             let x = plant.state();
             let r0 = r.get(0);
             samples.push(Sample {
@@ -313,7 +317,8 @@ pub fn run_with<M: Model>(
             break;
         }
         refgen.advance(h);
-        if n % tick == 0 {
+        if n == next_tick {
+            next_tick += tick;
             progress(n as f64 / steps as f64);
         }
     }
