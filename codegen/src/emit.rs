@@ -48,7 +48,8 @@ fn str_lit(s: &str) -> String {
             if ch == '\0' {
                 let octal = chars.as_str().starts_with(|c: char| ('0'..='7').contains(&c));
                 o.push_str(if octal { r"\x00" } else { r"\0" });
-            } else if ch == '\'' {
+            } else if ch == '\'' || ((' '..='~').contains(&ch) && ch != '"' && ch != '\\') {
+                // Printable ASCII is its own escape (what `escape_debug` would find, slowly).
                 o.push(ch);
             } else {
                 o.extend(ch.escape_debug());
