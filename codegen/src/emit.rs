@@ -31,7 +31,10 @@ fn push_u32(out: &mut String, mut k: u32) {
             break;
         }
     }
-    out.extend(buf[i..].iter().map(|&b| char::from(b)));
+    // One `push` a digit: cheaper than `extend` or `push_str` for so few bytes.
+    for &b in &buf[i..] {
+        out.push(char::from(b));
+    }
 }
 
 /// `Literal::string(s)` as text, without building the literal: printable ASCII without quotes
@@ -291,7 +294,7 @@ fn fn_text(doc: &str, sig: &str, lets: &[String], body: &str, ty: &str, fields: 
         Some(sc) => {
             let start = o.len();
             struct_lit_text(&mut o, "    ", ty, &sc)?;
-            if o[start..].lines().any(|l| l.len() > TEXT_LINE_MAX) {
+            if long_lines(&o[start..]).any(|l| l.len() > TEXT_LINE_MAX) {
                 return None;
             }
         }
@@ -332,7 +335,7 @@ fn fn_text(doc: &str, sig: &str, lets: &[String], body: &str, ty: &str, fields: 
                     }
                 }
                 o.push_str(",\n");
-                if o[start..].lines().any(|l| l.len() > TEXT_LINE_MAX && !l.trim_start().starts_with(['[', ']'])) {
+                if long_lines(&o[start..]).any(|l| l.len() > TEXT_LINE_MAX && !l.trim_start().starts_with(['[', ']'])) {
                     return None;
                 }
             }
@@ -1107,7 +1110,7 @@ fn struct_lit_text(out: &mut String, indent: &str, ty: &str, fields: &[(String, 
 /// not: doc comments and string-literal array elements have no break points, and arrays are
 /// laid out by [`array_text`] by prettyplease's own rule.
 fn lines_fit(text: &str) -> bool {
-    text.lines().all(|l| {
+    long_lines(text).all(|l| {
         if l.len() <= TEXT_LINE_MAX {
             return true;
         }
@@ -1116,6 +1119,32 @@ fn lines_fit(text: &str) -> bool {
             || (t.starts_with('"') && t.ends_with("\","))
             || (t.starts_with("pub const ") && t.ends_with("];"))
             || (t.starts_with("[self.") && t.ends_with(']'))
+    })
+}
+
+/// The lines of `text`, as `str::lines` gives them, that may be longer than [`TEXT_LINE_MAX`]:
+/// all such lines, none of at most that many bytes with its line ending. The texts are long and
+/// nearly all their lines short: a window of that many bytes is skipped at once when a newline
+/// ends it, instead of each line being visited.
+fn long_lines(text: &str) -> impl Iterator<Item = &str> {
+    let b = text.as_bytes();
+    let mut s = 0;
+    std::iter::from_fn(move || {
+        while b.len() - s > TEXT_LINE_MAX {
+            // Every line begun before the last newline among the next TEXT_LINE_MAX + 1 bytes
+            // ends by it.
+            match b[s..=s + TEXT_LINE_MAX].iter().rposition(|&c| c == b'\n') {
+                Some(p) => s += p + 1,
+                None => {
+                    let e = b[s..].iter().position(|&c| c == b'\n').map_or(b.len(), |p| s + p);
+                    let line = &text[s..e];
+                    s = (e + 1).min(b.len());
+                    // As `lines`, which strips a `\r\n` ending (not a final lone `\r`).
+                    return Some(if e < b.len() { line.strip_suffix('\r').unwrap_or(line) } else { line });
+                }
+            }
+        }
+        None
     })
 }
 
@@ -2075,11 +2104,36 @@ mod tests {
         for s in strs.split('|') {
             assert_eq!(str_lit(s), Literal::string(s).to_string(), "{s:?}");
         }
+        // Every printable ASCII character on the per-character path (its quote and backslash
+        // keep it off the whole-string one).
+        let ascii: String = (' '..='~').collect();
+        assert_eq!(str_lit(&ascii), Literal::string(&ascii).to_string());
         let nums = [0.0, 0.5, 1.0, 2.0, 4.0, 0.1, 1e-7, 1.5e-300, 123456789.0, 1e16, 1e21, f64::MAX, f64::MIN_POSITIVE];
         for c in nums {
             let mut out = String::new();
             push_f64(&mut out, c);
             assert_eq!(out, Literal::f64_unsuffixed(c).to_string(), "{c:e}");
+        }
+    }
+
+    /// `long_lines` gives every line of `str::lines` longer than `TEXT_LINE_MAX`, whatever the
+    /// line endings and the lengths around the window it skips.
+    #[test]
+    fn long_lines_are_the_long_lines() {
+        let line = |n: usize, c: char| std::iter::repeat_n(c, n).collect::<String>();
+        let mut texts = Vec::new();
+        for a in [0, 1, 40, 79, 80, 81, 82, 200] {
+            for b in [0, 1, 40, 80, 81] {
+                for end in ["", "\n", "\r\n", "\r"] {
+                    texts.push(format!("{}\n{}\r\n{}{end}", line(a, 'x'), line(b, 'θ'), line(a + b, 'y')));
+                    texts.push(format!("{}{end}\n\n{}\r{end}", line(b, 'z'), line(a, 'w')));
+                }
+            }
+        }
+        for t in &texts {
+            let want: Vec<&str> = t.lines().filter(|l| l.len() > TEXT_LINE_MAX).collect();
+            let got: Vec<&str> = long_lines(t).filter(|l| l.len() > TEXT_LINE_MAX).collect();
+            assert_eq!(got, want, "{t:?}");
         }
     }
 
