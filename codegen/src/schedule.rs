@@ -295,6 +295,12 @@ struct Lists {
 }
 
 impl Lists {
+    /// Room for the heads of the keys below `keys` (set as they are pushed: most keys never
+    /// are) and for `links` links.
+    fn with_capacity(keys: usize, links: usize) -> Lists {
+        Lists { heads: Vec::with_capacity(keys), links: Vec::with_capacity(links) }
+    }
+
     fn push(&mut self, key: Id, k: usize) {
         let at = self.links.len() as u32;
         self.links.push((k as u32, u32::MAX));
@@ -342,6 +348,20 @@ fn signature(set: &[Id]) -> u64 {
 }
 
 impl SetTable {
+    /// An empty table for ids below `nodes`, with room for `entries` lists of `items` ids in all
+    /// (grown one doubling at a time, the lists and indexes cost more reallocation than work).
+    fn with_capacity(nodes: usize, entries: usize, items: usize) -> SetTable {
+        SetTable {
+            entries: Vec::with_capacity(entries),
+            items: Vec::with_capacity(items),
+            index: HashMap::with_capacity_and_hasher(entries, Default::default()),
+            next_same: Vec::with_capacity(entries),
+            postings: Lists::with_capacity(nodes, items),
+            by_max: Lists::with_capacity(nodes, entries),
+            sigs: Vec::with_capacity(entries),
+        }
+    }
+
     /// The list of entry `k`.
     fn list(&self, k: usize) -> &[Id] {
         let (a, b, _) = self.entries[k];
@@ -391,15 +411,19 @@ impl SetTable {
     /// The first pair (i < j, lexicographically) of operands with non-empty keys whose union
     /// is an entry. For each i, either the later operands are tried (signature first), or,
     /// when fewer, the entries holding i's first element name the only candidates j.
-    fn first_free_pair(&self, xs: &[(Operand, Key)]) -> Option<(usize, usize)> {
+    /// `scratch` holds the signatures and their index between calls (cleared here).
+    fn first_free_pair(&self, xs: &[(Operand, Key)], scratch: &mut PairScratch) -> Option<(usize, usize)> {
         if self.entries.is_empty() || xs.len() < 2 {
             return None;
         }
-        let sigs: Vec<u64> = xs.iter().map(|x| signature(&x.1)).collect();
+        let (sigs, at) = (&mut scratch.0, &mut scratch.1);
+        sigs.clear();
+        sigs.extend(xs.iter().map(|x| signature(&x.1)));
         // (signature, j) sorted: the operands of one signature are a run, in increasing j.
-        let mut at: Vec<(u64, usize)> =
-            xs.iter().enumerate().filter(|(_, x)| !x.1.is_empty()).map(|(j, _)| (sigs[j], j)).collect();
+        at.clear();
+        at.extend(xs.iter().enumerate().filter(|(_, x)| !x.1.is_empty()).map(|(j, _)| (sigs[j], j)));
         at.sort_unstable();
+        let (sigs, at) = (&*sigs, &*at);
         let with_sig = |sig: u64| {
             let lo = at.partition_point(|&(s, _)| s < sig);
             let hi = lo + at[lo..].partition_point(|&(s, _)| s == sig);
@@ -486,6 +510,10 @@ impl SetTable {
     }
 }
 
+/// The signatures of [`SetTable::first_free_pair`]'s operands and (signature, position) of the
+/// keyed ones, kept by the scheduler so that its every pairing step allocates neither.
+type PairScratch = (Vec<u64>, Vec<(u64, usize)>);
+
 /// A map from arena ids, stored densely by id: the scheduler's memos look up every node they
 /// visit, and ids are small and dense. Never iterated, so it has no order to keep.
 struct IdMap<V> {
@@ -544,6 +572,8 @@ struct Scheduler<'a> {
     live_postings: Lists,
     /// Scratch marks, one per live product (zero between uses).
     live_count: Vec<u32>,
+    /// Scratch list of the candidate products of `common_subproduct` (empty between uses).
+    live_cands: Vec<usize>,
     /// z → E·q² = sech²(z)/4.
     sech2_quarter: IndexMap<Id, Operand>,
     /// Symbols that change every sample (states, input, reference); the rest are parameters.
@@ -553,6 +583,10 @@ struct Scheduler<'a> {
     ready_at: Vec<u32>,
     /// Cleared lists reused by the recursive passes instead of allocated per node.
     lists: Vec<Vec<Id>>,
+    /// Cleared operand lists of sums and products (their terms, the two groups of factors),
+    /// reused as `lists` are.
+    operand_lists: Vec<Vec<(Operand, Key)>>,
+    pair_scratch: PairScratch,
 }
 
 /// Schedules `outputs` (name, expression) into a straight-line program.
@@ -601,14 +635,23 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         sech2_quarter: IndexMap::default(),
         live_factors: Vec::new(),
         live_products: Vec::new(),
-        live_postings: Lists::default(),
+        live_postings: Lists::with_capacity(nodes, 0),
         live_count: Vec::new(),
+        live_cands: Vec::new(),
         varying: varying.to_vec(),
         invariant_memo: IdMap::with_len(nodes),
         ready_at: Vec::new(),
         lists: Vec::new(),
+        operand_lists: Vec::new(),
+        pair_scratch: PairScratch::default(),
     };
-    s.count_uses(outputs);
+    let (live, edges) = s.count_uses(outputs);
+    // Sized once from the live part of the arena: about one instruction and one table entry per
+    // live node or edge.
+    s.products = SetTable::with_capacity(nodes, live, edges);
+    s.sums = SetTable::with_capacity(nodes, live, edges);
+    s.prog.instrs.reserve(edges);
+    s.ready_at.reserve(edges);
     for (name, id) in outputs {
         let o = s.emit(*id);
         let o = match o {
@@ -633,14 +676,18 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
 }
 
 impl Scheduler<'_> {
-    fn count_uses(&mut self, outputs: &[(String, Id)]) {
+    /// Counts the live parents of each node (and the divisions by each base, the live products'
+    /// factors, the live sqrt); returns the numbers of live nodes and of their children.
+    fn count_uses(&mut self, outputs: &[(String, Id)]) -> (usize, usize) {
         // Marks by id and children read in place: one pass, no per-node lists.
         let mut seen = vec![false; self.ar.len()];
         let mut stack: Vec<Id> = outputs.iter().map(|o| o.1).collect();
+        let (mut live, mut edges) = (0, 0);
         while let Some(id) = stack.pop() {
             if std::mem::replace(&mut seen[id.index()], true) {
                 continue;
             }
+            live += 1;
             if let Node::Call(Func::Sqrt, z) = self.ar.node(id) {
                 self.sqrt_of.insert(*z, id);
             }
@@ -666,12 +713,14 @@ impl Scheduler<'_> {
                 Node::Pow(b, _) | Node::Call(_, b) => std::slice::from_ref(b),
                 Node::Const(_) | Node::Sym(_) => &[],
             };
+            edges += kids.len();
             for &k in kids {
                 self.uses[k.index()] += 1;
                 stack.push(k);
             }
         }
         // Every live node is memoized once: no rehashing on the way.
+        (live, edges)
     }
 
     fn take_list(&mut self) -> Vec<Id> {
@@ -681,6 +730,15 @@ impl Scheduler<'_> {
     fn give_list(&mut self, mut v: Vec<Id>) {
         v.clear();
         self.lists.push(v);
+    }
+
+    fn take_operands(&mut self) -> Vec<(Operand, Key)> {
+        self.operand_lists.pop().unwrap_or_default()
+    }
+
+    fn give_operands(&mut self, mut v: Vec<(Operand, Key)>) {
+        v.clear();
+        self.operand_lists.push(v);
     }
 
     /// The terms or factors of a sum or product in a pooled list.
@@ -806,8 +864,8 @@ impl Scheduler<'_> {
         }
         // Each term as (magnitude operand, the id of its positive version) in the group of its
         // effective sign; partial sums of positive terms are shared by their term sets.
-        let mut pos: Vec<(Operand, Key)> = Vec::new();
-        let mut neg: Vec<(Operand, Key)> = Vec::new();
+        let mut pos = self.take_operands();
+        let mut neg = self.take_operands();
         for &t in &rest {
             let (c, r) = self.ar.split_coef(t);
             let (sign, mag, key) = match r {
@@ -899,7 +957,7 @@ impl Scheduler<'_> {
             acc = Some(o);
             used_sub = sub;
         }
-        let mut num: Vec<(Operand, Key)> = Vec::new();
+        let mut num = self.take_operands();
         let mut den: Vec<Operand> = Vec::new();
         let mut scale = 1.0;
         for &f in &rest {
@@ -980,16 +1038,17 @@ impl Scheduler<'_> {
         // factors F: the candidates are the products holding one of the rarest that many,
         // visited in the order of `live_products`.
         let thr = self.options.shared_factors;
-        let mut own: Vec<Id> =
-            factors.iter().copied().filter(|&f| !matches!(self.ar.node(f), Node::Call(Func::Sech2, _))).collect();
+        let mut own = self.take_list();
+        own.extend(factors.iter().copied().filter(|&f| !matches!(self.ar.node(f), Node::Call(Func::Sech2, _))));
         if own.len() < thr {
+            self.give_list(own);
             return None;
         }
         let postings = &self.live_postings;
         own.sort_by_key(|f| postings.len(f));
         let mut seen = std::mem::take(&mut self.live_count);
         seen.resize(self.live_products.len(), 0);
-        let mut cands: Vec<usize> = Vec::new();
+        let mut cands = std::mem::take(&mut self.live_cands);
         for f in &own[..own.len() - thr + 1] {
             for k in postings.get(f) {
                 if seen[k] == 0 {
@@ -1011,7 +1070,7 @@ impl Scheduler<'_> {
             Some(m) => m.contains(*f),
             None => factors.binary_search(f).is_ok() && !matches!(ar.node(**f), Node::Call(Func::Sech2, _)),
         };
-        for other in cands.into_iter().map(|k| &self.live_factors[self.live_products[k].0..self.live_products[k].1]) {
+        for other in cands.iter().map(|&k| &self.live_factors[self.live_products[k].0..self.live_products[k].1]) {
             if other == factors {
                 continue;
             }
@@ -1036,6 +1095,9 @@ impl Scheduler<'_> {
                 best = Some(common);
             }
         }
+        cands.clear();
+        self.live_cands = cands;
+        self.give_list(own);
         best
     }
 
@@ -1050,9 +1112,12 @@ impl Scheduler<'_> {
         }
         // Parameter-only factors (ρ2/ρ1, wa·ρ3/ρ2, 0.5·a, …) are multiplied together first, as
         // one shared sub-product: those are the ones that recur across products.
-        let (inv, var): (Vec<_>, Vec<_>) =
-            xs.into_iter().partition(|x| !x.1.is_empty() && x.1.iter().all(|&f| self.invariant(f)));
-        let mut var = var;
+        let (mut inv, mut var) = (self.take_operands(), self.take_operands());
+        let mut xs = xs;
+        for x in xs.drain(..) {
+            if !x.1.is_empty() && x.1.iter().all(|&f| self.invariant(f)) { inv.push(x) } else { var.push(x) }
+        }
+        self.give_operands(xs);
         if let Some(a) = self.pair_reduce(inv, true) {
             // The parameter-only sub-product is ready early: it joins the varying factors in
             // readiness order (with the earliest of them), not after all of them.
@@ -1069,7 +1134,7 @@ impl Scheduler<'_> {
             // A pair whose combination is already computed costs nothing: take it first. Else
             // the two earliest-ready operands (stable: first occurrence wins ties).
             let table = if is_product { &self.products } else { &self.sums };
-            let free = table.first_free_pair(&xs);
+            let free = table.first_free_pair(&xs, &mut self.pair_scratch);
             let (i, j) = match free {
                 Some(p) => p,
                 None => {
@@ -1112,7 +1177,9 @@ impl Scheduler<'_> {
             };
             xs.insert(i, combined);
         }
-        xs.pop()
+        let last = xs.pop();
+        self.give_operands(xs);
+        last
     }
 
     /// True when `id` depends on no state, input or reference symbol (cached).
@@ -1124,9 +1191,11 @@ impl Scheduler<'_> {
         let v = match self.ar.node(id) {
             Node::Const(_) => true,
             Node::Sym(_) => !self.varying.contains(&id),
-            Node::Sum(xs) | Node::Prod(xs) => {
-                let xs = xs.clone();
-                xs.iter().all(|&x| self.invariant(x))
+            Node::Sum(_) | Node::Prod(_) => {
+                let xs = self.children_list(id);
+                let v = xs.iter().all(|&x| self.invariant(x));
+                self.give_list(xs);
+                v
             }
             &Node::Pow(b, _) | &Node::Call(_, b) => self.invariant(b),
         };
@@ -1184,7 +1253,7 @@ impl Scheduler<'_> {
             let key = self.ar.pow(b, -1);
             return Some(self.power_of_operand(key, iz, -k));
         }
-        let Node::Call(Func::Sqrt, z) = self.ar.node(b).clone() else { return None };
+        let &Node::Call(Func::Sqrt, z) = self.ar.node(b) else { return None };
         if k % 2 == 0 {
             return None;
         }
