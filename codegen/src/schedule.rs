@@ -618,6 +618,9 @@ pub fn schedule_with(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id]) -
 /// As [`schedule_with`], with explicit [`Options`].
 pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], options: Options) -> Program {
     let nodes = ar.len();
+    // Bounds for the lists `count_uses` fills (the live part of the arena is less): reserved
+    // once rather than grown by doubling.
+    let all_edges = ar.size() - nodes;
     let mut s = Scheduler {
         options,
         ar,
@@ -633,9 +636,9 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         sqrt_of: IndexMap::default(),
         tanh_parts: IndexMap::default(),
         sech2_quarter: IndexMap::default(),
-        live_factors: Vec::new(),
-        live_products: Vec::new(),
-        live_postings: Lists::with_capacity(nodes, 0),
+        live_factors: Vec::with_capacity(all_edges),
+        live_products: Vec::with_capacity(nodes),
+        live_postings: Lists::with_capacity(nodes, all_edges),
         live_count: Vec::new(),
         live_cands: Vec::new(),
         varying: varying.to_vec(),
@@ -681,7 +684,9 @@ impl Scheduler<'_> {
     fn count_uses(&mut self, outputs: &[(String, Id)]) -> (usize, usize) {
         // Marks by id and children read in place: one pass, no per-node lists.
         let mut seen = vec![false; self.ar.len()];
-        let mut stack: Vec<Id> = outputs.iter().map(|o| o.1).collect();
+        // At most every edge and output is pushed.
+        let mut stack: Vec<Id> = Vec::with_capacity(outputs.len() + self.ar.size() - self.ar.len());
+        stack.extend(outputs.iter().map(|o| o.1));
         let (mut live, mut edges) = (0, 0);
         while let Some(id) = stack.pop() {
             if std::mem::replace(&mut seen[id.index()], true) {
