@@ -377,12 +377,33 @@ const TEXT_LINE_MAX: usize = 80;
 /// speed: parsing and unparsing several hundred `let`s is what quote → syn → prettyplease costs.
 fn body_text(n: &Names, prog: &Program, math: Math) -> Option<String> {
     use std::fmt::Write;
-    let operand = write_operand;
+    // The temps named as outputs, by number: what `Names::write_temp` finds, looked up once
+    // per program rather than at each of the temps' uses.
+    let mut named: Vec<Option<&str>> = Vec::new();
+    for (&k, name) in &prog.names {
+        if !n.symbol_set.contains(name.as_str()) {
+            if named.len() <= k as usize {
+                named.resize(k as usize + 1, None);
+            }
+            named[k as usize] = Some(name);
+        }
+    }
+    let temp = |out: &mut String, k: u32| match named.get(k as usize).copied().flatten() {
+        Some(name) => out.push_str(name),
+        None => {
+            out.push_str(&n.temp_prefix);
+            push_u32(out, k);
+        }
+    };
+    let operand = |out: &mut String, n: &Names, prog: &Program, o: &Operand| match *o {
+        Operand::Temp(k) => temp(out, k),
+        _ => write_operand(out, n, prog, o),
+    };
     let mut out = String::with_capacity(prog.instrs.len() * 32);
     for ins in &prog.instrs {
         let start = out.len();
         out.push_str("    let ");
-        n.write_temp(&mut out, prog, ins.dst);
+        temp(&mut out, ins.dst);
         out.push_str(" = ");
         let bin = |out: &mut String, a: &Operand, op: &str, b: &Operand| {
             operand(out, n, prog, a);
