@@ -12,10 +12,11 @@ use quote::{format_ident, quote};
 use std::fmt::Write;
 
 /// Names of the emitted bindings and parameters, chosen so they never collide with model symbols.
-struct Names {
-    symbols: Vec<String>,
+struct Names<'a> {
+    /// The arena's symbols, borrowed (not copied) for the one emission.
+    symbols: &'a [String],
     /// The symbols as a set: every named temp of every body is checked against them.
-    symbol_set: rustc_hash::FxHashSet<String>,
+    symbol_set: rustc_hash::FxHashSet<&'a str>,
     temp_prefix: String,
 }
 
@@ -74,8 +75,8 @@ fn push_f64(out: &mut String, c: f64) {
     }
 }
 
-impl Names {
-    fn new(symbols: &[String]) -> Names {
+impl<'a> Names<'a> {
+    fn new(symbols: &'a [String]) -> Names<'a> {
         // The first prefix p such that no model symbol is p followed by digits; past the four
         // usual ones, t_, t__, t___, … (a model has finitely many names, so one is free).
         let taken = |p: &str| {
@@ -89,7 +90,7 @@ impl Names {
             .chain((1..).map(|k| format!("t{}", "_".repeat(k))))
             .find(|p| !taken(p))
             .unwrap_or_default();
-        Names { symbols: symbols.to_vec(), symbol_set: symbols.iter().cloned().collect(), temp_prefix: prefix }
+        Names { symbols, symbol_set: symbols.iter().map(String::as_str).collect(), temp_prefix: prefix }
     }
 
     fn temp(&self, prog: &Program, k: u32) -> Ident {
