@@ -157,8 +157,9 @@ struct File {
 
 /// The text of `///` doc attributes; any other attribute is an error.
 fn doc_text(attrs: &[syn::Attribute]) -> syn::Result<String> {
-    let mut lines = Vec::new();
-    for a in attrs {
+    // The trimmed lines joined by spaces, built in place (no list of lines, no copy per line).
+    let mut text = String::new();
+    for (i, a) in attrs.iter().enumerate() {
         let syn::Meta::NameValue(nv) = &a.meta else {
             return Err(syn::Error::new(a.span(), "attributes are not allowed: only `///` doc comments"));
         };
@@ -166,11 +167,16 @@ fn doc_text(attrs: &[syn::Attribute]) -> syn::Result<String> {
             return Err(syn::Error::new(a.span(), "attributes are not allowed: only `///` doc comments"));
         }
         match &nv.value {
-            Expr::Lit(syn::ExprLit { lit: Lit::Str(t), .. }) => lines.push(t.value().trim().to_string()),
+            Expr::Lit(syn::ExprLit { lit: Lit::Str(t), .. }) => {
+                if i > 0 {
+                    text.push(' ');
+                }
+                text.push_str(t.value().trim());
+            }
             _ => return Err(syn::Error::new(a.span(), "a doc comment must be plain text")),
         }
     }
-    Ok(lines.join(" ").trim().to_string())
+    Ok(if text.trim().len() == text.len() { text } else { text.trim().to_string() })
 }
 
 fn ident_list(input: ParseStream, item_doc: &str) -> syn::Result<Vec<Named>> {
