@@ -52,8 +52,9 @@ fn str_lit(s: &str) -> String {
             if ch == '\0' {
                 let octal = chars.as_str().starts_with(|c: char| ('0'..='7').contains(&c));
                 o.push_str(if octal { r"\x00" } else { r"\0" });
-            } else if ch == '\'' || ((' '..='~').contains(&ch) && ch != '"' && ch != '\\') {
-                // Printable ASCII is its own escape (what `escape_debug` would find, slowly).
+            } else if ch == '\'' || ((' '..='~').contains(&ch) && ch != '"' && ch != '\\') || is_own_escape(ch) {
+                // Its own escape (what `escape_debug` would find, slowly): printable ASCII and
+                // the characters of `is_own_escape`.
                 o.push(ch);
             } else {
                 o.extend(ch.escape_debug());
@@ -62,6 +63,31 @@ fn str_lit(s: &str) -> String {
     }
     o.push('"');
     o
+}
+
+/// Whether `ch` is its own `escape_debug` in the blocks that model docs use most (Latin-1,
+/// Greek, phonetic extensions such as ᵢ, punctuation, super- and subscripts, arrows and
+/// mathematical operators), their unassigned, space, control and format characters left out:
+/// these are pushed as they are, not looked up in the printable tables. A unit test checks
+/// every character of these ranges against `escape_debug`.
+fn is_own_escape(ch: char) -> bool {
+    matches!(
+        ch as u32,
+        0xA1..=0xAC
+            | 0xAE..=0xFF
+            | 0x370..=0x377
+            | 0x384..=0x38A
+            | 0x38C
+            | 0x38E..=0x3A1
+            | 0x3A3..=0x3FF
+            | 0x1D00..=0x1DBF
+            | 0x2010..=0x2027
+            | 0x2030..=0x205E
+            | 0x2070..=0x2071
+            | 0x2074..=0x208E
+            | 0x2090..=0x209C
+            | 0x2190..=0x22FF
+    )
 }
 
 /// `Literal::f64_unsuffixed(c).to_string()` without building the literal (`c` finite): as
@@ -2130,6 +2156,12 @@ mod tests {
         // keep it off the whole-string one).
         let ascii: String = (' '..='~').collect();
         assert_eq!(str_lit(&ascii), Literal::string(&ascii).to_string());
+        // And every other character taken as it is: each its own escape.
+        let own: String = ('\u{80}'..'\u{2300}').filter(|&c| is_own_escape(c)).collect();
+        for ch in own.chars() {
+            assert!(ch.escape_debug().eq([ch]), "{ch:?}");
+        }
+        assert_eq!(str_lit(&own), Literal::string(&own).to_string());
         let nums = [0.0, 0.5, 1.0, 2.0, 4.0, 0.1, 1e-7, 1.5e-300, 123456789.0, 1e16, 1e21, f64::MAX, f64::MIN_POSITIVE];
         for c in nums {
             let mut out = String::new();
