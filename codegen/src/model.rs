@@ -990,8 +990,9 @@ impl Model {
         let mut scope = Scope::new(&self.file);
         // The gains are the controller's design: the plant's equations cannot use them (the
         // emitted plant, its Jacobian and regressors take no gains).
-        for d in self.states.iter().chain([&self.input]).chain(&self.estimated).chain(&self.known) {
-            let id = ar.sym(&d.name);
+        // Their symbols are registered above: the ids found there, not looked up again.
+        let decls = self.states.iter().chain([&self.input]).chain(&self.estimated).chain(&self.known);
+        for (d, &id) in decls.zip(states.iter().chain([&input]).chain(&estimated).chain(&known)) {
             scope.globals.insert(d.name.clone(), id);
         }
         scope.gains = self.gains.iter().map(|d| d.name.clone()).collect();
