@@ -226,7 +226,7 @@ pub fn type_name_of(label: &str) -> String {
 /// exp (of −∞), a reciprocal — is checked: `tanh(1/x1)` at x1 = 0 evaluates to ±1, a value the
 /// model, as written, does not define.
 fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
-    let roots: Vec<Id> = program_outputs(law).iter().map(|o| o.1).collect();
+    let roots = program_roots(law);
     let reach = ar.reachable(&roots);
     let kids = |id: Id| -> &[Id] {
         match ar.node(id) {
@@ -306,7 +306,7 @@ pub fn law_domain(ar: &Arena, law: &Law) -> Vec<Guard> {
 
 /// [`law_domain`] given the law's [`unchecked_guards`].
 fn law_domain_with(ar: &Arena, law: &Law, unchecked: Vec<Guard>) -> Vec<Guard> {
-    let roots: Vec<Id> = program_outputs(law).iter().map(|o| o.1).collect();
+    let roots = program_roots(law);
     let mut out: Vec<Guard> = ar.reachable(&roots).into_iter().filter_map(|id| Guard::of_node(ar, id)).collect();
     out.extend(unchecked);
     out
@@ -389,6 +389,11 @@ pub fn csv_outputs(law: &Law) -> Vec<(String, Id)> {
     out.push(("u".to_string(), law.u));
     out.push(("D".to_string(), law.d));
     out
+}
+
+/// The expressions of [`program_outputs`], in its order, without formatting their names.
+fn program_roots(law: &Law) -> Vec<Id> {
+    law.alpha.iter().chain(&law.e).chain([&law.d, &law.u, &law.d0]).copied().collect()
 }
 
 /// The outputs of the emitted law program: [`law_outputs`], then `d0` = ∂f_n/∂u (the scale the
