@@ -301,6 +301,8 @@ impl Lists {
         Lists { heads: Vec::with_capacity(keys), links: Vec::with_capacity(links) }
     }
 
+    // Inlined: called for every element of every table entry, and mostly a few stores.
+    #[inline]
     fn push(&mut self, key: Id, k: usize) {
         let at = self.links.len() as u32;
         self.links.push((k as u32, u32::MAX));
