@@ -387,10 +387,26 @@ fn ident(name: &str) -> Ident {
 
 /// `    let Ty { a, b } = param;` (prettyplease breaks only lines past the margin).
 fn destructure_text(t: &VecType, param: &str) -> String {
+    // Pushed piece by piece: no formatting of the type's ident, no joined copy of the names.
+    let mut o = String::with_capacity(32 + param.len() + t.names.iter().map(|s| s.len() + 2).sum::<usize>());
+    o.push_str("    let ");
+    o.push_str(t.name);
     if t.names.is_empty() {
-        return format!("    let {} {{}} = {param};", t.ty);
+        o.push_str(" {}");
+    } else {
+        o.push_str(" { ");
+        for (i, s) in t.names.iter().enumerate() {
+            if i > 0 {
+                o.push_str(", ");
+            }
+            o.push_str(s);
+        }
+        o.push_str(" }");
     }
-    format!("    let {} {{ {} }} = {param};", t.ty, t.names.join(", "))
+    o.push_str(" = ");
+    o.push_str(param);
+    o.push(';');
+    o
 }
 
 /// The longest statement line (indentation included) written as text: prettyplease breaks
@@ -556,15 +572,18 @@ pub fn camel_case(stem: &str) -> String {
 /// One generated named vector: a struct of `f64` fields with its name tables and conversions.
 struct VecType {
     ty: Ident,
+    /// `ty` as text.
+    name: &'static str,
     doc: String,
     names: Vec<String>,
     docs: Vec<String>,
 }
 
 impl VecType {
-    fn new(ty: &str, doc: String, decls: &[crate::model::Decl]) -> VecType {
+    fn new(ty: &'static str, doc: String, decls: &[crate::model::Decl]) -> VecType {
         VecType {
             ty: Ident::new(ty, Span::call_site()),
+            name: ty,
             doc,
             names: decls.iter().map(|d| d.name.clone()).collect(),
             docs: decls.iter().map(|d| d.doc.clone()).collect(),
@@ -648,7 +667,7 @@ impl VecType {
     /// (a doc [`doc_line`] does not print, a long line [`lines_fit`] rejects); `traits` is the
     /// path as text. Parsing and unparsing these items was two thirds of the emitter's time.
     fn text(&self, traits: Option<&str>) -> Option<String> {
-        let ty = self.ty.to_string();
+        let ty = self.name;
         let n = self.names.len();
         let mut o = String::with_capacity(512 + n * 400);
         doc_line(&mut o, "", &self.doc)?;
