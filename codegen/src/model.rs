@@ -22,7 +22,9 @@
 //! may take those names. Every error carries `file:line:column` and a one-line reason.
 
 use crate::expr::{Arena, Func, Guard, Id, Node};
-use indexmap::IndexMap;
+// Names hash fast with FxHash (as the arena's symbol names do); the maps keep insertion order,
+// so the hasher changes no output.
+type IndexMap<K, V> = indexmap::IndexMap<K, V, rustc_hash::FxBuildHasher>;
 use proc_macro2::{Span, TokenStream, TokenTree};
 use std::cell::RefCell;
 use std::fmt;
@@ -531,7 +533,7 @@ impl Model {
         let mut seen: Vec<Option<Vec<Decl>>> = vec![None; 5];
         let mut helpers = Vec::new();
         let mut equations: Vec<Equation> = Vec::new();
-        let mut names: IndexMap<String, Loc> = IndexMap::new();
+        let mut names: IndexMap<String, Loc> = IndexMap::default();
         let model_type = crate::type_name_of(file);
         let mut declare = |id: &Ident, doc: &str, what: &str| -> Result<Decl, ModelError> {
             let name = id.to_string();
@@ -856,7 +858,7 @@ impl Model {
         let lets = self.helpers.iter().filter(|h| h.params.is_none()).map(|h| &h.decl);
         let named: IndexMap<&str, ()> =
             self.estimated.iter().chain(&self.known).chain(lets).map(|d| (d.name.as_str(), ())).collect();
-        let mut out: IndexMap<String, ()> = IndexMap::new();
+        let mut out: IndexMap<String, ()> = IndexMap::default();
         for name in seen.keys() {
             if named.contains_key(name.as_str()) {
                 out.insert(name.clone(), ());
@@ -881,7 +883,7 @@ impl Model {
             /// A `let` name, entered after the names its body uses.
             Enter(String),
         }
-        let mut seen: IndexMap<String, ()> = IndexMap::new();
+        let mut seen: IndexMap<String, ()> = IndexMap::default();
         let helpers: IndexMap<&str, &Helper> = self.helpers.iter().map(|h| (h.decl.name.as_str(), h)).collect();
         let none = std::rc::Rc::new(Vec::new());
         let mut tasks: Vec<Task> = self.equations.iter().rev().map(|e| Task::Walk(&e.rhs, none.clone())).collect();
@@ -1019,7 +1021,7 @@ impl Model {
                 None => {
                     // Built below in order of first use (appearance_order): the arena then
                     // grows in equation order whatever the order of the `let` lines.
-                    checker.lower(&mut scratch, &h.body, &IndexMap::new(), 0)?;
+                    checker.lower(&mut scratch, &h.body, &IndexMap::default(), 0)?;
                     checker.globals.insert(h.decl.name.clone(), scratch.sym(&h.decl.name));
                     scope.lets.insert(h.decl.name.clone(), &h.body);
                 }
@@ -1027,14 +1029,14 @@ impl Model {
         }
         for name in &order {
             if let Some(body) = scope.lets.get(name) {
-                let id = scope.lower(ar, body, &IndexMap::new(), 0)?;
+                let id = scope.lower(ar, body, &IndexMap::default(), 0)?;
                 scope.built.borrow_mut().insert(name.clone(), id);
             }
         }
         let mut rhs = Vec::new();
         let mut eq_locs = Vec::new();
         for e in &self.equations {
-            rhs.push(scope.lower(ar, &e.rhs, &IndexMap::new(), 0)?);
+            rhs.push(scope.lower(ar, &e.rhs, &IndexMap::default(), 0)?);
             eq_locs.push(e.state.loc);
         }
         if let Some(e) = ar.take_error() {
@@ -1095,12 +1097,12 @@ impl<'a> Scope<'a> {
     fn new(file: &'a str) -> Scope<'a> {
         Scope {
             file,
-            globals: IndexMap::new(),
-            fns: IndexMap::new(),
-            lets: IndexMap::new(),
-            built: RefCell::new(IndexMap::new()),
-            calls: RefCell::new(IndexMap::new()),
-            guards: RefCell::new(IndexMap::new()),
+            globals: IndexMap::default(),
+            fns: IndexMap::default(),
+            lets: IndexMap::default(),
+            built: RefCell::new(IndexMap::default()),
+            calls: RefCell::new(IndexMap::default()),
+            guards: RefCell::new(IndexMap::default()),
             gains: Vec::new(),
         }
     }
@@ -1176,7 +1178,7 @@ impl<'a> Scope<'a> {
                     if let Some(&v) = self.built.borrow().get(&name) {
                         return Ok(v);
                     }
-                    let v = self.lower(ar, body, &IndexMap::new(), depth + 1)?;
+                    let v = self.lower(ar, body, &IndexMap::default(), depth + 1)?;
                     self.built.borrow_mut().insert(name, v);
                     return Ok(v);
                 }
@@ -1289,7 +1291,7 @@ impl<'a> Scope<'a> {
                     if depth >= MAX_INLINE_DEPTH {
                         return Err(self.err(fid.span(), format!("`{name}`: helper calls nest too deeply")));
                     }
-                    let mut inner = IndexMap::new();
+                    let mut inner = IndexMap::default();
                     for (pn, a) in params.iter().zip(&c.args) {
                         inner.insert(pn.clone(), self.lower(ar, a, locals, depth)?);
                     }
