@@ -1,6 +1,6 @@
 //! Simulation timing: one control step (identifier + law + limits), one plant RK4 step, one
 //! simulated second of the paper's adaptive run. Compare against the 0.1 ms sample period:
-//! a control step must cost ≤ 1 µs (1 %), a simulated second ≤ 5 ms (≥ 200× real time).
+//! a control step must cost ≤ 0.5 µs (0.5 %), a simulated second ≤ 5 ms (≥ 200× real time).
 //! Run: `cargo bench --bench sim`.
 
 use controller::{Ehs, Vector};

@@ -167,19 +167,15 @@ impl Metrics {
     ) {
         self.periods += 1;
         if self.violation.is_none() {
+            // One test over every state and the command, with no branch each (the loop unrolls);
+            // the rare violation is then named by the ordered search below.
+            let mut bad = !u.is_finite();
             for i in 0..M::State::N {
                 let v = x.get(i);
-                if !(v.is_finite() && v.abs() <= self.bounds[i]) {
-                    self.violation = Some(format!(
-                        "{} = {v} beyond its bound {} at t = {t} s",
-                        self.state_names[i],
-                        format_f64(self.bounds[i])
-                    ));
-                    break;
-                }
+                bad |= !(v.is_finite() & (v.abs() <= self.bounds[i]));
             }
-            if self.violation.is_none() && !u.is_finite() {
-                self.violation = Some(format!("u = {u} at t = {t} s"));
+            if bad {
+                self.violation = self.first_violation::<M>(t, x, u);
             }
         }
         let a = if e1.is_finite() { e1.abs() } else { f64::INFINITY };
@@ -195,19 +191,39 @@ impl Metrics {
             self.flagged_after += u64::from(flagged);
         }
         self.flagged += u64::from(flagged);
-        let converging = t < self.conv_end - TIME_EPS;
-        for i in 0..M::Params::N {
-            let (h, th) = (hat.get(i), truth.get(i));
-            if converging {
+        let n = M::Params::N;
+        if t < self.conv_end - TIME_EPS {
+            for (i, entered) in self.entered[..n].iter_mut().enumerate() {
+                let (h, th) = (hat.get(i), truth.get(i));
                 if (h - th).abs() <= self.band * th.abs() {
-                    self.entered[i].get_or_insert(t);
+                    entered.get_or_insert(t);
                 } else {
-                    self.entered[i] = None;
+                    *entered = None;
                 }
             }
-            self.last_hat[i] = h;
-            self.last_truth[i] = th;
         }
+        // The lists have one entry per parameter (`new`): sliced once, stored with no check each.
+        let (last_hat, last_truth) = (&mut self.last_hat[..n], &mut self.last_truth[..n]);
+        for i in 0..n {
+            last_hat[i] = hat.get(i);
+            last_truth[i] = truth.get(i);
+        }
+    }
+
+    /// The first state beyond its bound (or non-finite), else a non-finite command, described.
+    #[cold]
+    fn first_violation<M: Model>(&self, t: f64, x: &M::State, u: f64) -> Option<String> {
+        for i in 0..M::State::N {
+            let v = x.get(i);
+            if !(v.is_finite() && v.abs() <= self.bounds[i]) {
+                return Some(format!(
+                    "{} = {v} beyond its bound {} at t = {t} s",
+                    self.state_names[i],
+                    format_f64(self.bounds[i])
+                ));
+            }
+        }
+        (!u.is_finite()).then(|| format!("u = {u} at t = {t} s"))
     }
 
     /// The run's metrics, from its counters and how it ended (`stopped`: the plant's error).
