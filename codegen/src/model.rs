@@ -342,7 +342,8 @@ pub const MAX_EXPR_DEPTH: usize = 256;
 /// Measures the token nesting before syn sees it, so that input nested too deeply for syn's
 /// recursion is an error at the token that crosses [`MAX_NESTING`] or [`MAX_CHAIN`] instead of
 /// a stack overflow. Iterative: the token tree itself may be arbitrarily deep.
-fn prescan(tokens: TokenStream) -> Result<(), (Span, String)> {
+/// Returns the stream rebuilt from its top-level trees (taken by value, so nothing is copied).
+fn prescan(tokens: TokenStream) -> Result<TokenStream, (Span, String)> {
     struct Level {
         iter: proc_macro2::token_stream::IntoIter,
         /// Nesting at the level's start; `depth` returns to it after each operand.
@@ -352,6 +353,7 @@ fn prescan(tokens: TokenStream) -> Result<(), (Span, String)> {
     }
     let level =
         |tokens: TokenStream, base: usize| Level { iter: tokens.into_iter(), base, chain: 0, after_operand: false };
+    let mut kept: Vec<TokenTree> = Vec::new();
     let mut stack = vec![level(tokens, 0)];
     let mut depth = 0usize;
     let deep = |what: &str| {
@@ -368,7 +370,9 @@ fn prescan(tokens: TokenStream) -> Result<(), (Span, String)> {
             }
             continue;
         };
-        match tt {
+        let keep = stack.len() == 1;
+        let top = stack.last_mut().expect("the level just read");
+        match &tt {
             TokenTree::Group(g) => {
                 depth += 1;
                 if depth > MAX_NESTING {
@@ -408,8 +412,11 @@ fn prescan(tokens: TokenStream) -> Result<(), (Span, String)> {
                 depth = top.base;
             }
         }
+        if keep {
+            kept.push(tt);
+        }
     }
-    Ok(())
+    Ok(kept.into_iter().collect())
 }
 
 /// The depth of each node's tree, children first (one forward pass: children precede parents).
@@ -525,7 +532,7 @@ impl Model {
             Some((loc, message)) => ModelError { file: file.to_string(), loc, message },
             None => err(e.span(), format!("not valid Rust tokens: {e}")),
         })?;
-        prescan(tokens.clone()).map_err(|(span, m)| err(span, m))?;
+        let tokens = prescan(tokens).map_err(|(span, m)| err(span, m))?;
         let parsed: File = syn::parse2(tokens).map_err(|e| err(e.span(), e.to_string()))?;
 
         // Sections come in a fixed order; helpers and equations after them.
