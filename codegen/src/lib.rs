@@ -105,7 +105,8 @@ impl Derived {
         // the others' derivations (see `derive_bounded`). Ties keep the earlier in `sweeps`.
         let mut order: Vec<usize> = (0..sweeps.len()).collect();
         order.sort_by_key(|&k| sweeps[k] != backstep::Sweep::Forward);
-        let mut best: Option<(usize, Arena, Law, Program, Vec<Guard>)> = None;
+        // The best so far with its `cost_key` (computed once per program).
+        let mut best: Option<((u32, usize), usize, Arena, Law, Program, Vec<Guard>)> = None;
         // Lowered, checked and split once: each sweep starts from a copy of that arena (the
         // last takes it), exactly as if it had prepared the model itself.
         let mut base = Arena::new();
@@ -121,17 +122,18 @@ impl Derived {
         for (step, &k) in order.iter().enumerate() {
             let Some(prepared) = &prepared else { break };
             let mut arena = if step + 1 == order.len() { std::mem::take(&mut base) } else { base.clone() };
-            let max_nodes = best.as_ref().map_or(usize::MAX, |b| prune_nodes(&b.3));
+            let max_nodes = best.as_ref().map_or(usize::MAX, |b| prune_nodes(b.0.0));
             let Some(law) = backstep::derive_prepared(&model, &mut arena, prepared.clone(), sweeps[k], max_nodes)?
             else {
                 continue;
             };
             let (program, unchecked) = schedule_law(&mut arena, &law, opts);
-            if best.as_ref().is_none_or(|b| (cost_key(&program), k) < (cost_key(&b.3), b.0)) {
-                best = Some((k, arena, law, program, unchecked));
+            let key = cost_key(&program);
+            if best.as_ref().is_none_or(|b| (key, k) < (b.0, b.1)) {
+                best = Some((key, k, arena, law, program, unchecked));
             }
         }
-        let best = best.map(|(_, a, l, p, g)| (a, l, p, g));
+        let best = best.map(|(_, _, a, l, p, g)| (a, l, p, g));
         let Some((mut arena, law, law_program, unchecked)) = best else {
             return Err(ModelError {
                 file: label.to_string(),
@@ -143,7 +145,7 @@ impl Derived {
         let varying = varying_of(&law);
         let plant_outputs: Vec<(String, Id)> =
             law.lowered.rhs.iter().enumerate().map(|(i, &f)| (format!("f{}", i + 1), f)).collect();
-        let plant_program = schedule::schedule_opts(&mut arena, &plant_outputs, &varying, opts);
+        let plant_program = schedule::schedule_owned(&mut arena, plant_outputs, &varying, opts);
         // After the law's and the plant's programs, which they thus cannot change.
         let regression = regression::derive(&mut arena, &model, &law.lowered);
         // The regression reports its own folding errors; one left by a rejected model is moot.
@@ -320,7 +322,7 @@ fn schedule_law(ar: &mut Arena, law: &Law, opts: schedule::Options) -> (Program,
     let extra = unchecked_guards(ar, law);
     let mut outputs = program_outputs(law);
     outputs.extend(extra.iter().enumerate().map(|(k, g)| (format!("guard{}", k + 1), g.arg())));
-    let mut prog = schedule::schedule_opts(ar, &outputs, &varying_of(law), opts);
+    let mut prog = schedule::schedule_owned(ar, outputs, &varying_of(law), opts);
     let mut next = prog.instrs.iter().map(|i| i.dst + 1).max().unwrap_or(0);
     let mut push = |prog: &mut Program, op: schedule::Op| {
         prog.instrs.push(schedule::Instr { dst: next, op });
@@ -351,8 +353,9 @@ fn schedule_law(ar: &mut Arena, law: &Law, opts: schedule::Options) -> (Program,
 /// programs have at least 0.9 operations per node (see [`backstep::operation_nodes`]); the
 /// bound, 4·cost, leaves a factor of two beyond that. On the issue-11 chains of order ≥ 9 it
 /// skips the late-by-partials sweep before its last, costliest steps.
-fn prune_nodes(best: &Program) -> usize {
-    4 * best.stats().cost() as usize
+/// `best_cost` is the best program's [`Stats::cost`](schedule::Stats::cost).
+fn prune_nodes(best_cost: u32) -> usize {
+    4 * best_cost as usize
 }
 
 /// Programs compare by estimated cycles, then by operations.

@@ -36,6 +36,6 @@ pub fn derive(ar: &mut Arena, low: &Lowered) -> Jacobian {
         outputs.push((format!("dfdu_{}", i + 1), d));
     }
     let varying: Vec<Id> = low.states.iter().chain([&low.input]).copied().collect();
-    let program = schedule::schedule_opts(ar, &outputs, &varying, schedule::Options::default());
+    let program = schedule::schedule_owned(ar, outputs, &varying, schedule::Options::default());
     Jacobian { dfdx, dfdu, program }
 }

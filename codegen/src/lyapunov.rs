@@ -43,7 +43,7 @@ pub fn derive(ar: &mut Arena, law: &Law) -> Monitor {
     // so that the α̇ it formed are the same nodes.
     let v_dot = backstep::time_derivative(ar, low, v, law.sweep);
     let varying: Vec<Id> = low.states.iter().chain([&low.input]).chain(&low.reference).copied().collect();
-    let outputs = [("v".to_string(), v), ("v_dot".to_string(), v_dot)];
-    let program = schedule::schedule_opts(ar, &outputs, &varying, schedule::Options::default());
+    let outputs = vec![("v".to_string(), v), ("v_dot".to_string(), v_dot)];
+    let program = schedule::schedule_owned(ar, outputs, &varying, schedule::Options::default());
     Monitor { v, v_dot, program }
 }

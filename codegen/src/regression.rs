@@ -205,7 +205,7 @@ pub fn derive(ar: &mut Arena, model: &Model, low: &Lowered) -> Result<Regression
     let program = schedule::schedule_opts(ar, &outputs, &varying, schedule::Options::default());
     let (signals, sources, state_signals) = distinct_signals(ar, model, low, &blocks, &outputs, &fields);
     let sig_outputs: Vec<(String, Id)> = signals.iter().map(|s| (s.name.clone(), s.id)).collect();
-    let signal_program = schedule::schedule_opts(ar, &sig_outputs, &varying, schedule::Options::default());
+    let signal_program = schedule::schedule_owned(ar, sig_outputs, &varying, schedule::Options::default());
     Ok(Regression { equations, blocks, program, fields, signals, signal_program, sources, state_signals })
 }
 

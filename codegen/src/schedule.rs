@@ -227,19 +227,39 @@ impl Key {
         k
     }
 
-    /// The sorted concatenation of `a` and `b` (a multiset union).
+    /// The sorted concatenation of `a` and `b` (a multiset union): both are sorted (every key
+    /// is), so a merge, not a sort.
     fn union(a: &[Id], b: &[Id]) -> Key {
+        debug_assert!(a.is_sorted() && b.is_sorted());
         let mut k = Key::empty();
         k.len = a.len() + b.len();
         if k.len <= Key::INLINE {
-            k.inline[..a.len()].copy_from_slice(a);
-            k.inline[a.len()..k.len].copy_from_slice(b);
-            k.inline[..k.len].sort();
+            let (mut i, mut j) = (0, 0);
+            for slot in &mut k.inline[..k.len] {
+                *slot = if j == b.len() || (i < a.len() && a[i] <= b[j]) {
+                    i += 1;
+                    a[i - 1]
+                } else {
+                    j += 1;
+                    b[j - 1]
+                };
+            }
         } else {
-            k.heap.extend_from_slice(a);
-            k.heap.extend_from_slice(b);
-            k.heap.sort();
+            k.heap.reserve_exact(k.len);
+            let (mut i, mut j) = (0, 0);
+            while i < a.len() && j < b.len() {
+                if a[i] <= b[j] {
+                    k.heap.push(a[i]);
+                    i += 1;
+                } else {
+                    k.heap.push(b[j]);
+                    j += 1;
+                }
+            }
+            k.heap.extend_from_slice(&a[i..]);
+            k.heap.extend_from_slice(&b[j..]);
         }
+        debug_assert!(k.is_sorted());
         k
     }
 
@@ -382,12 +402,13 @@ impl SetTable {
         self.sigs.push(sig);
         self.next_same.push(usize::MAX);
         // As a map from lists: the first entry of a list is the one found.
-        match self.index.get(&sig) {
-            None => {
-                self.index.insert(sig, k);
+        // One lookup: an entry, not a `get` and then an `insert` (each hashing and probing).
+        match self.index.entry(sig) {
+            std::collections::hash_map::Entry::Vacant(v) => {
+                v.insert(k);
             }
-            Some(&first) => {
-                let mut j = first;
+            std::collections::hash_map::Entry::Occupied(o) => {
+                let mut j = *o.get();
                 loop {
                     if self.list(j) == set {
                         break;
@@ -619,6 +640,11 @@ pub fn schedule_with(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id]) -
 
 /// As [`schedule_with`], with explicit [`Options`].
 pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], options: Options) -> Program {
+    schedule_owned(ar, outputs.to_vec(), varying, options)
+}
+
+/// As [`schedule_opts`], taking the outputs' names (moved into the program, not cloned).
+pub(crate) fn schedule_owned(ar: &mut Arena, outputs: Vec<(String, Id)>, varying: &[Id], options: Options) -> Program {
     let nodes = ar.len();
     // Bounds for the lists `count_uses` fills (the live part of the arena is less): reserved
     // once rather than grown by doubling.
@@ -650,7 +676,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
         operand_lists: Vec::new(),
         pair_scratch: PairScratch::default(),
     };
-    let (live, edges) = s.count_uses(outputs);
+    let (live, edges) = s.count_uses(&outputs);
     // Sized once from the live part of the arena: about one instruction and one table entry per
     // live node or edge.
     s.products = SetTable::with_capacity(nodes, live, edges);
@@ -658,7 +684,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
     s.prog.instrs.reserve(edges);
     s.ready_at.reserve(edges);
     for (name, id) in outputs {
-        let o = s.emit(*id);
+        let o = s.emit(id);
         let o = match o {
             // Outputs that are plain symbols or constants still get a named binding.
             Operand::Temp(k) if !s.prog.names.contains_key(&k) => {
@@ -667,7 +693,7 @@ pub fn schedule_opts(ar: &mut Arena, outputs: &[(String, Id)], varying: &[Id], o
             }
             _ => o,
         };
-        s.prog.outputs.push((name.clone(), o));
+        s.prog.outputs.push((name, o));
     }
     let mut dom = s.domain.clone().into_iter();
     if let Some(first) = dom.next() {
