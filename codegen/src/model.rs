@@ -157,10 +157,61 @@ struct File {
     items: Vec<Item>,
 }
 
-/// The text of `///` doc attributes; any other attribute is an error.
-fn doc_text(attrs: &[syn::Attribute]) -> syn::Result<String> {
-    // The trimmed lines joined by spaces, built in place (no list of lines, no copy per line).
+/// The text of the outer attributes at `input`, `///` doc comments only (any other attribute is
+/// an error): each trimmed, joined by spaces, the whole trimmed.
+///
+/// The `#[doc = "…"]` the lexer makes of a `///` line is read from the tokens when its literal
+/// is plain (quoted, no escape, no suffix: its value is its text): building syn's attribute,
+/// which parses the literal twice, was most of the parser's time. From the first attribute that
+/// is not such a line on, syn parses the rest (`Attribute::parse_outer`), with its errors.
+fn outer_doc(input: ParseStream) -> syn::Result<String> {
     let mut text = String::new();
+    let mut n = 0;
+    while input.peek(Token![#]) {
+        let plain = input.step(|c| {
+            Ok(match plain_doc(*c) {
+                Some((doc, rest)) => (Some(doc), rest),
+                None => (None, *c),
+            })
+        })?;
+        match plain {
+            Some(doc) => {
+                if n > 0 {
+                    text.push(' ');
+                }
+                text.push_str(doc.strip_prefix('"').and_then(|d| d.strip_suffix('"')).unwrap_or("").trim());
+                n += 1;
+            }
+            None => {
+                let attrs = input.call(syn::Attribute::parse_outer)?;
+                doc_text(&attrs, &mut text, n)?;
+                break;
+            }
+        }
+    }
+    Ok(if text.trim().len() == text.len() { text } else { text.trim().to_string() })
+}
+
+/// `# [doc = "…"]` at `c` with a plain string literal (see [`outer_doc`]): the literal's text,
+/// quotes included, and the cursor after the attribute.
+fn plain_doc(c: syn::buffer::Cursor<'_>) -> Option<(String, syn::buffer::Cursor<'_>)> {
+    let (pound, rest) = c.punct()?;
+    let (inner, _, rest) = rest.group(proc_macro2::Delimiter::Bracket)?;
+    let (path, inner) = inner.ident()?;
+    let (eq, inner) = inner.punct()?;
+    let (lit, inner) = inner.literal()?;
+    if pound.as_char() != '#' || path != "doc" || eq.as_char() != '=' || !inner.eof() {
+        return None;
+    }
+    let repr = lit.to_string();
+    let body = repr.strip_prefix('"')?.strip_suffix('"')?;
+    (!body.contains(['"', '\\', '\r'])).then_some((repr, rest))
+}
+
+/// Appends the text of doc attributes to `text`, which holds that of `before` others; any
+/// other attribute is an error.
+fn doc_text(attrs: &[syn::Attribute], text: &mut String, before: usize) -> syn::Result<()> {
+    // The trimmed lines joined by spaces, built in place (no list of lines, no copy per line).
     for (i, a) in attrs.iter().enumerate() {
         let syn::Meta::NameValue(nv) = &a.meta else {
             return Err(syn::Error::new(a.span(), "attributes are not allowed: only `///` doc comments"));
@@ -170,7 +221,7 @@ fn doc_text(attrs: &[syn::Attribute]) -> syn::Result<String> {
         }
         match &nv.value {
             Expr::Lit(syn::ExprLit { lit: Lit::Str(t), .. }) => {
-                if i > 0 {
+                if before + i > 0 {
                     text.push(' ');
                 }
                 text.push_str(t.value().trim());
@@ -178,14 +229,13 @@ fn doc_text(attrs: &[syn::Attribute]) -> syn::Result<String> {
             _ => return Err(syn::Error::new(a.span(), "a doc comment must be plain text")),
         }
     }
-    Ok(if text.trim().len() == text.len() { text } else { text.trim().to_string() })
+    Ok(())
 }
 
 fn ident_list(input: ParseStream, item_doc: &str) -> syn::Result<Vec<Named>> {
     let mut names = Vec::new();
     while !input.peek(Token![;]) {
-        let attrs = input.call(syn::Attribute::parse_outer)?;
-        let mut doc = doc_text(&attrs)?;
+        let mut doc = outer_doc(input)?;
         if doc.is_empty() {
             doc = item_doc.to_string();
         }
@@ -202,8 +252,7 @@ impl Parse for Item {
     fn parse(input: ParseStream) -> syn::Result<Self> {
         // A doc comment before a one-name declaration (`/// [V] valve command` + `input u;`) is
         // that name's doc; before a list it is the default doc of every name in it.
-        let attrs = input.call(syn::Attribute::parse_outer)?;
-        let doc = doc_text(&attrs)?;
+        let doc = outer_doc(input)?;
         let la = input.lookahead1();
         let item = if la.peek(kw::states) {
             let k: kw::states = input.parse()?;
