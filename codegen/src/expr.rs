@@ -264,6 +264,36 @@ pub struct Arena {
     /// The memos of [`Arena::directional`] and [`Arena::substitute`], which run thousands of
     /// times per model: reused, not allocated each call.
     memos: Vec<Memo>,
+    /// Working storage a pass over the arena leaves for the next one (the scheduler's, sized by
+    /// the arena: a model is scheduled several times). Not cloned.
+    pub(crate) scratch: Scratch,
+}
+
+/// A slot for one value of any type (see [`Arena::scratch`]): a clone is empty.
+#[derive(Default)]
+pub(crate) struct Scratch(Option<Box<dyn std::any::Any + Send + Sync>>);
+
+impl Scratch {
+    /// The value left, if it is a `T`.
+    pub(crate) fn take<T: 'static>(&mut self) -> Option<T> {
+        self.0.take().and_then(|b| b.downcast().ok()).map(|b| *b)
+    }
+
+    pub(crate) fn put<T: std::any::Any + Send + Sync>(&mut self, v: T) {
+        self.0 = Some(Box::new(v));
+    }
+}
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Scratch(None)
+    }
+}
+
+impl fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("Scratch")
+    }
 }
 
 /// Per-node results of one recursive pass, stored densely by id: a lookup is an index, not a

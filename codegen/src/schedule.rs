@@ -315,10 +315,13 @@ struct Lists {
 }
 
 impl Lists {
-    /// Room for the heads of the keys below `keys` (set as they are pushed: most keys never
-    /// are) and for `links` links.
-    fn with_capacity(keys: usize, links: usize) -> Lists {
-        Lists { heads: Vec::with_capacity(keys), links: Vec::with_capacity(links) }
+    /// Empties the lists, with room for the heads of the keys below `keys` (set as they are
+    /// pushed: most keys never are) and for `links` links; the storage is kept.
+    fn reset(&mut self, keys: usize, links: usize) {
+        self.heads.clear();
+        self.links.clear();
+        self.heads.reserve(keys);
+        self.links.reserve(links);
     }
 
     // Inlined: called for every element of every table entry, and mostly a few stores.
@@ -372,16 +375,22 @@ fn signature(set: &[Id]) -> u64 {
 impl SetTable {
     /// An empty table for ids below `nodes`, with room for `entries` lists of `items` ids in all
     /// (grown one doubling at a time, the lists and indexes cost more reallocation than work).
-    fn with_capacity(nodes: usize, entries: usize, items: usize) -> SetTable {
-        SetTable {
-            entries: Vec::with_capacity(entries),
-            items: Vec::with_capacity(items),
-            index: HashMap::with_capacity_and_hasher(entries, Default::default()),
-            next_same: Vec::with_capacity(entries),
-            postings: Lists::with_capacity(nodes, items),
-            by_max: Lists::with_capacity(nodes, entries),
-            sigs: Vec::with_capacity(entries),
-        }
+    /// Empties the table, with room as for ids below `nodes` and `entries` lists of `items` ids
+    /// in all (grown one doubling at a time, the lists and indexes cost more reallocation than
+    /// work); the storage of an earlier schedule is kept.
+    fn reset(&mut self, nodes: usize, entries: usize, items: usize) {
+        self.entries.clear();
+        self.items.clear();
+        self.index.clear();
+        self.next_same.clear();
+        self.sigs.clear();
+        self.entries.reserve(entries);
+        self.items.reserve(items);
+        self.index.reserve(entries);
+        self.next_same.reserve(entries);
+        self.sigs.reserve(entries);
+        self.postings.reset(nodes, items);
+        self.by_max.reset(nodes, entries);
     }
 
     /// The list of entry `k`.
@@ -544,8 +553,11 @@ struct IdMap<V> {
 }
 
 impl<V: Copy> IdMap<V> {
-    fn with_len(n: usize) -> Self {
-        IdMap { vals: vec![None; n] }
+    /// An empty map for ids below `n` in the storage `vals` (its contents dropped).
+    fn in_storage(mut vals: Vec<Option<V>>, n: usize) -> Self {
+        vals.clear();
+        vals.resize(n, None);
+        IdMap { vals }
     }
 
     fn get(&self, id: &Id) -> Option<&V> {
@@ -563,6 +575,31 @@ impl<V: Copy> IdMap<V> {
         }
         self.vals[id.index()] = Some(v);
     }
+}
+
+/// The scheduler's storage sized by the arena, left in [`Arena::scratch`] by one schedule for
+/// the next (a model is scheduled several times): each is emptied before use, so that only its
+/// capacity carries over, and large buffers are not allocated and freed again each time.
+#[derive(Default)]
+struct Buffers {
+    memo: Vec<Option<Operand>>,
+    den_uses: Vec<u32>,
+    uses: Vec<u32>,
+    invariant: Vec<Option<bool>>,
+    live_factors: Vec<Id>,
+    live_products: Vec<(usize, usize)>,
+    live_postings: Lists,
+    live_count: Vec<u32>,
+    live_cands: Vec<usize>,
+    products: SetTable,
+    sums: SetTable,
+    ready_at: Vec<u32>,
+    lists: Vec<Vec<Id>>,
+    operand_lists: Vec<Vec<(Operand, Key)>>,
+    pair_scratch: PairScratch,
+    /// `count_uses`' marks and stack.
+    seen: Vec<bool>,
+    stack: Vec<Id>,
 }
 
 struct Scheduler<'a> {
@@ -610,6 +647,9 @@ struct Scheduler<'a> {
     /// reused as `lists` are.
     operand_lists: Vec<Vec<(Operand, Key)>>,
     pair_scratch: PairScratch,
+    /// `count_uses`' marks and stack (kept for [`Buffers`]).
+    seen: Vec<bool>,
+    stack: Vec<Id>,
 }
 
 /// Schedules `outputs` (name, expression) into a straight-line program.
@@ -649,38 +689,56 @@ pub(crate) fn schedule_owned(ar: &mut Arena, outputs: Vec<(String, Id)>, varying
     // Bounds for the lists `count_uses` fills (the live part of the arena is less): reserved
     // once rather than grown by doubling.
     let all_edges = ar.size() - nodes;
+    let mut b: Buffers = ar.scratch.take().unwrap_or_default();
+    let zeros = |mut v: Vec<u32>| {
+        v.clear();
+        v.resize(nodes, 0);
+        v
+    };
+    let (den_uses, uses) = (zeros(b.den_uses), zeros(b.uses));
+    b.live_factors.clear();
+    b.live_factors.reserve(all_edges);
+    b.live_products.clear();
+    b.live_products.reserve(nodes);
+    b.live_postings.reset(nodes, all_edges);
+    // Zero between uses already (see `common_subproduct`); emptied all the same.
+    b.live_count.clear();
+    b.live_cands.clear();
+    b.ready_at.clear();
     let mut s = Scheduler {
         options,
         ar,
         prog: Program::default(),
-        memo: IdMap::with_len(nodes),
+        memo: IdMap::in_storage(b.memo, nodes),
         neg_memo: IndexMap::default(),
         next: 0,
-        products: SetTable::default(),
-        sums: SetTable::default(),
-        den_uses: vec![0; nodes],
-        uses: vec![0; nodes],
+        products: b.products,
+        sums: b.sums,
+        den_uses,
+        uses,
         domain: Vec::new(),
         sqrt_of: IndexMap::default(),
         tanh_parts: IndexMap::default(),
         sech2_quarter: IndexMap::default(),
-        live_factors: Vec::with_capacity(all_edges),
-        live_products: Vec::with_capacity(nodes),
-        live_postings: Lists::with_capacity(nodes, all_edges),
-        live_count: Vec::new(),
-        live_cands: Vec::new(),
+        live_factors: b.live_factors,
+        live_products: b.live_products,
+        live_postings: b.live_postings,
+        live_count: b.live_count,
+        live_cands: b.live_cands,
         varying: varying.to_vec(),
-        invariant_memo: IdMap::with_len(nodes),
-        ready_at: Vec::new(),
-        lists: Vec::new(),
-        operand_lists: Vec::new(),
-        pair_scratch: PairScratch::default(),
+        invariant_memo: IdMap::in_storage(b.invariant, nodes),
+        ready_at: b.ready_at,
+        lists: b.lists,
+        operand_lists: b.operand_lists,
+        pair_scratch: b.pair_scratch,
+        seen: b.seen,
+        stack: b.stack,
     };
     let (live, edges) = s.count_uses(&outputs);
     // Sized once from the live part of the arena: about one instruction and one table entry per
     // live node or edge.
-    s.products = SetTable::with_capacity(nodes, live, edges);
-    s.sums = SetTable::with_capacity(nodes, live, edges);
+    s.products.reset(nodes, live, edges);
+    s.sums.reset(nodes, live, edges);
     s.prog.instrs.reserve(edges);
     s.ready_at.reserve(edges);
     for (name, id) in outputs {
@@ -703,6 +761,27 @@ pub(crate) fn schedule_owned(ar: &mut Arena, outputs: Vec<(String, Id)>, varying
         }
         s.prog.domain = Some(acc);
     }
+    // The pooled lists come back cleared (`give_list`), the rest is emptied by the next user.
+    let b = Buffers {
+        memo: s.memo.vals,
+        den_uses: s.den_uses,
+        uses: s.uses,
+        invariant: s.invariant_memo.vals,
+        live_factors: s.live_factors,
+        live_products: s.live_products,
+        live_postings: s.live_postings,
+        live_count: s.live_count,
+        live_cands: s.live_cands,
+        products: s.products,
+        sums: s.sums,
+        ready_at: s.ready_at,
+        lists: s.lists,
+        operand_lists: s.operand_lists,
+        pair_scratch: s.pair_scratch,
+        seen: s.seen,
+        stack: s.stack,
+    };
+    s.ar.scratch.put(b);
     s.prog
 }
 
@@ -711,9 +790,13 @@ impl Scheduler<'_> {
     /// factors, the live sqrt); returns the numbers of live nodes and of their children.
     fn count_uses(&mut self, outputs: &[(String, Id)]) -> (usize, usize) {
         // Marks by id and children read in place: one pass, no per-node lists.
-        let mut seen = vec![false; self.ar.len()];
+        let mut seen = std::mem::take(&mut self.seen);
+        seen.clear();
+        seen.resize(self.ar.len(), false);
         // At most every edge and output is pushed.
-        let mut stack: Vec<Id> = Vec::with_capacity(outputs.len() + self.ar.size() - self.ar.len());
+        let mut stack = std::mem::take(&mut self.stack);
+        stack.clear();
+        stack.reserve(outputs.len() + self.ar.size() - self.ar.len());
         stack.extend(outputs.iter().map(|o| o.1));
         let (mut live, mut edges) = (0, 0);
         while let Some(id) = stack.pop() {
@@ -752,6 +835,8 @@ impl Scheduler<'_> {
                 stack.push(k);
             }
         }
+        self.seen = seen;
+        self.stack = stack;
         // Every live node is memoized once: no rehashing on the way.
         (live, edges)
     }
