@@ -310,10 +310,10 @@ fn fn_text(doc: &str, sig: &str, lets: &[String], body: &str, ty: &str, fields: 
         o.push('\n');
     }
     o.push_str(body);
-    let scalars: Option<Vec<(String, String)>> = fields
+    let scalars: Option<Vec<(&str, String)>> = fields
         .iter()
         .map(|(f, v)| match v {
-            Val::One(v) => Some((f.to_string(), v.clone())),
+            Val::One(v) => Some((*f, v.clone())),
             _ => None,
         })
         .collect();
@@ -678,11 +678,26 @@ impl VecType {
             let _ = writeln!(o, "pub struct {ty} {{");
             for (s, d) in self.names.iter().zip(&self.docs) {
                 if d.is_empty() {
-                    let _ = writeln!(o, "    /// `{s}`");
+                    o.push_str("    /// `");
+                    o.push_str(s);
+                    o.push_str("`\n");
                 } else {
-                    doc_line(&mut o, "    ", &format!(" {d}"))?;
+                    // `doc_line(&mut o, "    ", &format!(" {d}"))` without the copy: a leading
+                    // space is neither `/` nor a control character.
+                    if d.chars().any(char::is_control) {
+                        return None;
+                    }
+                    o.push_str("    ///");
+                    let d = d.trim_end_matches(' ');
+                    if !d.is_empty() {
+                        o.push(' ');
+                        o.push_str(d);
+                    }
+                    o.push('\n');
                 }
-                let _ = writeln!(o, "    pub {s}: f64,");
+                o.push_str("    pub ");
+                o.push_str(s);
+                o.push_str(": f64,\n");
             }
             o.push_str("}\n");
         }
@@ -714,8 +729,8 @@ impl VecType {
             o,
             "\n    }}\n    /// From values in [`Self::NAMES`] order.\n    #[inline]\n    pub const fn from_array(a: [f64; {n}usize]) -> Self {{\n"
         );
-        let from = |f: &str| -> Vec<(String, String)> {
-            self.names.iter().enumerate().map(|(i, s)| (s.clone(), format!("{f}[{i}usize]"))).collect()
+        let from = |f: &str| -> Vec<(&str, String)> {
+            self.names.iter().enumerate().map(|(i, s)| (s.as_str(), format!("{f}[{i}usize]"))).collect()
         };
         struct_lit_text(&mut o, "        ", &ty, &from("a"))?;
         o.push_str("    }\n}\n");
@@ -728,19 +743,27 @@ impl VecType {
                  #[inline]\n    fn get(&self, i: usize) -> f64 {{\n        match i {{\n"
             );
             for (i, s) in self.names.iter().enumerate() {
-                let _ = writeln!(o, "            {i}usize => self.{s},");
+                o.push_str("            ");
+                push_u32(&mut o, i as u32);
+                o.push_str("usize => self.");
+                o.push_str(s);
+                o.push_str(",\n");
             }
             o.push_str(
                 "            _ => f64::NAN,\n        }\n    }\n    #[inline]\n    fn set(&mut self, i: usize, v: f64) {\n        match i {\n",
             );
             for (i, s) in self.names.iter().enumerate() {
-                let _ = writeln!(o, "            {i}usize => self.{s} = v,");
+                o.push_str("            ");
+                push_u32(&mut o, i as u32);
+                o.push_str("usize => self.");
+                o.push_str(s);
+                o.push_str(" = v,\n");
             }
             o.push_str(
                 "            _ => {}\n        }\n    }\n    #[inline]\n    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {\n",
             );
-            let fs: Vec<(String, String)> =
-                self.names.iter().enumerate().map(|(i, s)| (s.clone(), format!("f({i}usize)"))).collect();
+            let fs: Vec<(&str, String)> =
+                self.names.iter().enumerate().map(|(i, s)| (s.as_str(), format!("f({i}usize)"))).collect();
             struct_lit_text(&mut o, "        ", &ty, &fs)?;
             o.push_str("    }\n}\n");
         }
@@ -1141,7 +1164,7 @@ fn array_text(out: &mut String, col: usize, trail: usize, inner: &str, items: &[
 /// A struct literal `ty { f: v, … }` alone on its line at indentation `indent`: prettyplease
 /// breaks it, one field a line, when it is wider than 34 columns (through the space before
 /// `}`) or does not fit; `None` in the one case not worth the care (narrow but past the margin).
-fn struct_lit_text(out: &mut String, indent: &str, ty: &str, fields: &[(String, String)]) -> Option<()> {
+fn struct_lit_text<F: AsRef<str>>(out: &mut String, indent: &str, ty: &str, fields: &[(F, String)]) -> Option<()> {
     out.push_str(indent);
     out.push_str(ty);
     if fields.is_empty() {
@@ -1149,21 +1172,30 @@ fn struct_lit_text(out: &mut String, indent: &str, ty: &str, fields: &[(String, 
         return Some(());
     }
     // Through the space before `}`: the width prettyplease compares with 34.
-    let width =
-        ty.len() + 4 + fields.iter().map(|(f, v)| f.len() + 2 + v.len()).sum::<usize>() + 2 * (fields.len() - 1);
+    let width = ty.len()
+        + 4
+        + fields.iter().map(|(f, v)| f.as_ref().len() + 2 + v.len()).sum::<usize>()
+        + 2 * (fields.len() - 1);
     if width <= 34 && indent.len() + width <= MARGIN {
         out.push_str(" { ");
         for (i, (f, v)) in fields.iter().enumerate() {
             if i > 0 {
                 out.push_str(", ");
             }
-            let _ = write!(out, "{f}: {v}");
+            out.push_str(f.as_ref());
+            out.push_str(": ");
+            out.push_str(v);
         }
         out.push_str(" }\n");
     } else if width > 34 {
         out.push_str(" {\n");
         for (f, v) in fields {
-            let _ = writeln!(out, "{indent}    {f}: {v},");
+            out.push_str(indent);
+            out.push_str("    ");
+            out.push_str(f.as_ref());
+            out.push_str(": ");
+            out.push_str(v);
+            out.push_str(",\n");
         }
         out.push_str(indent);
         out.push_str("}\n");
