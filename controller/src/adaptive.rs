@@ -1130,6 +1130,7 @@ impl<M: Model> GenericIdentifier<M> {
 
     /// One sample of period h: `measured` is the state read at this instant, `u_prev` the input
     /// applied over the last sample (the regressors are evaluated at (measured, u_prev)).
+    #[inline(always)] // into the control step: its one caller there (−46 instructions a step)
     pub fn update(&mut self, measured: &M::State, u_prev: f64) -> IdentifierStatus {
         if !(measured.all_finite() && u_prev.is_finite()) {
             return self.skip(SkipReason::NonFinite);
@@ -1172,10 +1173,10 @@ impl<M: Model> GenericIdentifier<M> {
         // One finiteness test over every channel's value and derivative (a NaN or ±∞ anywhere
         // makes the sum non-finite).
         let mut sum = 0.0;
-        for k in 0..n_sig {
-            let n = self.channels[k].step(&self.svf, sig.get(k));
+        for (k, (c, next)) in self.channels.iter().zip(self.next.iter_mut()).enumerate().take(n_sig) {
+            let n = c.step(&self.svf, sig.get(k));
             sum += n.value() + n.derivative(&self.svf);
-            self.next[k] = n;
+            *next = n;
         }
         if !sum.is_finite() {
             return self.skip(SkipReason::NumericalFault);

@@ -495,11 +495,19 @@ impl<M: Model> Controller<M> {
         }
     }
 
+    /// The projection onto the limits: without state bounds inlined into the step, with them
+    /// out of line.
+    #[inline(always)]
     fn project(&self, y: &M::State, th: &M::Params, wanted: f64) -> (f64, LimitSet, LimitSet) {
         if let Some(l) = &self.unbounded {
             let p: Projection<0> = l.project(&Sample { u_law: wanted, u_prev: self.u_last, next: [] });
             return (p.u, p.active, p.violated);
         }
+        self.project_bounded(y, th, wanted)
+    }
+
+    #[inline(never)]
+    fn project_bounded(&self, y: &M::State, th: &M::Params, wanted: f64) -> (f64, LimitSet, LimitSet) {
         let next = self.next_values(y, th);
         let p: Projection<MAX_BOUNDS> = self.limits.project(&Sample { u_law: wanted, u_prev: self.u_last, next });
         (p.u, p.active, p.violated)
