@@ -750,8 +750,10 @@ where
                 [&staged[0], &staged[1], &staged[2]]
             }
         };
-        let Some((next, pieces)) = self.integrate(&x, self.t, h, u, self.config.max_halvings, Some(stages), frozen)
-        else {
+        // The whole step first (what `integrate` tries first), its halving only where it fails.
+        let whole = self.rk4(&x, self.t, h, u, Some(stages));
+        let split = || self.integrate(&x, self.t, h, u, self.config.max_halvings, Some(stages), frozen);
+        let Some((next, pieces)) = (if whole.all_finite() { Some((whole, 1)) } else { split() }) else {
             return Err(PlantError::NonFinite { t: self.t, state: named(&x) });
         };
         // The clamp after the step reads the constants at t + h − eps: the last stage's.
