@@ -1212,8 +1212,12 @@ impl<M: Model> GenericIdentifier<M> {
 
     /// Current estimates θ̂ in physical units, by name.
     pub fn estimates(&self) -> M::Params {
-        // Published by the blocks' commits: a copy, field by field with constant indices.
-        M::Params::from_fn(|i| self.published.get(i).copied().unwrap_or(0.0))
+        // Published by the blocks' commits: a copy, field by field, after one length check (the
+        // list has one entry per parameter) with constant indices.
+        match self.published.get(..<M::Params as Vector>::N) {
+            Some(p) => M::Params::from_fn(|i| p[i]),
+            None => M::Params::default(),
+        }
     }
 
     /// Current estimates θ̂/θ_nom, by name.
