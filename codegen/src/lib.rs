@@ -110,6 +110,9 @@ impl Derived {
         // Lowered, checked and split once: each sweep starts from a copy of that arena (the
         // last takes it), exactly as if it had prepared the model itself.
         let mut base = Arena::new();
+        // The scheduler's storage (`Arena::scratch`, empty in a clone) passed from each sweep's
+        // arena to the next and on to the best, instead of allocated again in each.
+        let mut scratch = expr::Scratch::default();
         let prepared = match (sweeps.is_empty(), model.take_lowered()) {
             (true, _) => None,
             // The parser's lowering (to find the chain) is the one a fresh arena would get.
@@ -122,12 +125,15 @@ impl Derived {
         for (step, &k) in order.iter().enumerate() {
             let Some(prepared) = &prepared else { break };
             let mut arena = if step + 1 == order.len() { std::mem::take(&mut base) } else { base.clone() };
+            arena.scratch = std::mem::take(&mut scratch);
             let max_nodes = best.as_ref().map_or(usize::MAX, |b| prune_nodes(b.0.0));
             let Some(law) = backstep::derive_prepared(&model, &mut arena, prepared.clone(), sweeps[k], max_nodes)?
             else {
+                scratch = std::mem::take(&mut arena.scratch);
                 continue;
             };
             let (program, unchecked) = schedule_law(&mut arena, &law, opts);
+            scratch = std::mem::take(&mut arena.scratch);
             let key = cost_key(&program);
             if best.as_ref().is_none_or(|b| (key, k) < (b.0, b.1)) {
                 best = Some((key, k, arena, law, program, unchecked));
@@ -141,6 +147,7 @@ impl Derived {
                 message: "no sweep to derive with".into(),
             });
         };
+        arena.scratch = scratch;
         let domain = law_domain_with(&arena, &law, unchecked);
         let varying = varying_of(&law);
         let plant_outputs: Vec<(String, Id)> =
