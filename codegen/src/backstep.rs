@@ -85,7 +85,7 @@ fn has_call(ar: &Arena, id: Id) -> bool {
     match ar.node(id) {
         Node::Const(_) | Node::Sym(_) => false,
         Node::Sum(xs) | Node::Prod(xs) => xs.iter().any(|&x| has_call(ar, x)),
-        Node::Pow(b, _) => has_call(ar, *b),
+        Node::Pow(b, _) => has_call(ar, b),
         Node::Call(..) => true,
     }
 }
@@ -99,7 +99,7 @@ fn split_factor(ar: &mut Arena, f: Id, x: Id) -> Result<(Id, Id), Id> {
 /// What `bad` (returned by [`split_factor`]) does with x that keeps f from being φ + x·b.
 fn inseparable(ar: &Arena, bad: Id, x: &str) -> String {
     let what = match ar.node(bad) {
-        Node::Pow(_, k) if *k < 0 => format!("divides by an expression in `{x}`"),
+        Node::Pow(_, k) if k < 0 => format!("divides by an expression in `{x}`"),
         Node::Call(..) => format!("is a function of `{x}`"),
         _ => format!("depends on `{x}`"),
     };

@@ -180,8 +180,8 @@ impl Tape {
         let mut t = Tape { steps: Vec::with_capacity(order.len()), args: Vec::new(), slot: vec![u32::MAX; ar.len()] };
         for &id in order {
             let step = match ar.node(id) {
-                codegen::expr::Node::Const(b) => Step::Const(f64::from_bits(*b)),
-                codegen::expr::Node::Sym(k) => Step::Sym(*k),
+                codegen::expr::Node::Const(b) => Step::Const(f64::from_bits(b)),
+                codegen::expr::Node::Sym(k) => Step::Sym(k),
                 codegen::expr::Node::Sum(ts) if ts.len() == 2 => {
                     Step::Add(t.slot[ts[0].index()], t.slot[ts[1].index()])
                 }
@@ -197,7 +197,7 @@ impl Tape {
                     let b = t.args.len() as u32;
                     if matches!(ar.node(id), codegen::expr::Node::Sum(_)) { Step::Sum(a, b) } else { Step::Prod(a, b) }
                 }
-                codegen::expr::Node::Pow(b, k) => Step::Pow(t.slot[b.index()], *k),
+                codegen::expr::Node::Pow(b, k) => Step::Pow(t.slot[b.index()], k),
                 codegen::expr::Node::Call(f, z) => Step::Call(f.table().eval, t.slot[z.index()]),
             };
             t.slot[id.index()] = t.steps.len() as u32;

@@ -23,7 +23,7 @@ use std::fmt::Write;
 
 /// x or xᵏ (k ≥ 1).
 fn carries(ar: &Arena, f: Id, x: Id) -> bool {
-    f == x || matches!(ar.node(f), Node::Pow(b, k) if *b == x && *k >= 1)
+    f == x || matches!(ar.node(f), Node::Pow(b, k) if b == x && k >= 1)
 }
 
 /// True when the term `t` is x, xᵏ (k ≥ 1), or a product with such a factor.
@@ -41,8 +41,10 @@ pub fn has_factor(ar: &Arena, t: Id, x: Id) -> bool {
 /// a factor as t/x, so an f that splits syntactically is built by exactly the constructor calls
 /// of the former syntactic split (same arena, same law, same op counts).
 pub fn separate_into(ar: &mut Arena, e: Id, x: Id, phi: &mut Vec<Id>, b: &mut Vec<Id>) -> Result<(), Id> {
-    if let Node::Sum(ts) = ar.node(e).clone() {
-        for &t in ts.iter() {
+    if let Node::Sum(ts) = ar.node(e) {
+        // By position: a node's terms never change, and the recursion adds nodes.
+        for k in 0..ts.len() {
+            let t = ar.operands(e)[k];
             separate_into(ar, t, x, phi, b)?;
         }
         return Ok(());
@@ -69,7 +71,7 @@ pub fn separate_into(ar: &mut Arena, e: Id, x: Id, phi: &mut Vec<Id>, b: &mut Ve
             continue;
         }
         let (base, k) = match ar.node(f) {
-            Node::Pow(s, k) if *k >= 1 => (*s, *k),
+            Node::Pow(s, k) if k >= 1 => (s, k),
             Node::Sum(_) => (f, 1),
             _ => return Err(f),
         };
@@ -125,9 +127,9 @@ fn num(v: f64) -> String {
 fn put(ar: &Arena, e: Id, p: Prec, flip: bool, out: &mut String) {
     match ar.node(e) {
         Node::Prod(fs) => put_prod(ar, fs, p, flip, out),
-        Node::Pow(_, k) if *k < 0 => put_prod(ar, &[e], p, flip, out),
+        Node::Pow(_, k) if k < 0 => put_prod(ar, &[e], p, flip, out),
         Node::Const(bits) => {
-            let v = if flip { -f64::from_bits(*bits) } else { f64::from_bits(*bits) };
+            let v = if flip { -f64::from_bits(bits) } else { f64::from_bits(bits) };
             if v < 0.0 && p > Prec::Sum {
                 let _ = write!(out, "({})", num(v));
             } else {
@@ -142,7 +144,7 @@ fn put(ar: &Arena, e: Id, p: Prec, flip: bool, out: &mut String) {
                 out.push(')');
             }
         }
-        Node::Sym(k) => out.push_str(&ar.symbols()[*k as usize]),
+        Node::Sym(k) => out.push_str(&ar.symbols()[k as usize]),
         Node::Sum(ts) => {
             let paren = p > Prec::Sum;
             if paren {
@@ -150,7 +152,7 @@ fn put(ar: &Arena, e: Id, p: Prec, flip: bool, out: &mut String) {
             }
             for (i, &t) in ts.iter().enumerate() {
                 let neg = match ar.node(t) {
-                    Node::Const(bits) => f64::from_bits(*bits) < 0.0,
+                    Node::Const(bits) => f64::from_bits(bits) < 0.0,
                     Node::Prod(fs) => ar.as_const(fs[0]).is_some_and(|c| c < 0.0),
                     _ => false,
                 };
@@ -168,12 +170,12 @@ fn put(ar: &Arena, e: Id, p: Prec, flip: bool, out: &mut String) {
         }
         Node::Pow(b, k) => {
             out.push_str("powi(");
-            put(ar, *b, Prec::Sum, false, out);
+            put(ar, b, Prec::Sum, false, out);
             let _ = write!(out, ", {k})");
         }
         Node::Call(f, z) => {
             let _ = write!(out, "{}(", f.table().name);
-            put(ar, *z, Prec::Sum, false, out);
+            put(ar, z, Prec::Sum, false, out);
             out.push(')');
         }
     }
@@ -185,8 +187,8 @@ fn put_prod(ar: &Arena, fs: &[Id], p: Prec, flip: bool, out: &mut String) {
     let mut den: Vec<(Id, i32)> = Vec::new();
     for &f in fs {
         match ar.node(f) {
-            Node::Const(bits) => c *= f64::from_bits(*bits),
-            Node::Pow(b, k) if *k < 0 => den.push((*b, -k)),
+            Node::Const(bits) => c *= f64::from_bits(bits),
+            Node::Pow(b, k) if k < 0 => den.push((b, -k)),
             _ => num_fs.push(f),
         }
     }

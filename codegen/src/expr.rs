@@ -1,9 +1,10 @@
 //! The expression arena: hash-consed nodes, simplifying smart constructors, exact
 //! differentiation and a numeric interpreter.
 //!
-//! Nodes live in one `Vec<Node>`; children always have smaller [`Id`]s than their parents, so a
-//! forward pass over the arena evaluates everything in dependency order. Constants are stored as
-//! canonical `f64` bits so that `Node: Eq + Hash` and equal expressions share one id.
+//! Nodes live in one `Vec` (the children of all sums and products in one list beside it);
+//! children always have smaller [`Id`]s than their parents, so a forward pass over the arena
+//! evaluates everything in dependency order. Constants are stored as canonical `f64` bits so that
+//! `Node: Eq + Hash` and equal expressions share one id.
 //!
 //! Canonical forms, enforced by the constructors (never build a `Node` by hand):
 //! - `Sum` has ≥ 2 terms, flattened, sorted by id, like terms collected (`2·t + 3·t → 5·t`), at most
@@ -19,7 +20,6 @@
 
 // Ids and nodes hash fast and need no protection from adversarial keys: FxHash, not SipHash.
 type IndexMap<K, V> = indexmap::IndexMap<K, V, rustc_hash::FxBuildHasher>;
-type IndexSet<K> = indexmap::IndexSet<K, rustc_hash::FxBuildHasher>;
 use std::fmt;
 
 /// Index of a node in the [`Arena`].
@@ -109,28 +109,43 @@ impl Func {
     }
 }
 
-/// One node of the arena.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Node {
+/// One node of the arena, as [`Arena::node`] gives it: a sum's terms and a product's factors
+/// borrowed from the arena's one list of children.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Node<'a> {
     /// A constant, as canonical `f64` bits (never NaN, never −0).
     Const(u64),
     /// A symbol: index into [`Arena::symbols`].
     Sym(u32),
-    Sum(Box<[Id]>),
-    Prod(Box<[Id]>),
+    Sum(&'a [Id]),
+    Prod(&'a [Id]),
     Pow(Id, i32),
     Call(Func, Id),
 }
 
-/// A node by reference: what hash-consing looks up, so that a node that already exists is found
-/// from a slice of children without boxing them first. `Node`'s hash is its key's, so the two
-/// hash alike by construction.
-#[derive(Clone, Copy, PartialEq, Eq, Hash)]
-enum NodeKey<'a> {
+impl Node<'_> {
+    /// The node with a sum's or product's children left out (empty): its kind and scalar
+    /// fields, no longer borrowing the arena.
+    pub fn without_children(self) -> Node<'static> {
+        match self {
+            Node::Const(b) => Node::Const(b),
+            Node::Sym(k) => Node::Sym(k),
+            Node::Sum(_) => Node::Sum(&[]),
+            Node::Prod(_) => Node::Prod(&[]),
+            Node::Pow(b, k) => Node::Pow(b, k),
+            Node::Call(f, z) => Node::Call(f, z),
+        }
+    }
+}
+
+/// A node as the arena stores it: a sum's or product's children are the range `start..end` of
+/// the arena's `children` (no list allocated per node).
+#[derive(Clone, Copy, Debug)]
+enum Stored {
     Const(u64),
     Sym(u32),
-    Sum(&'a [Id]),
-    Prod(&'a [Id]),
+    Sum(u32, u32),
+    Prod(u32, u32),
     Pow(Id, i32),
     Call(Func, Id),
 }
@@ -145,29 +160,10 @@ enum Shape {
     Call(Func, Id),
 }
 
-impl Node {
-    fn key(&self) -> NodeKey<'_> {
-        match self {
-            Node::Const(b) => NodeKey::Const(*b),
-            Node::Sym(k) => NodeKey::Sym(*k),
-            Node::Sum(xs) => NodeKey::Sum(xs),
-            Node::Prod(xs) => NodeKey::Prod(xs),
-            Node::Pow(b, k) => NodeKey::Pow(*b, *k),
-            Node::Call(f, z) => NodeKey::Call(*f, *z),
-        }
-    }
-}
-
-impl std::hash::Hash for Node {
-    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
-        self.key().hash(state)
-    }
-}
-
-impl indexmap::Equivalent<Node> for NodeKey<'_> {
-    fn equivalent(&self, node: &Node) -> bool {
-        *self == node.key()
-    }
+/// The hash of a node (its kind and fields; a sum's or product's children by value).
+fn node_hash(node: Node<'_>) -> u64 {
+    use std::hash::BuildHasher;
+    rustc_hash::FxBuildHasher.hash_one(node)
 }
 
 /// Where a partial function of a model is defined: `sqrt(z)` needs z ≥ 0, `ln(z)` z > 0, a
@@ -203,8 +199,8 @@ impl Guard {
     /// ln call (the emitted code checks those of every call it computes).
     pub fn of_node(ar: &Arena, id: Id) -> Option<Guard> {
         match ar.node(id) {
-            Node::Call(Func::Sqrt, z) => Some(Guard::NonNeg(*z)),
-            Node::Call(Func::Ln, z) => Some(Guard::Pos(*z)),
+            Node::Call(Func::Sqrt, z) => Some(Guard::NonNeg(z)),
+            Node::Call(Func::Ln, z) => Some(Guard::Pos(z)),
             _ => None,
         }
     }
@@ -236,9 +232,13 @@ impl fmt::Display for ExprError {
 /// smart constructors, which keep the canonical forms described in the module docs.
 #[derive(Clone, Debug, Default)]
 pub struct Arena {
-    /// The nodes in creation order (an `Id` is the position), hashed once for hash-consing: one
-    /// copy of each node, no clone on insertion.
-    nodes: IndexSet<Node>,
+    /// The nodes in creation order (an `Id` is the position).
+    nodes: Vec<Stored>,
+    /// The children of every sum and product, one list after another (see [`Stored`]).
+    children: Vec<Id>,
+    /// Hash-consing: (hash, id) of every node, looked up by the node's contents (see
+    /// [`node_hash`]) so that a node that already exists is found from a slice of children.
+    table: hashbrown::HashTable<(u64, u32)>,
     symbols: Vec<String>,
     /// Symbol name → index into `symbols` (a model may have thousands of `let` names).
     symbol_ids: IndexMap<String, u32>,
@@ -406,8 +406,32 @@ impl Arena {
         self.nodes.is_empty()
     }
 
-    pub fn node(&self, id: Id) -> &Node {
-        &self.nodes[id.index()]
+    #[inline]
+    pub fn node(&self, id: Id) -> Node<'_> {
+        self.view(self.nodes[id.index()])
+    }
+
+    /// The children of a node: a sum's terms, a product's factors, the base of a power, the
+    /// argument of a call; none for a constant or a symbol.
+    #[inline]
+    pub fn operands(&self, id: Id) -> &[Id] {
+        match &self.nodes[id.index()] {
+            Stored::Sum(a, b) | Stored::Prod(a, b) => &self.children[*a as usize..*b as usize],
+            Stored::Pow(b, _) | Stored::Call(_, b) => std::slice::from_ref(b),
+            Stored::Const(_) | Stored::Sym(_) => &[],
+        }
+    }
+
+    #[inline]
+    fn view(&self, s: Stored) -> Node<'_> {
+        match s {
+            Stored::Const(b) => Node::Const(b),
+            Stored::Sym(k) => Node::Sym(k),
+            Stored::Sum(a, b) => Node::Sum(&self.children[a as usize..b as usize]),
+            Stored::Prod(a, b) => Node::Prod(&self.children[a as usize..b as usize]),
+            Stored::Pow(b, k) => Node::Pow(b, k),
+            Stored::Call(f, z) => Node::Call(f, z),
+        }
     }
 
     pub fn symbols(&self) -> &[String] {
@@ -419,38 +443,56 @@ impl Arena {
         self.error.take()
     }
 
-    fn intern(&mut self, node: Node) -> Id {
-        let edges = match &node {
+    /// The id of `node`, added if new (a sum's or product's children copied into the arena's
+    /// list only then: most constructions find an existing node).
+    fn intern(&mut self, node: Node<'_>) -> Id {
+        let hash = node_hash(node);
+        if let Some(&(_, i)) = self.table.find(hash, |&(h, i)| h == hash && self.node(Id(i)) == node) {
+            return Id(i);
+        }
+        let i = self.nodes.len() as u32;
+        let mut list = |xs: &[Id]| {
+            let a = self.children.len() as u32;
+            self.children.extend_from_slice(xs);
+            (a, self.children.len() as u32)
+        };
+        let stored = match node {
+            Node::Const(b) => Stored::Const(b),
+            Node::Sym(k) => Stored::Sym(k),
+            Node::Sum(xs) => {
+                let (a, b) = list(xs);
+                Stored::Sum(a, b)
+            }
+            Node::Prod(xs) => {
+                let (a, b) = list(xs);
+                Stored::Prod(a, b)
+            }
+            Node::Pow(b, k) => Stored::Pow(b, k),
+            Node::Call(f, z) => Stored::Call(f, z),
+        };
+        self.edges += match node {
             Node::Sum(xs) | Node::Prod(xs) => xs.len(),
             Node::Pow(..) | Node::Call(..) => 1,
             Node::Const(_) | Node::Sym(_) => 0,
         };
-        let (i, new) = self.nodes.insert_full(node);
-        if new {
-            self.edges += edges;
-        }
-        Id(i as u32)
+        self.nodes.push(stored);
+        self.table.insert_unique(hash, (hash, i), |&(h, _)| h);
+        Id(i)
     }
 
-    /// The sum (`sum`) or product of canonical, sorted `xs`: looked up by slice, boxed only
-    /// when new (most constructions find an existing node).
+    /// The sum (`sum`) or product of canonical, sorted `xs`.
     fn intern_list(&mut self, sum: bool, xs: &[Id]) -> Id {
-        let key = if sum { NodeKey::Sum(xs) } else { NodeKey::Prod(xs) };
-        if let Some(i) = self.nodes.get_index_of(&key) {
-            return Id(i as u32);
-        }
-        let boxed: Box<[Id]> = xs.into();
-        self.intern(if sum { Node::Sum(boxed) } else { Node::Prod(boxed) })
+        self.intern(if sum { Node::Sum(xs) } else { Node::Prod(xs) })
     }
 
     /// What a recursive pass needs to know of a node without cloning its children.
     fn shape(&self, id: Id) -> Shape {
         match self.nodes[id.index()] {
-            Node::Const(_) | Node::Sym(_) => Shape::Leaf,
-            Node::Sum(_) => Shape::Sum,
-            Node::Prod(_) => Shape::Prod,
-            Node::Pow(b, k) => Shape::Pow(b, k),
-            Node::Call(f, z) => Shape::Call(f, z),
+            Stored::Const(_) | Stored::Sym(_) => Shape::Leaf,
+            Stored::Sum(..) => Shape::Sum,
+            Stored::Prod(..) => Shape::Prod,
+            Stored::Pow(b, k) => Shape::Pow(b, k),
+            Stored::Call(f, z) => Shape::Call(f, z),
         }
     }
 
@@ -467,7 +509,7 @@ impl Arena {
     /// recursive pass can construct while it walks them without cloning the node.
     fn children_list(&mut self, id: Id) -> Vec<Id> {
         let mut v = self.take_list();
-        if let Node::Sum(xs) | Node::Prod(xs) = &self.nodes[id.index()] {
+        if let Node::Sum(xs) | Node::Prod(xs) = self.node(id) {
             v.extend_from_slice(xs);
         }
         v
@@ -519,9 +561,10 @@ impl Arena {
         id
     }
 
+    #[inline]
     pub fn as_const(&self, id: Id) -> Option<f64> {
-        match self.node(id) {
-            Node::Const(b) => Some(f64::from_bits(*b)),
+        match self.nodes[id.index()] {
+            Stored::Const(b) => Some(f64::from_bits(b)),
             _ => None,
         }
     }
@@ -533,9 +576,9 @@ impl Arena {
     /// Splits a term into (constant coefficient, rest); rest is `None` for a pure constant.
     pub fn split_coef(&mut self, id: Id) -> (f64, Option<Id>) {
         // By reference: sums are split very often (every term of every `add`) and need no copy.
-        let c = match self.node(id) {
-            &Node::Const(b) => return (f64::from_bits(b), None),
-            Node::Prod(fs) => match self.as_const(fs[0]) {
+        let c = match self.nodes[id.index()] {
+            Stored::Const(b) => return (f64::from_bits(b), None),
+            Stored::Prod(a, _) => match self.as_const(self.children[a as usize]) {
                 Some(c) => c,
                 None => return (1.0, Some(id)),
             },
@@ -559,17 +602,17 @@ impl Arena {
 
     /// The numeric coefficient of a term (the constant itself for a constant).
     fn coef_of(&self, id: Id) -> f64 {
-        match self.node(id) {
-            Node::Const(b) => f64::from_bits(*b),
-            Node::Prod(fs) => self.as_const(fs[0]).unwrap_or(1.0),
+        match self.nodes[id.index()] {
+            Stored::Const(b) => f64::from_bits(b),
+            Stored::Prod(a, _) => self.as_const(self.children[a as usize]).unwrap_or(1.0),
             _ => 1.0,
         }
     }
 
     /// Splits a factor into (base, integer exponent).
     fn split_pow(&self, id: Id) -> (Id, i32) {
-        match self.node(id) {
-            Node::Pow(b, k) => (*b, *k),
+        match self.nodes[id.index()] {
+            Stored::Pow(b, k) => (b, k),
             _ => (id, 1),
         }
     }
@@ -593,7 +636,7 @@ impl Arena {
         let mut stack = self.take_list();
         stack.extend(terms.iter().rev().copied());
         while let Some(t) = stack.pop() {
-            if let Node::Sum(ts) = &self.nodes[t.index()] {
+            if let Node::Sum(ts) = self.node(t) {
                 stack.extend(ts.iter().rev().copied());
                 continue;
             }
@@ -601,7 +644,7 @@ impl Arena {
                 (c, None) => constant += c,
                 // c·(a + b) → c·a + c·b: constants distribute over sums, so that s − s = 0
                 // and like terms meet across nesting.
-                (c, Some(rest)) if matches!(self.node(rest), Node::Sum(_)) => {
+                (c, Some(rest)) if matches!(self.nodes[rest.index()], Stored::Sum(..)) => {
                     let inner = self.children_list(rest);
                     let k = self.num(c);
                     for &it in inner.iter().rev() {
@@ -686,7 +729,7 @@ impl Arena {
         let k = self.num(c);
         let mut fs = self.take_list();
         fs.push(k);
-        match &self.nodes[t.index()] {
+        match self.node(t) {
             Node::Prod(ts) => fs.extend(ts.iter().copied()),
             _ => fs.push(t),
         }
@@ -723,13 +766,13 @@ impl Arena {
         let stack = list;
         stack.extend(factors.iter().rev().copied());
         while let Some(f) = stack.pop() {
-            match &self.nodes[f.index()] {
+            match self.node(f) {
                 Node::Prod(fs) => {
                     stack.extend(fs.iter().rev().copied());
                     continue;
                 }
                 Node::Const(b) => {
-                    constant *= f64::from_bits(*b);
+                    constant *= f64::from_bits(b);
                     continue;
                 }
                 _ => {}
@@ -762,7 +805,10 @@ impl Arena {
         // computed and multiplied (e.g. ŵa⁻¹·(ŵa·ŵb − ŵa·ρ1) = ŵb − ρ1).
         let mut sums = self.take_list();
         sums.extend(
-            exps.entries.iter().filter(|&&(b, k)| k == 1 && matches!(self.node(b), Node::Sum(_))).map(|&(b, _)| b),
+            exps.entries
+                .iter()
+                .filter(|&&(b, k)| k == 1 && matches!(self.nodes[b.index()], Stored::Sum(..)))
+                .map(|&(b, _)| b),
         );
         let mut common = self.factor_lists.pop().unwrap_or_default();
         for &s in &sums {
@@ -804,11 +850,11 @@ impl Arena {
             let p = self.pow(base, k);
             // pow may fold (sqrt(z)² → z) into something that is itself a product or constant.
             match self.node(p) {
-                &Node::Const(b) => constant *= f64::from_bits(b),
+                Node::Const(b) => constant *= f64::from_bits(b),
                 Node::Prod(inner) => {
-                    let inner = inner.clone();
+                    let inner = inner.to_vec();
                     let again = self.mul(&inner);
-                    match self.node(again).clone() {
+                    match self.node(again) {
                         Node::Prod(x) => fs.extend(x.iter().copied()),
                         Node::Const(b) => constant *= f64::from_bits(b),
                         _ => fs.push(again),
@@ -817,7 +863,7 @@ impl Arena {
                 _ => fs.push(p),
             }
         }
-        if fs.iter().any(|&f| matches!(self.node(f), Node::Const(_))) || has_dup_bases(self, &fs) {
+        if fs.iter().any(|&f| matches!(self.nodes[f.index()], Stored::Const(_))) || has_dup_bases(self, &fs) {
             // Rare re-collection after folding; recurse once on the flat list.
             let k = self.num(constant);
             fs.insert(0, k);
@@ -906,8 +952,8 @@ impl Arena {
         match self.node(id) {
             Node::Const(_) | Node::Sym(_) => false,
             Node::Sum(xs) | Node::Prod(xs) => xs.iter().any(|&x| self.depends_rec(x, s, seen)),
-            Node::Pow(b, _) => self.depends_rec(*b, s, seen),
-            Node::Call(_, z) => self.depends_rec(*z, s, seen),
+            Node::Pow(b, _) => self.depends_rec(b, s, seen),
+            Node::Call(_, z) => self.depends_rec(z, s, seen),
         }
     }
 
@@ -1063,12 +1109,12 @@ impl Arena {
     pub fn eval_all(&self, max: Id, symbols: &[f64]) -> Vec<f64> {
         let mut v = vec![0.0; max.index() + 1];
         for i in 0..=max.index() {
-            v[i] = match &self.nodes[i] {
-                Node::Const(b) => f64::from_bits(*b),
-                Node::Sym(k) => symbols.get(*k as usize).copied().unwrap_or(f64::NAN),
+            v[i] = match self.node(Id(i as u32)) {
+                Node::Const(b) => f64::from_bits(b),
+                Node::Sym(k) => symbols.get(k as usize).copied().unwrap_or(f64::NAN),
                 Node::Sum(ts) => ts.iter().map(|t| v[t.index()]).sum(),
                 Node::Prod(fs) => fs.iter().map(|f| v[f.index()]).product(),
-                Node::Pow(b, k) => v[b.index()].powi(*k),
+                Node::Pow(b, k) => v[b.index()].powi(k),
                 Node::Call(f, z) => (f.table().eval)(v[z.index()]),
             };
         }
@@ -1087,8 +1133,8 @@ impl Arena {
             match self.node(id) {
                 Node::Const(_) | Node::Sym(_) => {}
                 Node::Sum(xs) | Node::Prod(xs) => stack.extend_from_slice(xs),
-                Node::Pow(b, _) => stack.push(*b),
-                Node::Call(_, z) => stack.push(*z),
+                Node::Pow(b, _) => stack.push(b),
+                Node::Call(_, z) => stack.push(z),
             }
         }
         (0..self.len()).filter(|&i| seen[i]).map(|i| Id(i as u32)).collect()
@@ -1100,12 +1146,12 @@ impl Arena {
     /// arithmetic per node and so the same bits. `v.len()` must exceed the largest node.
     pub fn eval_into(&self, order: &[Id], symbols: &[f64], v: &mut [f64]) {
         for &id in order {
-            let x = match &self.nodes[id.index()] {
-                Node::Const(b) => f64::from_bits(*b),
-                Node::Sym(k) => symbols.get(*k as usize).copied().unwrap_or(f64::NAN),
+            let x = match self.node(id) {
+                Node::Const(b) => f64::from_bits(b),
+                Node::Sym(k) => symbols.get(k as usize).copied().unwrap_or(f64::NAN),
                 Node::Sum(ts) => ts.iter().map(|t| v[t.index()]).sum(),
                 Node::Prod(fs) => fs.iter().map(|f| v[f.index()]).product(),
-                Node::Pow(b, k) => v[b.index()].powi(*k),
+                Node::Pow(b, k) => v[b.index()].powi(k),
                 Node::Call(f, z) => (f.table().eval)(v[z.index()]),
             };
             v[id.index()] = x;
@@ -1193,8 +1239,8 @@ mod tests {
             let id = Id(i as u32);
             let kids: Vec<Id> = match ar.node(id) {
                 Node::Sum(v) | Node::Prod(v) => v.to_vec(),
-                Node::Pow(b, _) => vec![*b],
-                Node::Call(_, z) => vec![*z],
+                Node::Pow(b, _) => vec![b],
+                Node::Call(_, z) => vec![z],
                 _ => vec![],
             };
             assert!(kids.iter().all(|&k| k < id), "node {i} {:?}", ar.node(id));

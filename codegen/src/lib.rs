@@ -237,13 +237,7 @@ pub fn type_name_of(label: &str) -> String {
 fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
     let roots = program_roots(law);
     let reach = ar.reachable(&roots);
-    let kids = |id: Id| -> &[Id] {
-        match ar.node(id) {
-            expr::Node::Const(_) | expr::Node::Sym(_) => &[],
-            expr::Node::Sum(xs) | expr::Node::Prod(xs) => xs,
-            expr::Node::Pow(b, _) | expr::Node::Call(_, b) => std::slice::from_ref(b),
-        }
-    };
+    let kids = |id: Id| ar.operands(id);
     // The parents of node c are `parent_list[parent_at[c]..parent_at[c + 1]]`, in the order of
     // `reach`: one list for all, not one per node.
     let mut parent_at = vec![0usize; ar.len() + 1];
@@ -265,7 +259,7 @@ fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
     }
     let parents = |c: Id| &parent_list[parent_at[c.index()]..parent_at[c.index() + 1]];
     let absorbs = |id: Id| match ar.node(id) {
-        expr::Node::Pow(_, k) => *k < 0,
+        expr::Node::Pow(_, k) => k < 0,
         expr::Node::Call(f, _) => matches!(f, expr::Func::Exp | expr::Func::Tanh | expr::Func::Sech2),
         _ => false,
     };
@@ -298,10 +292,10 @@ fn unchecked_guards(ar: &Arena, law: &Law) -> Vec<Guard> {
             covered.insert(g);
         }
         if let expr::Node::Pow(z, k) = ar.node(id)
-            && *k < 0
+            && k < 0
             && reaches_output(id)
         {
-            covered.insert(Guard::NonZero(*z));
+            covered.insert(Guard::NonZero(z));
         }
     }
     law.lowered.guards.iter().copied().filter(|g| !covered.contains(g)).collect()

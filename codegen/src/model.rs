@@ -21,7 +21,7 @@
 //! The reference x1d and its derivatives are the implicit symbols `r0 … rn`; no declared name
 //! may take those names. Every error carries `file:line:column` and a one-line reason.
 
-use crate::expr::{Arena, Func, Guard, Id, Node};
+use crate::expr::{Arena, Func, Guard, Id};
 // Names hash fast with FxHash (as the arena's symbol names do); the maps keep insertion order,
 // so the hasher changes no output.
 type IndexMap<K, V> = indexmap::IndexMap<K, V, rustc_hash::FxBuildHasher>;
@@ -472,11 +472,7 @@ fn prescan(tokens: TokenStream) -> Result<TokenStream, (Span, String)> {
 fn node_depths(ar: &Arena) -> Vec<u32> {
     let mut d = vec![0u32; ar.len()];
     for i in 0..ar.len() {
-        let kids: &[Id] = match ar.node(Id(i as u32)) {
-            Node::Sum(xs) | Node::Prod(xs) => xs,
-            Node::Pow(b, _) | Node::Call(_, b) => std::slice::from_ref(b),
-            Node::Const(_) | Node::Sym(_) => &[],
-        };
+        let kids = ar.operands(Id(i as u32));
         d[i] = 1 + kids.iter().map(|k| d[k.index()]).max().unwrap_or(0);
     }
     d

@@ -376,7 +376,7 @@ const NOISE: f64 = 256.0 * f64::EPSILON;
 /// evidence). A dependence that hides under those tolerances at every point, or a branch that
 /// every draw misses (a kink at |θ| > 3.2), is not seen.
 pub fn independent_numerically(ar: &mut Arena, phi: Id, theta_k: Id) -> bool {
-    let Node::Sym(k) = *ar.node(theta_k) else { return false };
+    let Node::Sym(k) = ar.node(theta_k) else { return false };
     let psi = ar.diff(phi, theta_k);
     let psi = (!ar.is_zero(psi)).then_some(psi);
     let n = ar.symbols().len();
@@ -434,8 +434,8 @@ fn subtree(ar: &Arena, id: Id) -> Vec<usize> {
         out.push(x.index());
         match ar.node(x) {
             Node::Sum(xs) | Node::Prod(xs) => stack.extend(xs.iter().copied()),
-            Node::Pow(b, _) => stack.push(*b),
-            Node::Call(_, z) => stack.push(*z),
+            Node::Pow(b, _) => stack.push(b),
+            Node::Call(_, z) => stack.push(z),
             Node::Const(_) | Node::Sym(_) => {}
         }
     }
@@ -770,7 +770,7 @@ mod tests {
             .estimated
             .iter()
             .map(|&t| match ar.node(t) {
-                Node::Sym(k) => *k,
+                Node::Sym(k) => k,
                 _ => unreachable!(),
             })
             .collect();

@@ -805,7 +805,7 @@ impl Scheduler<'_> {
             }
             live += 1;
             if let Node::Call(Func::Sqrt, z) = self.ar.node(id) {
-                self.sqrt_of.insert(*z, id);
+                self.sqrt_of.insert(z, id);
             }
             if let Node::Prod(fs) = self.ar.node(id) {
                 let start = self.live_factors.len();
@@ -818,17 +818,13 @@ impl Scheduler<'_> {
                 self.live_products.push((start, self.live_factors.len()));
                 for &f in fs.iter() {
                     if let Node::Pow(b, k) = self.ar.node(f) {
-                        if *k < 0 {
+                        if k < 0 {
                             self.den_uses[b.index()] += 1;
                         }
                     }
                 }
             }
-            let kids: &[Id] = match self.ar.node(id) {
-                Node::Sum(v) | Node::Prod(v) => v,
-                Node::Pow(b, _) | Node::Call(_, b) => std::slice::from_ref(b),
-                Node::Const(_) | Node::Sym(_) => &[],
-            };
+            let kids = self.ar.operands(id);
             edges += kids.len();
             for &k in kids {
                 self.uses[k.index()] += 1;
@@ -891,12 +887,8 @@ impl Scheduler<'_> {
         if let Some(&o) = self.memo.get(&id) {
             return o;
         }
-        let node = match self.ar.node(id) {
-            // The children are read into a pooled list below, not cloned with the node.
-            Node::Sum(_) => Node::Sum(Box::default()),
-            Node::Prod(_) => Node::Prod(Box::default()),
-            n => n.clone(),
-        };
+        // The children are read into a pooled list below.
+        let node = self.ar.node(id).without_children();
         let o = match node {
             Node::Const(b) => Operand::Const(f64::from_bits(b)),
             Node::Sym(k) => Operand::Sym(k),
@@ -1079,7 +1071,7 @@ impl Scheduler<'_> {
         let mut den: Vec<Operand> = Vec::new();
         let mut scale = 1.0;
         for &f in &rest {
-            let (pow, sech2) = match *self.ar.node(f) {
+            let (pow, sech2) = match self.ar.node(f) {
                 Node::Pow(b, k) => (Some((b, k)), None),
                 Node::Call(Func::Sech2, z) => (None, Some(z)),
                 _ => (None, None),
@@ -1315,7 +1307,7 @@ impl Scheduler<'_> {
                 self.give_list(xs);
                 v
             }
-            &Node::Pow(b, _) | &Node::Call(_, b) => self.invariant(b),
+            Node::Pow(b, _) | Node::Call(_, b) => self.invariant(b),
         };
         self.invariant_memo.insert(id, v);
         v
@@ -1371,7 +1363,7 @@ impl Scheduler<'_> {
             let key = self.ar.pow(b, -1);
             return Some(self.power_of_operand(key, iz, -k));
         }
-        let &Node::Call(Func::Sqrt, z) = self.ar.node(b) else { return None };
+        let Node::Call(Func::Sqrt, z) = self.ar.node(b) else { return None };
         if k % 2 == 0 {
             return None;
         }

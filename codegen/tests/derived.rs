@@ -56,7 +56,7 @@ fn draw(d: &Derived, rng: &mut StdRng) -> Vec<f64> {
 
 fn sym(d: &Derived, id: codegen::Id) -> usize {
     match d.arena.node(id) {
-        codegen::expr::Node::Sym(k) => *k as usize,
+        codegen::expr::Node::Sym(k) => k as usize,
         other => panic!("not a symbol: {other:?}"),
     }
 }

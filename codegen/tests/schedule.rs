@@ -43,7 +43,7 @@ fn error_bound(ar: &Arena, max: Id, symbols: &[f64]) -> (Vec<f64>, Vec<f64>) {
                 s + fs.len() as f64 * eps * v[i].abs()
             }
             Node::Pow(b, k) => {
-                let (bv, k) = (v[b.index()], *k);
+                let (bv, k) = (v[b.index()], k);
                 (k.abs() as f64) * bv.abs().powi(k - 1) * eb[b.index()]
                     + (k.unsigned_abs() as f64 + 1.0) * eps * v[i].abs()
             }

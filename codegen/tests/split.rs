@@ -244,7 +244,7 @@ fn splits_syntactically(ar: &Arena, f: Id, x: Id) -> bool {
         Node::Sum(ts) => ts.to_vec(),
         _ => vec![f],
     };
-    let carries = |g: Id| g == x || matches!(ar.node(g), Node::Pow(b, k) if *b == x && *k >= 1);
+    let carries = |g: Id| g == x || matches!(ar.node(g), Node::Pow(b, k) if b == x && k >= 1);
     terms.iter().all(|&t| {
         !ar.depends_on(t, x)
             || match ar.node(t) {
