@@ -1107,9 +1107,21 @@ fn only_markers(tokens: &TokenStream, texts: &[(String, String)]) -> Option<Stri
 /// A marker item standing for `text` (a whole item, printed at the top level), put in its
 /// place by [`emit`] after prettyplease.
 fn item_marker(text: String, texts: &mut Vec<(String, String)>) -> TokenStream {
-    let marker = format_ident!("__codegen_text_{}__", texts.len());
-    texts.push((format!("struct {marker};\n"), text));
-    quote!(struct #marker;)
+    use proc_macro2::{Punct, Spacing, TokenTree};
+    // `struct __codegen_text_{k}__;\n` and the tokens of `quote!(struct #marker;)`, without
+    // the formatting machinery.
+    let mut line = String::with_capacity(32);
+    line.push_str("struct __codegen_text_");
+    push_u32(&mut line, texts.len() as u32);
+    line.push_str("__;\n");
+    let marker = Ident::new(&line["struct ".len()..line.len() - ";\n".len()], Span::call_site());
+    texts.push((line, text));
+    let tokens = [
+        TokenTree::Ident(Ident::new("struct", Span::call_site())),
+        TokenTree::Ident(marker),
+        TokenTree::Punct(Punct::new(';', Spacing::Alone)),
+    ];
+    tokens.into_iter().collect()
 }
 
 /// prettyplease's margin: a group (array, struct literal) prints on one line when it ends by
