@@ -18,8 +18,6 @@
 //!
 //! This module knows nothing about models, backstepping or Rust tokens.
 
-// Ids and nodes hash fast and need no protection from adversarial keys: FxHash, not SipHash.
-type IndexMap<K, V> = indexmap::IndexMap<K, V, rustc_hash::FxBuildHasher>;
 use std::fmt;
 
 /// Index of a node in the [`Arena`].
@@ -160,6 +158,15 @@ enum Shape {
     Call(Func, Id),
 }
 
+// Ids, nodes and names hash fast and need no protection from adversarial keys: FxHash, not
+// SipHash.
+
+/// The hash of a symbol's name.
+fn name_hash(name: &str) -> u64 {
+    use std::hash::BuildHasher;
+    rustc_hash::FxBuildHasher.hash_one(name)
+}
+
 /// The hash of a node (its kind and fields; a sum's or product's children by value).
 fn node_hash(node: Node<'_>) -> u64 {
     use std::hash::BuildHasher;
@@ -240,8 +247,9 @@ pub struct Arena {
     /// [`node_hash`]) so that a node that already exists is found from a slice of children.
     table: hashbrown::HashTable<(u64, u32)>,
     symbols: Vec<String>,
-    /// Symbol name → index into `symbols` (a model may have thousands of `let` names).
-    symbol_ids: IndexMap<String, u32>,
+    /// (hash of the name, index into `symbols`) of every symbol, looked up by name (a model may
+    /// have thousands of `let` names): the names are stored once, in `symbols`.
+    symbol_table: hashbrown::HashTable<(u64, u32)>,
     /// First constant-folding failure, reported by the caller (constructors cannot fail).
     error: Option<ExprError>,
     /// Children stored over all nodes (see [`Arena::size`]).
@@ -517,20 +525,27 @@ impl Arena {
 
     /// The symbol named `name`, registered on first use.
     pub fn sym(&mut self, name: &str) -> Id {
-        let k = match self.symbol_ids.get(name) {
-            Some(&k) => k as usize,
+        let hash = name_hash(name);
+        let k = match self.symbol_index_hashed(name, hash) {
+            Some(k) => k as u32,
             None => {
+                let k = self.symbols.len() as u32;
                 self.symbols.push(name.to_string());
-                self.symbol_ids.insert(name.to_string(), self.symbols.len() as u32 - 1);
-                self.symbols.len() - 1
+                self.symbol_table.insert_unique(hash, (hash, k), |&(h, _)| h);
+                k
             }
         };
-        self.intern(Node::Sym(k as u32))
+        self.intern(Node::Sym(k))
     }
 
     /// Index of a registered symbol.
     pub fn symbol_index(&self, name: &str) -> Option<usize> {
-        self.symbol_ids.get(name).map(|&k| k as usize)
+        self.symbol_index_hashed(name, name_hash(name))
+    }
+
+    fn symbol_index_hashed(&self, name: &str, hash: u64) -> Option<usize> {
+        let found = self.symbol_table.find(hash, |&(h, k)| h == hash && self.symbols[k as usize] == name);
+        found.map(|&(_, k)| k as usize)
     }
 
     pub fn num(&mut self, v: f64) -> Id {
