@@ -396,9 +396,20 @@ fn canon_bits(v: f64) -> u64 {
 }
 
 impl Arena {
+    /// An empty arena with room for a small model's nodes and symbols (`Arena::default()`
+    /// allocates nothing): the node and symbol tables then skip their first few doublings.
     pub fn new() -> Self {
-        Self::default()
+        let mut ar = Self::default();
+        ar.nodes.reserve(Self::INITIAL_NODES);
+        ar.children.reserve(2 * Self::INITIAL_NODES);
+        ar.table.reserve(Self::INITIAL_NODES, |&(h, _)| h);
+        ar.symbols.reserve(Self::INITIAL_SYMBOLS);
+        ar.symbol_table.reserve(Self::INITIAL_SYMBOLS, |&(h, _)| h);
+        ar
     }
+
+    const INITIAL_NODES: usize = 128;
+    const INITIAL_SYMBOLS: usize = 32;
 
     pub fn len(&self) -> usize {
         self.nodes.len()

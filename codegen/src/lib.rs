@@ -109,7 +109,8 @@ impl Derived {
         let mut best: Option<((u32, usize), usize, Arena, Law, Program, Vec<Guard>)> = None;
         // Lowered, checked and split once: each sweep starts from a copy of that arena (the
         // last takes it), exactly as if it had prepared the model itself.
-        let mut base = Arena::new();
+        // Replaced by the parser's arena unless the model has no lowering to reuse.
+        let mut base = Arena::default();
         // The scheduler's storage (`Arena::scratch`, empty in a clone) passed from each sweep's
         // arena to the next and on to the best, instead of allocated again in each.
         let mut scratch = expr::Scratch::default();
@@ -120,7 +121,10 @@ impl Derived {
                 base = ar;
                 Some(backstep::prepare_lowered(&model, &mut base, low)?)
             }
-            (false, None) => Some(backstep::prepare(&model, &mut base)?),
+            (false, None) => {
+                base = Arena::new();
+                Some(backstep::prepare(&model, &mut base)?)
+            }
         };
         for (step, &k) in order.iter().enumerate() {
             let Some(prepared) = &prepared else { break };
