@@ -318,10 +318,8 @@ impl Lists {
     /// Empties the lists, with room for the heads of the keys below `keys` (set as they are
     /// pushed: most keys never are) and for `links` links; the storage is kept.
     fn reset(&mut self, keys: usize, links: usize) {
-        self.heads.clear();
-        self.links.clear();
-        self.heads.reserve(keys);
-        self.links.reserve(links);
+        emptied(&mut self.heads, keys);
+        emptied(&mut self.links, links);
     }
 
     // Inlined: called for every element of every table entry, and mostly a few stores.
@@ -379,16 +377,12 @@ impl SetTable {
     /// in all (grown one doubling at a time, the lists and indexes cost more reallocation than
     /// work); the storage of an earlier schedule is kept.
     fn reset(&mut self, nodes: usize, entries: usize, items: usize) {
-        self.entries.clear();
-        self.items.clear();
+        emptied(&mut self.entries, entries);
+        emptied(&mut self.items, items);
         self.index.clear();
-        self.next_same.clear();
-        self.sigs.clear();
-        self.entries.reserve(entries);
-        self.items.reserve(items);
         self.index.reserve(entries);
-        self.next_same.reserve(entries);
-        self.sigs.reserve(entries);
+        emptied(&mut self.next_same, entries);
+        emptied(&mut self.sigs, entries);
         self.postings.reset(nodes, items);
         self.by_max.reset(nodes, entries);
     }
@@ -555,7 +549,7 @@ struct IdMap<V> {
 impl<V: Copy> IdMap<V> {
     /// An empty map for ids below `n` in the storage `vals` (its contents dropped).
     fn in_storage(mut vals: Vec<Option<V>>, n: usize) -> Self {
-        vals.clear();
+        emptied(&mut vals, n);
         vals.resize(n, None);
         IdMap { vals }
     }
@@ -574,6 +568,15 @@ impl<V: Copy> IdMap<V> {
             self.vals.resize(id.index() + 1, None);
         }
         self.vals[id.index()] = Some(v);
+    }
+}
+
+/// Empties `v` with room for `n` elements: storage too small for them is replaced (grown as
+/// `reserve` would, to at least twice its capacity), not reallocated, which would copy it.
+fn emptied<T>(v: &mut Vec<T>, n: usize) {
+    v.clear();
+    if v.capacity() < n {
+        *v = Vec::with_capacity(n.max(2 * v.capacity()));
     }
 }
 
@@ -691,15 +694,13 @@ pub(crate) fn schedule_owned(ar: &mut Arena, outputs: Vec<(String, Id)>, varying
     let all_edges = ar.size() - nodes;
     let mut b: Buffers = ar.scratch.take().unwrap_or_default();
     let zeros = |mut v: Vec<u32>| {
-        v.clear();
+        emptied(&mut v, nodes);
         v.resize(nodes, 0);
         v
     };
     let (den_uses, uses) = (zeros(b.den_uses), zeros(b.uses));
-    b.live_factors.clear();
-    b.live_factors.reserve(all_edges);
-    b.live_products.clear();
-    b.live_products.reserve(nodes);
+    emptied(&mut b.live_factors, all_edges);
+    emptied(&mut b.live_products, nodes);
     b.live_postings.reset(nodes, all_edges);
     // Zero between uses already (see `common_subproduct`); emptied all the same.
     b.live_count.clear();
@@ -740,7 +741,7 @@ pub(crate) fn schedule_owned(ar: &mut Arena, outputs: Vec<(String, Id)>, varying
     s.products.reset(nodes, live, edges);
     s.sums.reset(nodes, live, edges);
     s.prog.instrs.reserve(edges);
-    s.ready_at.reserve(edges);
+    emptied(&mut s.ready_at, edges);
     for (name, id) in outputs {
         let o = s.emit(id);
         let o = match o {
@@ -791,12 +792,11 @@ impl Scheduler<'_> {
     fn count_uses(&mut self, outputs: &[(String, Id)]) -> (usize, usize) {
         // Marks by id and children read in place: one pass, no per-node lists.
         let mut seen = std::mem::take(&mut self.seen);
-        seen.clear();
+        emptied(&mut seen, self.ar.len());
         seen.resize(self.ar.len(), false);
         // At most every edge and output is pushed.
         let mut stack = std::mem::take(&mut self.stack);
-        stack.clear();
-        stack.reserve(outputs.len() + self.ar.size() - self.ar.len());
+        emptied(&mut stack, outputs.len() + self.ar.size() - self.ar.len());
         stack.extend(outputs.iter().map(|o| o.1));
         let (mut live, mut edges) = (0, 0);
         while let Some(id) = stack.pop() {
