@@ -570,23 +570,24 @@ pub fn camel_case(stem: &str) -> String {
 }
 
 /// One generated named vector: a struct of `f64` fields with its name tables and conversions.
-struct VecType {
+struct VecType<'a> {
     ty: Ident,
     /// `ty` as text.
     name: &'static str,
     doc: String,
-    names: Vec<String>,
-    docs: Vec<String>,
+    /// The declarations' names and docs, borrowed (not copied).
+    names: Vec<&'a str>,
+    docs: Vec<&'a str>,
 }
 
-impl VecType {
-    fn new(ty: &'static str, doc: String, decls: &[crate::model::Decl]) -> VecType {
+impl<'a> VecType<'a> {
+    fn new(ty: &'static str, doc: String, decls: &'a [crate::model::Decl]) -> VecType<'a> {
         VecType {
             ty: Ident::new(ty, Span::call_site()),
             name: ty,
             doc,
-            names: decls.iter().map(|d| d.name.clone()).collect(),
-            docs: decls.iter().map(|d| d.doc.clone()).collect(),
+            names: decls.iter().map(|d| d.name.as_str()).collect(),
+            docs: decls.iter().map(|d| d.doc.as_str()).collect(),
         }
     }
 
@@ -730,7 +731,7 @@ impl VecType {
             "\n    }}\n    /// From values in [`Self::NAMES`] order.\n    #[inline]\n    pub const fn from_array(a: [f64; {n}usize]) -> Self {{\n"
         );
         let from = |f: &str| -> Vec<(&str, String)> {
-            self.names.iter().enumerate().map(|(i, s)| (s.as_str(), format!("{f}[{i}usize]"))).collect()
+            self.names.iter().enumerate().map(|(i, &s)| (s, format!("{f}[{i}usize]"))).collect()
         };
         struct_lit_text(&mut o, "        ", &ty, &from("a"))?;
         o.push_str("    }\n}\n");
@@ -763,7 +764,7 @@ impl VecType {
                 "            _ => {}\n        }\n    }\n    #[inline]\n    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {\n",
             );
             let fs: Vec<(&str, String)> =
-                self.names.iter().enumerate().map(|(i, s)| (s.as_str(), format!("f({i}usize)"))).collect();
+                self.names.iter().enumerate().map(|(i, &s)| (s, format!("f({i}usize)"))).collect();
             struct_lit_text(&mut o, "        ", &ty, &fs)?;
             o.push_str("    }\n}\n");
         }
@@ -2344,11 +2345,8 @@ mod tests {
     fn docs_prettyplease_prints_otherwise_take_the_token_path() {
         for doc in ["/ a leading slash", "two\nlines", "a\ttab"] {
             let t = VecType::new("State", format!(" {doc}"), &[]);
-            let d = VecType::new(
-                "State",
-                " fine".into(),
-                &[Decl { name: "x1".into(), loc: Default::default(), doc: doc.to_string() }],
-            );
+            let decls = [Decl { name: "x1".into(), loc: Default::default(), doc: doc.to_string() }];
+            let d = VecType::new("State", " fine".into(), &decls);
             assert!(d.text(None).is_none() || doc.starts_with('/'), "{doc:?}");
             if doc.starts_with('/') {
                 // ` / …`: the leading space keeps it a `///` line.
