@@ -1772,7 +1772,8 @@ fn derived_items(
         }
     };
     let reg_type = VecType::new("Regressors", reg_doc, &reg_decls).item(traits, traits_text, texts);
-    let blocks: Vec<TokenStream> = match &programs.regression {
+    // Tokens built only for an item that is not printed as text (closures, as below).
+    let blocks = || match &programs.regression {
         Ok(r) => r
             .blocks
             .iter()
@@ -1781,10 +1782,10 @@ fn derived_items(
                 let params: Vec<&str> = b.params.iter().map(|&j| param(j)).collect();
                 quote!(Block { states: &[#(#states),*], params: &[#(#params),*] })
             })
-            .collect(),
+            .collect::<Vec<TokenStream>>(),
         Err(_) => Vec::new(),
     };
-    let regression_error = match &programs.regression {
+    let regression_error = || match &programs.regression {
         Ok(_) => quote!(None),
         Err(e) => quote!(Some(#e)),
     };
@@ -1922,7 +1923,7 @@ fn derived_items(
             }
         }
     });
-    let source_ty = match traits {
+    let source_ty = || match traits {
         Some(t) => quote! {
             /// Where a regressor value comes from: a constant or ± a signal of [`Signals`].
             pub type Source = #t::RegressorSource;
@@ -1947,7 +1948,7 @@ fn derived_items(
     let (states, uses) = ((doc_state_signals, state_signals), (&doc_uses_input[..], &uses_input[..]));
     let consts = match traits_text.and_then(|t| signal_consts_text(t, srcs, states, uses)) {
         Some(text) => item_marker(text, texts),
-        None => signal_consts_tokens(source_ty, srcs, states, uses),
+        None => signal_consts_tokens(source_ty(), srcs, states, uses),
     };
     let signal_items = quote! {
         #sig_type
@@ -1956,7 +1957,7 @@ fn derived_items(
 
         #signals_fn
     };
-    let (block_ty, lyapunov_ty) = match traits {
+    let block_and_lyapunov_ty = || match traits {
         Some(t) => (
             quote! {
                 /// Equations coupled by shared parameters: one least-squares estimator for all of them.
@@ -2137,15 +2138,18 @@ fn derived_items(
     });
     let consts = match consts {
         Some(text) => item_marker(text, texts),
-        None => quote! {
-            #block_ty
+        None => {
+            let (block_ty, blocks, regression_error) = (block_and_lyapunov_ty().0, blocks(), regression_error());
+            quote! {
+                #block_ty
 
-            #[doc = #doc_blocks]
-            pub const BLOCKS: &[Block] = &[#(#blocks),*];
+                #[doc = #doc_blocks]
+                pub const BLOCKS: &[Block] = &[#(#blocks),*];
 
-            #[doc = #doc_error]
-            pub const REGRESSION_ERROR: Option<&str> = #regression_error;
-        },
+                #[doc = #doc_error]
+                pub const REGRESSION_ERROR: Option<&str> = #regression_error;
+            }
+        }
     };
     let jac_ty = traits_text.and_then(|t| jacobian_ty_text(t, &doc_jac, &doc_dfdu, order));
     let jac_ty = match jac_ty {
@@ -2173,7 +2177,7 @@ fn derived_items(
             ),
             texts,
         ),
-        None => lyapunov_ty,
+        None => block_and_lyapunov_ty().1,
     };
     quote! {
         #reg_type
