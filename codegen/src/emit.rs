@@ -1086,43 +1086,64 @@ fn signal_consts_text(
     lines_fit(&o).then_some(o)
 }
 
-/// The file when `tokens` are marker items only ([`item_marker`]): their texts in order.
-fn only_markers(tokens: &TokenStream, texts: &[(String, String)]) -> Option<String> {
+/// The file when `tokens` are marker items only ([`item_marker`]): their texts in order; else
+/// the tokens as they were (consumed, not cloned: the marker items read are rebuilt).
+fn only_markers(tokens: TokenStream, texts: &[(String, String)]) -> Result<String, TokenStream> {
     use proc_macro2::TokenTree;
     let mut out = String::with_capacity(texts.iter().map(|(_, t)| t.len()).sum());
-    let mut it = tokens.clone().into_iter();
+    let mut read: Vec<usize> = Vec::new();
+    let mut it = tokens.into_iter();
     while let Some(tt) = it.next() {
-        match (tt, it.next(), it.next()) {
+        let triple = (tt, it.next(), it.next());
+        let k = match &triple {
             (TokenTree::Ident(kw), Some(TokenTree::Ident(m)), Some(TokenTree::Punct(p)))
                 if kw == "struct" && p.as_char() == ';' =>
             {
-                let k: usize = m.to_string().strip_prefix("__codegen_text_")?.strip_suffix("__")?.parse().ok()?;
-                out.push_str(&texts.get(k)?.1);
+                let k = m.to_string().strip_prefix("__codegen_text_").and_then(|m| m.strip_suffix("__")?.parse().ok());
+                k.filter(|&k: &usize| k < texts.len())
             }
-            _ => return None,
+            _ => None,
+        };
+        match k {
+            Some(k) => {
+                out.push_str(&texts[k].1);
+                read.push(k);
+            }
+            None => {
+                let (a, b, c) = triple;
+                let mut all: TokenStream = read.iter().flat_map(|&k| marker_tokens(&texts[k].0)).collect();
+                all.extend([Some(a), b, c].into_iter().flatten());
+                all.extend(it);
+                return Err(all);
+            }
         }
     }
-    Some(out)
+    Ok(out)
 }
 
 /// A marker item standing for `text` (a whole item, printed at the top level), put in its
 /// place by [`emit`] after prettyplease.
 fn item_marker(text: String, texts: &mut Vec<(String, String)>) -> TokenStream {
-    use proc_macro2::{Punct, Spacing, TokenTree};
     // `struct __codegen_text_{k}__;\n` and the tokens of `quote!(struct #marker;)`, without
     // the formatting machinery.
     let mut line = String::with_capacity(32);
     line.push_str("struct __codegen_text_");
     push_u32(&mut line, texts.len() as u32);
     line.push_str("__;\n");
-    let marker = Ident::new(&line["struct ".len()..line.len() - ";\n".len()], Span::call_site());
+    let tokens = marker_tokens(&line);
     texts.push((line, text));
-    let tokens = [
+    tokens.into_iter().collect()
+}
+
+/// The tokens of a marker item from its line (`struct __codegen_text_{k}__;\n`).
+fn marker_tokens(line: &str) -> [proc_macro2::TokenTree; 3] {
+    use proc_macro2::{Punct, Spacing, TokenTree};
+    let marker = Ident::new(&line["struct ".len()..line.len() - ";\n".len()], Span::call_site());
+    [
         TokenTree::Ident(Ident::new("struct", Span::call_site())),
         TokenTree::Ident(marker),
         TokenTree::Punct(Punct::new(';', Spacing::Alone)),
-    ];
-    tokens.into_iter().collect()
+    ]
 }
 
 /// prettyplease's margin: a group (array, struct literal) prints on one line when it ends by
@@ -1681,10 +1702,10 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
         Ok(r) => stats_line("regressors", &r.program) + &stats_line("signals", &r.signal_program),
         Err(_) => "// regressors: none, the model is not linear in its estimates (REGRESSION_ERROR)\n".to_string(),
     };
-    let code = match only_markers(&tokens, &texts) {
+    let code = match only_markers(tokens, &texts) {
         // Every item printed as text: nothing left for syn and prettyplease.
-        Some(code) => code,
-        None => {
+        Ok(code) => code,
+        Err(tokens) => {
             let file: syn::File = match syn::parse2(tokens) {
                 Ok(f) => f,
                 // The tokens are built above from identifiers syn already accepted; failing here is a
