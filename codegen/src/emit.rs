@@ -1683,21 +1683,9 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
             }
         },
     };
-    let tokens = quote! {
-        #head
-
-        #(#type_defs)*
-
-        #law_output
-
-        #law_fn
-
-        #plant_fn
-
-        #derived
-
-        #trait_impls
-    };
+    // The items moved into one stream (as `quote!` would splice them, without copying each).
+    let tokens: TokenStream =
+        [head].into_iter().chain(type_defs).chain([law_output, law_fn, plant_fn, derived]).chain(trait_impls).collect();
     let regressors = match &programs.regression {
         Ok(r) => stats_line("regressors", &r.program) + &stats_line("signals", &r.signal_program),
         Err(_) => "// regressors: none, the model is not linear in its estimates (REGRESSION_ERROR)\n".to_string(),
@@ -1971,13 +1959,7 @@ fn derived_items(
         Some(text) => item_marker(text, texts),
         None => signal_consts_tokens(source_ty(), srcs, states, uses),
     };
-    let signal_items = quote! {
-        #sig_type
-
-        #consts
-
-        #signals_fn
-    };
+    let signal_items: TokenStream = [sig_type, consts].into_iter().chain(signals_fn).collect();
     let block_and_lyapunov_ty = || match traits {
         Some(t) => (
             quote! {
@@ -2200,23 +2182,12 @@ fn derived_items(
         ),
         None => block_and_lyapunov_ty().1,
     };
-    quote! {
-        #reg_type
-
-        #consts
-
-        #regressors_fn
-
-        #signal_items
-
-        #jac_ty
-
-        #jac_fn
-
-        #lyapunov_ty
-
-        #mon_fn
-    }
+    // Moved into one stream, as `quote!` would splice them (see `emit`).
+    [reg_type, consts]
+        .into_iter()
+        .chain(regressors_fn)
+        .chain([signal_items, jac_ty, jac_fn, lyapunov_ty, mon_fn])
+        .collect()
 }
 
 /// Function names usable in model files, for documentation and error messages.
