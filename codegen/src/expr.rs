@@ -889,7 +889,7 @@ impl Arena {
                 _ => fs.push(p),
             }
         }
-        if fs.iter().any(|&f| matches!(self.nodes[f.index()], Stored::Const(_))) || has_dup_bases(self, &fs) {
+        if fs.iter().any(|&f| matches!(self.nodes[f.index()], Stored::Const(_))) || has_dup_bases(self, fs) {
             // Rare re-collection after folding; recurse once on the flat list.
             let k = self.num(constant);
             fs.insert(0, k);
