@@ -171,11 +171,10 @@ impl Sine {
         (w, m)
     }
 
-    /// [`Sine::derivatives`] with its factors given (at most [`MAX_LAGS`] values): one sincos,
-    /// a product and (r0) an addition per value.
+    /// [`Sine::derivatives`] with its factors and (sin, cos) of the phase given (at most
+    /// [`MAX_LAGS`] values): a product and (r0) an addition per value.
     #[inline]
-    fn derivatives_from(&self, (w, m): &(f64, [f64; MAX_LAGS]), t: f64, out: &mut [f64]) {
-        let sc: [f64; 2] = (w * t + self.phase).sin_cos().into();
+    fn derivatives_from(&self, m: &[f64; MAX_LAGS], sc: [f64; 2], out: &mut [f64]) {
         for (k, (o, m)) in out.iter_mut().zip(m).enumerate() {
             let v = m * sc[k % 2];
             *o = if k == 0 { self.offset + v } else { v };
@@ -878,8 +877,50 @@ pub struct ReferenceGenerator {
     dither: Option<Dither>,
     /// [`Sine::factors`] of a sine base (they do not change with t).
     sine_factors: Option<(f64, [f64; MAX_LAGS])>,
+    /// (sin, cos) of a sine base's phase at `t`, advanced by rotation.
+    phasor: Phasor,
     t: f64,
     t_comp: f64,
+}
+
+/// (sin θ, cos θ) of the phase θ = ω·t + φ of a sine reference, carried from sample to sample by
+/// a rotation through ω·h (four products) instead of a `sin_cos` per sample, and recomputed
+/// exactly every [`Phasor::RESYNC`] samples and whenever h changes: the rounding the rotations
+/// accumulate in between (a random walk of ≈ 1 ulp a step) stays within ≈ 1e-14 relative.
+#[derive(Clone, Copy, Debug, Default)]
+struct Phasor {
+    sc: [f64; 2],
+    /// The step the rotation is for, and (sin, cos) of ω·h.
+    h: f64,
+    rot: [f64; 2],
+    /// Rotations left before the next exact recomputation.
+    left: u32,
+}
+
+impl Phasor {
+    const RESYNC: u32 = 64;
+
+    fn exact(w: f64, phase: f64, t: f64) -> Self {
+        Phasor { sc: (w * t + phase).sin_cos().into(), h: 0.0, rot: [0.0, 1.0], left: 0 }
+    }
+
+    /// The phase at t = t_prev + h (`t` as the generator summed it).
+    #[inline]
+    fn advance(&mut self, w: f64, phase: f64, h: f64, t: f64) {
+        if self.left > 0 && h == self.h {
+            let [s, c] = self.sc;
+            let [sh, ch] = self.rot;
+            self.sc = [s * ch + c * sh, c * ch - s * sh];
+            self.left -= 1;
+        } else {
+            if h != self.h {
+                self.rot = (w * h).sin_cos().into();
+                self.h = h;
+            }
+            self.sc = (w * t + phase).sin_cos().into();
+            self.left = Self::RESYNC - 1;
+        }
+    }
 }
 
 impl ReferenceGenerator {
@@ -889,7 +930,11 @@ impl ReferenceGenerator {
             Base::Sine(s) => Some(s.factors()),
             Base::Filtered(_) => None,
         };
-        ReferenceGenerator { base, then: None, dither, sine_factors, t: 0.0, t_comp: 0.0 }
+        let phasor = match (&base, &sine_factors) {
+            (Base::Sine(s), Some((w, _))) => Phasor::exact(*w, s.phase, 0.0),
+            _ => Phasor::default(),
+        };
+        ReferenceGenerator { base, then: None, dither, sine_factors, phasor, t: 0.0, t_comp: 0.0 }
     }
 
     /// Adds a sine from its onset on (see [`FadedSine`]).
@@ -965,7 +1010,7 @@ impl ReferenceGenerator {
     #[inline(always)]
     fn derivatives_inline(&self, out: &mut [f64]) {
         match (&self.base, &self.sine_factors) {
-            (Base::Sine(s), Some(f)) if out.len() <= MAX_LAGS => s.derivatives_from(f, self.t, out),
+            (Base::Sine(s), Some((_, m))) if out.len() <= MAX_LAGS => s.derivatives_from(m, self.phasor.sc, out),
             (Base::Sine(s), _) => s.derivatives(self.t, out),
             (Base::Filtered(f), _) => f.filter.derivatives_inline(out),
         }
@@ -1013,6 +1058,9 @@ impl ReferenceGenerator {
         let s = self.t + y;
         self.t_comp = (s - self.t) - y;
         self.t = s;
+        if let (Base::Sine(sine), Some((w, _))) = (&self.base, &self.sine_factors) {
+            self.phasor.advance(*w, sine.phase, h, self.t);
+        }
     }
 
     /// Current time \[s\].

@@ -217,6 +217,33 @@ fn generator_adds_dither_to_sine() {
     assert_relative_eq!(g.time(), 0.1234, epsilon = 1e-12);
 }
 
+/// The generator carries a sine's phase by rotation (re-synchronised every 64 samples and
+/// whenever the step changes): over 20 s of 0.1 ms steps, and with steps of other lengths mixed
+/// in, every derivative stays within 2e-13 of A·ω^k of the closed form at the generator's time.
+#[test]
+fn generator_sine_by_rotation_stays_on_the_closed_form() {
+    let s = Sine { amplitude: 2.0 * std::f64::consts::PI, frequency: 2.0, phase: 0.3, offset: 0.1 };
+    let w = 2.0 * std::f64::consts::PI * s.frequency;
+    let mut g = ReferenceGenerator::new(Base::Sine(s), None);
+    let mut worst = 0.0f64;
+    for n in 0..200_000u32 {
+        // a few odd steps: the rotation is redone for a new h, and again on the way back
+        let h = if n % 10_007 == 5_000 { 0.37e-4 } else { 1e-4 };
+        g.advance(h);
+        let mut out = [0.0; 5];
+        g.derivatives(&mut out);
+        let exact = arr(&s.at(g.time()));
+        for k in 0..5 {
+            let scale = s.amplitude * w.powi(k as i32);
+            worst = worst.max((out[k] - exact[k]).abs() / scale);
+        }
+    }
+    // (the closed form itself rounds ω·t: ≈ 3e-14 of its angle at t = 20 s)
+    assert!(worst < 2e-13, "worst relative deviation {worst:e}");
+    // and not exactly the closed form by accident of the test: the rotation is in use
+    assert!(worst > 0.0);
+}
+
 #[test]
 fn csv_table_parses_and_interpolates() {
     let text = "t,value\n# comment\n0.0, 0.0\n1.0, 2.0\n\n3.0, 0.0\n";
