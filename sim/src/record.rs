@@ -27,6 +27,25 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
 use controller::{Model, Vector};
+use smallvec::SmallVec;
+
+/// A sample's states or parameters: held in the sample itself up to 8 values (no allocation per
+/// logged sample for models that size; a larger model's spill to the heap). Derefs to `[f64]`.
+pub type Values = SmallVec<[f64; VALUES_INLINE]>;
+
+/// Inline capacity of [`Values`].
+pub const VALUES_INLINE: usize = 8;
+
+/// The fields of a model vector as [`Values`], in the model's order.
+#[inline]
+pub fn values<V: Vector>(v: &V) -> Values {
+    if V::N <= VALUES_INLINE {
+        // Straight into the inline buffer (collecting through `extend` costs ≈ 100 instructions).
+        Values::from_buf_and_len(std::array::from_fn(|i| if i < V::N { v.get(i) } else { 0.0 }), V::N)
+    } else {
+        (0..V::N).map(|i| v.get(i)).collect()
+    }
+}
 
 /// The names a run's records carry: the model's states and estimated parameters, with the
 /// docs of the model file (units), taken from the generated interface.
@@ -135,7 +154,7 @@ pub struct Sample {
     /// Time \[s\].
     pub t: f64,
     /// Plant state (true, not measured).
-    pub x: Vec<f64>,
+    pub x: Values,
     /// Desired first state x1d = r0.
     pub x1d: f64,
     /// Tracking error e1 = x1 − x1d.
@@ -147,9 +166,9 @@ pub struct Sample {
     /// Coefficient D of u in the last backstepping equation.
     pub d: f64,
     /// Estimates θ̂ in force at t.
-    pub hat: Vec<f64>,
+    pub hat: Values,
     /// True parameters θ in force at t.
-    pub truth: Vec<f64>,
+    pub truth: Values,
     /// The Lyapunov monitor's normalised residual (its flag goes up above √threshold).
     pub monitor: f64,
     /// 1 while the monitor flags "model mismatch", else 0.
@@ -172,7 +191,7 @@ impl Sample {
     /// The inverse of [`Sample::to_row`] for a layout with `n` states and `p` parameters.
     pub fn from_row(r: &[f64], n: usize, p: usize) -> Self {
         let at = |i: usize| r.get(i).copied().unwrap_or(f64::NAN);
-        let sl = |a: usize, len: usize| (a..a + len).map(at).collect::<Vec<f64>>();
+        let sl = |a: usize, len: usize| (a..a + len).map(at).collect::<Values>();
         Self {
             t: at(0),
             x: sl(1, n),

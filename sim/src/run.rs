@@ -2,7 +2,7 @@
 //! valve range) ← measured signals; logs a [`Sample`] every `output_interval`.
 
 use crate::plant::{Plant, PlantError};
-use crate::record::{Layout, Sample};
+use crate::record::{Layout, Sample, values};
 use crate::scenario::{ControllerMode, IdentifierSpec, Scenario};
 use crate::signals::SignalError;
 use controller::adaptive::{AdaptiveError, AdaptiveSettings, GenericIdentifier, ParamSetting};
@@ -212,10 +212,6 @@ pub fn build_controller<M: Model>(sc: &Scenario<M>) -> Result<Controller<M>, Run
         ControllerMode::Fixed => Estimator::Fixed(c.estimates),
     };
     Controller::with_limits(estimator, c.known, c.gains, &c.limits).map_err(RunError::Controller)
-}
-
-fn values<V: Vector>(v: &V) -> Vec<f64> {
-    (0..V::N).map(|i| v.get(i)).collect()
 }
 
 /// Runs a scenario of model `M` to its end. `progress` is called with the fraction done, about

@@ -35,8 +35,17 @@ use std::path::{Path, PathBuf};
 /// Most control steps a run may take (≈ 0.5 µs each: about 8 minutes of computing).
 pub const MAX_STEPS: f64 = 1e9;
 
-/// Most samples a run may log (each ≈ 250 bytes in memory for the paper model).
+/// Most samples a run may log (each ≈ 300 bytes in memory for the paper model, see
+/// [`sample_bytes`]).
 pub const MAX_LOGGED_SAMPLES: f64 = 2e7;
+
+/// Memory one logged [`crate::record::Sample`] holds for a model of `n` states and `p`
+/// parameters \[bytes\]: the struct, and the heap its vectors use past their inline capacity.
+pub fn sample_bytes(n: usize, p: usize) -> u64 {
+    use crate::record::{Sample, VALUES_INLINE};
+    let spill = |len: usize| if len > VALUES_INLINE { len * 8 + 16 } else { 0 };
+    (size_of::<Sample>() + spill(n) + 2 * spill(p)) as u64
+}
 
 /// Every finite number a scenario file writes is 0 or has a magnitude in
 /// [`MIN_MAGNITUDE`, `MAX_MAGNITUDE`]: beyond, products inside the law and the plant
@@ -1044,9 +1053,10 @@ impl<M: Model> Scenario<M> {
         Estimate {
             steps,
             samples,
-            // ≈ 20 bytes a number in timeseries.csv; each sample holds its vectors in memory
+            // ≈ 20 bytes a number in timeseries.csv; in memory a sample is its struct plus what
+            // its vectors spill beyond their inline capacity
             csv_bytes: samples * cols as u64 * 20,
-            memory_bytes: samples * (cols as u64 * 8 + 4 * 24),
+            memory_bytes: samples * sample_bytes(M::State::N, M::Params::N),
             seconds: steps as f64 * per_step,
         }
     }
@@ -1377,7 +1387,7 @@ impl Resolver<'_> {
                 format!(
                     "{duration} s logged every {out} s is {logged:.3e} samples: more than the limit of \
                      {MAX_LOGGED_SAMPLES:.0e} (≈ {:.1} GB in memory); log less often",
-                    MAX_LOGGED_SAMPLES * 250.0 / 1e9
+                    MAX_LOGGED_SAMPLES * sample_bytes(M::State::N, M::Params::N) as f64 / 1e9
                 ),
             ));
         }

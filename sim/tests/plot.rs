@@ -20,7 +20,7 @@ fn layout() -> Layout {
 }
 
 /// A typed value as the record's vector (the model's order).
-fn v<V: Vector>(x: &V) -> Vec<f64> {
+fn v<V: Vector>(x: &V) -> sim::record::Values {
     (0..V::N).map(|i| x.get(i)).collect()
 }
 
