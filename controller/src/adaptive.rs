@@ -1132,6 +1132,26 @@ impl<M: Model> GenericIdentifier<M> {
     /// applied over the last sample (the regressors are evaluated at (measured, u_prev)).
     #[inline(always)] // into the control step: its one caller there (−46 instructions a step)
     pub fn update(&mut self, measured: &M::State, u_prev: f64) -> IdentifierStatus {
+        let sig = M::signals(*measured, self.known, u_prev);
+        self.update_with_signals(measured, u_prev, sig)
+    }
+
+    /// The known constants the regressor signals are evaluated with.
+    pub fn known(&self) -> &M::Known {
+        &self.known
+    }
+
+    /// [`Self::update`] with `sig` = `M::signals(*measured, *self.known(), u_prev)` evaluated by
+    /// the caller: the controller evaluates them beside the law, in one function, so that the
+    /// compiler computes the subexpressions they share once (for the paper model
+    /// e^{−|a·x4|}, a division and √(Ps − x3·sigm(x4))).
+    #[inline(always)]
+    pub(crate) fn update_with_signals(
+        &mut self,
+        measured: &M::State,
+        u_prev: f64,
+        sig: M::Signals,
+    ) -> IdentifierStatus {
         if !(measured.all_finite() && u_prev.is_finite()) {
             return self.skip(SkipReason::NonFinite);
         }
@@ -1143,7 +1163,6 @@ impl<M: Model> GenericIdentifier<M> {
         if beyond {
             return self.skip(SkipReason::OutOfRange);
         }
-        let sig = M::signals(*measured, self.known, u_prev);
         if !sig.all_finite() {
             return self.skip(SkipReason::OutOfDomain);
         }

@@ -203,6 +203,9 @@ impl<M: Model> core::fmt::Debug for StepOutput<M> {
 pub struct Controller<M: Model = crate::Ehs> {
     estimator: Estimator<M>,
     known: M::Known,
+    /// A generic identifier whose known constants are those of the law, to the bit: the step
+    /// evaluates its regressor signals itself, beside the law.
+    shared_known: bool,
     gains: M::Gains,
     mode: LimitMode,
     limits: Limits<MAX_BOUNDS>,
@@ -370,9 +373,14 @@ impl<M: Model> Controller<M> {
         } else {
             None
         };
+        let shared_known = match &estimator {
+            Estimator::Generic(id) => (0..M::Known::N).all(|i| id.known().get(i).to_bits() == known.get(i).to_bits()),
+            _ => false,
+        };
         Ok(Controller {
             estimator,
             known,
+            shared_known,
             gains,
             mode: limits.mode,
             limits: proj,
@@ -434,13 +442,24 @@ impl<M: Model> Controller<M> {
 
     /// One control period with measurement `y` and reference `r`.
     pub fn step(&mut self, y: &M::State, r: &M::Reference) -> StepOutput<M> {
+        // Local copies: the regressor signals and the law below then read the same values, and
+        // the compiler computes their common subexpressions once (see `shared_known`).
+        let (x, known) = (*y, self.known);
+        let u_prev = if self.u_last.is_finite() { self.u_last } else { 0.0 };
+        let shared = self.shared_known;
+        // Before the branches, so that it dominates the law: pure, so what no branch uses and
+        // the law does not share is dead code the compiler drops.
+        let sig = M::signals(x, known, u_prev);
         let identifier = match &mut self.estimator {
-            Estimator::Adaptive(id) => Some(id.update(y, if self.u_last.is_finite() { self.u_last } else { 0.0 })),
-            Estimator::Generic(id) => Some(id.update(y, if self.u_last.is_finite() { self.u_last } else { 0.0 })),
+            // `y`, not `&x`, to the calls that are not inlined: `x` whose address escaped would be
+            // reloaded after them, and the law's shared terms computed anew.
+            Estimator::Adaptive(id) => Some(id.update(y, u_prev)),
+            Estimator::Generic(id) if shared => Some(id.update_with_signals(&x, u_prev, sig)),
+            Estimator::Generic(id) => Some(id.update(y, u_prev)),
             Estimator::Fixed(_) => None,
         };
         let estimates = self.estimates();
-        let law = evaluate_with_checked_constants::<M>(y, &estimates, &self.known, &self.gains, r);
+        let law = evaluate_with_checked_constants::<M>(&x, &estimates, &known, &self.gains, r);
         let ok = law.status == LawStatus::Ok;
         // Neutral when the law is not usable (module doc).
         let wanted = if ok { law.out.u() } else { 0.0 };
