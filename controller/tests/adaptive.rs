@@ -624,3 +624,51 @@ fn the_gate_commits_what_it_held_as_least_squares() {
     assert!(opened.is_some_and(|t| t < 0.03), "the gate should open within 10 ms of settling: {opened:?}");
     assert!(diff < 1e-7, "after the commit the two should agree: {diff:e}"); // measured 2.2e-9
 }
+
+/// The controller evaluates the regressor signals beside the law when the identifier's known
+/// constants are the law's (the compiler then shares their terms), and lets the identifier
+/// evaluate them with its own otherwise. Either way the estimates and the law are those of a
+/// stand-alone identifier fed the same samples, to the bit, through a load step (resets).
+#[test]
+fn the_controller_feeds_its_identifier_as_the_identifier_feeds_itself() {
+    use controller::LawValues;
+    use controller::law::evaluate;
+    use controller::step::{Controller, Estimator};
+    let (th, k): (controller::Params, controller::Known) = (bench(), bench_known());
+    let g = controller::Gains { rho1: 50.0, rho2: 150.0, rho3: 2000.0, rho4: 1.5e-4 };
+    let init = off_by_30(&th);
+    // The identifier's constants: the law's, or Ps off by 1 % (not shared).
+    for ps_factor in [1.0, 1.01] {
+        let ki = controller::Known { Ps: k.Ps * ps_factor, ..k };
+        let make = || GenericIdentifier::<Ehs>::new(paper_recursion(), &ehs_param_settings(), ki, init, H).unwrap();
+        let mut alone = make();
+        let mut ctrl = Controller::<Ehs>::new(Estimator::Generic(Box::new(make())), k, g, -10.0, 10.0).unwrap();
+        let (mut x, mut u_prev) = (controller::State::default(), 0.0);
+        let mut statuses = 0;
+        for i in 0..=12_000 {
+            let t = i as f64 * H;
+            let w = 2.0 * std::f64::consts::PI * 2.0;
+            let r = controller::Reference {
+                r0: (w * t).sin(),
+                r1: w * (w * t).cos(),
+                r2: -w * w * (w * t).sin(),
+                r3: -w * w * w * (w * t).cos(),
+                r4: w * w * w * w * (w * t).sin(),
+            };
+            let out = ctrl.step(&x, &r);
+            let status = alone.update(&x, u_prev);
+            assert_eq!(out.identifier, Some(status), "t = {t}");
+            statuses += usize::from(status == IdentifierStatus::Reset);
+            let est = alone.estimates();
+            for j in 0..6 {
+                assert_eq!(out.estimates.get(j).to_bits(), est.get(j).to_bits(), "t = {t}, estimate {j}");
+            }
+            let law = evaluate::<Ehs>(&x, &est, &k, &g, &r);
+            assert_eq!(out.law.out.u().to_bits(), law.out.u().to_bits(), "t = {t}");
+            u_prev = out.u;
+            let th_now = if t < 0.6 { th } else { controller::Params { wc: 20.0, ..th } };
+            x = rk4::<Ehs>(&x, out.u, &th_now, &k);
+        }
+        assert!(statuses > 0, "the load step resets a block (Ps factor {ps_factor})");
+    }
+}
