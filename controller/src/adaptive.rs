@@ -357,11 +357,17 @@ struct Gate {
     steady_from: u64,
     /// 3/(8ζ(ωh)³): the variance of SVF-filtered white noise per mean squared second difference.
     noise_gain: f64,
-    /// Samples seen (the statistics are plain means over the first 1/c).
+    /// Samples seen (the statistics are plain means over the first 1/c), counted up to
+    /// `warm_from` only: past it nothing in [`Gate::observe`] depends on n.
     n: u64,
     /// The gate may open only after this many samples: 2/(ωh), two time constants of the SVF,
     /// so that the first few samples' statistics cannot open it.
     n_min: u64,
+    /// From this sample on both coefficients are constant (`c_warm`, `ci_warm`), the second
+    /// difference is taken and n ≥ `n_min`: the start-up tests are skipped.
+    warm_from: u64,
+    c_warm: f64,
+    ci_warm: f64,
     open: bool,
     /// Largest variance ratio over the block's regressors at the last sample.
     ratio: f64,
@@ -381,13 +387,22 @@ struct Gate {
 impl Gate {
     fn new(ratio_on: f64, time_constant: f64, svf_bandwidth: f64, svf_damping: f64, h: f64) -> Self {
         let wh = svf_bandwidth * h;
+        let c = 1.0 - (-h / time_constant).exp();
+        let steady = steady_from(c);
+        let n_min = (2.0 / wh).ceil() as u64;
+        // The coefficients of `observe` at sample n are those of every later sample (with n
+        // saturating at u64::MAX, as the count did before it stopped at `warm_from`).
+        let warm_from = steady.saturating_add(2).max(n_min).max(3);
         Self {
             ratio_on,
-            c: 1.0 - (-h / time_constant).exp(),
-            steady_from: steady_from(1.0 - (-h / time_constant).exp()),
+            c,
+            steady_from: steady,
             noise_gain: 3.0 / (8.0 * svf_damping * wh * wh * wh),
             n: 0,
-            n_min: (2.0 / wh).ceil() as u64,
+            n_min,
+            warm_from,
+            c_warm: mean_coefficient_from(c, warm_from, steady),
+            ci_warm: mean_coefficient_from(c, warm_from - 2, steady),
             open: ratio_on == 0.0,
             ratio: 0.0,
             stats: [[RegressorStats::default(); MAX_PARAMS]; MAX_EQUATIONS],
@@ -412,50 +427,60 @@ impl Gate {
         if !self.enabled() {
             return;
         }
-        self.n = self.n.saturating_add(1);
-        let c = mean_coefficient_from(self.c, self.n, self.steady_from);
-        let ci = mean_coefficient_from(self.c, self.n.saturating_sub(2).max(1), self.steady_from);
+        let (c, ci, second) = if self.n >= self.warm_from {
+            (self.c_warm, self.ci_warm, true)
+        } else {
+            self.n += 1; // < warm_from ≤ u64::MAX
+            if self.n == 1 {
+                for i in 0..E {
+                    for j in 0..P {
+                        let v = phi[i][j];
+                        self.stats[i][j] = RegressorStats { last: v, before_last: v, mean: v, var: 0.0, incr: 0.0 };
+                    }
+                }
+                self.decide(0.0);
+                return;
+            }
+            let c = mean_coefficient_from(self.c, self.n, self.steady_from);
+            let ci = mean_coefficient_from(self.c, self.n.saturating_sub(2).max(1), self.steady_from);
+            (c, ci, self.n > 2)
+        };
         // The smallest ratio var/N as a fraction (num, den), compared by cross-multiplication:
         // one division per sample instead of one per regressor.
         let (mut num, mut den) = (0.0f64, 0.0f64);
         let mut varying = false;
-        if self.n == 1 {
-            for i in 0..E {
-                for j in 0..P {
-                    let v = phi[i][j];
-                    self.stats[i][j] = RegressorStats { last: v, before_last: v, mean: v, var: 0.0, incr: 0.0 };
+        // Every regressor, constants too (no branch per regressor: the loops unroll). A
+        // constant's deviation from its mean and its second difference are exactly 0, so
+        // its variance stays 0 and it is never counted as varying: the same decisions as
+        // skipping it.
+        for i in 0..E {
+            for j in 0..P {
+                let st = &mut self.stats[i][j];
+                let v = phi[i][j];
+                let d = v - st.mean;
+                st.mean += c * d;
+                st.var = (1.0 - c) * (st.var + c * d * d);
+                if second {
+                    let d2 = v - 2.0 * st.last + st.before_last;
+                    st.incr += ci * (d2 * d2 - st.incr);
                 }
-            }
-        } else {
-            // Every regressor, constants too (no branch per regressor: the loops unroll). A
-            // constant's deviation from its mean and its second difference are exactly 0, so
-            // its variance stays 0 and it is never counted as varying: the same decisions as
-            // skipping it.
-            let second = self.n > 2;
-            for i in 0..E {
-                for j in 0..P {
-                    let st = &mut self.stats[i][j];
-                    let v = phi[i][j];
-                    let d = v - st.mean;
-                    st.mean += c * d;
-                    st.var = (1.0 - c) * (st.var + c * d * d);
-                    if second {
-                        let d2 = v - 2.0 * st.last + st.before_last;
-                        st.incr += ci * (d2 * d2 - st.incr);
+                st.before_last = st.last;
+                st.last = v;
+                let floor = CONSTANT_REL * st.mean;
+                if st.var > floor * floor {
+                    if !varying || st.var * den < num * st.incr {
+                        (num, den) = (st.var, st.incr);
                     }
-                    st.before_last = st.last;
-                    st.last = v;
-                    let floor = CONSTANT_REL * st.mean;
-                    if st.var > floor * floor {
-                        if !varying || st.var * den < num * st.incr {
-                            (num, den) = (st.var, st.incr);
-                        }
-                        varying = true;
-                    }
+                    varying = true;
                 }
             }
         }
-        let ratio = if varying { num / (den * self.noise_gain) } else { 0.0 };
+        self.decide(if varying { num / (den * self.noise_gain) } else { 0.0 });
+    }
+
+    /// Open or closed at this sample's `ratio`.
+    #[inline(always)]
+    fn decide(&mut self, ratio: f64) {
         self.ratio = ratio;
         if self.open {
             self.open = ratio >= 0.5 * self.ratio_on;
@@ -499,7 +524,10 @@ struct Block {
     q: Mat,
     trace_p: f64,
     trace_cap: f64,
+    /// Samples since start-up or the last reset, counted up to the hold-off only (past it the
+    /// detectors are armed, whatever the count).
     since_reset: u64,
+    /// Samples averaged into the running levels so far, counted up to `level_steady_from`.
     n_level: u64,
     pending: Option<(u64, f64)>,
     resets: u32,
@@ -604,9 +632,15 @@ impl Block {
     #[inline(always)]
     fn detect<const P: usize, const E: usize>(&mut self, k: &RlsConsts, phi: &[[f64; P]; E], y: &[f64; E]) -> (bool, f64) {
         self.gate.observe::<P, E>(phi);
-        self.n_level = self.n_level.saturating_add(1);
-        let c_level = level_coefficient(k, self.n_level);
-        let armed = k.reset_enabled && self.since_reset >= k.holdoff && self.pending.is_none();
+        // n_level counts only up to the level's steady coefficient (the same c past it).
+        let c_level = if self.n_level < k.level_steady_from {
+            self.n_level += 1;
+            level_coefficient(k, self.n_level)
+        } else {
+            k.c_level
+        };
+        let held_off = self.since_reset >= k.holdoff;
+        let armed = k.reset_enabled && held_off && self.pending.is_none();
         for i in 0..E {
             let mut pred = 0.0;
             for j in 0..P {
@@ -639,7 +673,9 @@ impl Block {
             for d in &mut self.det[..E] {
                 d.settle(false, armed, c_level);
             }
-            self.since_reset = self.since_reset.saturating_add(1);
+            if !held_off {
+                self.since_reset += 1; // < holdoff
+            }
             (false, self.trace_p)
         }
     }
