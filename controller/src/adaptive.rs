@@ -351,6 +351,8 @@ struct RegressorStats {
 struct Gate {
     /// Opening ratio; 0 = gate off (always open).
     ratio_on: f64,
+    /// Closing ratio, half the opening one.
+    ratio_off: f64,
     /// Weight of a new sample in the statistics, 1 − e^{−h/τ}.
     c: f64,
     /// `steady_from(c)`: from this sample on the statistics' coefficient is c.
@@ -372,7 +374,8 @@ struct Gate {
     /// Largest variance ratio over the block's regressors at the last sample.
     ratio: f64,
     stats: [[RegressorStats; MAX_PARAMS]; MAX_EQUATIONS],
-    /// Data held back while closed, weighted like the statistics: Σ w·h·φφᵀ and Σ w·h·φ·e.
+    /// Data held back while closed, weighted like the statistics: Σ w·h·φφᵀ (its lower triangle,
+    /// as for Q) and Σ w·h·φ·e.
     q_held: Mat,
     g_held: [f64; MAX_PARAMS],
     held: bool,
@@ -395,6 +398,7 @@ impl Gate {
         let warm_from = steady.saturating_add(2).max(n_min).max(3);
         Self {
             ratio_on,
+            ratio_off: 0.5 * ratio_on,
             c,
             steady_from: steady,
             noise_gain: 3.0 / (8.0 * svf_damping * wh * wh * wh),
@@ -483,7 +487,7 @@ impl Gate {
     fn decide(&mut self, ratio: f64) {
         self.ratio = ratio;
         if self.open {
-            self.open = ratio >= 0.5 * self.ratio_on;
+            self.open = ratio >= self.ratio_off;
         } else {
             self.open = self.n >= self.n_min && ratio >= self.ratio_on;
         }
@@ -521,6 +525,8 @@ struct Block {
     prior_var: [f64; MAX_PARAMS],
     theta: [f64; MAX_PARAMS],
     output: [f64; MAX_PARAMS],
+    /// Information matrix Q (normalised), symmetric: only its lower triangle (column ≤ row) is
+    /// kept up to date, the only part ever read.
     q: Mat,
     trace_p: f64,
     trace_cap: f64,
@@ -532,7 +538,8 @@ struct Block {
     pending: Option<(u64, f64)>,
     resets: u32,
     last_reset_p: [f64; MAX_PARAMS],
-    /// Proposed (θ, Q, trace P) of this sample, committed only when every block's is finite.
+    /// Proposed (θ, Q's lower triangle, trace P) of this sample, committed only when every
+    /// block's is finite.
     new_theta: [f64; MAX_PARAMS],
     new_q: Mat,
     new_trace: f64,
@@ -736,7 +743,7 @@ impl Block {
             for c in 0..P {
                 sum += qn[j][c];
             }
-            self.new_q[j][..P].copy_from_slice(&qn[j]);
+            self.new_q[j][..=j].copy_from_slice(&qn[j][..=j]);
         }
         for d in &self.det[..E] {
             sum += d.m + d.level + d.y_ms;
@@ -762,7 +769,6 @@ impl Block {
                     v += f[r] * f[c] * h;
                 }
                 gate.next_q_held[r][c] = v;
-                gate.next_q_held[c][r] = v;
                 finite &= v.is_finite();
             }
             let mut v = gate.g_held[r] * keep;
@@ -777,14 +783,15 @@ impl Block {
         finite && gate.is_finite() && self.det[..E].iter().all(ErrorDetector::is_finite)
     }
 
-    /// Takes this sample's proposal (only the block's P×P corner of the matrices is ever used)
+    /// Takes this sample's proposal (only the lower triangle of the block's P×P corner of the
+    /// matrices is ever used)
     /// and publishes the projected estimates in physical units into `published` (by parameter).
     #[inline(always)]
     fn commit<const P: usize>(&mut self, published: &mut [f64]) {
         let gate = &mut self.gate;
         if gate.next_held {
             for r in 0..P {
-                for c in 0..P {
+                for c in 0..=r {
                     gate.q_held[r][c] = gate.next_q_held[r][c];
                 }
                 gate.g_held[r] = gate.next_g_held[r];
@@ -793,7 +800,7 @@ impl Block {
         } else {
             for r in 0..P {
                 self.theta[r] = self.new_theta[r];
-                for c in 0..P {
+                for c in 0..=r {
                     self.q[r][c] = self.new_q[r][c];
                 }
             }
