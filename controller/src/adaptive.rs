@@ -307,24 +307,46 @@ struct Equation {
     phi0: RegressorSource,
     /// φ_ij for each parameter j of the block.
     phi: [RegressorSource; MAX_PARAMS],
+    /// `phi0` and `phi` (times θ_nom,j) as the samples read them, compiled by
+    /// [`Block::compile_sources`] at the block's first sample.
+    phi0_read: Read,
+    phi_read: [Read; MAX_PARAMS],
 }
 
 impl Default for Equation {
     fn default() -> Self {
-        Equation { state: 0, phi0: RegressorSource::Constant(0.0), phi: [RegressorSource::Constant(0.0); MAX_PARAMS] }
+        let zero = Read { channel: usize::MAX, factor: 0.0 };
+        Equation {
+            state: 0,
+            phi0: RegressorSource::Constant(0.0),
+            phi: [RegressorSource::Constant(0.0); MAX_PARAMS],
+            phi0_read: zero,
+            phi_read: [zero; MAX_PARAMS],
+        }
     }
 }
 
-/// F\[value\] of a regressor value: a constant passes the filter unchanged, a sign flip commutes
-/// with it exactly.
-#[inline(always)]
-fn filtered(ch: &[Channel], s: RegressorSource) -> f64 {
-    match s {
-        RegressorSource::Constant(c) => c,
-        RegressorSource::Signal { index, negated } => {
-            let v = ch[index].value();
-            if negated { -v } else { v }
+/// A regressor value times a factor f, as a sample reads it: F\[signal\]·(±f), or (no channel:
+/// `channel` out of range) 1·(c·f) for a constant c, with no match on the source. Both are
+/// exactly the value times f: a constant passes the filter unchanged, and a sign flip commutes
+/// with the filter and with the product.
+#[derive(Clone, Copy, Debug)]
+struct Read {
+    channel: usize,
+    factor: f64,
+}
+
+impl Read {
+    fn of(s: RegressorSource, f: f64) -> Self {
+        match s {
+            RegressorSource::Constant(c) => Read { channel: usize::MAX, factor: c * f },
+            RegressorSource::Signal { index, negated } => Read { channel: index, factor: if negated { -f } else { f } },
         }
+    }
+
+    #[inline(always)]
+    fn value(self, ch: &[Channel]) -> f64 {
+        ch.get(self.channel).map_or(1.0, Channel::value) * self.factor
     }
 }
 
@@ -604,6 +626,19 @@ impl Block {
         (self.kernels.commit)(self, published)
     }
 
+    /// Compiles the regressor sources into [`Read`]s, once: at the first sample, the only one
+    /// with `n_level` 1, on the start-up path of the level coefficient that every block takes
+    /// (level_steady_from ≥ 4, as n·c > 1 + 2c needs n > 2 + 1/c).
+    #[cold]
+    fn compile_sources(&mut self) {
+        for eq in &mut self.eqs[..self.neq] {
+            eq.phi0_read = Read::of(eq.phi0, 1.0);
+            for j in 0..self.p {
+                eq.phi_read[j] = Read::of(eq.phi[j], self.nominal[j]);
+            }
+        }
+    }
+
     /// One sample of the block with its sizes as constants (P parameters, E equations), so that
     /// every loop unrolls and no index is checked at run time: filtered regressors and outputs,
     /// the error detectors and the (delayed) reset, then the RLS proposal (or, gate closed, the
@@ -616,16 +651,26 @@ impl Block {
         ch: &[Channel],
         svf: &SvfCoeffs,
     ) -> (bool, bool) {
+        // n_level counts only up to the level's steady coefficient (the same c past it).
+        let c_level = if self.n_level < k.level_steady_from {
+            self.n_level += 1;
+            if self.n_level == 1 {
+                self.compile_sources();
+            }
+            level_coefficient(k, self.n_level)
+        } else {
+            k.c_level
+        };
         let mut phi = [[0.0; P]; E];
         let mut y = [0.0; E];
         for i in 0..E {
             let eq = &self.eqs[i];
-            y[i] = ch[eq.state].derivative(svf) - filtered(ch, eq.phi0);
+            y[i] = ch[eq.state].derivative(svf) - eq.phi0_read.value(ch);
             for j in 0..P {
-                phi[i][j] = filtered(ch, eq.phi[j]) * self.nominal[j];
+                phi[i][j] = eq.phi_read[j].value(ch);
             }
         }
-        let (reset, previous_trace) = self.detect::<P, E>(k, &phi, &y);
+        let (reset, previous_trace) = self.detect::<P, E>(k, c_level, &phi, &y);
         let ok = if self.gate.open {
             self.propose::<P, E>(k.h, mu, &phi, previous_trace)
         } else {
@@ -634,18 +679,18 @@ impl Block {
         (reset, ok)
     }
 
-    /// Detectors of all equations, then the (delayed) reset; returns whether it reset and the
-    /// trace of P before the RLS step. Writes the a-priori errors into `errors`.
+    /// Detectors of all equations (levels averaged with `c_level`), then the (delayed) reset;
+    /// returns whether it reset and the trace of P before the RLS step. Writes the a-priori
+    /// errors into `errors`.
     #[inline(always)]
-    fn detect<const P: usize, const E: usize>(&mut self, k: &RlsConsts, phi: &[[f64; P]; E], y: &[f64; E]) -> (bool, f64) {
+    fn detect<const P: usize, const E: usize>(
+        &mut self,
+        k: &RlsConsts,
+        c_level: f64,
+        phi: &[[f64; P]; E],
+        y: &[f64; E],
+    ) -> (bool, f64) {
         self.gate.observe::<P, E>(phi);
-        // n_level counts only up to the level's steady coefficient (the same c past it).
-        let c_level = if self.n_level < k.level_steady_from {
-            self.n_level += 1;
-            level_coefficient(k, self.n_level)
-        } else {
-            k.c_level
-        };
         let held_off = self.since_reset >= k.holdoff;
         let armed = k.reset_enabled && held_off && self.pending.is_none();
         for i in 0..E {
