@@ -752,7 +752,10 @@ impl Block {
                 qn[r][c] = v;
                 qn[c][r] = v;
             }
-            for i in 0..E {
+            // From the first product, not 0.0 + it (nor the right-hand side + 0.0 below): they
+            // differ only in the sign of an exact zero, which cannot show in spd_solve.
+            g[r] = phi[0][r] * self.errors[0];
+            for i in 1..E {
                 g[r] += phi[i][r] * self.errors[i];
             }
         }
@@ -760,7 +763,7 @@ impl Block {
         // (Q⁺)⁻¹·Σ w·h·φ·e is the least-squares correction they ask for.
         let mut rhs = [0.0; P];
         for r in 0..P {
-            rhs[r] = g[r] * h + if held { self.gate.g_held[r] } else { 0.0 };
+            rhs[r] = if held { g[r] * h + self.gate.g_held[r] } else { g[r] * h };
         }
         let Some((trace, mut gain)) = spd_solve::<P>(&qn, &rhs) else {
             return false;
@@ -876,6 +879,10 @@ impl Block {
 /// Cholesky, as backward stable as Cholesky, with one division per pivot and no square root,
 /// where Cholesky chains P square roots and P divisions (the longest dependency chain of the
 /// control step). trace Q⁻¹ = Σ_k ‖row k of L⁻¹‖²/d_k.
+///
+/// The sign of an exact zero in `b` cannot show in the result, so callers may pass either: b
+/// enters only sums that start at +0.0 (the terms of w), and a zero term, of either sign,
+/// leaves such a sum as it is (no such sum is ever −0).
 #[inline(always)]
 fn spd_solve<const P: usize>(q: &[[f64; P]; P], b: &[f64; P]) -> Option<(f64, [f64; P])> {
     // a[i][j] = l_ij·d_j (j < i), the products the next columns need; l[i][j] = a[i][j]/d_j.
@@ -900,8 +907,11 @@ fn spd_solve<const P: usize>(q: &[[f64; P]; P], b: &[f64; P]) -> Option<(f64, [f
     }
     // m = L⁻¹ (unit lower triangular), row by row.
     let mut m = [[0.0; P]; P];
-    let mut trace = 0.0;
-    for k in 0..P {
+    // Row 0 of L⁻¹ is (1, 0, …): its term is inv[0] = 1/d_0, never −0 (d_0 > 0), so the
+    // same as 0.0 + it.
+    m[0][0] = 1.0;
+    let mut trace = inv[0];
+    for k in 1..P {
         m[k][k] = 1.0;
         let mut row = 1.0;
         for i in (0..k).rev() {
