@@ -768,7 +768,8 @@ impl Block {
         let Some((trace, mut gain)) = spd_solve::<P>(&qn, &rhs) else {
             return false;
         };
-        let cap = self.trace_cap.max(previous_trace);
+        // max of two finite positive traces (trace P only ever takes a finite value): no NaN case.
+        let cap = if previous_trace > self.trace_cap { previous_trace } else { self.trace_cap };
         let mut trace_p = trace;
         if trace > cap {
             let s = trace / cap;
@@ -858,7 +859,11 @@ impl Block {
             }
         }
         for j in 0..P {
-            self.output[j] = self.theta[j].max(self.lower[j]).min(self.upper[j]);
+            // θ.max(lower).min(upper) without their NaN cases, as θ is always finite (set only
+            // from a finite proposal) and so is the box; on a tie (±0) θ, as max/min gave.
+            let (t, lower, upper) = (self.theta[j], self.lower[j], self.upper[j]);
+            let t = if lower > t { lower } else { t };
+            self.output[j] = if upper < t { upper } else { t };
         }
         self.publish::<P>(published);
     }
