@@ -375,6 +375,8 @@ struct Gate {
     ratio_on: f64,
     /// Closing ratio, half the opening one.
     ratio_off: f64,
+    /// ratio_on > 0.
+    on: bool,
     /// Weight of a new sample in the statistics, 1 − e^{−h/τ}.
     c: f64,
     /// `steady_from(c)`: from this sample on the statistics' coefficient is c.
@@ -421,6 +423,7 @@ impl Gate {
         Self {
             ratio_on,
             ratio_off: 0.5 * ratio_on,
+            on: ratio_on > 0.0,
             c,
             steady_from: steady,
             noise_gain: 3.0 / (8.0 * svf_damping * wh * wh * wh),
@@ -443,7 +446,7 @@ impl Gate {
     }
 
     fn enabled(&self) -> bool {
-        self.ratio_on > 0.0
+        self.on
     }
 
     /// Updates the statistics with this sample's regressors and decides open/closed (hysteresis:
