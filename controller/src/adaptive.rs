@@ -631,12 +631,13 @@ impl Block {
 
     /// Compiles the regressor sources into [`Read`]s, once: at the first sample, the only one
     /// with `n_level` 1, on the start-up path of the level coefficient that every block takes
-    /// (level_steady_from ≥ 4, as n·c > 1 + 2c needs n > 2 + 1/c).
-    #[cold]
-    fn compile_sources(&mut self) {
-        for eq in &mut self.eqs[..self.neq] {
+    /// (level_steady_from ≥ 4, as n·c > 1 + 2c needs n > 2 + 1/c). Inlined: a call would make
+    /// `sample` save and restore the callee-saved registers every sample.
+    #[inline(always)]
+    fn compile_sources<const P: usize, const E: usize>(&mut self) {
+        for eq in &mut self.eqs[..E] {
             eq.phi0_read = Read::of(eq.phi0, 1.0);
-            for j in 0..self.p {
+            for j in 0..P {
                 eq.phi_read[j] = Read::of(eq.phi[j], self.nominal[j]);
             }
         }
@@ -658,7 +659,7 @@ impl Block {
         let c_level = if self.n_level < k.level_steady_from {
             self.n_level += 1;
             if self.n_level == 1 {
-                self.compile_sources();
+                self.compile_sources::<P, E>();
             }
             level_coefficient(k, self.n_level)
         } else {
