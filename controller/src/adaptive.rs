@@ -629,15 +629,12 @@ impl Block {
         (self.kernels.commit)(self, published)
     }
 
-    /// Compiles the regressor sources into [`Read`]s, once: at the first sample, the only one
-    /// with `n_level` 1, on the start-up path of the level coefficient that every block takes
-    /// (level_steady_from ≥ 4, as n·c > 1 + 2c needs n > 2 + 1/c). Inlined: a call would make
-    /// `sample` save and restore the callee-saved registers every sample.
-    #[inline(always)]
-    fn compile_sources<const P: usize, const E: usize>(&mut self) {
-        for eq in &mut self.eqs[..E] {
+    /// Compiles the regressor sources into [`Read`]s, once, after construction has set the
+    /// sources and the nominal values.
+    fn compile_sources(&mut self) {
+        for eq in &mut self.eqs[..self.neq] {
             eq.phi0_read = Read::of(eq.phi0, 1.0);
-            for j in 0..P {
+            for j in 0..self.p {
                 eq.phi_read[j] = Read::of(eq.phi[j], self.nominal[j]);
             }
         }
@@ -658,9 +655,6 @@ impl Block {
         // n_level counts only up to the level's steady coefficient (the same c past it).
         let c_level = if self.n_level < k.level_steady_from {
             self.n_level += 1;
-            if self.n_level == 1 {
-                self.compile_sources::<P, E>();
-            }
             level_coefficient(k, self.n_level)
         } else {
             k.c_level
@@ -1159,6 +1153,7 @@ impl<M: Model> GenericIdentifier<M> {
                 };
                 n_states += 1;
             }
+            block.compile_sources();
             offset += rb.len();
             blocks.push(block);
         }
