@@ -132,6 +132,12 @@ fn the_cost_is_estimated_up_front_and_runs_past_the_limit_are_refused() {
     let e = sc.estimate();
     assert_eq!((e.steps, e.samples), (2000, 201));
     assert!(e.seconds > 0.0 && e.seconds < 0.01 && e.csv_bytes > 0, "{e:?}");
+    // memory: each sample is its struct (the paper's vectors fit inline); a larger model's
+    // vectors spill to the heap and count
+    assert_eq!(e.memory_bytes, 201 * size_of::<sim::record::Sample>() as u64);
+    assert_eq!(sim::scenario::sample_bytes(4, 6), size_of::<sim::record::Sample>() as u64);
+    assert_eq!(sim::scenario::sample_bytes(12, 6) - sim::scenario::sample_bytes(4, 6), 12 * 8 + 16);
+    assert_eq!(sim::scenario::sample_bytes(4, 9) - sim::scenario::sample_bytes(4, 6), 2 * (9 * 8 + 16));
     // 0.2 s at h = 1e-10 is 2e9 steps: refused before anything is built
     let started = std::time::Instant::now();
     let (_, line, _, key, m) = err("[sim]\nsample_time = 1e-10\noutput_interval = 1e-3\n");

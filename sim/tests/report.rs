@@ -26,6 +26,16 @@ fn v<V: Vector>(x: &V) -> sim::record::Values {
     (0..V::N).map(|i| x.get(i)).collect()
 }
 
+/// `record::values` is the model vector's fields in order, held inline.
+#[test]
+fn values_are_the_fields_in_order_inline() {
+    let s = State { x1: 1.0, x2: -2.0, x3: 3.5, x4: 0.25 };
+    let got = record::values(&s);
+    assert_eq!(&got[..], &[1.0, -2.0, 3.5, 0.25]);
+    assert!(!got.spilled());
+    assert_eq!(got, v(&s));
+}
+
 /// Index of a parameter in `Sample::hat` / `Sample::truth`.
 fn ix(name: &str) -> usize {
     Params::index_of(name).unwrap()
