@@ -8,7 +8,7 @@ fn main() {
     match codegen::Derived::from_source_sweeps(model, &src, &[codegen::backstep::Sweep::Forward]) {
         Ok(d) => {
             let iface =
-                codegen::emit::Interface { type_name: "EhsForward".into(), traits: None, math: codegen::Math::Std };
+                codegen::emit::Interface { type_name: "EhsForward".into(), traits: None, math: codegen::Math::Std, plant_math: None };
             codegen::write_if_changed(&out.join("ehs_forward.rs"), &d.code_for(model, &iface))
                 .expect("write forward-mode law");
         }

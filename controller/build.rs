@@ -17,7 +17,9 @@ fn main() {
         .model_dir("models")
         .fixtures(fixtures)
         .registry("models.rs", "models")
-        .label_prefix("controller/");
+        .label_prefix("controller/")
+        // The plant's exp inlined (controller::math: glibc's exp, its results to the bit).
+        .plant_math(codegen::DEFAULT_PLANT_MATH);
     if let Err(e) = config.compile() {
         eprintln!("error: {e}");
         std::process::exit(1);

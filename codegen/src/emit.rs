@@ -169,6 +169,20 @@ pub enum Math {
     Std,
     /// `libm::sqrt(z)`, …: core only, for `#![no_std]` crates that depend on `libm`.
     Libm,
+    /// As `Std`, except `exp`: `<path>(z)`, a function the including crate provides (the
+    /// controller's plant takes `crate::math::exp`, glibc's `exp` inlined, with its results;
+    /// see [`Interface::plant_math`]).
+    StdWithExp(&'static str),
+}
+
+impl Math {
+    /// `exp`'s path for [`Math::StdWithExp`].
+    fn exp_path(self, f: Func) -> Option<&'static str> {
+        match self {
+            Math::StdWithExp(path) if f == Func::Exp => Some(path),
+            _ => None,
+        }
+    }
 }
 
 fn body(n: &Names, prog: &Program, math: Math) -> TokenStream {
@@ -203,16 +217,22 @@ fn body(n: &Names, prog: &Program, math: Math) -> TokenStream {
                         let m = format_ident!("{}", name);
                         quote!(libm::#m(#a))
                     }
-                    _ => {
-                        let m = format_ident!("{}", f.table().name);
-                        quote!(#a.#m())
-                    }
+                    _ => match math.exp_path(*f) {
+                        Some(path) => {
+                            let segments = path.split("::").map(|s| format_ident!("{}", s));
+                            quote!(#(#segments)::*(#a))
+                        }
+                        None => {
+                            let m = format_ident!("{}", f.table().name);
+                            quote!(#a.#m())
+                        }
+                    },
                 }
             }
             Op::Abs(a) => {
                 let a = o(a);
                 match math {
-                    Math::Std => quote!(#a.abs()),
+                    Math::Std | Math::StdWithExp(_) => quote!(#a.abs()),
                     Math::Libm => quote!(libm::fabs(#a)),
                 }
             }
@@ -227,7 +247,7 @@ fn body(n: &Names, prog: &Program, math: Math) -> TokenStream {
                 };
                 let a = o(a);
                 match math {
-                    Math::Std => quote!(#a.copysign(#b)),
+                    Math::Std | Math::StdWithExp(_) => quote!(#a.copysign(#b)),
                     Math::Libm => quote!(libm::copysign(#a, #b)),
                 }
             }
@@ -473,13 +493,20 @@ fn body_text(n: &Names, prog: &Program, math: Math) -> Option<String> {
                     operand(&mut out, n, prog, a);
                     out.push(')');
                 }
-                _ => {
-                    operand(&mut out, n, prog, a);
-                    let _ = write!(out, ".{}()", f.table().name);
-                }
+                _ => match math.exp_path(*f) {
+                    Some(path) => {
+                        let _ = write!(out, "{path}(");
+                        operand(&mut out, n, prog, a);
+                        out.push(')');
+                    }
+                    None => {
+                        operand(&mut out, n, prog, a);
+                        let _ = write!(out, ".{}()", f.table().name);
+                    }
+                },
             },
             Op::Abs(a) => match math {
-                Math::Std => {
+                Math::Std | Math::StdWithExp(_) => {
                     operand(&mut out, n, prog, a);
                     out.push_str(".abs()");
                 }
@@ -499,7 +526,7 @@ fn body_text(n: &Names, prog: &Program, math: Math) -> Option<String> {
                     _ => operand(out, n, prog, b),
                 };
                 match math {
-                    Math::Std => {
+                    Math::Std | Math::StdWithExp(_) => {
                         operand(&mut out, n, prog, a);
                         out.push_str(".copysign(");
                         sign(&mut out);
@@ -547,6 +574,11 @@ pub struct Interface {
     pub traits: Option<String>,
     /// Where sqrt, exp, … come from.
     pub math: Math,
+    /// Where the plant function takes them from, if not from `math`. The plant is the
+    /// simulation's right-hand side, evaluated at four different points an RK4 step, where
+    /// an inlined `exp` saves the calls; the control functions take e^(…) of one measurement
+    /// in several places, which the compiler computes once only as calls of `f64::exp`.
+    pub plant_math: Option<Math>,
 }
 
 /// The types every generated file defines (besides the model's own).
@@ -1431,7 +1463,8 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
                    in_r: Reference,\n) -> LawOutput {\n";
         fn_text(&doc_law, sig, &lets(5), &body, "LawOutput", &fields)
     });
-    let plant_text = body_text(&n, plant, math).and_then(|body| {
+    let plant_math = iface.plant_math.unwrap_or(math);
+    let plant_text = body_text(&n, plant, plant_math).and_then(|body| {
         let mut l = lets(3);
         l.push(format!("    let {input_name} = in_u;"));
         let fields: Vec<(&str, Val)> = model
@@ -1475,7 +1508,7 @@ pub fn emit(model: &Model, source_label: &str, symbols: &[String], programs: &Pr
     let plant_fn = match plant_text {
         Some(t) => item_marker(t, &mut texts),
         None => {
-            let plant_body = body_or_marker(&n, plant, math, &mut texts);
+            let plant_body = body_or_marker(&n, plant, plant_math, &mut texts);
             let [d_x, d_th, d_k, _, _] = lets_tokens();
             let (p_x, p_th, p_k, input) = (ident(p_x), ident(p_th), ident(p_k), input());
             let f: Vec<TokenStream> = (1..=order).map(|i| out(&format!("f{i}"), plant)).collect();

@@ -174,14 +174,21 @@ impl Derived {
         Ok(Derived { arena, model, law, law_program, domain, plant_program, regression, jacobian, monitor })
     }
 
-    /// The generated Rust source (std math, traits at `crate::model`, type named after the file).
+    /// The generated Rust source as the controller compiles it (std math, the plant's `exp`
+    /// at [`DEFAULT_PLANT_MATH`], traits at `crate::model`, type named after the file).
     pub fn code(&self, label: &str) -> String {
-        self.code_with(label, emit::Math::Std)
+        let iface = emit::Interface {
+            type_name: type_name_of(label),
+            traits: Some(DEFAULT_TRAITS.into()),
+            math: emit::Math::Std,
+            plant_math: Some(DEFAULT_PLANT_MATH),
+        };
+        self.code_for(label, &iface)
     }
 
     /// The generated Rust source, its math functions taken from `math`.
     pub fn code_with(&self, label: &str, math: emit::Math) -> String {
-        let iface = emit::Interface { type_name: type_name_of(label), traits: Some(DEFAULT_TRAITS.into()), math };
+        let iface = emit::Interface { type_name: type_name_of(label), traits: Some(DEFAULT_TRAITS.into()), math, plant_math: None };
         self.code_for(label, &iface)
     }
 
@@ -200,6 +207,11 @@ impl Derived {
 
 /// Where generated code finds the `Vector`, `LawValues` and `Model` traits unless configured.
 pub const DEFAULT_TRAITS: &str = "crate::model";
+
+/// The plant's math in [`Derived::code`] (the controller's layout, as `controller/build.rs`
+/// configures it): std, with `exp` from `crate::math::exp`, the controller's inlined copy of
+/// glibc's `exp` (see [`emit::Interface::plant_math`]).
+pub const DEFAULT_PLANT_MATH: emit::Math = emit::Math::StdWithExp("crate::math::exp");
 
 /// Type names of the prelude that generated code uses or that a unit struct would shadow
 /// (`pub struct Option;` hides `Option<T>`, `pub struct Some;` the variant).
@@ -462,6 +474,7 @@ pub struct Config {
     /// Folders whose `*.model` files are registered models (read at [`Config::compile`]).
     dirs: Vec<PathBuf>,
     math: emit::Math,
+    plant_math: Option<emit::Math>,
     out_dir: Option<PathBuf>,
     traits: Option<String>,
     cargo: bool,
@@ -477,6 +490,7 @@ impl Default for Config {
             models: Vec::new(),
             dirs: Vec::new(),
             math: emit::Math::Std,
+            plant_math: None,
             out_dir: None,
             traits: Some(DEFAULT_TRAITS.into()),
             cargo: true,
@@ -553,6 +567,13 @@ impl Config {
         self
     }
 
+    /// Where the plant function alone takes them from (default: as [`Config::math`]); see
+    /// [`emit::Interface::plant_math`].
+    pub fn plant_math(mut self, math: emit::Math) -> Config {
+        self.plant_math = Some(math);
+        self
+    }
+
     /// Output folder (default: the `OUT_DIR` cargo gives build scripts).
     pub fn out_dir(mut self, dir: impl Into<PathBuf>) -> Config {
         self.out_dir = Some(dir.into());
@@ -621,7 +642,12 @@ impl Config {
                 check_module_name(&path, &stem, &generated)?;
             }
             let type_name = type_name_of(&label);
-            let iface = emit::Interface { type_name: type_name.clone(), traits: self.traits.clone(), math: self.math };
+            let iface = emit::Interface {
+                type_name: type_name.clone(),
+                traits: self.traits.clone(),
+                math: self.math,
+                plant_math: self.plant_math,
+            };
             let code = Derived::from_source(&label, &src)?.code_for(&label, &iface);
             // Cargo shows a build script's `cargo:warning` lines (the model still builds).
             for w in warnings(&label, &src) {

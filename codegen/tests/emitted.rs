@@ -108,11 +108,22 @@ fn the_regression_error_names_the_parameter_and_the_equation() {
 fn the_law_is_unchanged_by_the_derived_items() {
     let d = derive_file(&models_dir().join("ehs.model"));
     let with = d.code("models/ehs.model");
-    let iface = codegen::emit::Interface { type_name: "Ehs".into(), traits: None, math: codegen::Math::Std };
+    let iface = codegen::emit::Interface {
+        type_name: "Ehs".into(),
+        traits: None,
+        math: codegen::Math::Std,
+        plant_math: Some(codegen::DEFAULT_PLANT_MATH),
+    };
     let without = d.code_for("models/ehs.model", &iface);
     for start in ["pub fn law(", "pub fn plant("] {
         assert_eq!(item(&with, start), item(&without, start));
     }
+    // The plant's exp (only there) is the controller's inlined one; the law keeps f64::exp.
+    assert!(item(&with, "pub fn plant(").contains("crate::math::exp("), "{}", item(&with, "pub fn plant("));
+    assert!(!item(&with, "pub fn law(").contains("crate::math::exp("));
+    assert!(item(&with, "pub fn law(").contains(".exp()"));
+    let std_plant = d.code_with("models/ehs.model", codegen::Math::Std);
+    assert!(!std_plant.contains("crate::math::exp("), "plant_math None: the plant takes `math`");
     let header: Vec<&str> = with.lines().take(7).collect();
     assert_eq!(header[1], "// law: ops 114, divisions 8, sqrt 1, transcendental 1; critical path ≈ 140 cycles");
     for (k, name) in [(2, "regressors"), (3, "signals"), (4, "jacobian"), (5, "lyapunov")] {

@@ -55,7 +55,7 @@ fn text_bodies_are_prettyplease_formatting() {
     assert!(models.len() >= 9, "found only {} models", models.len());
     for (label, src) in &models {
         let d = codegen::Derived::from_source(label, src).unwrap_or_else(|e| panic!("{e}"));
-        for math in [codegen::Math::Std, codegen::Math::Libm] {
+        for math in [codegen::Math::Std, codegen::Math::Libm, codegen::Math::StdWithExp("crate::math::exp")] {
             assert_canonical(label, &d.code_with(label, math));
         }
     }
@@ -71,7 +71,7 @@ fn long_names_and_a_larger_law_stay_canonical() {
                 dot x2_with_a_name_long_enough_to_push_a_let_statement_past_the_margin = u - x1 * x2_with_a_name_long_enough_to_push_a_let_statement_past_the_margin;\n";
     for (label, src) in [("long_names.model".to_string(), long.to_string()), ("chain_5.model".into(), chain::chain_model(5))] {
         let d = codegen::Derived::from_source(&label, &src).unwrap_or_else(|e| panic!("{e}"));
-        for math in [codegen::Math::Std, codegen::Math::Libm] {
+        for math in [codegen::Math::Std, codegen::Math::Libm, codegen::Math::StdWithExp("crate::math::exp")] {
             assert_canonical(&label, &d.code_with(&label, math));
         }
     }
@@ -104,7 +104,7 @@ fn awkward_names_docs_and_labels_stay_canonical() {
     }
     for (label, src) in &models {
         let d = codegen::Derived::from_source(label, src).unwrap_or_else(|e| panic!("{label}: {e}"));
-        for math in [codegen::Math::Std, codegen::Math::Libm] {
+        for math in [codegen::Math::Std, codegen::Math::Libm, codegen::Math::StdWithExp("crate::math::exp")] {
             assert_canonical(label, &d.code_with(label, math));
         }
     }
@@ -137,6 +137,7 @@ fn every_item_is_defined_once_with_and_without_traits() {
                 type_name: codegen::type_name_of(label),
                 traits: traits.clone(),
                 math: codegen::Math::Libm,
+                plant_math: None,
             };
             let code = d.code_for(label, &iface);
             assert_canonical(label, &code);

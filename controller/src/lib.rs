@@ -9,6 +9,7 @@ pub mod adaptive;
 pub mod identifier;
 pub mod law;
 pub mod limits;
+pub mod math;
 pub mod model;
 pub mod monitor;
 pub mod reference;
