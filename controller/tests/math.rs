@@ -1,21 +1,14 @@
-//! `controller::math::exp` against the platform's `f64::exp`: to the bit where glibc runs its
-//! FMA kernel (every CPU with FMA, which this build's x86-64-v3 target requires), within one
-//! unit in the last place otherwise; and its edge cases (the out-of-line path) exactly.
+//! `controller::math::exp` against the platform's `f64::exp`: to the bit with glibc (built
+//! with FMA, as this project's x86-64-v3 target is, glibc runs its FMA kernel, which the port
+//! reproduces; built without, `math::exp` is `f64::exp`), within one unit in the last place
+//! with another libm; and its edge cases (the out-of-line path) exactly.
 
 use controller::math::exp;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
-/// glibc selects its FMA kernel when the CPU has FMA (and AVX2); only there are the bits the
-/// same by construction.
-fn platform_is_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+/// Whether the bits must agree: glibc (whose kernel the port copies), or no FMA in the build.
+fn platform_is_exact() -> bool {
+    cfg!(target_env = "gnu") || !cfg!(target_feature = "fma")
 }
 
 fn ulps(a: f64, b: f64) -> u64 {
@@ -39,7 +32,7 @@ fn check(x: f64, exact: bool, worst: &mut u64) {
 
 #[test]
 fn exp_is_the_platform_exp_on_random_arguments() {
-    let exact = platform_is_fma();
+    let exact = platform_is_exact();
     let mut rng = StdRng::seed_from_u64(20261217);
     let mut worst = 0;
     let n = 400_000;
@@ -59,7 +52,7 @@ fn exp_is_the_platform_exp_on_random_arguments() {
 
 #[test]
 fn exp_edge_cases_are_the_platform_exp() {
-    let exact = platform_is_fma();
+    let exact = platform_is_exact();
     let mut worst = 0;
     let edges = [
         0.0,
