@@ -217,7 +217,11 @@ fn eq1(rhs: &str, helpers: &str) -> String {
 }
 
 fn accepts(src: &str) {
-    codegen::Derived::from_source("m.model", src).unwrap_or_else(|e| panic!("{e}"));
+    derived(src);
+}
+
+fn derived(src: &str) -> codegen::Derived {
+    codegen::Derived::from_source("m.model", src).unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[test]
@@ -260,9 +264,10 @@ fn long_let_chains_derive_and_deep_ones_are_an_error_at_the_equation() {
     for i in 1..20_000 {
         helpers.push_str(&format!("let l{i} = l{} + 1.0;\n", i - 1));
     }
-    let t = std::time::Instant::now();
-    accepts(&eq1("l19999", &helpers));
-    assert!(t.elapsed().as_secs() < 30, "{:?}", t.elapsed());
+    // Linear: two arena nodes a `let` (its sum and its constant), plus the law's own ≈ 60; a
+    // chain expanded once per use, or derived by re-expanding it, would be far past 3 a line.
+    let nodes = derived(&eq1("l19999", &helpers)).arena.len();
+    assert!(nodes <= 3 * 20_000, "{nodes} arena nodes for 20,000 lets");
     // sin(sin(…)) through helpers: the tree is as deep as the chain.
     let chain = |n: usize| {
         let mut h = String::from("let g0 = sin(q);\n");
@@ -287,16 +292,16 @@ fn helpers_calling_helpers_twice_expand_linearly_or_stop_at_the_size_limit() {
         }
         eq1("f20(q)", &h)
     };
-    let t = std::time::Instant::now();
-    // Twice on the same argument: one expansion per helper, sin(q)^(2^19).
-    accepts(&chain("sin(z)", "F(z) * F(z)"));
+    // Twice on the same argument: one expansion per helper, sin(q)^(2^19): a few nodes a
+    // level (124 for 20 levels, 62 without the helpers), not 2^19 copies of sin(q).
+    let nodes = derived(&chain("sin(z)", "F(z) * F(z)")).arena.len();
+    assert!(nodes <= 62 + 10 * 20, "{nodes} arena nodes for 20 helpers");
     // The reproducer: 2^(2^19)·q overflows, an error.
     let e = err(&chain("z + z", "F(F(z))"));
     assert!(e.starts_with("m.model:") && e.contains("not a finite number"), "{e}");
     // Genuinely exponential (2^19 distinct nested sines): refused at the size limit.
     let e = err(&chain("sin(z) + z", "F(F(z))"));
     assert!(e.starts_with("m.model:") && e.contains("expands beyond"), "{e}");
-    assert!(t.elapsed().as_secs() < 10, "{:?}", t.elapsed());
 }
 
 #[test]

@@ -138,10 +138,9 @@ fn the_cost_is_estimated_up_front_and_runs_past_the_limit_are_refused() {
     assert_eq!(sim::scenario::sample_bytes(4, 6), size_of::<sim::record::Sample>() as u64);
     assert_eq!(sim::scenario::sample_bytes(12, 6) - sim::scenario::sample_bytes(4, 6), 12 * 8 + 16);
     assert_eq!(sim::scenario::sample_bytes(4, 9) - sim::scenario::sample_bytes(4, 6), 2 * (9 * 8 + 16));
-    // 0.2 s at h = 1e-10 is 2e9 steps: refused before anything is built
-    let started = std::time::Instant::now();
+    // 0.2 s at h = 1e-10 is 2e9 steps: refused by the loader (`err` only loads), so before
+    // anything is built or run
     let (_, line, _, key, m) = err("[sim]\nsample_time = 1e-10\noutput_interval = 1e-3\n");
-    assert!(started.elapsed().as_secs_f64() < 1.0);
     assert_eq!((line, key.as_str()), (3, "duration"), "{m}");
     assert!(m.contains("steps") && m.contains("limit"), "{m}");
     // horizon mode costs more a step: 4000 s of the paper's h with N = 10 is refused
