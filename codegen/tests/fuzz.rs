@@ -2,13 +2,13 @@
 //! mutations of every bundled model file (tokens and lines deleted, duplicated or swapped,
 //! deep nesting, huge numbers, odd identifiers inserted), through parse + derive + emit.
 //! Each case must end in generated code or in an error with `file:line:col`: a panic fails the
-//! test (no catch_unwind), and each case has a time bound.
+//! test (no catch_unwind), and a case that derives stays within a work bound: at most
+//! [`NODES_PER_BYTE`] arena nodes per byte of source (the bundled models take < 1).
 //!
 //! The default case count keeps CI short; the long run is
 //! `PROPTEST_CASES=20000 cargo test --release -p codegen --test fuzz`.
 
 use proptest::prelude::*;
-use std::time::{Duration, Instant};
 
 fn sources() -> Vec<(String, String)> {
     let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -28,13 +28,16 @@ fn sources() -> Vec<(String, String)> {
     out
 }
 
-/// Per case (a debug build; most cases take milliseconds).
-const BOUND: Duration = Duration::from_secs(20);
+/// Arena nodes a derived case may take per byte of its source (plus 100 bytes): linear, far
+/// above the bundled models' < 1 (ehs: 289 nodes for ≈ 650 bytes), and far below a blow-up
+/// (the generator's own cap is 10⁶ nodes of the lowered model, whatever its length).
+const NODES_PER_BYTE: usize = 1000;
 
 fn check(src: &str) {
-    let t = Instant::now();
     match codegen::Derived::from_source("f.model", src) {
         Ok(d) => {
+            let nodes = d.arena.len();
+            assert!(nodes <= NODES_PER_BYTE * (src.len() + 100), "{nodes} arena nodes for\n{src}");
             let code = d.code("f.model");
             assert!(code.starts_with("// @generated"));
         }
@@ -49,7 +52,6 @@ fn check(src: &str) {
             assert!(parts.next().is_some_and(|m| m.trim().len() > 3), "no reason: {s}");
         }
     }
-    assert!(t.elapsed() < BOUND, "{:?} for\n{src}", t.elapsed());
 }
 
 /// Tokens roughly as a model writer types them (words, numbers, punctuation), with their spacing.

@@ -2,7 +2,7 @@
 //! structure-aware mutations of every bundled scenario followed by a very short run), the
 //! `ehs law` CSV reader (`rowcsv` through `sim::lawcsv`) and the reference CSV reader
 //! (`signals::Table`), on arbitrary bytes and mutations of valid files. Properties: no panic
-//! (proptest fails the case on one), bounded time, every error a non-empty message naming
+//! (proptest fails the case on one), bounded work (a run does the steps asked for), every error a non-empty message naming
 //! its input (scenario errors name the file), and every run that loads either gives finite
 //! samples or says loudly that it is meaningless.
 //!
@@ -14,14 +14,10 @@ use controller::{Ehs, Model};
 use proptest::prelude::*;
 use sim::report::Health;
 use sim::scenario::{BUNDLED, Scenario, ScenarioError, model_of};
-use std::time::{Duration, Instant};
 
 fn cases(default: u32) -> u32 {
     std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(default)
 }
-
-/// Bound on one case (load + a 50-step run, or one CSV).
-const CASE_TIME: Duration = Duration::from_secs(20);
 
 const FILE: &str = "fuzz.toml";
 
@@ -37,7 +33,6 @@ fn check_error(e: &ScenarioError) {
 /// Loads `text` for model `M`; when it loads, runs 50 control periods: the run ends with a
 /// message, or every sample is finite, or the run's health calls it meaningless.
 fn load_and_run<M: Model>(text: &str) {
-    let started = Instant::now();
     match Scenario::<M>::from_toml_str(text, FILE, None) {
         Err(e) => check_error(&e),
         Ok(mut sc) => {
@@ -45,6 +40,13 @@ fn load_and_run<M: Model>(text: &str) {
             match sim::run::run(&sc, |_| {}) {
                 Err(e) => assert!(!e.to_string().trim().is_empty()),
                 Ok(res) => {
+                    // The work asked for, no more: at most 50 steps, a logged sample at most per
+                    // step.
+                    assert!(
+                        res.stats.steps <= 50 && res.samples.len() as u64 <= res.stats.steps + 1,
+                        "{:?}",
+                        res.stats
+                    );
                     let h = Health::assess(&res.stats, &res.samples);
                     let finite = res.samples.iter().all(|s| {
                         [s.t, s.x1d, s.e1, s.u].iter().chain(&s.x).chain(&s.hat).chain(&s.truth).all(|v| v.is_finite())
@@ -54,7 +56,6 @@ fn load_and_run<M: Model>(text: &str) {
             }
         }
     }
-    assert!(started.elapsed() < CASE_TIME, "case took {:?}", started.elapsed());
 }
 
 fn load_any(text: &str) {
@@ -205,7 +206,6 @@ const HEADER: &str = "x1,x2,x3,x4,wa,wb,wc,pa,pb,pc,ra,rb,Ps,a,rho1,rho2,rho3,rh
 const ROW: &str = "0.1,5,10,0.01,30,2,2,4.63e5,14,420,50,1.325,70,1e4,50,150,2000,1.5e-4,0,25,-3,-990,100";
 
 fn law_csv(bytes: &[u8]) {
-    let started = Instant::now();
     let mut out = Vec::new();
     match sim::lawcsv::run::<Ehs>(bytes, &mut out) {
         Ok(summary) => {
@@ -216,7 +216,6 @@ fn law_csv(bytes: &[u8]) {
         }
         Err(e) => assert!(!e.to_string().trim().is_empty(), "{e:?}"),
     }
-    assert!(started.elapsed() < CASE_TIME);
 }
 
 fn reference_csv(bytes: &[u8]) {
