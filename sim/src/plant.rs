@@ -515,8 +515,6 @@ pub struct Plant<M: Model, F> {
     /// sequence does not depend on the others' settings and a noise-free channel draws nothing),
     /// σ and quantum (0 where not given).
     sensors: Vec<(StdRng, f64, f64)>,
-    /// No channel has noise or quantisation: a reading is the state.
-    ideal_sensors: bool,
     /// The truth schedules other than the constant 1, each once (factors sharing a schedule, as
     /// β's on pa, pb, pc, share its evaluation), with the piece last found around the plant's
     /// time.
@@ -546,8 +544,8 @@ struct Stage<M: Model> {
     params: M::Params,
     known: M::Known,
     /// Per state, the smallest bound of the clamps on it (+∞ for a state without one; a NaN
-    /// bound, which never acts, is skipped by `min`): |x_i| > limit_i for some i exactly when
-    /// some clamp's |x_state| > bound, a test with constant indices and no loop over the clamps.
+    /// bound, which never acts, is skipped by `min`): a state beyond it is clamped to it, which
+    /// holds every clamp on that state; a test with constant indices and no loop over the clamps.
     limit: M::State,
 }
 
@@ -621,7 +619,6 @@ where
         let base_known = array(&|i| config.known.get(i), M::Known::N);
         let n = &config.noise;
         Ok(Plant {
-            ideal_sensors: !n.sigma.iter().chain(&n.quantum).any(|v| *v > 0.0),
             pieces,
             param_terms,
             known_terms,
@@ -728,7 +725,6 @@ where
         if !u.is_finite() {
             return Err(PlantError::BadInput { t: self.t, u });
         }
-        let x = self.x;
         let is_frozen = self.frozen_over(self.t, h);
         if !is_frozen {
             self.refresh_pieces(self.t);
@@ -751,24 +747,23 @@ where
             }
         };
         // The whole step first (what `integrate` tries first), its halving only where it fails.
-        let whole = self.rk4(&x, self.t, h, u, Some(stages));
-        let split = || self.integrate(&x, self.t, h, u, self.config.max_halvings, Some(stages), frozen);
+        // The state by reference, read where it lies: a copy of it is a 32-byte load of the
+        // previous step's four 8-byte stores, which the CPU cannot forward (it waits for them to
+        // reach the cache: 108–128 → 84 ns a step, measured as in `limited`).
+        let x = &self.x;
+        let whole = self.rk4(x, self.t, h, u, Some(stages));
+        let split = || self.integrate(x, self.t, h, u, self.config.max_halvings, Some(stages), frozen);
         let Some((next, pieces)) = (if whole.all_finite() { Some((whole, 1)) } else { split() }) else {
-            return Err(PlantError::NonFinite { t: self.t, state: named(&x) });
+            return Err(PlantError::NonFinite { t: self.t, state: named(x) });
         };
         // The clamp after the step reads the constants at t + h − eps: the last stage's.
-        let end = self.limited(&next, stages[2]);
+        let (end, clamped) = Self::limited(&next, stages[2]);
         if pieces > 1 {
             self.split_steps += 1;
             self.substeps += u64::from(pieces);
         }
-        self.x = match end {
-            Some(xl) => {
-                self.limited_steps += 1;
-                xl
-            }
-            None => next,
-        };
+        self.limited_steps += u64::from(clamped);
+        self.x = end;
         // Kahan summation keeps t = n·h to the last bit over millions of steps.
         let y = h - self.t_comp;
         let s = self.t + y;
@@ -782,47 +777,38 @@ where
         Ok(())
     }
 
-    /// x with each limited state clamped to ±its bound (`None` if nothing changed).
+    /// x with each limited state clamped to ±its bound, and whether any was, by value at every
+    /// RK4 stage. An out-of-line clamp behind a branch made the compiler merge the two states
+    /// through the stack, and the stage's state then came back as 16-byte loads of 8-byte
+    /// stores, which the CPU cannot forward: a stall on the step's critical path at each of the
+    /// five tests (10,000 `Plant::step`s of the paper plant, best of 50: 165–183 → 108–128 ns a
+    /// step; a bare RK4 loop of the same rhs takes 77–83). A state without a clamp has the
+    /// limit +∞, and NaN passes unchanged (the comparison is false). Several clamps on one state
+    /// hold the smallest bound (each clamping the unclamped state in turn held the last one
+    /// exceeded).
     #[inline(always)]
-    fn limited(&self, x: &M::State, s: &Stage<M>) -> Option<M::State> {
-        // Almost always nothing is at its bound: the test is inlined at each RK4 stage, over the
-        // stage's per-state limits (constant indices, no branch per state), the clamping is out
-        // of line.
-        if self.config.clamps.is_empty() {
-            return None;
-        }
-        let beyond = (0..M::State::N).fold(false, |b, i| b | (x.get(i).abs() > s.limit.get(i)));
-        if !beyond {
-            return None;
-        }
-        self.clamped(x, &s.known)
-    }
-
-    /// The slow path of [`Self::limited`]: some state is beyond its bound.
-    #[cold]
-    #[inline(never)]
-    fn clamped(&self, x: &M::State, k: &M::Known) -> Option<M::State> {
-        let mut out: Option<M::State> = None;
-        for c in &self.config.clamps {
-            let (v, b) = (x.get(c.state), k.get(c.bound));
-            if v.abs() > b {
-                out.get_or_insert(*x).set(c.state, v.clamp(-b, b));
-            }
-        }
-        out
+    fn limited(x: &M::State, s: &Stage<M>) -> (M::State, bool) {
+        let mut any = false;
+        let out = M::State::from_fn(|i| {
+            let (v, b) = (x.get(i), s.limit.get(i));
+            let beyond = v.abs() > b;
+            any |= beyond;
+            // v.clamp(−b, b) for b ≥ 0 (the bounds are the plant's own constants; a negative one,
+            // which a schedule might make, gives b instead of clamp's panic).
+            if beyond { v.max(-b).min(b) } else { v }
+        });
+        (out, any)
     }
 
     #[inline(always)]
     fn eval(&self, x: &M::State, s: &Stage<M>, u: f64) -> M::State {
-        match self.limited(x, s) {
-            Some(xl) => (self.rhs)(&xl, &s.params, &s.known, u),
-            None => (self.rhs)(x, &s.params, &s.known, u),
-        }
+        (self.rhs)(&Self::limited(x, s).0, &s.params, &s.known, u)
     }
 
     /// One classical RK4 step from (x, t) of length h with u held; `stages`: the values at its
     /// three stage times if known (frozen parameters, or computed by `step`), else they are
     /// evaluated here.
+    #[inline(always)]
     fn rk4(&self, x: &M::State, t: f64, h: f64, u: f64, stages: Option<[&Stage<M>; 3]>) -> M::State {
         // By reference: frozen, the three stages share one copy.
         let staged;
@@ -928,9 +914,10 @@ where
     /// Sensor readings of the current state: noise then quantisation per channel (see
     /// [`NoiseConfig`]). Advances the noise generator.
     pub fn measure(&mut self) -> M::State {
-        if self.ideal_sensors {
-            return self.x;
-        }
+        // No early `return self.x` for ideal sensors: that copy is one 32-byte load of the four
+        // 8-byte stores the step just made, which the CPU cannot forward (it waits until they
+        // reach the cache: +23 ns a step, measured as in `limited`). Read field by field, as below, the loads
+        // forward; ideal sensors have no entry in `sensors`, so each field passes unchanged.
         let (x, sensors) = (self.x, &mut self.sensors);
         // Field by field with constant indices (from_fn inlined), not through `Vector::set`.
         M::State::from_fn(|i| {

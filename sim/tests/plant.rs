@@ -368,3 +368,28 @@ fn pressure_limit_keeps_an_overrunning_motor_finite() {
     assert!(plant.limited_steps() > 0);
     assert_relative_eq!(plant.state().x3, -70.0);
 }
+
+#[test]
+fn two_limits_on_one_state_hold_the_smaller_bound_whatever_their_order() {
+    // As above, with x3 limited by ra = 50 and by Ps = 70 and starting beyond both: |x3| ≤ both,
+    // so the motor's pressure is held at −50 from the first stage on (a clamp per limit in turn,
+    // each reading the unclamped state, held −70 when the smaller came first).
+    let (mut p, k) = bench_params();
+    p.wa = 0.0;
+    p.wb = 0.0;
+    p.wc = 0.0;
+    let x0 = State { x1: 0.0, x2: 100.0, x3: -80.0, x4: -0.01 };
+    for order in [["ra", "Ps"], ["Ps", "ra"]] {
+        let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+        for bound in order {
+            cfg.limit("x3", bound).unwrap();
+        }
+        let mut plant = Plant::<Ehs, _>::new(&cfg, x0, eq10).expect("config");
+        for _ in 0..1000 {
+            plant.step(-10.0, 1e-4).expect("limited plant stays finite");
+            assert!(plant.state().x3 >= -50.0, "{order:?}: x3 = {}", plant.state().x3);
+        }
+        assert!(plant.limited_steps() > 0, "{order:?}");
+        assert_eq!(plant.state().x3, -50.0, "{order:?}");
+    }
+}
