@@ -513,7 +513,7 @@ pub struct Plant<M: Model, F> {
     limited_steps: u64,
     /// Per channel: its generator (seeded from `noise.seed` and the channel, so a channel's noise
     /// sequence does not depend on the others' settings and a noise-free channel draws nothing),
-    /// σ and quantum (0 where not given).
+    /// σ and quantum (0 where not given); none at all when every channel is ideal.
     sensors: Vec<(StdRng, f64, f64)>,
     /// The truth schedules other than the constant 1, each once (factors sharing a schedule, as
     /// β's on pa, pb, pc, share its evaluation), with the piece last found around the plant's
@@ -626,7 +626,10 @@ where
             base_known,
             by_arrays,
             next: None,
+            // Ideal sensors (no noise, no quantisation anywhere): no channel at all, so that a
+            // reading is each field as it lies, with no per-channel test.
             sensors: (0..M::State::N)
+                .take(if n.sigma.iter().chain(&n.quantum).any(|v| *v > 0.0) { M::State::N } else { 0 })
                 .map(|i| {
                     let rng = StdRng::seed_from_u64(
                         config.noise.seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)),
@@ -917,7 +920,7 @@ where
         // No early `return self.x` for ideal sensors: that copy is one 32-byte load of the four
         // 8-byte stores the step just made, which the CPU cannot forward (it waits until they
         // reach the cache: +23 ns a step, measured as in `limited`). Read field by field, as below, the loads
-        // forward; ideal sensors have no entry in `sensors`, so each field passes unchanged.
+        // forward; ideal sensors have no channel in `sensors`, so each field passes unchanged.
         let (x, sensors) = (self.x, &mut self.sensors);
         // Field by field with constant indices (from_fn inlined), not through `Vector::set`.
         M::State::from_fn(|i| {
