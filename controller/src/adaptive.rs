@@ -1334,9 +1334,12 @@ impl<M: Model> GenericIdentifier<M> {
     /// Current estimates θ̂ in physical units, by name.
     pub fn estimates(&self) -> M::Params {
         // Published by the blocks' commits: a copy, field by field, after one length check (the
-        // list has one entry per parameter) with constant indices.
+        // list has one entry per parameter) with constant indices. Each value through
+        // `black_box`, so that the copy is 8-byte loads: the compiler's 32-byte load of the
+        // commits' 8-byte stores, just made, cannot be forwarded and waits for them to reach the
+        // cache, on the path from the measurement to the law (a simulated second 3–4 % faster).
         match self.published.get(..<M::Params as Vector>::N) {
-            Some(p) => M::Params::from_fn(|i| p[i]),
+            Some(p) => M::Params::from_fn(|i| std::hint::black_box(p[i])),
             None => M::Params::default(),
         }
     }
