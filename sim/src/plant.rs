@@ -919,8 +919,9 @@ where
     pub fn measure(&mut self) -> M::State {
         // No early `return self.x` for ideal sensors: that copy is one 32-byte load of the four
         // 8-byte stores the step just made, which the CPU cannot forward (it waits until they
-        // reach the cache: +23 ns a step, measured as in `limited`). Read field by field, as below, the loads
-        // forward; ideal sensors have no channel in `sensors`, so each field passes unchanged.
+        // reach the cache: +23 ns a step, measured as in `limited`). Read field by field, as
+        // below, the loads forward; ideal sensors have no channel in `sensors`, so each field
+        // passes unchanged.
         let (x, sensors) = (self.x, &mut self.sensors);
         // Field by field with constant indices (from_fn inlined), not through `Vector::set`.
         M::State::from_fn(|i| {
