@@ -22,22 +22,26 @@ fn main() {
     let new_plant = || sim::plant::Plant::new(&sc.plant, sc.x0, controller::plant_rhs::<Ehs>).expect("plant");
     let new_ctrl = || sim::run::build_controller(&sc).expect("controller");
     let new_ref = || sc.reference_generator().expect("reference");
-    // The closed loop once, recording what each side saw.
-    let (mut us, mut ys, mut rs) = (Vec::new(), Vec::new(), Vec::new());
-    {
+    // The closed loop; `seen` gets what each side saw at every step.
+    let closed_loop = |seen: &mut dyn FnMut(f64, State, <Ehs as Model>::Reference)| {
         let (mut plant, mut ctrl, mut refgen) = (new_plant(), new_ctrl(), new_ref());
         let mut r = <Ehs as Model>::Reference::default();
         for _ in 0..steps {
             refgen.fill(|k, v| r.set(k, v), Ehs::ORDER + 1);
             let y = plant.measure();
             let u = ctrl.step(&y, &r).u;
-            us.push(u);
-            ys.push(y);
-            rs.push(r);
+            seen(u, y, r);
             plant.step(u, h).expect("step");
             refgen.advance(h);
         }
-    }
+        plant.state()
+    };
+    let (mut us, mut ys, mut rs) = (Vec::new(), Vec::new(), Vec::new());
+    closed_loop(&mut |u, y, r| {
+        us.push(u);
+        ys.push(y);
+        rs.push(r);
+    });
     let (th, known) = (sc.nominal, sc.controller.known);
     let rk4 = |x: State, u: f64| {
         let axpy = |x: &State, a: f64, k: &State| State::from_fn(|i| x.get(i) + a * k.get(i));
@@ -57,16 +61,7 @@ fn main() {
                 best[slot] = best[slot].min(t.elapsed().as_secs_f64() * 1e3);
             };
             time(0, &mut || {
-                let (mut plant, mut ctrl, mut refgen) = (new_plant(), new_ctrl(), new_ref());
-                let mut r = <Ehs as Model>::Reference::default();
-                for _ in 0..steps {
-                    refgen.fill(|k, v| r.set(k, v), Ehs::ORDER + 1);
-                    let y = plant.measure();
-                    let u = ctrl.step(&y, &r).u;
-                    plant.step(u, h).expect("step");
-                    refgen.advance(h);
-                }
-                black_box(plant.state());
+                black_box(closed_loop(&mut |_, _, _| {}));
             });
             time(1, &mut || {
                 let (mut plant, mut ctrl, mut refgen) = (new_plant(), new_ctrl(), new_ref());
