@@ -464,6 +464,22 @@ impl<M: Model> PlantConfig<M> {
         }
         Ok(())
     }
+
+    /// Each state limit's bound stays > 0 at all times (|x| ≤ b means nothing for b ≤ 0): every
+    /// schedule's factors are > 0 ([`Self::validate`]), so the constant's nominal value decides.
+    /// Checked by [`Plant::new`]; a loaded scenario refuses it earlier, at the constant's key.
+    fn check_limit_bounds(&self) -> Result<(), PlantError> {
+        for c in &self.clamps {
+            let (state, bound) = (M::State::NAMES[c.state], M::Known::NAMES[c.bound]);
+            let nominal = self.known.get(c.bound);
+            if !(nominal > 0.0) {
+                return Err(PlantError::Config(format!(
+                    "state limit |{state}| ≤ {bound}: {bound} = {nominal} must be > 0"
+                )));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// What can go wrong in the plant.
@@ -593,10 +609,11 @@ impl<M: Model, F> Plant<M, F>
 where
     F: Fn(&M::State, &M::Params, &M::Known, f64) -> M::State,
 {
-    /// A plant at t = 0 in state `x0`. Fails if the configuration does not validate or x0 is
-    /// not finite.
+    /// A plant at t = 0 in state `x0`. Fails if the configuration does not validate, a state
+    /// limit's bound is not > 0, or x0 is not finite.
     pub fn new(config: &PlantConfig<M>, x0: M::State, rhs: F) -> Result<Self, PlantError> {
         config.validate()?;
+        config.check_limit_bounds()?;
         if !x0.all_finite() {
             return Err(PlantError::Config(format!("initial state {x0:?} is not finite")));
         }
@@ -796,8 +813,7 @@ where
             let (v, b) = (x.get(i), s.limit.get(i));
             let beyond = v.abs() > b;
             any |= beyond;
-            // v.clamp(−b, b) for b ≥ 0 (the bounds are the plant's own constants; a negative one,
-            // which a schedule might make, gives b instead of clamp's panic).
+            // v.clamp(−b, b): b > 0 always (`PlantConfig::check_limit_bounds`).
             if beyond { v.max(-b).min(b) } else { v }
         });
         (out, any)

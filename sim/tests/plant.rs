@@ -393,3 +393,24 @@ fn two_limits_on_one_state_hold_the_smaller_bound_whatever_their_order() {
         assert_eq!(plant.state().x3, -50.0, "{order:?}");
     }
 }
+
+#[test]
+fn a_state_limit_whose_bound_can_reach_zero_is_refused() {
+    // |x3| ≤ Ps with a non-positive nominal Ps (or Ps scheduled down to 0, which the schedule's
+    // own check refuses) has no meaning: refused at construction, naming the state and the
+    // bound, instead of clamping to a bound that is not one.
+    let (p, k) = bench_params();
+    let x0 = State { x1: 0.0, x2: 0.0, x3: 10.0, x4: 0.0 };
+    let mut cfg = PlantConfig::<Ehs>::constant(p, k);
+    cfg.limit("x3", "Ps").unwrap();
+    assert!(Plant::<Ehs, _>::new(&cfg, x0, eq10).is_ok());
+    let mut dropping = cfg.clone();
+    dropping.scale("Ps", Schedule::Linear(vec![(0.0, 1.0), (2.0, 0.0)])).unwrap();
+    let err = Plant::<Ehs, _>::new(&dropping, x0, eq10).err().expect("refused");
+    let msg = err.to_string();
+    assert!(msg.contains("Ps") && msg.contains("factor 0 must be > 0"), "{msg}");
+    let mut negative = cfg.clone();
+    negative.known.Ps = -70.0;
+    let msg = Plant::<Ehs, _>::new(&negative, x0, eq10).err().expect("refused").to_string();
+    assert!(msg.contains("Ps = -70 must be > 0"), "{msg}");
+}
